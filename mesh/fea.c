@@ -1,5 +1,6 @@
 /* CalculiX decks, runs and results (mesh/fea.h). */
 #include "mesh/fea.h"
+#include "tensor/atomic_file.h"
 #include <ctype.h>
 #include <errno.h>
 #include <fcntl.h>
@@ -96,6 +97,10 @@ static int check_model(const mesh *m, const fea_model *md) {
     }
     if (md->n_contacts && !(md->contact_stiffness > 0))
         return hg_fail("FEA deck: contact stiffness %g must be > 0", md->contact_stiffness);
+    if (!(md->friction >= 0) || !isfinite(md->friction))
+        return hg_fail("FEA deck: friction coefficient %g must be >= 0", md->friction);
+    if (md->n_contacts && md->friction > 0 && !(md->stick_slope > 0 && isfinite(md->stick_slope)))
+        return hg_fail("FEA deck: stick slope %g must be > 0 with friction", md->stick_slope);
     for (int i = 0; i < md->n_ties; i++) {
         const fea_tie *t = &md->ties[i];
         if (!has_nset(m, t->slave_nset) || !find_surface_ci(m, t->master_surface))
@@ -148,9 +153,11 @@ static void write_model(FILE *f, const mesh *m, const fea_model *md) {
         fprintf(f, "FEA_TIE%d_SLAVE, %s\n", i + 1, t->master_surface);
     }
     if (md->n_contacts) {
-        fprintf(f, "** ---- contact: penalty, linear pressure-overclosure ----\n"
+        fprintf(f, "** ---- contact: penalty, linear pressure-overclosure%s ----\n"
                    "*SURFACE INTERACTION, NAME=FEA_CONTACT\n"
-                   "*SURFACE BEHAVIOR, PRESSURE-OVERCLOSURE=LINEAR\n%.9g\n", md->contact_stiffness);
+                   "*SURFACE BEHAVIOR, PRESSURE-OVERCLOSURE=LINEAR\n%.9g\n",
+                md->friction > 0 ? ", Coulomb friction" : "", md->contact_stiffness);
+        if (md->friction > 0) fprintf(f, "*FRICTION\n%.9g, %.9g\n", md->friction, md->stick_slope);
         for (int i = 0; i < md->n_contacts; i++)
             fprintf(f, "*CONTACT PAIR, INTERACTION=FEA_CONTACT, TYPE=SURFACE TO SURFACE\n%s, %s\n",
                     md->contacts[i].slave, md->contacts[i].master);
@@ -181,33 +188,16 @@ int fea_write_deck(const mesh *m, const fea_model *md, const char *path) {
         if (!isfinite(m->nodes[i]))
             return hg_fail("%s: node %lld has a non-finite coordinate, deck not written", path,
                            (long long)(i / 3));
-    size_t n = strlen(path);
-    char *tmp = malloc(n + 16);
-    if (!tmp) return hg_fail("%s: out of memory", path);
-    snprintf(tmp, n + 16, "%s.deck.tmp", path);
     mesh_inp_opts io = {.heading = md->heading ? md->heading : "hexgrad FEA",
                         .elem_name = md->elem_name ? md->elem_name : "C3D8I"};
-    if (mesh_write_inp(m, tmp, &io)) {
-        free(tmp);
+    hg_afile out;
+    if (!hg_afile_open(&out, path, "w")) return -1;
+    if (mesh_write_inp_stream(out.f, m, path, &io)) {
+        hg_afile_abort(&out);
         return -1;
     }
-    FILE *f = fopen(tmp, "a");
-    if (!f) {
-        hg_fail("%s: cannot append the model: %s", tmp, strerror(errno));
-        remove(tmp);
-        free(tmp);
-        return -1;
-    }
-    write_model(f, m, md);
-    int bad = ferror(f);
-    if (fclose(f) || bad || rename(tmp, path)) {
-        hg_fail("%s: write failed: %s", path, strerror(errno));
-        remove(tmp);
-        free(tmp);
-        return -1;
-    }
-    free(tmp);
-    return 0;
+    write_model(out.f, m, md);
+    return hg_afile_commit(&out);
 }
 
 /* ---- pre-check ------------------------------------------------------------------------ */

@@ -42,7 +42,8 @@ typedef struct fea_pressure { /* uniform pressure on an element-face surface */
     double value;             /* > 0 pushes into the elements */
 } fea_pressure;
 
-typedef struct fea_contact {  /* *CONTACT PAIR, TYPE=SURFACE TO SURFACE (penalty, linear) */
+typedef struct fea_contact {  /* *CONTACT PAIR, TYPE=SURFACE TO SURFACE (penalty, linear,
+                                  optional Coulomb friction: fea_model.friction) */
     const char *slave, *master;   /* element-face surfaces */
 } fea_contact;
 
@@ -70,6 +71,8 @@ typedef struct fea_model {
     int n_contacts;
     const fea_contact *contacts;
     double contact_stiffness;     /* slope of the linear pressure-overclosure law (> 0) */
+    double friction;              /* Coulomb coefficient of the contact pairs (0: frictionless) */
+    double stick_slope;           /* tangential penalty slope while sticking (> 0 with friction) */
     int n_ties;
     const fea_tie *ties;
     fea_step step;

@@ -706,8 +706,8 @@ static void write_ids(FILE *f, const int64_t *idx, int64_t n, const int64_t *fil
     }
 }
 
-int mesh_write_inp(const mesh *m, const char *path, const mesh_inp_opts *opts) {
-    if (!m || !path) return hg_fail("mesh_write_inp: NULL mesh or path");
+int mesh_write_inp_stream(FILE *f, const mesh *m, const char *path, const mesh_inp_opts *opts) {
+    if (!f || !m || !path) return hg_fail("mesh_write_inp: NULL file, mesh or path");
     const char *ename = opts && opts->elem_name ? opts->elem_name
                         : m->elem_name[0] ? m->elem_name : default_elem_name(m->type);
     if (m->type == MESH_POINTS || !ename) return hg_fail("%s: cannot write a point cloud as .inp", path);
@@ -721,9 +721,6 @@ int mesh_write_inp(const mesh *m, const char *path, const mesh_inp_opts *opts) {
         if (m->elems[i] < 0 || m->elems[i] >= m->n_nodes)
             return hg_fail("%s: element %lld uses node %lld of %lld, not written", path,
                            (long long)(i / npe), (long long)m->elems[i], (long long)m->n_nodes);
-    hg_afile out;
-    FILE *f = hg_afile_open(&out, path, "w");
-    if (!f) return -1;
     fprintf(f, "*HEADING\n%s\n", opts && opts->heading ? opts->heading : "hexgrad mesh");
     fprintf(f, "*NODE\n");
     for (int64_t i = 0; i < m->n_nodes; i++)
@@ -758,6 +755,17 @@ int mesh_write_inp(const mesh *m, const char *path, const mesh_inp_opts *opts) {
                 else fprintf(f, "%lld, S%d\n", id, sf->face[i]);
             }
         }
+    }
+    return 0;
+}
+
+int mesh_write_inp(const mesh *m, const char *path, const mesh_inp_opts *opts) {
+    if (!m || !path) return hg_fail("mesh_write_inp: NULL mesh or path");
+    hg_afile out;
+    if (!hg_afile_open(&out, path, "w")) return -1;
+    if (mesh_write_inp_stream(out.f, m, path, opts)) {
+        hg_afile_abort(&out);
+        return -1;
     }
     return hg_afile_commit(&out);
 }

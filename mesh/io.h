@@ -6,6 +6,7 @@
 #ifndef HG_MESH_IO_H
 #define HG_MESH_IO_H
 #include <stdbool.h>
+#include <stdio.h>
 #include "mesh/mesh.h"
 
 /* ---- Abaqus .inp ----
@@ -29,6 +30,9 @@ typedef struct mesh_inp_opts {
  * (CalculiX's limit; a deck written so ran in ccx 2.20 with *DSLOAD on a surface). Append
  * materials and steps after it. Refuses non-finite coordinates. opts may be NULL. */
 int mesh_write_inp(const mesh *m, const char *path, const mesh_inp_opts *opts);
+/* The same into an open stream (path only names the file in messages), for writers that
+ * append more keywords before committing the file (the FEA deck). 0 or -1. */
+int mesh_write_inp_stream(FILE *f, const mesh *m, const char *path, const mesh_inp_opts *opts);
 
 /* ---- VTK ---- */
 typedef struct mesh_array {

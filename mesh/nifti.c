@@ -7,6 +7,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
+#include "tensor/atomic_file.h"
 #include "mesh/volume.h"
 #include "tensor/error.h"
 
@@ -279,12 +280,7 @@ int volume_write_nifti(const volume *v, const char *path) {
         free(tmp);
         return hg_fail("%s: libniftiio failed to write the file (directory missing or disk full?)", path);
     }
-    if (rename(tmp, path) != 0) {
-        int e = errno;
-        remove(tmp);
-        free(tmp);
-        return hg_fail("%s: cannot rename the written file into place: %s", path, strerror(e));
-    }
+    int rc = hg_commit_tmp(tmp, path);
     free(tmp);
-    return 0;
+    return rc;
 }

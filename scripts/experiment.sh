@@ -5,38 +5,59 @@
 #   scripts/experiment.sh [OUT]        (default out/experiment)
 #
 # Scale (override with the environment): 64^3 images, U-Net base BASE filters (default 8;
-# the paper's is 16), STEPS Adam steps per configuration (default 3000, about an hour each on
-# this 2-core machine at base 8), everything else as the paper / the authors' code (lr 1e-4,
-# batch 1, B-spline augmentation p = 0.9, control-point spacing 3, 7 squarings).
+# the paper's is 16), STEPS Adam steps per configuration (default 1600 = 40 epochs of the 40
+# training cases), everything else as the paper / the authors' code (lr 1e-4, batch 1,
+# B-spline augmentation p = 0.9, control-point spacing 3, 7 squarings, 10k/3k points).
+# The U-Net configurations and the GCN configurations run as two concurrent streams of one
+# thread each (JOBS=1 runs them one after the other); on this 2-vCPU machine a stream does a
+# step in 0.8-1.2 s, so the whole experiment takes about 3 x STEPS s (1 h 50 min at 1600).
+# Results and caveats: docs/experiment.md.
 # The regularizer weights: LAMBDA_WARAP / LAMBDA_ARAP (paper: 5), LAMBDA_BENDING, and the geo
 # baseline's edge / Laplacian / normal weights (the authors' 10 / 1 / 1).
+# Re-running continues unfinished runs bit-exactly (train --resume) and skips finished ones.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-out/experiment}
-STEPS=${STEPS:-3000}
+STEPS=${STEPS:-1600}
 BASE=${BASE:-8}
 SEED=${SEED:-1}
+JOBS=${JOBS:-2}
 LAMBDA_WARAP=${LAMBDA_WARAP:-5}
 LAMBDA_ARAP=${LAMBDA_ARAP:-5}
 LAMBDA_BENDING=${LAMBDA_BENDING:-1}
-export OPENBLAS_NUM_THREADS=1
+export OPENBLAS_NUM_THREADS=1 OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-passive}
 make -j2 bin/valve >/dev/null
 [ -f "$OUT/data/manifest.json" ] || bin/valve phantoms --out "$OUT/data" --n 88 --seed "$SEED"
+threads=$((JOBS > 1 ? 1 : 0))
 train() { # model reg lambda
   local run="$OUT/$1_$2"
   if [ -f "$run/last.safetensors" ]; then
-    bin/valve train --data "$OUT/data" --out "$run" --resume --max-steps "$STEPS" --quiet
+    bin/valve train --data "$OUT/data" --out "$run" --resume --max-steps "$STEPS" \
+      --threads "$threads" --quiet
   else
     bin/valve train --data "$OUT/data" --out "$run" --model "$1" --reg "$2" --lambda "$3" \
-      --base-filters "$BASE" --max-steps "$STEPS" --seed "$SEED" --quiet
+      --base-filters "$BASE" --max-steps "$STEPS" --seed "$SEED" --threads "$threads" --quiet
   fi
 }
-train unet bending "$LAMBDA_BENDING"
-train unet arap "$LAMBDA_ARAP"
-train unet warap "$LAMBDA_WARAP"
-train gcn geo 1
-train gcn arap "$LAMBDA_ARAP"
-train gcn warap "$LAMBDA_WARAP"
+unet_runs() {
+  train unet bending "$LAMBDA_BENDING"
+  train unet arap "$LAMBDA_ARAP"
+  train unet warap "$LAMBDA_WARAP"
+}
+gcn_runs() {
+  train gcn geo 1
+  train gcn arap "$LAMBDA_ARAP"
+  train gcn warap "$LAMBDA_WARAP"
+}
+if [ "$JOBS" -gt 1 ]; then
+  unet_runs > "$OUT/unet_runs.log" 2>&1 & u=$!
+  gcn_runs > "$OUT/gcn_runs.log" 2>&1 & g=$!
+  wait "$u" || { echo "U-Net runs failed: $OUT/unet_runs.log" >&2; exit 1; }
+  wait "$g" || { echo "GCN runs failed: $OUT/gcn_runs.log" >&2; exit 1; }
+else
+  unet_runs
+  gcn_runs
+fi
 m() { echo "--model $OUT/$1_$2/best.safetensors=$1+$2"; }  # labels: unet+warap, ...
 # p-values against the baseline (*), then against plain ARAP (dagger), per strategy
 bin/valve eval --data "$OUT/data" --out "$OUT/eval_unet_vs_baseline" $(m unet bending) \

@@ -1,6 +1,7 @@
 #include "atomic_file.h"
 #include "error.h"
 #include <errno.h>
+#include <fcntl.h>
 #include <string.h>
 #include <unistd.h>
 
@@ -22,11 +23,25 @@ void hg_afile_abort(hg_afile *a) {
     unlink(a->tmp);
 }
 
-int hg_commit_tmp(const char *tmp, const char *path) {
+static int rename_into_place(const char *tmp, const char *path) {
     if (rename(tmp, path) == 0) return 0;
     int e = errno;
     unlink(tmp);
     return hg_fail("%s: cannot move the written file into place: %s", path, strerror(e));
+}
+
+int hg_commit_tmp(const char *tmp, const char *path) {
+    /* Another library wrote and closed tmp without fsync: flush it to disk first, so the
+     * rename cannot land before the data (a crash would leave an empty file in place). */
+    int fd = open(tmp, O_RDONLY);
+    if (fd < 0 || fsync(fd) != 0) {
+        int e = errno;
+        if (fd >= 0) close(fd);
+        unlink(tmp);
+        return hg_fail("%s: the written file cannot be flushed: %s", path, strerror(e));
+    }
+    close(fd);
+    return rename_into_place(tmp, path);
 }
 
 int hg_afile_commit(hg_afile *a) {
@@ -39,7 +54,7 @@ int hg_afile_commit(hg_afile *a) {
         unlink(a->tmp);
         return hg_fail("%s: write failed (disk full?): %s", a->path, strerror(e ? e : errno));
     }
-    return hg_commit_tmp(a->tmp, a->path);
+    return rename_into_place(a->tmp, a->path);
 }
 
 int hg_write_text_atomic(const char *path, const char *text) {

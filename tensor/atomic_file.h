@@ -18,7 +18,8 @@ FILE *hg_afile_open(hg_afile *a, const char *path, const char *mode);
 int hg_afile_commit(hg_afile *a);
 /* Close and remove the temporary (after a failed write). */
 void hg_afile_abort(hg_afile *a);
-/* Move a finished temporary file (written by another library) into place: 0 or -1. */
+/* Move a finished temporary file (written by another library) into place, fsynced first:
+ * 0 or -1 (the temporary is removed on failure). */
 int hg_commit_tmp(const char *tmp, const char *path);
 /* The whole text (a trailing newline is not added) atomically. 0 or -1. */
 int hg_write_text_atomic(const char *path, const char *text);

@@ -10,8 +10,17 @@ export HG_BUILD_DIR=$build
 pass=0; fail=0; failed=(); times=()
 for t in "$@"; do
   if [ "${VALGRIND:-0}" = 1 ]; then
+    # Children (bin/valve run by the app tests) are checked too; not the external programs
+    # (ccx and the tests' stand-in *ccx* scripts, strace, mpirun, coreutils),
+    # nor the crash test's runs (their folders are /tmp/hg_test_crash_*): that test compares
+    # weights bit for bit between runs, some of which it must start under strace (native),
+    # and valgrind's CPU (no AVX-512, its own libm dispatch) rounds differently from the
+    # native one. The sanitizer build checks those runs (bin/valve-san).
     cmd=(valgrind --quiet --error-exitcode=99 --leak-check=full --show-leak-kinds=definite
-         --errors-for-leak-kinds=definite "$t")
+         --errors-for-leak-kinds=definite --trace-children=yes
+         --trace-children-skip='*/strace,*ccx*,*/mpirun,*/mpiexec,*/rm,*/cp,*/mkdir,*/cmp'
+         --trace-children-skip-by-arg='*hg_test_crash_*'
+         "$t")
   else
     cmd=("$t")
   fi

@@ -222,9 +222,19 @@ static void test_cmd_usage_and_deck(void **state) {
         if (strstr(line, "fea_wall_aortic, P, 0.016")) found |= 8;
         if (strstr(line, "fea_wall_ventricular, P, 0.01")) found |= 16;
         if (strstr(line, "*STEP, NLGEOM")) found |= 32;
+        if (strstr(line, "*FRICTION")) found |= 64;   /* the default leaflet-leaflet friction */
     }
     fclose(f);
-    assert_int_equal(found, 63);
+    assert_int_equal(found, 127);
+    /* --friction 0: frictionless contact */
+    assert_int_equal(run_cmd(7, (const char *[]){"fea", "--coarse", "--out", d, "--no-run", "--friction", "0"}), CLI_OK);
+    assert_non_null(f = fopen(path, "r"));
+    found = 0;
+    while (fgets(line, sizeof line, f)) found |= strstr(line, "*FRICTION") != NULL;
+    fclose(f);
+    assert_int_equal(found, 0);
+    assert_int_equal(run_cmd(6, (const char *[]){"fea", "--coarse", "--out", "/tmp/x", "--friction", "-1"}), CLI_USAGE);
+    assert_int_equal(run_cmd(6, (const char *[]){"fea", "--coarse", "--out", "/tmp/x", "--stick-slope", "0"}), CLI_USAGE);
     /* no run: no results */
     snprintf(path, sizeof path, "%s/valve_closure.dat", d);
     assert_int_equal(access(path, F_OK), -1);

@@ -8,6 +8,11 @@
 #include "apps/valve/eval.h"
 #include "apps/valve/metrics.h"
 
+/* Points per surface. Every prediction point is 2 mm from the whole ground-truth square, so
+ * the nearest-point search cannot prune and costs N^2: 2,000 points keep it fast (valgrind
+ * included) while the sampling error of CD stays ~1e-4 mm (r^2 / 4 for a gap r ~ 0.02). */
+#define N_POINTS 2000
+
 static mesh *cubes(double lift) {
     mesh *m = mesh_new(32, MESH_HEX8, 4);
     for (int c = 0; c < 4; c++) {
@@ -47,7 +52,7 @@ static void test_hand_computed_case(void **state) {
     for (int l = 0; l < VALVE_N_LANDMARKS; l++)
         for (int d = 0; d < 3; d++) gt.landmarks[l][d] = pred->nodes[3 * nodes[l] + d] + shift[l][d];
     valve_case_metrics m;
-    OK_INT(valve_case_metrics_compute(pred, &gt, nodes, 20000, 3, &m));
+    OK_INT(valve_case_metrics_compute(pred, &gt, nodes, N_POINTS, 3, &m));
     const double corr[VALVE_N_LANDMARKS] = {5, 0, 1, 2, 3, 0.5};
     for (int c = 0; c < 4; c++) {
         assert_near(m.cd[c], 2.0, 2e-3);
@@ -61,7 +66,7 @@ static void test_hand_computed_case(void **state) {
     /* a second "model" 1 mm further off: its CD is 3, and the report's t-test sees it */
     mesh *pred2 = OK_PTR(cubes(-1));
     valve_case_metrics m2;
-    OK_INT(valve_case_metrics_compute(pred2, &gt, nodes, 20000, 3, &m2));
+    OK_INT(valve_case_metrics_compute(pred2, &gt, nodes, N_POINTS, 3, &m2));
     for (int c = 0; c < 4; c++) assert_near(m2.cd[c], 3.0, 2e-3);
     const valve_case_metrics *cm[2] = {&m, &m2};
     const char *labels[2] = {"near", "far"};

@@ -17,6 +17,7 @@
 #include "apps/valve/train.h"
 #include "apps/valve/util.h"
 #include "nn/checkpoint.h"
+#include "test_app_tiny.h"
 
 static char root[256], data[300];
 static int rank, nproc;
@@ -72,18 +73,10 @@ static int teardown(void **state) {
     return system(cmd);
 }
 
-/* The tiny configuration of tests/test_app_pipeline.c; augmentation and dropout stay on, so
- * that every sample draws from its own random stream. */
+/* The shared tiny configuration (tests/test_app_tiny.h); augmentation and dropout stay on,
+ * so that every sample draws from its own random stream. */
 static void tiny(valve_config *c) {
-    valve_config_defaults(c);
-    c->image_size = 32;
-    c->base_filters = 2;
-    c->sigma = 4;
-    c->squarings = 3;
-    c->points_wall = 400;
-    c->points_leaflet = 150;
-    c->epochs = 100;
-    c->seed = 5;
+    tiny_config(c, "unet", "warap");
     c->lr = 1e-3;
     c->threads = 1; /* tiny tensors: OpenMP threads cost more than they give (and ranks share the cores) */
 }

@@ -11,6 +11,7 @@
 #include "apps/valve/util.h"
 #include "mesh/io.h"
 #include "nn/checkpoint.h"
+#include "test_app_tiny.h"
 
 static char root[256], data[300];
 
@@ -30,19 +31,9 @@ static int teardown(void **state) {
     return system(cmd);
 }
 
-/* A tiny configuration: 32^3, base 2, few points, no dropout randomness issues. */
+/* The shared tiny configuration (tests/test_app_tiny.h), on all cores. */
 static void tiny(valve_config *c, const char *model, const char *reg) {
-    valve_config_defaults(c);
-    strcpy(c->model, model);
-    strcpy(c->reg, reg);
-    c->image_size = 32;
-    c->base_filters = 2;
-    c->sigma = 4;
-    c->squarings = 3;
-    c->points_wall = 400;
-    c->points_leaflet = 150;
-    c->epochs = 100;
-    c->seed = 5;
+    tiny_config(c, model, reg);
     c->threads = 0;
 }
 

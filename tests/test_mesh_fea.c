@@ -317,6 +317,7 @@ static void test_deck_keywords_and_line_rule(void **state) {
         p += len + (eol ? 1 : 0);
     }
     assert_int_equal(longest, 16);   /* the long sets did fill lines */
+    assert_null(strstr(s, "*FRICTION"));   /* frictionless unless asked */
     free(s);
     /* the deck reads back as the same mesh (other keywords are skipped) */
     mesh *back = OK_PTR(mesh_read_inp(path));
@@ -325,6 +326,14 @@ static void test_deck_keywords_and_line_rule(void **state) {
     assert_string_equal(back->elem_name, "C3D8I");
     assert_non_null(mesh_find_surface(back, "mid_r"));
     mesh_free(back);
+    /* Coulomb friction goes into the interaction, right after the normal behaviour */
+    md.friction = 0.1;
+    md.stick_slope = 5;
+    OK_INT(fea_write_deck(m, &md, path));
+    s = slurp(path);
+    if (!strstr(s, "*SURFACE BEHAVIOR, PRESSURE-OVERCLOSURE=LINEAR\n100\n*FRICTION\n0.1, 5\n*CONTACT PAIR"))
+        fail_msg("deck lacks the friction of the contact interaction");
+    free(s);
     remove(path);
     mesh_free(m);
 }
@@ -355,6 +364,13 @@ static void test_deck_refuses_bad_models(void **state) {
     assert_int_equal(fea_write_deck(m, &md, path), -1);
     assert_non_null(strstr(hg_error(), "C3D20"));
     md.elem_name = NULL;
+    md.friction = -0.1;
+    assert_int_equal(fea_write_deck(m, &md, path), -1);
+    assert_non_null(strstr(hg_error(), "friction"));
+    md.friction = 0.1;   /* friction without a stick slope */
+    assert_int_equal(fea_write_deck(m, &md, path), -1);
+    assert_non_null(strstr(hg_error(), "stick slope"));
+    md.friction = 0;
     md.step.min_inc = 0;
     assert_int_equal(fea_write_deck(m, &md, path), -1);
     assert_non_null(strstr(hg_error(), "step"));

@@ -9,6 +9,7 @@
 #include "apps/valve/template.h"
 #include "mesh/fea.h"
 #include "mesh/io.h"
+#include "tensor/atomic_file.h"
 #include "tensor/error.h"
 
 static const char *NAME = "fea";
@@ -42,6 +43,8 @@ static void help(FILE *f) {
             "  --no-run           write the deck only\n"
             "  --job NAME         job name (default valve_closure)\n"
             "  --contact-stiffness K  penalty slope, MPa/mm (default 50)\n"
+            "  --friction MU      leaflet-leaflet Coulomb friction (default 0.1; 0: frictionless)\n"
+            "  --stick-slope K    tangential penalty slope while sticking, MPa/mm (default 5)\n"
             "  --contact-rim      contact surfaces include the leaflets' free edges and tips\n"
             "  --help             this text\n\n"
             "ccx is $CCX or `ccx` on PATH (Debian/Ubuntu package calculix-ccx).\n");
@@ -68,11 +71,16 @@ static stress_row stress_of(const char *name, const double *s1, const int64_t *i
     return r;
 }
 
-static void print_report(FILE *f, const char *src, const mesh *m, const char *elem,
+static void print_report(FILE *f, const char *src, const mesh *m, const valve_fea_params *fp,
                          const fea_mesh_check *chk, const fea_sta *sta, double period,
                          const fea_run_result *run, const stress_row *rows, int n_rows) {
     fprintf(f, "mesh: %s: %lld nodes, %lld elements (%s)\n", src, (long long)m->n_nodes,
-            (long long)m->n_elems, elem);
+            (long long)m->n_elems, fp->elem_name);
+    if (fp->friction > 0)
+        fprintf(f, "contact: penalty %g MPa/mm, Coulomb friction %g (stick slope %g MPa/mm)\n",
+                fp->contact_stiffness, fp->friction, fp->stick_slope);
+    else
+        fprintf(f, "contact: penalty %g MPa/mm, frictionless\n", fp->contact_stiffness);
     fprintf(f, "quality: min scaled Jacobian %.4f, %lld elements below 0.2\n", chk->min_scaled_jacobian,
             (long long)chk->n_poor);
     fprintf(f, "ccx: converged: %d increments (%d cut-backs, %d iterations), load fraction %.4f, %.1f s\n",
@@ -118,6 +126,14 @@ int cmd_fea(int argc, char **argv) {
         } else if (!strcmp(a, "--job")) {
             if (!(job = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
             if (strchr(job, '/') || strchr(job, ' ')) return cli_usage(NAME, "--job: '%s' must be a plain name", job);
+        } else if (!strcmp(a, "--friction")) {
+            if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
+            if (!cli_parse_double(v, &fp.friction) || !(fp.friction >= 0) || !isfinite(fp.friction))
+                return cli_usage(NAME, "--friction: '%s' is not a number >= 0", v);
+        } else if (!strcmp(a, "--stick-slope")) {
+            if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
+            if (!cli_parse_double(v, &fp.stick_slope) || !(fp.stick_slope > 0) || !isfinite(fp.stick_slope))
+                return cli_usage(NAME, "--stick-slope: '%s' is not a positive number", v);
         } else if (!strcmp(a, "--contact-stiffness")) {
             if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
             if (!cli_parse_double(v, &fp.contact_stiffness) || !(fp.contact_stiffness > 0))
@@ -158,7 +174,6 @@ int cmd_fea(int argc, char **argv) {
     }
     int rc = CLI_FAIL;
     double *s1 = NULL, *vm = NULL, *u = NULL;
-    FILE *rep = NULL;
     char deck[4200], file[4300];
 
     fea_mesh_check chk;
@@ -217,9 +232,10 @@ int cmd_fea(int argc, char **argv) {
         fprintf(stderr, "valve %s: exit status %d%s after %.1f s; last lines of %s/%s.log:\n%s\n", NAME,
                 run.exit_status, run.timed_out ? " (killed at the time limit)" : "", run.seconds, out, job,
                 run.log_tail);
-        if (have_sta && sta.n_cutbacks && !strcasecmp(fp.elem_name, "C3D8I"))
-            fprintf(stderr, "valve %s: hint: with C3D8I, Newton stalled at the leaflets' free edges near the "
-                            "commissures on meshes finer than --coarse; --elem C3D8 converged there (docs/fea.md)\n",
+        if (have_sta && sta.n_cutbacks && !strcasecmp(fp.elem_name, "C3D8I") && fp.friction == 0)
+            fprintf(stderr, "valve %s: hint: frictionless, C3D8I stalled at the leaflets' free edges near the "
+                            "commissures on meshes finer than --coarse; the default friction (0.1) or "
+                            "--elem C3D8 converged there (docs/fea.md)\n",
                     NAME);
         rc = CLI_FAIL;
         goto done;
@@ -247,11 +263,12 @@ int cmd_fea(int argc, char **argv) {
         rows[c] = stress_of(s->name, s1, s->ids, s->n);
     }
     rows[4] = stress_of("all", s1, NULL, ne);
-    print_report(stdout, src, m, fp.elem_name, &chk, &sta, period, &run, rows, 5);
+    print_report(stdout, src, m, &fp, &chk, &sta, period, &run, rows, 5);
     snprintf(file, sizeof file, "%s/%s_report.txt", out, job);
-    rep = fopen(file, "w");
-    if (!rep) { rc = cli_fail(NAME, "%s: cannot write: %s", file, strerror(errno)); goto done; }
-    print_report(rep, src, m, fp.elem_name, &chk, &sta, period, &run, rows, 5);
+    hg_afile rep;   /* atomically, like every output */
+    if (!hg_afile_open(&rep, file, "w")) { rc = cli_fail(NAME, "%s", hg_error()); goto done; }
+    print_report(rep.f, src, m, &fp, &chk, &sta, period, &run, rows, 5);
+    if (hg_afile_commit(&rep)) { rc = cli_fail(NAME, "%s", hg_error()); goto done; }
     snprintf(file, sizeof file, "%s/%s_stress.vtu", out, job);
     const char *names[2] = {"max_principal_kPa", "von_mises_kPa"};
     const double *vals[2] = {s1, vm};
@@ -259,7 +276,6 @@ int cmd_fea(int argc, char **argv) {
     printf("wrote %s and %s/%s_report.txt\n", file, out, job);
     rc = CLI_OK;
 done:
-    if (rep && fclose(rep) && rc == CLI_OK) rc = cli_fail(NAME, "report: write failed");
     free(s1);
     free(vm);
     free(u);

@@ -24,6 +24,7 @@ void valve_fea_defaults(valve_fea_params *p) {
         .wall_young = 2.0, .wall_poisson = 0.45,
         .leaflet_young = 5.0, .leaflet_poisson = 0.45,
         .contact_stiffness = 50.0,
+        .friction = 0.1, .stick_slope = 5.0,   /* why: docs/fea.md, "Convergence" */
         .tie_tolerance = 1.0,
         .step = fea_step_default(),
     };
@@ -247,6 +248,7 @@ int valve_fea_prepare(mesh *m, const valve_fea_params *p, valve_fea_model *out) 
         .n_pressures = np, .pressures = out->pressures,
         .n_contacts = 3, .contacts = out->contacts,
         .contact_stiffness = p->contact_stiffness,
+        .friction = p->friction, .stick_slope = p->stick_slope,
         .n_ties = 3, .ties = out->ties,
         .step = p->step,
         .n_print_elsets = 4, .print_elsets = out->print_elsets,

@@ -28,6 +28,7 @@ typedef struct valve_fea_params {
     double wall_young, wall_poisson;
     double leaflet_young, leaflet_poisson;
     double contact_stiffness;     /* MPa/mm */
+    double friction, stick_slope; /* leaflet-leaflet Coulomb friction (0: none), MPa/mm */
     double tie_tolerance;         /* mm */
     bool contact_rim;             /* contact surfaces: ventricular faces + free edge and tips
                                      ("fea_leaflet<k>_contact") instead of ventricular only */
