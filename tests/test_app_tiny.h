@@ -4,7 +4,7 @@
  * Header-only; include after testutil.h. */
 #ifndef HG_TEST_APP_TINY_H
 #define HG_TEST_APP_TINY_H
-#include <string.h>
+#include <stdio.h>
 #include "apps/valve/config.h"
 
 static inline void tiny_config(valve_config *c, const char *model, const char *reg) {
