@@ -4,7 +4,10 @@
 set -u
 build=$1; shift
 # Idle OpenMP threads sleep instead of spinning (spinning halves single-threaded kernels here).
-export OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=${OMP_NUM_THREADS:-2} OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-passive}
+# Under valgrind one OpenMP thread: it runs threads one at a time anyway, and their hand-offs
+# made test_nn_gcn take minutes instead of seconds.
+default_threads=2; [ "${VALGRIND:-0}" = 1 ] && default_threads=1
+export OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=${OMP_NUM_THREADS:-$default_threads} OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-passive}
 export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1} UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
 export HG_BUILD_DIR=$build
 pass=0; fail=0; failed=(); times=()
