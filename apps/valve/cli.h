@@ -33,6 +33,7 @@ enum { CLI_OK = 0, CLI_FAIL = 1, CLI_USAGE = 2 };
 /* ---- helpers shared by the subcommands (static inline: no extra object file) ---------- */
 #include <errno.h>
 #include <limits.h>
+#include <math.h>
 #include <stdarg.h>
 #include <stdlib.h>
 #include <string.h>
@@ -77,12 +78,13 @@ static inline const char *cli_value(const char *cmd, int argc, char **argv, int 
     return argv[++*i];
 }
 
-/* Whole-string number parses; false (no message) when s is not one. */
+/* Whole-string number parses; false (no message) when s is not one. A command-line number
+ * is finite: "nan" and "inf" (which strtod accepts) are refused here, once for every option. */
 static inline bool cli_parse_double(const char *s, double *out) {
     char *end;
     errno = 0;
     double v = strtod(s, &end);
-    if (end == s || *end != '\0' || errno == ERANGE || v != v) return false;
+    if (end == s || *end != '\0' || errno == ERANGE || !isfinite(v)) return false;
     *out = v;
     return true;
 }

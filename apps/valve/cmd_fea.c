@@ -128,11 +128,11 @@ int cmd_fea(int argc, char **argv) {
             if (strchr(job, '/') || strchr(job, ' ')) return cli_usage(NAME, "--job: '%s' must be a plain name", job);
         } else if (!strcmp(a, "--friction")) {
             if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
-            if (!cli_parse_double(v, &fp.friction) || !(fp.friction >= 0) || !isfinite(fp.friction))
+            if (!cli_parse_double(v, &fp.friction) || !(fp.friction >= 0))
                 return cli_usage(NAME, "--friction: '%s' is not a number >= 0", v);
         } else if (!strcmp(a, "--stick-slope")) {
             if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
-            if (!cli_parse_double(v, &fp.stick_slope) || !(fp.stick_slope > 0) || !isfinite(fp.stick_slope))
+            if (!cli_parse_double(v, &fp.stick_slope) || !(fp.stick_slope > 0))
                 return cli_usage(NAME, "--stick-slope: '%s' is not a positive number", v);
         } else if (!strcmp(a, "--contact-stiffness")) {
             if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
