@@ -5,12 +5,13 @@
 #   scripts/experiment.sh [OUT]        (default out/experiment)
 #
 # Scale (override with the environment): 64^3 images, U-Net base BASE filters (default 8;
-# the paper's is 16), STEPS Adam steps per configuration (default 1600 = 40 epochs of the 40
+# the paper's is 16), STEPS Adam steps per configuration (default 3000 = 75 epochs of the 40
 # training cases), everything else as the paper / the authors' code (lr 1e-4, batch 1,
 # B-spline augmentation p = 0.9, control-point spacing 3, 7 squarings, 10k/3k points).
 # The U-Net configurations and the GCN configurations run as two concurrent streams of one
 # thread each (JOBS=1 runs them one after the other); on this 2-vCPU machine a stream does a
-# step in 0.8-1.2 s, so the whole experiment takes about 3 x STEPS s (1 h 50 min at 1600).
+# step in 0.9-1.1 s (45-55 min per configuration at 3000 steps), so the whole experiment
+# takes about 3 x STEPS s (2 h 45 min at 3000).
 # Results and caveats: docs/experiment.md.
 # The regularizer weights: LAMBDA_WARAP / LAMBDA_ARAP (paper: 5), LAMBDA_BENDING, and the geo
 # baseline's edge / Laplacian / normal weights (the authors' 10 / 1 / 1).
@@ -18,7 +19,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-out/experiment}
-STEPS=${STEPS:-1600}
+STEPS=${STEPS:-3000}
 BASE=${BASE:-8}
 SEED=${SEED:-1}
 JOBS=${JOBS:-2}

@@ -8,6 +8,12 @@ build=$1; shift
 # made test_nn_gcn take minutes instead of seconds.
 default_threads=2; [ "${VALGRIND:-0}" = 1 ] && default_threads=1
 export OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=${OMP_NUM_THREADS:-$default_threads} OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-passive}
+# Under valgrind, OpenBLAS's kernels for a CPU without FMA. Valgrind emulates every FMA lane
+# in a helper that reloads MXCSR twice, so the Haswell sgemm kernels (FMAs and nothing else)
+# ran a tiny GCN training step 100x slower than the Sandybridge ones (390 s vs 3.4 s under
+# --tool=none). Memcheck sees the same reads and writes of our buffers either way; native
+# runs keep the machine's setting.
+[ "${VALGRIND:-0}" = 1 ] && export OPENBLAS_CORETYPE=${VALGRIND_OPENBLAS_CORETYPE:-Sandybridge}
 export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1} UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
 export HG_BUILD_DIR=$build
 pass=0; fail=0; failed=(); times=()
