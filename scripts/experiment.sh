@@ -15,6 +15,8 @@
 # Results and caveats: docs/experiment.md.
 # The regularizer weights: LAMBDA_WARAP / LAMBDA_ARAP (paper: 5), LAMBDA_BENDING, and the geo
 # baseline's edge / Laplacian / normal weights (the authors' 10 / 1 / 1).
+# BENDING_EXTRA="10 100" adds U-Net + bending runs at those lambdas (OUT/unet_bending10, ...),
+# shared out between the two streams, and evaluates them against LAMBDA_BENDING.
 # Re-running continues unfinished runs bit-exactly (train --resume) and skips finished ones.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -26,12 +28,13 @@ JOBS=${JOBS:-2}
 LAMBDA_WARAP=${LAMBDA_WARAP:-5}
 LAMBDA_ARAP=${LAMBDA_ARAP:-5}
 LAMBDA_BENDING=${LAMBDA_BENDING:-1}
+BENDING_EXTRA=${BENDING_EXTRA:-}
 export OPENBLAS_NUM_THREADS=1 OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-passive}
 make -j2 bin/valve >/dev/null
 [ -f "$OUT/data/manifest.json" ] || bin/valve phantoms --out "$OUT/data" --n 88 --seed "$SEED"
 threads=$((JOBS > 1 ? 1 : 0))
-train() { # model reg lambda
-  local run="$OUT/$1_$2"
+train() { # model reg lambda [run-name suffix]
+  local run="$OUT/$1_$2${4:-}"
   if [ -f "$run/last.safetensors" ]; then
     bin/valve train --data "$OUT/data" --out "$run" --resume --max-steps "$STEPS" \
       --threads "$threads" --quiet
@@ -40,15 +43,24 @@ train() { # model reg lambda
       --base-filters "$BASE" --max-steps "$STEPS" --seed "$SEED" --threads "$threads" --quiet
   fi
 }
+bending_extra() { # stream (0 or 1): every other lambda of BENDING_EXTRA
+  local i=0 l
+  for l in $BENDING_EXTRA; do
+    [ $((i++ % 2)) = "$1" ] && train unet bending "$l" "$l"
+  done
+  return 0
+}
 unet_runs() {
   train unet bending "$LAMBDA_BENDING"
   train unet arap "$LAMBDA_ARAP"
   train unet warap "$LAMBDA_WARAP"
+  bending_extra 0
 }
 gcn_runs() {
   train gcn geo 1
   train gcn arap "$LAMBDA_ARAP"
   train gcn warap "$LAMBDA_WARAP"
+  bending_extra 1
 }
 if [ "$JOBS" -gt 1 ]; then
   unet_runs > "$OUT/unet_runs.log" 2>&1 & u=$!
@@ -67,4 +79,8 @@ bin/valve eval --data "$OUT/data" --out "$OUT/eval_unet_vs_arap" $(m unet arap) 
 bin/valve eval --data "$OUT/data" --out "$OUT/eval_gcn_vs_baseline" $(m gcn geo) \
   $(m gcn arap) $(m gcn warap)
 bin/valve eval --data "$OUT/data" --out "$OUT/eval_gcn_vs_arap" $(m gcn arap) $(m gcn warap)
+if [ -n "$BENDING_EXTRA" ]; then  # the bending lambdas against LAMBDA_BENDING
+  bin/valve eval --data "$OUT/data" --out "$OUT/eval_unet_bending_lambdas" $(m unet bending) \
+    $(for l in $BENDING_EXTRA; do echo "--model $OUT/unet_bending$l/best.safetensors=unet+bending$l"; done)
+fi
 echo "reports: $OUT/eval_*/report.md"
