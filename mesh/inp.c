@@ -707,7 +707,7 @@ static void write_ids(FILE *f, const int64_t *idx, int64_t n, const int64_t *fil
 }
 
 int mesh_write_inp_stream(FILE *f, const mesh *m, const char *path, const mesh_inp_opts *opts) {
-    if (!f || !m || !path) return hg_fail("mesh_write_inp: NULL file, mesh or path");
+    if (!f || !m || !path) return hg_fail("mesh_write_inp_stream: NULL file, mesh or path");
     const char *ename = opts && opts->elem_name ? opts->elem_name
                         : m->elem_name[0] ? m->elem_name : default_elem_name(m->type);
     if (m->type == MESH_POINTS || !ename) return hg_fail("%s: cannot write a point cloud as .inp", path);

@@ -31,12 +31,6 @@ static int teardown(void **state) {
     return system(cmd);
 }
 
-/* The shared tiny configuration (tests/test_app_tiny.h), on all cores. */
-static void tiny(valve_config *c, const char *model, const char *reg) {
-    tiny_config(c, model, reg);
-    c->threads = 0;
-}
-
 /* Every tensor of two safetensors files equal byte for byte. */
 static void assert_same_weights(const char *a, const char *b) {
     hg_st_file *fa = OK_PTR(hg_st_read(a)), *fb = OK_PTR(hg_st_read(b));
@@ -53,7 +47,7 @@ static void assert_same_weights(const char *a, const char *b) {
 
 static void test_resume_is_bit_exact(void **state) {
     valve_config cfg;
-    tiny(&cfg, "unet", "warap");
+    tiny_config(&cfg, "unet", "warap");
     cfg.max_steps = 4;
     cfg.checkpoint_every = 2;
     char full[400], part[400], fa[500], fb[500];
@@ -95,7 +89,7 @@ static void test_loss_decreases(void **state) {
     const char *models[2][2] = {{"unet", "arap"}, {"gcn", "warap"}};
     for (int k = 0; k < 2; k++) {
         valve_config cfg;
-        tiny(&cfg, models[k][0], models[k][1]);
+        tiny_config(&cfg, models[k][0], models[k][1]);
         cfg.aug_prob = 0;
         cfg.dropout = 0;
         cfg.lr = 3e-3;
@@ -190,7 +184,7 @@ static void test_eval_runs_on_the_test_split(void **state) {
 
 static void test_bad_inputs(void **state) {
     valve_config cfg;
-    tiny(&cfg, "unet", "arap");
+    tiny_config(&cfg, "unet", "arap");
     cfg.max_steps = 1;
     char run[400], bad[400], path[500];
     snprintf(run, sizeof run, "%s/bad_run", root);
