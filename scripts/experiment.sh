@@ -5,13 +5,15 @@
 #   scripts/experiment.sh [OUT]        (default out/experiment)
 #
 # Scale (override with the environment): 64^3 images, U-Net base BASE filters (default 8;
-# the paper's is 16), STEPS Adam steps per configuration (default 3000 = 75 epochs of the 40
-# training cases), everything else as the paper / the authors' code (lr 1e-4, batch 1,
-# B-spline augmentation p = 0.9, control-point spacing 3, 7 squarings, 10k/3k points).
+# the paper's is 16), STEPS Adam steps per configuration (default 3600 = 90 epochs of the 40
+# training cases), the learning rate 1e-4 for the first LR_DROP steps (default 3000) and 1e-5
+# after them (LR_DROP=0: the paper's constant 1e-4 throughout), everything else as the paper /
+# the authors' code (batch 1, B-spline augmentation p = 0.9, control-point spacing 3, 7
+# squarings, 10k/3k points).
 # The U-Net configurations and the GCN configurations run as two concurrent streams of one
 # thread each (JOBS=1 runs them one after the other); on this 2-vCPU machine a stream does a
-# step in 0.9-1.1 s (45-55 min per configuration at 3000 steps), so the whole experiment
-# takes about 3 x STEPS s (2 h 45 min at 3000).
+# step in 0.9-1.1 s (54-66 min per configuration at 3600 steps), so the whole experiment
+# takes about 3 x STEPS s (3 h at 3600; 4 h with BENDING_EXTRA="10 100").
 # Results and caveats: docs/experiment.md.
 # The regularizer weights: LAMBDA_WARAP / LAMBDA_ARAP (paper: 5), LAMBDA_BENDING, and the geo
 # baseline's edge / Laplacian / normal weights (the authors' 10 / 1 / 1).
@@ -21,7 +23,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-out/experiment}
-STEPS=${STEPS:-3000}
+STEPS=${STEPS:-3600}
+LR_DROP=${LR_DROP:-3000}
 BASE=${BASE:-8}
 SEED=${SEED:-1}
 JOBS=${JOBS:-2}
@@ -37,10 +40,11 @@ train() { # model reg lambda [run-name suffix]
   local run="$OUT/$1_$2${4:-}"
   if [ -f "$run/last.safetensors" ]; then
     bin/valve train --data "$OUT/data" --out "$run" --resume --max-steps "$STEPS" \
-      --threads "$threads" --quiet
+      --lr-drop-step "$LR_DROP" --threads "$threads" --quiet
   else
     bin/valve train --data "$OUT/data" --out "$run" --model "$1" --reg "$2" --lambda "$3" \
-      --base-filters "$BASE" --max-steps "$STEPS" --seed "$SEED" --threads "$threads" --quiet
+      --base-filters "$BASE" --max-steps "$STEPS" --lr-drop-step "$LR_DROP" --seed "$SEED" \
+      --threads "$threads" --quiet
   fi
 }
 bending_extra() { # stream (0 or 1): every other lambda of BENDING_EXTRA

@@ -61,11 +61,48 @@ static void test_impossible_combinations(void **state) {
     assert_non_null(strstr(hg_error(), "/nonexistent/cfg.json"));
 }
 
+/* The step schedule: lr for the first lr_drop_step steps, then lr * lr_drop_factor (PyTorch's
+ * MultiStepLR with one milestone, stepped after each optimizer step); and which changes of it
+ * a resumed run may make. */
+static void test_lr_schedule(void **state) {
+    valve_config a, b;
+    valve_config_defaults(&a);
+    assert_true(a.lr_drop_step == 0); /* the paper's constant lr by default */
+    assert_true(valve_config_lr(&a, 0) == 1e-4 && valve_config_lr(&a, 1000000) == 1e-4);
+    a.lr_drop_step = 3000;
+    a.lr_drop_factor = 0.25;
+    assert_true(valve_config_lr(&a, 2999) == 1e-4);
+    assert_true(valve_config_lr(&a, 3000) == 1e-4 * 0.25);
+    assert_true(valve_config_lr(&a, 5000) == 1e-4 * 0.25);
+    b = a;
+    b.lr_drop_step = 0;                                /* constant */
+    assert_true(valve_config_same_lr(&a, &b, 3000));  /* steps 0..2999 agree */
+    assert_false(valve_config_same_lr(&a, &b, 3001));
+    b.lr_drop_step = 3500;
+    assert_true(valve_config_same_lr(&a, &b, 3000));
+    assert_false(valve_config_same_lr(&a, &b, 3200));
+    b.lr_drop_step = 3000;
+    assert_true(valve_config_same_lr(&a, &b, 4000));
+    b.lr_drop_factor = 0.5;
+    assert_false(valve_config_same_lr(&a, &b, 4000));
+    b.lr_drop_factor = 1; /* a "drop" by 1 is no drop */
+    assert_true(valve_config_same_lr(&b, &(valve_config){.lr = 1e-4}, 4000));
+    b = a;
+    b.lr = 2e-4;
+    assert_false(valve_config_same_lr(&a, &b, 1));
+    assert_true(valve_config_same_lr(&a, &b, 0));
+    char *bad[] = {"train", "--lr-drop-factor", "2"};
+    int i = 1;
+    assert_int_equal(valve_config_flag(&a, 3, bad, &i), -1);
+    assert_non_null(strstr(hg_error(), "out of range"));
+}
+
 int main(void) {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_json_round_trip),
         cmocka_unit_test(test_flags),
         cmocka_unit_test(test_impossible_combinations),
+        cmocka_unit_test(test_lr_schedule),
     };
     return cmocka_run_group_tests_name("app_config", tests, NULL, NULL);
 }

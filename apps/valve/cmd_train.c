@@ -54,7 +54,8 @@ static const char *usage =
     "  --config FILE   settings from a JSON file (flags given after it override them)\n"
     "  --resume        continue RUN from last.safetensors, bit-exactly; only epochs,\n"
     "                  max_steps, checkpoint_every and threads may change (and the number\n"
-    "                  of MPI processes, up to global_batch)\n"
+    "                  of MPI processes, up to global_batch), and lr_drop_step and\n"
+    "                  lr_drop_factor for the steps not yet taken\n"
     "  --quiet         no progress line\n"
     "settings:\n";
 
@@ -306,6 +307,14 @@ int valve_train_keep(const valve_config *cfg_in, const char *data, const char *o
             }
             hg_st_free(f);
         }
+        valve_config stored;
+        valve_config_defaults(&stored);
+        if (!bad && valve_config_load(&stored, config_path)) bad = train_fail("%s", hg_error());
+        if (!bad && !valve_config_same_lr(&stored, &cfg, st.step))
+            bad = train_fail("%s has taken %lld steps with its learning-rate schedule (lr %g, lr_drop_step %lld, "
+                             "lr_drop_factor %g): a resumed run may change it only from step %lld on", out,
+                             (long long)st.step, stored.lr, (long long)stored.lr_drop_step, stored.lr_drop_factor,
+                             (long long)st.step);
         if (!bad && truncate_log(log_path, st.step)) bad = train_fail("%s", hg_error());
         if (!bad && access(val_path, F_OK) == 0 && truncate_log(val_path, st.step)) bad = train_fail("%s", hg_error());
         if (!bad) fprintf(stderr, "valve train: resuming %s at step %lld\n", out, (long long)st.step);
@@ -403,6 +412,7 @@ int valve_train_keep(const valve_config *cfg_in, const char *data, const char *o
             real *g = P->grad, n = (real)count;
             for (int64_t i = 0; i < P->numel; i++) g[i] /= n;
         });
+        adam->lr = valve_config_lr(&cfg, step);
         if (hg_adam_step(adam)) { /* the same gradient on every rank: all of them fail here */
             if (root) train_fail("step %lld: %s", (long long)step + 1, hg_error());
             goto done;
@@ -545,9 +555,12 @@ static int train_command(int argc, char **argv) {
         a.max_steps = stored.max_steps;
         a.checkpoint_every = stored.checkpoint_every;
         a.threads = stored.threads;
+        a.lr_drop_step = stored.lr_drop_step;     /* checked against the steps taken: valve_train */
+        a.lr_drop_factor = stored.lr_drop_factor;
         if (memcmp(&a, &stored, sizeof a))
             return cli_usage(cmd, "--resume continues %s with its own settings: only epochs, max_steps, "
-                                  "checkpoint_every and threads may change", out);
+                                  "checkpoint_every, threads and (for the steps to come) lr_drop_step and "
+                                  "lr_drop_factor may change", out);
     }
     return valve_train(&cfg, data, out, resume, quiet);
 }

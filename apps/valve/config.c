@@ -35,6 +35,8 @@ static const field fields[] = {
     F(softmax_base, F_DOUBLE, 1.0001, 1e6, "base of the wARAP softmax"),
     F(alpha_grad, F_BOOL, 0, 1, "wARAP weights carry gradient (true/false)"),
     F(lr, F_DOUBLE, 1e-12, 10, "Adam learning rate"),
+    F(lr_drop_step, F_I64, 0, 1e15, "after this many steps the learning rate is lr * lr_drop_factor (0: never)"),
+    F(lr_drop_factor, F_DOUBLE, 1e-6, 1, "the learning rate's factor after lr_drop_step"),
     F(epochs, F_INT, 1, 1000000, "training epochs"),
     F(max_steps, F_I64, 0, 1e15, "stop after this many steps (0: epochs decide)"),
     F(aug_prob, F_DOUBLE, 0, 1, "probability of a random B-spline augmentation"),
@@ -66,6 +68,7 @@ void valve_config_defaults(valve_config *c) {
     c->softmax_base = 2;        /* the authors' wARAP experiment: base 2 */
     c->alpha_grad = true;
     c->lr = 1e-4;
+    c->lr_drop_factor = 0.1;    /* MultiStepLR's usual gamma; used only with lr_drop_step */
     c->epochs = 2000;
     c->aug_prob = 0.9;
     c->aug_mm = 2.0;
@@ -145,6 +148,23 @@ int valve_config_check(const valve_config *c) {
     if (c->sigma > c->image_size / 2)
         return hg_fail("config: sigma %d is too coarse for image_size %d", c->sigma, c->image_size);
     return 0;
+}
+
+double valve_config_lr(const valve_config *c, int64_t step) {
+    return c->lr_drop_step > 0 && step >= c->lr_drop_step ? c->lr * c->lr_drop_factor : c->lr;
+}
+
+/* The first step whose learning rate is not lr (INT64_MAX: none). */
+static int64_t first_dropped_step(const valve_config *c) {
+    return c->lr_drop_step > 0 && c->lr_drop_factor != 1 ? c->lr_drop_step : INT64_MAX;
+}
+
+bool valve_config_same_lr(const valve_config *a, const valve_config *b, int64_t steps) {
+    if (steps <= 0) return true;
+    if (a->lr != b->lr) return false;
+    int64_t da = first_dropped_step(a), db = first_dropped_step(b);
+    if (da >= steps && db >= steps) return true; /* both constant over the steps taken */
+    return da == db && a->lr_drop_factor == b->lr_drop_factor;
 }
 
 char *valve_config_to_json(const valve_config *c) {

@@ -20,6 +20,8 @@ typedef struct valve_config {
     double softmax_base;     /* wARAP weights: softmax with this base (e = 2.718...) */
     bool alpha_grad;         /* wARAP weights carry gradient (as the authors' code) */
     double lr;
+    int64_t lr_drop_step;    /* steps after this many use lr * lr_drop_factor (0 = constant lr) */
+    double lr_drop_factor;   /* as PyTorch's MultiStepLR(milestones=[lr_drop_step], gamma) */
     int epochs;
     int64_t max_steps;       /* stop after this many steps (0 = epochs decide) */
     double aug_prob;         /* chance of a random B-spline augmentation per sample */
@@ -36,6 +38,11 @@ void valve_config_defaults(valve_config *c);
  * advances *i past its value), 0 if not a config flag, -1 on a bad value (hg_error set). */
 int valve_config_flag(valve_config *c, int argc, char **argv, int *i);
 int valve_config_check(const valve_config *c);          /* impossible combinations */
+/* The learning rate of step `step` (0-based): lr, times lr_drop_factor from lr_drop_step on. */
+double valve_config_lr(const valve_config *c, int64_t step);
+/* Whether a and b give the same learning rate to each of steps 0 .. steps-1: a resumed run
+ * may change its schedule only for the steps it has not taken. */
+bool valve_config_same_lr(const valve_config *a, const valve_config *b, int64_t steps);
 char *valve_config_to_json(const valve_config *c);       /* malloc'd */
 int valve_config_from_json(valve_config *c, const char *json, const char *what);
 int valve_config_load(valve_config *c, const char *path);
