@@ -12,12 +12,13 @@
 # squarings, 10k/3k points).
 # The U-Net configurations and the GCN configurations run as two concurrent streams of one
 # thread each (JOBS=1 runs them one after the other); on this 2-vCPU machine a stream does a
-# step in 0.9-1.1 s (54-66 min per configuration at 3600 steps), so the whole experiment
-# takes about 3 x STEPS s (3 h at 3600; 4 h with BENDING_EXTRA="10 100").
+# step in 0.76-0.9 s (a configuration of 3600 steps took 54 min with its validation), so the
+# six take about 2.7 x STEPS s (2 h 45 min at 3600); BENDING_EXTRA="10 100 300 1000" adds
+# two rounds (4 h 30 min in all).
 # Results and caveats: docs/experiment.md.
 # The regularizer weights: LAMBDA_WARAP / LAMBDA_ARAP (paper: 5), LAMBDA_BENDING, and the geo
 # baseline's edge / Laplacian / normal weights (the authors' 10 / 1 / 1).
-# BENDING_EXTRA="10 100" adds U-Net + bending runs at those lambdas (OUT/unet_bending10, ...),
+# BENDING_EXTRA="10 100 300 1000" adds U-Net + bending runs at those lambdas (OUT/unet_bending10, ...),
 # shared out between the two streams, and evaluates them against LAMBDA_BENDING.
 # Re-running continues unfinished runs bit-exactly (train --resume) and skips finished ones.
 set -euo pipefail
