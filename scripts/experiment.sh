@@ -18,8 +18,9 @@
 # Results and caveats: docs/experiment.md.
 # The regularizer weights: LAMBDA_WARAP / LAMBDA_ARAP (paper: 5), LAMBDA_BENDING, and the geo
 # baseline's edge / Laplacian / normal weights (the authors' 10 / 1 / 1).
-# BENDING_EXTRA="10 100 300 1000" adds U-Net + bending runs at those lambdas (OUT/unet_bending10, ...),
-# shared out between the two streams, and evaluates them against LAMBDA_BENDING.
+# BENDING_EXTRA="10 100 300 1000" adds U-Net + bending runs at those lambdas
+# (OUT/unet_bending10, ...), shared out between the two streams, and evaluates them against
+# LAMBDA_BENDING.
 # Re-running continues unfinished runs bit-exactly (train --resume) and skips finished ones.
 set -euo pipefail
 cd "$(dirname "$0")/.."
