@@ -84,25 +84,6 @@ static void test_resume_is_bit_exact(void **state) {
     assert_int_equal(call(cmd_train, 9, bad), CLI_USAGE);
 }
 
-/* The parameters (not the optimizer state) of a checkpoint as one float array, in file order. */
-static float *read_params(const char *path, size_t *n) {
-    hg_st_file *f = OK_PTR(hg_st_read(path));
-    size_t bytes = 0;
-    for (int i = 0; i < f->n_tensors; i++)
-        if (strncmp(f->tensors[i].name, "adam.", 5)) bytes += f->tensors[i].end - f->tensors[i].begin;
-    float *w = malloc(bytes), *o = w;
-    for (int i = 0; i < f->n_tensors; i++) {
-        const hg_st_tensor *t = &f->tensors[i];
-        if (!strncmp(t->name, "adam.", 5)) continue;
-        assert_int_equal(t->dtype, HG_ST_F32);
-        memcpy(o, t->data, t->end - t->begin);
-        o += (t->end - t->begin) / sizeof(float);
-    }
-    hg_st_free(f);
-    *n = bytes / sizeof(float);
-    return w;
-}
-
 /* lr_drop_step: the steps from it on are Adam steps of lr * lr_drop_factor. A run resumed at
  * the drop with the schedule added equals a fresh run with it, bit for bit; its first dropped
  * step moves each weight by lr_drop_factor times what the constant-lr step moves it (the
@@ -115,24 +96,23 @@ static void test_lr_drop(void **state) {
     snprintf(cst, sizeof cst, "%s/lr_const", root);
     snprintf(resumed, sizeof resumed, "%s/lr_resumed", root);
     snprintf(fresh, sizeof fresh, "%s/lr_fresh", root);
+    float *w2, *wc, *wd; /* the weights after 2 steps, after 3 at constant lr, after 3 with the drop */
+    int64_t n, nc, nd;
     cfg.max_steps = 2;
-    assert_int_equal(valve_train(&cfg, data, resumed, false, true), 0);
-    snprintf(p, sizeof p, "%s/last.safetensors", resumed);
-    size_t n, n3;
-    float *w2 = read_params(p, &n);
+    assert_int_equal(valve_train_keep(&cfg, data, resumed, false, true, &w2, &n), 0);
     cfg.max_steps = 3;
-    assert_int_equal(valve_train(&cfg, data, cst, false, true), 0);
+    assert_int_equal(valve_train_keep(&cfg, data, cst, false, true, &wc, &nc), 0);
     cfg.lr_drop_step = 2;
     cfg.lr_drop_factor = 0.1;
-    assert_int_equal(valve_train(&cfg, data, resumed, true, true), 0);
+    assert_int_equal(valve_train_keep(&cfg, data, resumed, true, true, &wd, &nd), 0);
     assert_int_equal(valve_train(&cfg, data, fresh, false, true), 0);
+    snprintf(p, sizeof p, "%s/last.safetensors", resumed);
     snprintf(q, sizeof q, "%s/last.safetensors", fresh);
     assert_same_weights(p, q);
-    snprintf(q, sizeof q, "%s/last.safetensors", cst);
-    float *wc = read_params(q, &n3), *wd = read_params(p, &n3);
-    assert_int_equal(n3, n);
+    assert_int_equal(nc, n);
+    assert_int_equal(nd, n);
     double off = 0, moved = 0;
-    for (size_t i = 0; i < n; i++) {
+    for (int64_t i = 0; i < n; i++) {
         double dc = (double)wc[i] - w2[i], dd = (double)wd[i] - w2[i];
         off += fabs(dd - 0.1 * dc);
         moved += fabs(0.1 * dc);
@@ -149,7 +129,6 @@ static void test_lr_drop(void **state) {
     const char *later[] = {"train", "--data", data, "--out", resumed, "--resume", "--lr-drop-step", "4",
                            "--max-steps", "4", "--quiet"};
     assert_int_equal(call(cmd_train, 11, later), CLI_FAIL);
-    snprintf(q, sizeof q, "%s/last.safetensors", fresh);
     assert_same_weights(p, q); /* the refused resumes left the run as it was */
 }
 
