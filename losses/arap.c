@@ -6,6 +6,7 @@
  * deterministic whatever the thread count. */
 #include "losses.h"
 #include "svd3_kernel.h"
+#include "tet_grad.h"
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -93,53 +94,6 @@ hg_tet_rest *hg_tet_rest_new(arena *a, const double *rest_nodes, int64_t n_nodes
     return r;
 }
 
-static int check_nodes(const char *op, const tensor *X, const hg_tet_rest *rest) {
-    char sh[96];
-    if (!rest) return hg_fail("%s: rest shape is NULL", op);
-    if (X->ndim != 2 || X->shape[1] != 3 || X->shape[0] != rest->n_nodes)
-        return hg_fail("%s: X must be (%lld, 3) like the rest shape, got %s", op,
-                       (long long)rest->n_nodes, tensor_shape_str(X, sh, sizeof sh));
-    HG_DISPATCH(X->dtype, {
-        const real *x = X->data;
-        for (int64_t i = 0; i < X->numel; i++)
-            if (!isfinite(x[i]))
-                return hg_fail("%s: X has a non-finite coordinate at node %lld", op, (long long)(i / 3));
-    });
-    return 0;
-}
-
-/* gX[v] += sum over v's (tet, corner) slots of corner (T, 4, 3) */
-#define GATHER_NODES(real, rest, corner, gx)                                               \
-    do {                                                                                   \
-        const int64_t nv_ = (rest)->n_nodes;                                               \
-        _Pragma("omp parallel for schedule(static) if (nv_ > 4096)")                       \
-        for (int64_t v = 0; v < nv_; v++) {                                                \
-            double acc[3] = {0, 0, 0};                                                     \
-            for (int64_t e = (rest)->node_start[v]; e < (rest)->node_start[v + 1]; e++) { \
-                const real *cv = (corner) + 3 * (rest)->node_inc[e];                       \
-                acc[0] += cv[0]; acc[1] += cv[1]; acc[2] += cv[2];                         \
-            }                                                                              \
-            (gx)[3 * v] += (real)acc[0]; (gx)[3 * v + 1] += (real)acc[1];                  \
-            (gx)[3 * v + 2] += (real)acc[2];                                               \
-        }                                                                                  \
-    } while (0)
-
-/* From gF (one tet) to its corner gradients: F = Ds Dm^-1, so gDs = gF Dm^-T; Ds column k is
- * x_{k+1} - x_0: g x_{k+1} = gDs[:, k], g x_0 = -sum_k gDs[:, k]. */
-#define CORNERS_FROM_GF(gf, dmi, out)                                                      \
-    do {                                                                                   \
-        for (int i_ = 0; i_ < 3; i_++) {                                                   \
-            double s_ = 0;                                                                 \
-            for (int k_ = 0; k_ < 3; k_++) {                                               \
-                double gds_ = (gf)[3 * i_] * (dmi)[3 * k_] + (gf)[3 * i_ + 1] * (dmi)[3 * k_ + 1] + \
-                              (gf)[3 * i_ + 2] * (dmi)[3 * k_ + 2];                        \
-                (out)[3 * (k_ + 1) + i_] = gds_;                                           \
-                s_ += gds_;                                                                \
-            }                                                                              \
-            (out)[i_] = -s_;                                                               \
-        }                                                                                  \
-    } while (0)
-
 /* ---- deformation gradient (Eq. 6) ------------------------------------------------------- */
 
 typedef struct defgrad_node { const hg_tet_rest *rest; } defgrad_node;
@@ -147,7 +101,7 @@ typedef struct defgrad_node { const hg_tet_rest *rest; } defgrad_node;
 /* X (V,3) -> F (T,3,3) */
 tensor *hg_deformation_gradient(hg_ctx *c, tensor *X, const hg_tet_rest *rest) {
     if (!X) return NULL;
-    if (check_nodes("hg_deformation_gradient", X, rest)) return NULL;
+    if (hg_tet_check_nodes("hg_deformation_gradient", X, rest)) return NULL;
     int64_t T = rest->n_tets;
     tensor *F = hg_out(c, X->dtype, HG_SHAPE(T, 3, 3));
     if (!F) return NULL;
@@ -255,7 +209,7 @@ ARAP_BLOCK(arap_block_f64, double, SVD3_W64, svd3_kernel_f64)
 
 tensor *hg_arap(hg_ctx *c, tensor *X, const hg_tet_rest *rest) {
     if (!X) return NULL;
-    if (check_nodes("hg_arap", X, rest)) return NULL;
+    if (hg_tet_check_nodes("hg_arap", X, rest)) return NULL;
     int64_t T = rest->n_tets;
     bool keep = c->grad_enabled && X->requires_grad;
     tensor *out = hg_out(c, X->dtype, 0, NULL);

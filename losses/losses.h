@@ -90,6 +90,88 @@ tensor *hg_arap(hg_ctx *c, tensor *X, const hg_tet_rest *rest);
 tensor *hg_warap(hg_ctx *c, tensor *arap_closed, tensor *arap_open, tensor *acc_closed,
                  tensor *acc_open, bool alpha_grad);
 
+/* ---- validity.c: the foldover-free validity energy (Garanzha et al. 2021) ----------- */
+/* Per tet, F = Ds Dm^-1 relative to the rest shape (hg_tet_rest), D = det F:
+ *   chi(D, eps) = (D + sqrt(eps^2 + D^2)) / 2   (positive for every D, -> max(D, 0) as eps -> 0)
+ *   f = (1 - theta) tr(F^T F) / chi^(2/3) + theta (D^2 + 1) / chi
+ * finite with a useful gradient on inverted tets (eps > 0). As eps -> 0 its minimum, 3 - theta
+ * (shape term 3, volume term 2), is taken at rotations of the rest shape. Decreasing eps (the paper's schedule:
+ * hg_untangle) drives every D > 0. */
+typedef struct hg_validity_opts {
+    double eps;     /* > 0; default 0.1 */
+    double theta;   /* weight of the volume term in [0, 1]; default 0.5 */
+} hg_validity_opts;
+static inline hg_validity_opts hg_validity_defaults(void) { return (hg_validity_opts){0.1, 0.5}; }
+
+/* Mean over the rest shape's tets of f: X (V, 3) -> shape (). Backward through F to the
+ * nodes (f's gradient is written under the forward in validity.c). o NULL: defaults. Fails on
+ * non-finite X, eps <= 0, theta outside [0, 1]. */
+tensor *hg_validity(hg_ctx *c, tensor *X, const hg_tet_rest *rest, const hg_validity_opts *o);
+/* One tet: f(F) (F row-major), and G = df/dF if G != NULL. chi(D, eps) as above, computed
+ * without cancellation for D < 0. */
+double hg_validity_tet(const double F[9], double eps, double theta, double G[9]);
+double hg_validity_chi(double D, double eps);
+
+/* The tets the validity of a hex mesh (H, 8) (VTK order) is measured on, 14 per hex: tets
+ * 14h .. 14h+5 the 6-tet split of hg_hex_to_tets, 14h+6+k the corner tet of corner k,
+ * (P_k, P_a, P_b, P_c) with Verdict's corner edges (a-k, b-k, c-k):
+ *   0:(1,3,4) 1:(2,0,5) 2:(3,1,6) 3:(0,2,7) 4:(7,5,0) 5:(4,6,1) 6:(5,7,2) 7:(6,4,3),
+ * whose determinant is what the hex scaled Jacobian normalises (and CalculiX checks at the
+ * corners). hg_hex_corner_tets writes the 8 corner tets alone, (8H, 4). */
+#define HG_VALIDITY_TETS_PER_HEX 14
+void hg_hex_validity_tets(const int64_t *hexes, int64_t n_hex, int64_t *tets);
+void hg_hex_corner_tets(const int64_t *hexes, int64_t n_hex, int64_t *tets);
+
+/* ---- untangle.c: making every element of a hex mesh valid ------------------------------ */
+/* A hex's quality at positions p (VTK order), larger is better, 1 at most (e.g. Verdict's
+ * scaled Jacobian, mesh/quality.h); values > 1 (Verdict's 1e30 for a degenerate hex) and NaN
+ * count as -1. */
+typedef double (*hg_hex_quality_fn)(const double p[8][3], void *user);
+
+typedef struct hg_untangle_opts {
+    double min_quality;     /* target in (0, 1): every hex's quality >= this (default 0.2) */
+    double theta;           /* the validity energy's volume weight (default 0.5) */
+    double fit_weight;      /* weight of the surface term, per node and (mean rest edge)^2 (100) */
+    double tangent_weight;  /* fraction of it on motion along the raw surface (0.01: sliding) */
+    int rings;              /* first free region: nodes within this many rings of a bad hex (1) */
+    int max_rounds;         /* region growths (each + 1 ring, bad hexes weighted x 4) (8) */
+    int max_eps_steps;      /* eps updates per round (40) */
+    int max_iters;          /* L-BFGS iterations per eps (100) */
+    double time_limit;      /* seconds, <= 0: none (60) */
+    hg_hex_quality_fn quality;  /* required */
+    void *user;             /* passed to quality */
+} hg_untangle_opts;
+hg_untangle_opts hg_untangle_defaults(void);
+
+typedef struct hg_untangle_stats {
+    int64_t bad_before, bad_after;            /* hexes with quality < min_quality */
+    int64_t inverted_before, inverted_after;  /* quality <= 0 (or degenerate) */
+    double worst_before, worst_after;         /* the lowest quality */
+    double mean_shift, max_shift;             /* |x - raw| over all nodes (units of x) */
+    double mean_shift_moved;                  /* the mean over the nodes that moved */
+    int64_t moved, free_nodes;                /* nodes that moved / were free to at the end */
+    int rounds, iterations, evaluations;
+    double seconds;
+} hg_untangle_stats;
+
+/* Moves the nodes x (V, 3) of the hex mesh hexes (H, 8) (in: the mesh to repair, out: the
+ * best found) so that every hex reaches o->min_quality, minimising
+ *   sum_t w_t f_eps(F_t) + fit / h^2 sum_i ((n_i . d_i)^2 + tangent |d_i - (n_i . d_i) n_i|^2)
+ * over the nodes near hexes below it: f the validity energy on the 14 tets per hex
+ * (hg_hex_validity_tets) relative to `rest` (V, 3) (a valid mesh of the same topology, e.g.
+ * the template the mesh came from); d_i = x_i - raw_i for the nodes of the surface quads
+ * (n_quads, 4) (may be 0), n_i their raw surface normal, h the mean rest edge length.
+ * L-BFGS over the free nodes, with eps lowered between runs by the schedule of Garanzha et
+ * al. 2021 (eps = 2 sqrt(mu (mu - min det)), mu = (1 - sigma) chi(min det, eps)). Nodes of
+ * hexes that never needed it stay exactly where they were. One thread.
+ * Returns 0 when every hex reaches the threshold, 1 when some do not (x is then the best
+ * mesh found, remaining[h] (H bytes, may be NULL) flags those hexes), -1 on bad arguments
+ * (non-finite coordinates, indices out of range, degenerate rest shape, min_quality outside
+ * (0, 1)): hg_error says which. st may be NULL. */
+int hg_untangle_hex(const double *rest, double *x, int64_t V, const int64_t *hexes, int64_t H,
+                    const int64_t *quads, int64_t n_quads, const hg_untangle_opts *o,
+                    hg_untangle_stats *st, unsigned char *remaining);
+
 /* ---- knn.c: exact nearest neighbours --------------------------------------------------- */
 /* For each of the m query points q (m, 3) the index of its nearest point in p (n, 3) and the
  * squared distance (double). Ties go to the smallest index, so the answer equals brute force
