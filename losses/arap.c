@@ -94,6 +94,30 @@ hg_tet_rest *hg_tet_rest_new(arena *a, const double *rest_nodes, int64_t n_nodes
     return r;
 }
 
+int64_t hg_tet_rest_update(hg_tet_rest *r, const double *nodes, const unsigned char *which) {
+    int64_t changed = 0;
+    for (int64_t t = 0; t < r->n_tets; t++) {
+        if (which && !which[t]) continue;
+        const int64_t *tv = r->tets + 4 * t;
+        double Dm[9], longest = 0;
+        for (int k = 0; k < 3; k++) {
+            double len2 = 0;
+            for (int i = 0; i < 3; i++) {
+                Dm[3 * i + k] = nodes[3 * tv[k + 1] + i] - nodes[3 * tv[0] + i];
+                len2 += Dm[3 * i + k] * Dm[3 * i + k];
+            }
+            longest = fmax(longest, sqrt(len2));
+        }
+        double d = det3(Dm);
+        if (!(d > 1e-6 * longest * longest * longest)) continue;   /* inverted or nearly flat there */
+        inv3(Dm, d, r->dm_inv + 9 * t);
+        for (int k = 0; k < 9; k++) r->dm_inv_f32[9 * t + k] = (float)r->dm_inv[9 * t + k];
+        r->volume[t] = d / 6;
+        changed++;
+    }
+    return changed;
+}
+
 /* ---- deformation gradient (Eq. 6) ------------------------------------------------------- */
 
 typedef struct defgrad_node { const hg_tet_rest *rest; } defgrad_node;

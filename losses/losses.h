@@ -72,6 +72,11 @@ typedef struct hg_tet_rest {
 hg_tet_rest *hg_tet_rest_new(arena *a, const double *rest_nodes, int64_t n_nodes,
                              const int64_t *tets, int64_t n_tets);
 
+/* Take the rest shape of the tets flagged in which (n_tets bytes; NULL: all) from other node
+ * positions (V, 3), where they are positive and not nearly flat there (det Dm > 1e-6
+ * (longest edge)^3); the others keep theirs. Returns how many changed. */
+int64_t hg_tet_rest_update(hg_tet_rest *r, const double *nodes, const unsigned char *which);
+
 /* Eq. 6: X (V, 3) deformed node positions -> F (T, 3, 3), F = Ds Dm^-1. */
 tensor *hg_deformation_gradient(hg_ctx *c, tensor *X, const hg_tet_rest *rest);
 
@@ -131,7 +136,7 @@ typedef double (*hg_hex_quality_fn)(const double p[8][3], void *user);
 typedef struct hg_untangle_opts {
     double min_quality;     /* target in (0, 1): every hex's quality >= this (default 0.2) */
     double theta;           /* the validity energy's volume weight (default 0.5) */
-    double fit_weight;      /* weight of the surface term, per node and (mean rest edge)^2 (100) */
+    double fit_weight;      /* weight of the surface term, per node and (mean rest edge)^2 (1000) */
     double tangent_weight;  /* fraction of it on motion along the raw surface (0.01: sliding) */
     int rings;              /* first free region: nodes within this many rings of a bad hex (1) */
     int max_rounds;         /* region growths (each + 1 ring, bad hexes weighted x 4) (8) */

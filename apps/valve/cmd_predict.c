@@ -2,6 +2,7 @@
  * quality) and a PNG preview per image. */
 #include "apps/valve/cli.h"
 #include "apps/valve/eval.h"
+#include "apps/valve/fe_ready.h"
 #include "apps/valve/preview.h"
 #include "apps/valve/run.h"
 #include "mesh/io.h"
@@ -10,14 +11,24 @@
 #include <libgen.h>
 
 static const char *usage =
-    "usage: valve predict --checkpoint CKPT --out DIR [--no-preview] IMAGE.nii[.gz]...\n"
+    "usage: valve predict --checkpoint CKPT --out DIR [--no-preview] [--raw] [--min-quality Q]\n"
+    "                     IMAGE.nii[.gz]...\n"
     "\n"
     "For each image (cfg.image_size^3 voxels, e.g. from valve phantoms or valve prep) writes\n"
     "  DIR/NAME.inp   the hexahedral mesh: element sets wall, leaflet1..3, node sets, surfaces\n"
     "  DIR/NAME.vtu   the same with per-element scaled_jacobian, skew and component\n"
     "  DIR/NAME.png   three orthogonal slices with the mesh's cross-sections (one colour per\n"
     "                 component: wall yellow, leaflets red, green, blue)\n"
-    "and prints the time the model took per image.\n";
+    "and prints the time the model took per image.\n"
+    "\n"
+    "The written mesh is FE-ready: the network's mesh with the nodes near any element whose\n"
+    "scaled Jacobian is below Q moved (validity energy of Garanzha et al. 2021, base surfaces\n"
+    "sliding on the network's surface) until every element reaches Q; per mesh it prints the\n"
+    "raw and written worst scaled Jacobian, inverted elements before and after, the mean and\n"
+    "max node shift (mm) and the time. If some element cannot be made valid the best mesh is\n"
+    "still written, the elements left are named, and the exit status is 1.\n"
+    "  --min-quality Q   the scaled Jacobian every element must reach, in (0, 1) (default 0.2)\n"
+    "  --raw             write the network's mesh untouched\n";
 
 /* Write mesh + quality files for one prediction; name: output path without extension. */
 int valve_write_prediction(const mesh *m, const volume *image, const char *name, bool preview) {
@@ -60,13 +71,21 @@ static void stem(const char *path, char *out, size_t n) {
 
 int cmd_predict(int argc, char **argv) {
     const char *cmd = "predict", *ckpt = NULL, *out = NULL;
-    bool preview = true;
-    int first_image = 0;
+    bool preview = true, raw = false;
+    double min_quality = VALVE_MIN_QUALITY_DEFAULT;
+    int first_image = 0, untangle_failed = 0;
     for (int i = 1; i < argc; i++) {
         if (cli_is_help(argv[i])) { fputs(usage, stdout); return CLI_OK; }
         if (!strcmp(argv[i], "--checkpoint")) { if (!(ckpt = cli_value(cmd, argc, argv, &i))) return CLI_USAGE; }
         else if (!strcmp(argv[i], "--out")) { if (!(out = cli_value(cmd, argc, argv, &i))) return CLI_USAGE; }
         else if (!strcmp(argv[i], "--no-preview")) preview = false;
+        else if (!strcmp(argv[i], "--raw")) raw = true;
+        else if (!strcmp(argv[i], "--min-quality")) {
+            const char *v = cli_value(cmd, argc, argv, &i);
+            if (!v) return CLI_USAGE;
+            if (!valve_parse_min_quality(v, &min_quality))
+                return cli_usage(cmd, "--min-quality takes a number in (0, 1), not '%s'", v);
+        }
         else if (argv[i][0] == '-') return cli_usage(cmd, "unknown option %s", argv[i]);
         else if (!first_image) first_image = i;
     }
@@ -79,18 +98,21 @@ int cmd_predict(int argc, char **argv) {
     hg_ctx *c = hg_ctx_new(0, 0);
     int status = c ? CLI_OK : CLI_FAIL;
     for (int i = first_image; i < argc && status == CLI_OK; i++) {
-        if (argv[i][0] == '-') { if (strcmp(argv[i], "--no-preview")) i++; continue; }
+        if (argv[i][0] == '-') { if (strcmp(argv[i], "--no-preview") && strcmp(argv[i], "--raw")) i++; continue; }
         volume *img = volume_read_nifti(argv[i]);
         double secs = 0;
         mesh *m = img ? valve_run_predict(&run, c, img, argv[i], &secs) : NULL;
         char name[4096], base[4300];
         stem(argv[i], name, sizeof name);
         snprintf(base, sizeof base, "%s/%s", out, name);
-        if (!m || valve_write_prediction(m, img, base, preview)) status = cli_fail(cmd, "%s", hg_error());
+        int fe = m ? valve_make_fe_ready(m, run.tpl.closed, cmd, argv[i], min_quality, raw) : -1;
+        if (fe < 0 || valve_write_prediction(m, img, base, preview)) status = cli_fail(cmd, "%s", hg_error());
         else printf("%s: %.3f s -> %s.inp, %s.vtu%s\n", argv[i], secs, base, base, preview ? ", .png" : "");
+        untangle_failed |= fe == 1;
         mesh_free(m);
         volume_free(img);
     }
+    if (status == CLI_OK && untangle_failed) status = CLI_FAIL;
     hg_ctx_free(c);
     valve_run_free(&run);
     return status;

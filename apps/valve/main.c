@@ -5,6 +5,7 @@
 #include <string.h>
 #include "apps/valve/cli.h"
 #include "apps/valve/eval.h"
+#include "apps/valve/fe_ready.h"
 #include "apps/valve/train.h"
 
 /* Commands whose files are not written yet answer "not built" instead of breaking the link. */
@@ -40,6 +41,7 @@ static const valve_cmd commands[] = {
     {"prep", "preprocess CT images and meshes into training samples", cmd_prep},
     {"train", "train a model (U-Net space deformation or GCN displacements) on a data set", cmd_train},
     {"predict", "volumetric meshes (.inp, .vtu) and PNG previews from images and a checkpoint", cmd_predict},
+    {"untangle", "make meshes FE-ready: every element's scaled Jacobian >= Q (as predict does)", cmd_untangle},
     {"eval", "Table 1 of the paper: CD, HD, landmarks, 1 - Jac, skew, t-tests", cmd_eval},
     {"demo", "the whole pipeline on synthetic data: phantoms, train, predict, evaluate", cmd_demo},
     {"fea", "valve-closure FE analysis with CalculiX: deck, run, max principal stress", cmd_fea},

@@ -1,0 +1,44 @@
+/* FE-ready meshes: a predicted valve mesh repaired so that every hex's Verdict scaled
+ * Jacobian reaches a threshold (hg_untangle_hex, losses/losses.h): the validity energy
+ * relative to the template the mesh came from, the four base surfaces ("<comp>_base", the
+ * ones the Chamfer metrics measure) sliding on the raw prediction's surface. */
+#ifndef VALVE_FE_READY_H
+#define VALVE_FE_READY_H
+#include <stdio.h>
+#include "losses/losses.h"
+#include "mesh/mesh.h"
+
+#define VALVE_MIN_QUALITY_DEFAULT 0.2
+
+/* Does m have tpl's topology (node and element counts, element type, every hex's nodes)?
+ * 0, or -1 with hg_error "NAME: ..." saying what differs. */
+int valve_check_topology(const mesh *m, const mesh *tpl, const char *name);
+
+/* Repair m in place against the template tpl (same topology; its node positions are the rest
+ * shape). remaining (m->n_elems bytes, may be NULL) flags the elements still below
+ * min_quality. Returns 0 (all reach it), 1 (some do not; m holds the best mesh found) or -1
+ * (bad input: non-finite coordinates, topology, min_quality outside (0, 1); hg_error). */
+int valve_untangle(mesh *m, const mesh *tpl, double min_quality, hg_untangle_stats *st,
+                   unsigned char *remaining);
+
+/* One line: "NAME: worst scaled Jacobian raw R -> written W, inverted elements A -> B, node
+ * shift mean M / max X mm (N nodes moved), T s". */
+void valve_untangle_print(FILE *f, const char *name, const hg_untangle_stats *st);
+/* When some elements stay below the threshold: one line naming them (file id, component,
+ * scaled Jacobian; the first 20). Nothing otherwise. */
+void valve_untangle_print_remaining(FILE *f, const char *name, const mesh *m, double min_quality,
+                                    const hg_untangle_stats *st, const unsigned char *remaining);
+
+/* valve predict's (and valve untangle's) last step on a mesh (cmd: the subcommand, name: the
+ * image or mesh, for messages): raw = true
+ * prints its worst scaled Jacobian and inverted elements and leaves it; otherwise
+ * valve_untangle with the report line on stdout and, if elements remain, their line on
+ * stderr. Returns 0, 1 (elements remain; m is the best mesh) or -1 (hg_error names `name`). */
+int valve_make_fe_ready(mesh *m, const mesh *tpl, const char *cmd, const char *name, double min_quality, bool raw);
+
+int cmd_untangle(int argc, char **argv);   /* cmd_untangle.c */
+
+/* "--min-quality" values: a number in (0, 1). false if not. */
+bool valve_parse_min_quality(const char *s, double *q);
+
+#endif
