@@ -169,8 +169,8 @@ static void test_predict_writes_meshes_that_read_back(void **state) {
     snprintf(ckpt, sizeof ckpt, "%s/full/best.safetensors", root);
     snprintf(out, sizeof out, "%s/pred", root);
     snprintf(img, sizeof img, "%s/case_0003/image.nii.gz", data);
-    const char *pr[] = {"predict", "--checkpoint", ckpt, "--out", out, img};
-    assert_int_equal(call(cmd_predict, 6, pr), 0);
+    const char *pr[] = {"predict", "--checkpoint", ckpt, "--out", out, "--raw", img};   /* the network's mesh */
+    assert_int_equal(call(cmd_predict, 7, pr), 0);
     valve_run run;
     OK_INT(valve_run_load(&run, ckpt));
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));

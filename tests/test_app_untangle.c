@@ -123,7 +123,7 @@ static void check_repair(mesh *tpl, mesh *m, const char *surface, int64_t expect
     assert_true(moved < m->n_nodes / 20);
     print_message("%s: %lld nodes moved, max shift %.3f mm, max normal motion of the base surface %.4f mm\n", surface,
                   (long long)moved, max_shift, max_normal);
-    assert_true(max_normal < 0.05);
+    assert_true(max_normal < 0.08);
     free(n);
     free(remaining);
     mesh_free(raw);

@@ -1,0 +1,154 @@
+/* valve predict's default output is FE-ready: a briefly trained tiny model (GCN displacements
+ * for 6 steps at a high learning rate, so that its raw meshes hold inverted elements) predicts the test
+ * images; `valve predict --raw` writes meshes the FEA pre-check refuses, the default writes
+ * meshes it accepts with every scaled Jacobian >= 0.2 (and >= --min-quality); valve untangle
+ * turns the raw files into the same meshes; bad meshes and options fail cleanly. */
+#include "testutil.h"
+#include <sys/stat.h>
+#include <unistd.h>
+#include "apps/valve/cli.h"
+#include "apps/valve/eval.h"
+#include "apps/valve/fe_ready.h"
+#include "apps/valve/train.h"
+#include "mesh/fea.h"
+#include "mesh/io.h"
+#include "mesh/quality.h"
+#include "test_app_tiny.h"
+
+static char root[256], data[300], ckpt[500];
+static const char *cases[] = {"case_0000", "case_0001", "case_0002", "case_0003"};
+enum { N_CASES = 4 };
+
+static int call(int (*fn)(int, char **), int argc, const char **argv) { return fn(argc, (char **)argv); }
+
+static int setup(void **state) {
+    snprintf(root, sizeof root, "/tmp/hg_test_fe_ready_%d", (int)getpid());
+    snprintf(data, sizeof data, "%s/data", root);
+    const char *ph[] = {"phantoms", "--out", data, "--n", "4", "--split", "2,1,1", "--size", "32",
+                        "--supersample", "1", "--label-cell", "0.5", "--seed", "11"};
+    if (call(cmd_phantoms, 15, ph)) return -1;
+    valve_config cfg;
+    tiny_config(&cfg, "gcn", "geo");
+    cfg.lr = 3e-3;            /* far too high on purpose: rough meshes with ~20 folded elements */
+    cfg.max_steps = 6;
+    cfg.checkpoint_every = 6;
+    char run[400];
+    snprintf(run, sizeof run, "%s/run", root);
+    snprintf(ckpt, sizeof ckpt, "%s/last.safetensors", run);
+    return valve_train(&cfg, data, run, false, true);
+}
+
+static int teardown(void **state) {
+    char cmd[400];
+    snprintf(cmd, sizeof cmd, "rm -rf %s", root);
+    return system(cmd);
+}
+
+static double worst_sj(const mesh *m, int64_t *inverted) {
+    double *sj = malloc(sizeof(double) * (size_t)m->n_elems), w = INFINITY;
+    OK_INT(mesh_quality(m, MESH_Q_SCALED_JACOBIAN, sj));
+    *inverted = 0;
+    for (int64_t e = 0; e < m->n_elems; e++) {
+        double q = sj[e] > 1 ? -1 : sj[e];
+        w = fmin(w, q);
+        *inverted += q <= 0;
+    }
+    free(sj);
+    return w;
+}
+
+static void predict_all(const char *out, const char *extra, const char *value, int want) {
+    const char *argv[16] = {"predict", "--checkpoint", ckpt, "--out", out, "--no-preview"};
+    int argc = 6;
+    if (extra) argv[argc++] = extra;
+    if (value) argv[argc++] = value;
+    char img[N_CASES][500];
+    for (int i = 0; i < N_CASES; i++) {
+        snprintf(img[i], sizeof img[i], "%s/%s/image.nii.gz", data, cases[i]);
+        argv[argc++] = img[i];
+    }
+    assert_int_equal(call(cmd_predict, argc, argv), want);
+}
+
+static mesh *read_case(const char *dir, int i) {
+    char path[600];
+    snprintf(path, sizeof path, "%s/%s.inp", dir, cases[i]);
+    return OK_PTR(mesh_read_inp(path));
+}
+
+static void test_default_output_passes_the_fea_check(void **state) {
+    char raw[400], fe[400], fe3[400];
+    snprintf(raw, sizeof raw, "%s/raw", root);
+    snprintf(fe, sizeof fe, "%s/fe", root);
+    snprintf(fe3, sizeof fe3, "%s/fe3", root);
+    predict_all(raw, "--raw", NULL, 0);
+    predict_all(fe, NULL, NULL, 0);
+    predict_all(fe3, "--min-quality", "0.3", 0);
+    int refused = 0;
+    for (int i = 0; i < N_CASES; i++) {
+        mesh *r = read_case(raw, i), *w = read_case(fe, i), *w3 = read_case(fe3, i);
+        fea_mesh_check chk;
+        int64_t inv_r, inv_w, inv_w3;
+        double sr = worst_sj(r, &inv_r), sw = worst_sj(w, &inv_w), sw3 = worst_sj(w3, &inv_w3);
+        print_message("%s: raw worst %.3f (%lld inverted), written %.3f, with --min-quality 0.3 %.3f\n", cases[i], sr,
+                      (long long)inv_r, sw, sw3);
+        refused += fea_check_mesh(r, 0.2, &chk) != 0;
+        OK_INT(fea_check_mesh(w, 0.2, &chk));
+        assert_int_equal(chk.n_poor, 0);
+        assert_true(sw >= 0.2 && inv_w == 0);
+        assert_true(sw3 >= 0.3);
+        /* the raw mesh where it was already good enough: a valid raw mesh is written as is */
+        if (sr >= 0.2)
+            for (int64_t k = 0; k < 3 * r->n_nodes; k++) assert_near(w->nodes[k], r->nodes[k], 1e-9);
+        mesh_free(r);
+        mesh_free(w);
+        mesh_free(w3);
+    }
+    assert_true(refused >= 1);   /* the test means something only if raw meshes were refused */
+    /* valve untangle on the raw files gives what predict wrote */
+    char un[400], in[N_CASES][600];
+    snprintf(un, sizeof un, "%s/untangled", root);
+    const char *argv[8] = {"untangle", "--out", un};
+    for (int i = 0; i < N_CASES; i++) {
+        snprintf(in[i], sizeof in[i], "%s/%s.inp", raw, cases[i]);
+        argv[3 + i] = in[i];
+    }
+    assert_int_equal(call(cmd_untangle, 3 + N_CASES, argv), 0);
+    for (int i = 0; i < N_CASES; i++) {
+        mesh *a = read_case(un, i), *b = read_case(fe, i);
+        for (int64_t k = 0; k < 3 * a->n_nodes; k++) assert_near(a->nodes[k], b->nodes[k], 1e-6);
+        mesh_free(a);
+        mesh_free(b);
+    }
+}
+
+/* a mesh of another topology, --min-quality outside (0, 1): one line, nonzero exit, nothing
+ * written */
+static void test_bad_input(void **state) {
+    char out[400], path[600], cut_path[600];
+    snprintf(out, sizeof out, "%s/bad_out", root);
+    snprintf(cut_path, sizeof cut_path, "%s/one_element_less.inp", root);
+    snprintf(path, sizeof path, "%s/raw/%s.inp", root, cases[0]);   /* a valid raw prediction */
+    mesh *m = OK_PTR(mesh_read_inp(path));
+    mesh *cut = OK_PTR(mesh_new(m->n_nodes, MESH_HEX8, m->n_elems - 1));
+    memcpy(cut->nodes, m->nodes, sizeof(double) * 3 * (size_t)m->n_nodes);
+    memcpy(cut->elems, m->elems, sizeof(int64_t) * 8 * (size_t)(m->n_elems - 1));
+    OK_INT(mesh_write_inp(cut, cut_path, NULL));
+    const char *a1[] = {"untangle", "--out", out, cut_path};
+    assert_int_equal(call(cmd_untangle, 4, a1), CLI_FAIL);
+    const char *a2[] = {"untangle", "--out", out, "--min-quality", "1", path};
+    assert_int_equal(call(cmd_untangle, 6, a2), CLI_USAGE);
+    const char *a3[] = {"predict", "--checkpoint", ckpt, "--out", out, "--min-quality", "0", path};
+    assert_int_equal(call(cmd_predict, 8, a3), CLI_USAGE);
+    assert_int_not_equal(access(out, F_OK), 0);   /* nothing written, not even the folder */
+    mesh_free(cut);
+    mesh_free(m);
+}
+
+int main(void) {
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_default_output_passes_the_fea_check),
+        cmocka_unit_test(test_bad_input),
+    };
+    return cmocka_run_group_tests(tests, setup, teardown);
+}
