@@ -18,7 +18,6 @@
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
-#include <stdio.h>
 #include <time.h>
 
 hg_untangle_opts hg_untangle_defaults(void) {
@@ -435,10 +434,6 @@ int hg_untangle_hex(const double *rest, double *x, int64_t V, const int64_t *hex
         int64_t nb, ni;
         double worst;
         summarise(&u, &nb, &ni, &worst);
-        if (getenv("HG_UNTANGLE_DEBUG"))
-            fprintf(stderr, "round %d: free %lld active %lld bad %lld inverted %lld worst %.3f eps %.3g iters %d evals %d t %.2f\n", round,
-                    (long long)u.n_free, (long long)u.n_active, (long long)nb, (long long)ni, worst, eps, u.iterations,
-                    u.evaluations, now_s() - t0);
         if (nb < best_bad || (nb == best_bad && worst > best_worst)) {
             best_bad = nb;
             best_worst = worst;

@@ -56,10 +56,6 @@ int valve_untangle(mesh *m, const mesh *tpl, double min_quality, hg_untangle_sta
     hg_untangle_opts o = hg_untangle_defaults();
     o.min_quality = min_quality;
     o.quality = scaled_jacobian;
-    if (getenv("HG_UT_FIT")) o.fit_weight = atof(getenv("HG_UT_FIT"));
-    if (getenv("HG_UT_TAN")) o.tangent_weight = atof(getenv("HG_UT_TAN"));
-    if (getenv("HG_UT_RINGS")) o.rings = atoi(getenv("HG_UT_RINGS"));
-    if (getenv("HG_UT_THETA")) o.theta = atof(getenv("HG_UT_THETA"));
     int rc = hg_untangle_hex(tpl->nodes, m->nodes, m->n_nodes, m->elems, m->n_elems, quads, n_quads, &o, st, remaining);
     free(quads);
     return rc;
