@@ -10,6 +10,7 @@
 #include "apps/valve/eval.h"
 #include "apps/valve/fe_ready.h"
 #include "apps/valve/train.h"
+#include "apps/valve/util.h"
 #include "mesh/fea.h"
 #include "mesh/io.h"
 #include "mesh/quality.h"
@@ -145,10 +146,63 @@ static void test_bad_input(void **state) {
     mesh_free(m);
 }
 
+/* log.csv row `row` (0 = first after the header): fields 3.. as numbers (loss, chamfer, reg,
+ * 4 components, alpha_closed, validity, seconds) */
+static int log_row(const char *run, int row, double *v, int nv) {
+    char path[600];
+    snprintf(path, sizeof path, "%s/log.csv", run);
+    char *txt = OK_PTR(valve_read_text(path)), *line = txt;
+    assert_non_null(strstr(txt, ",alpha_closed,validity,seconds\n"));
+    for (int r = 0; r <= row; r++) line = strchr(line, '\n') + 1;
+    char *f = line;
+    for (int c = 0; c < 3; c++) f = strchr(f, ',') + 1;
+    int n = 0;
+    while (n < nv) {
+        v[n++] = strtod(f, &f);
+        if (*f != ',') break;
+        f++;
+    }
+    free(txt);
+    return n;
+}
+
+/* --validity-weight: its own column, in the loss with its weight, in config.json, and a resume
+ * may not change it; weight 0 (the default, every paper configuration) leaves the loss alone */
+static void test_validity_weight_in_training(void **state) {
+    char run[400], path[600];
+    snprintf(run, sizeof run, "%s/train_validity", root);
+    const char *tr[] = {"train", "--data", data, "--out", run, "--model", "unet", "--reg", "arap", "--image-size", "32",
+                        "--base-filters", "2", "--sigma", "4", "--squarings", "3", "--points-wall", "400",
+                        "--points-leaflet", "150", "--max-steps", "3", "--validity-weight", "0.5", "--quiet"};
+    assert_int_equal(call(cmd_train, 25, tr), 0);
+    for (int r = 0; r < 3; r++) {
+        double v[11];
+        assert_int_equal(log_row(run, r, v, 11), 10);
+        double loss = v[0], chamfer = v[1], reg = v[2], validity = v[8];
+        assert_true(validity > 2 && validity < 100);     /* near the template: about 3 - theta = 2.5 */
+        assert_near(loss, chamfer + 5 * reg + 0.5 * validity, 1e-6 * loss);
+    }
+    snprintf(path, sizeof path, "%s/config.json", run);
+    char *cfg = OK_PTR(valve_read_text(path));
+    assert_non_null(strstr(cfg, "\"validity_weight\":\t0.5"));
+    free(cfg);
+    const char *re[] = {"train", "--data", data, "--out", run, "--resume", "--validity-weight", "1"};
+    assert_int_equal(call(cmd_train, 8, re), CLI_USAGE);
+    const char *bad[] = {"train", "--data", data, "--out", run, "--validity-weight", "-1"};
+    assert_int_equal(call(cmd_train, 7, bad), CLI_USAGE);
+    /* the default: the column is 0 and the loss is chamfer + lambda reg */
+    snprintf(run, sizeof run, "%s/run", root);
+    double v[11];
+    assert_int_equal(log_row(run, 0, v, 11), 10);
+    assert_true(v[8] == 0);
+    assert_near(v[0], v[1] + 5 * v[2], 1e-6 * v[0]);   /* lambda 5 times the geo terms */
+}
+
 int main(void) {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_default_output_passes_the_fea_check),
         cmocka_unit_test(test_bad_input),
+        cmocka_unit_test(test_validity_weight_in_training),
     };
     return cmocka_run_group_tests(tests, setup, teardown);
 }

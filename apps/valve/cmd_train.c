@@ -169,7 +169,7 @@ static void format_eta(double s, char *buf, size_t n) {
 }
 
 /* The sums reduced over the ranks after every step: failures, then the loss terms. */
-enum { R_FAILED, R_NONFINITE, R_TOTAL, R_ACC, R_REG, R_COMP, R_ALPHA = R_COMP + VALVE_N_COMP, R_N };
+enum { R_FAILED, R_NONFINITE, R_TOTAL, R_ACC, R_REG, R_COMP, R_ALPHA = R_COMP + VALVE_N_COMP, R_VALIDITY, R_N };
 
 /* One sample's forward and backward, its gradient added to params->grad. 0, or -1 after
  * printing why; a non-finite loss sets *nonfinite (nothing is added). */
@@ -327,7 +327,7 @@ int valve_train_keep(const valve_config *cfg_in, const char *data, const char *o
             bad = train_fail("%s: cannot write: %s", log_path, strerror(errno));
         if (!bad && !resume)
             fprintf(log, "step,epoch,case,loss,chamfer,reg,chamfer_wall,chamfer_leaflet1,chamfer_leaflet2,"
-                         "chamfer_leaflet3,alpha_closed,seconds\n");
+                         "chamfer_leaflet3,alpha_closed,validity,seconds\n");
         if (!bad && val.n) {
             bool fresh = access(val_path, F_OK) != 0 || !resume;
             if (!(vlog = fopen(val_path, fresh ? "w" : "a")))
@@ -393,6 +393,7 @@ int valve_train_keep(const valve_config *cfg_in, const char *data, const char *o
             red[R_REG] += terms.reg;
             for (int k = 0; k < VALVE_N_COMP; k++) red[R_COMP + k] += terms.acc_comp[k];
             red[R_ALPHA] += terms.alpha_closed;
+            red[R_VALIDITY] += terms.validity;
         }
         if (mine > 1) HG_DISPATCH(P->dtype, { /* acc + the last sample's gradient */
             real *a = acc;
@@ -422,24 +423,26 @@ int valve_train_keep(const valve_config *cfg_in, const char *data, const char *o
         avg = step == first ? dt : 0.9 * avg + 0.1 * dt;
         st.step = step + 1;
         valve_loss_terms mean = {.total = red[R_TOTAL] / count, .acc = red[R_ACC] / count, .reg = red[R_REG] / count,
-                                 .alpha_closed = red[R_ALPHA] / count};
+                                 .alpha_closed = red[R_ALPHA] / count, .validity = red[R_VALIDITY] / count};
         for (int k = 0; k < VALVE_N_COMP; k++) mean.acc_comp[k] = red[R_COMP + k] / count;
         if (root) {
             char *o = names;
             for (int64_t j = lo; j < hi; j++)
                 o += snprintf(o, 64, "%s%.62s", j > lo ? "+" : "", train.cases[order[j]].name);
-            fprintf(log, "%lld,%lld,%s,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.6g,%.4f\n", (long long)st.step,
+            fprintf(log, "%lld,%lld,%s,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.6g,%.9g,%.4f\n", (long long)st.step,
                     (long long)epoch + 1, names, mean.total, mean.acc, mean.reg, mean.acc_comp[0], mean.acc_comp[1],
-                    mean.acc_comp[2], mean.acc_comp[3], mean.alpha_closed, dt);
+                    mean.acc_comp[2], mean.acc_comp[3], mean.alpha_closed, mean.validity, dt);
             fflush(log);
         }
         bool epoch_end = st.step % steps_per_epoch == 0 || st.step == total;
         if (!quiet && (tty || epoch_end || st.step % 10 == 0)) {
             char eta[32];
             format_eta(avg * (double)(total - st.step), eta, sizeof eta);
-            fprintf(stderr, "%sepoch %lld/%d step %lld/%lld  loss %.4g (chamfer %.4g, %s %.4g)  %.2f s/step  ETA %s%s",
+            char validity[48] = "";
+            if (cfg.validity_weight > 0) snprintf(validity, sizeof validity, ", validity %.4g", mean.validity);
+            fprintf(stderr, "%sepoch %lld/%d step %lld/%lld  loss %.4g (chamfer %.4g, %s %.4g%s)  %.2f s/step  ETA %s%s",
                     tty ? "\r" : "", (long long)epoch + 1, cfg.epochs, (long long)st.step, (long long)total,
-                    mean.total, mean.acc, cfg.reg, mean.reg, avg, eta, tty ? "\033[K" : "\n");
+                    mean.total, mean.acc, cfg.reg, mean.reg, validity, avg, eta, tty ? "\033[K" : "\n");
         }
         if (epoch_end) {
             double v = mean.acc;

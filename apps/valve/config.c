@@ -25,6 +25,7 @@ static const field fields[] = {
     F(w_edge, F_DOUBLE, 0, 1e6, "geo baseline: edge-length weight"),
     F(w_laplacian, F_DOUBLE, 0, 1e6, "geo baseline: uniform Laplacian weight"),
     F(w_normal, F_DOUBLE, 0, 1e6, "geo baseline: normal-consistency weight"),
+    F(validity_weight, F_DOUBLE, 0, 1e6, "weight of the validity energy on the 14 tets per hex, any model (0: off)"),
     F(image_size, F_INT, 16, 256, "image voxels per axis (multiple of 16)"),
     F(base_filters, F_INT, 1, 64, "U-Net base number of filters"),
     F(dropout, F_DOUBLE, 0, 0.95, "Dropout3d probability"),

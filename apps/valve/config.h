@@ -11,6 +11,7 @@ typedef struct valve_config {
     char reg[16];            /* "bending" | "geo" | "arap" | "warap" */
     double lambda;           /* weight of bending / arap / warap */
     double w_edge, w_laplacian, w_normal; /* "geo" baseline weights */
+    double validity_weight;  /* weight of the validity energy (Garanzha et al. 2021; 0: off) */
     int image_size;          /* voxels per axis (64 in the paper) */
     int base_filters;        /* U-Net base width (16) */
     double dropout;          /* Dropout3d p (0.4) */

@@ -1,5 +1,6 @@
 #include "apps/valve/fe_ready.h"
 #include "apps/valve/dataset.h"
+#include "apps/valve/model.h"
 #include "mesh/quality.h"
 #include "mesh/topology.h"
 #include "tensor/error.h"
@@ -127,4 +128,22 @@ int valve_make_fe_ready(mesh *m, const mesh *tpl, const char *cmd, const char *n
     if (rc == 1) valve_untangle_print_remaining(stderr, who, m, min_quality, &st, remaining);
     free(remaining);
     return rc;
+}
+
+hg_tet_rest *valve_validity_rest(arena *a, const valve_templates *t) {
+    const mesh *m = t->closed;
+    int64_t n_tets = HG_VALIDITY_TETS_PER_HEX * m->n_elems;
+    double *x = malloc(sizeof(double) * 3 * (size_t)m->n_nodes);
+    int64_t *tets = malloc(sizeof(int64_t) * 4 * (size_t)n_tets);
+    hg_tet_rest *r = NULL;
+    if (x && tets) {
+        for (int64_t i = 0; i < 3 * m->n_nodes; i++) x[i] = tensor_get(t->x0_vox, i);
+        hg_hex_validity_tets(m->elems, m->n_elems, tets);
+        r = hg_tet_rest_new(a, x, m->n_nodes, tets, n_tets);
+    } else {
+        hg_fail("out of memory");
+    }
+    free(x);
+    free(tets);
+    return r;
 }

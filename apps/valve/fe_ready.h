@@ -38,6 +38,11 @@ int valve_make_fe_ready(mesh *m, const mesh *tpl, const char *cmd, const char *n
 
 int cmd_untangle(int argc, char **argv);   /* cmd_untangle.c */
 
+/* The rest shape of the validity energy in training (valve_loss): the closed template in the
+ * voxel frame, 14 tets per hex (hg_hex_validity_tets), in arena a. NULL + hg_error. */
+struct valve_templates;
+hg_tet_rest *valve_validity_rest(arena *a, const struct valve_templates *t);
+
 /* "--min-quality" values: a number in (0, 1). false if not. */
 bool valve_parse_min_quality(const char *s, double *q);
 

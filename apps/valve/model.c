@@ -1,5 +1,6 @@
 /* The valve models and losses (model.h), composed from the public ops of nn/ and losses/. */
 #include "apps/valve/model.h"
+#include "apps/valve/fe_ready.h"
 #include "apps/valve/template.h"
 #include "mesh/preprocess.h"
 #include "mesh/topology.h"
@@ -197,6 +198,7 @@ int valve_model_init(valve_model *m, const valve_config *cfg, const valve_templa
         int sigma[3] = {cfg->sigma, cfg->sigma, cfg->sigma};
         if (hg_bspline_init(&m->bspline, m->consts, HG_F32, size, sigma, 3)) { valve_model_free(m); return -1; }
     }
+    if (cfg->validity_weight > 0 && !(m->validity_rest = valve_validity_rest(m->consts, tpl))) { valve_model_free(m); return -1; }
     return 0;
 }
 
@@ -272,6 +274,11 @@ tensor *valve_loss(hg_ctx *c, const valve_model *m, const valve_forward *f, tens
         }
     }
     tensor *total = hg_add(c, acc, hg_scale(c, reg, cfg->lambda));
+    if (total && cfg->validity_weight > 0) {
+        tensor *v = hg_validity(c, f->X, m->validity_rest, NULL);
+        total = hg_add(c, total, hg_scale(c, v, cfg->validity_weight));
+        if (total) tl.validity = tensor_item(v);
+    }
     if (!total) return NULL;
     tl.acc = tensor_item(acc);
     tl.reg = tensor_item(reg);

@@ -59,6 +59,7 @@ typedef struct valve_model {
     hg_gcn gcn;
     bool gcn_head;
     hg_bspline bspline;
+    hg_tet_rest *validity_rest;    /* 14 tets per hex of the closed template (validity_weight > 0) */
     arena *consts;
 } valve_model;
 
@@ -80,12 +81,14 @@ typedef struct valve_loss_terms {
     double total, acc, reg;
     double acc_comp[VALVE_N_COMP];
     double alpha_closed;        /* warap only */
+    double validity;            /* the validity energy (cfg.validity_weight > 0), else 0 */
 } valve_loss_terms;
 
 /* The training loss of the configuration: mean over the four components of the Chamfer
  * distance (Eq. 4, squared, mm^2) between points sampled on the predicted base surface and
  * gt_pts[k] (P_k, 3) (voxel frame), plus lambda times the regularizer (bending, geo, arap,
- * warap). Fills terms (may be NULL). */
+ * warap), plus validity_weight times the validity energy (hg_validity, eps 0.1, theta 0.5,
+ * relative to the closed template). Fills terms (may be NULL). */
 tensor *valve_loss(hg_ctx *c, const valve_model *m, const valve_forward *f, tensor *const gt_pts[VALVE_N_COMP],
                    hg_rng *rng, valve_loss_terms *terms);
 
