@@ -198,11 +198,45 @@ static void test_validity_weight_in_training(void **state) {
     assert_near(v[0], v[1] + 5 * v[2], 1e-6 * v[0]);   /* lambda 5 times the geo terms */
 }
 
+/* valve eval: the raw and the written meshes side by side, the FE-ready table and fe_ready.csv */
+static void test_eval_raw_and_written(void **state) {
+    char out[400], path[600], model[600];
+    snprintf(out, sizeof out, "%s/eval", root);
+    snprintf(model, sizeof model, "%s=gcn", ckpt);
+    const char *ev[] = {"eval", "--data", data, "--out", out, "--split", "train", "--model", "template", "--model", model,
+                        "--points", "1000"};
+    assert_int_equal(call(cmd_eval, 13, ev), 0);
+    snprintf(path, sizeof path, "%s/report.md", out);
+    char *md = OK_PTR(valve_read_text(path));
+    assert_non_null(strstr(md, "| gcn (raw) |"));
+    assert_non_null(strstr(md, "| gcn |"));
+    assert_non_null(strstr(md, "| gcn | raw |"));
+    assert_non_null(strstr(md, "| gcn | written |"));
+    assert_non_null(strstr(md, "CD change"));
+    free(md);
+    snprintf(path, sizeof path, "%s/fe_ready.csv", out);
+    char *csv = OK_PTR(valve_read_text(path)), *line = strchr(csv, '\n') + 1;
+    int rows = 0;
+    for (; *line; line = strchr(line, '\n') + 1, rows++) {
+        char name[64];
+        double wr, ww, cdr, cdw, ms, mx, sec;
+        long long ir, iw, rem;
+        assert_int_equal(sscanf(line, "gcn,%63[^,],%lf,%lf,%lld,%lld,%lld,%lf,%lf,%lf,%lf,%lf", name, &wr, &ww, &ir, &iw, &rem,
+                                &cdr, &cdw, &ms, &mx, &sec), 11);
+        assert_true(ir > 0 && wr < 0);          /* the raw meshes are tangled */
+        assert_true(iw == 0 && rem == 0 && ww >= 0.2);
+        assert_true(fabs(cdw - cdr) < 0.05);    /* what the untangling costs in CD, mm */
+    }
+    assert_int_equal(rows, 2);                  /* the train split: 2 cases */
+    free(csv);
+}
+
 int main(void) {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_default_output_passes_the_fea_check),
         cmocka_unit_test(test_bad_input),
         cmocka_unit_test(test_validity_weight_in_training),
+        cmocka_unit_test(test_eval_raw_and_written),
     };
     return cmocka_run_group_tests(tests, setup, teardown);
 }

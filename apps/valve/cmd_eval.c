@@ -3,6 +3,7 @@
  * component and combined, mean(std), with paired Student's t-tests against the first model. */
 #include "apps/valve/cli.h"
 #include "apps/valve/eval.h"
+#include "apps/valve/fe_ready.h"
 #include "apps/valve/metrics.h"
 #include "apps/valve/run.h"
 #include "apps/valve/stats.h"
@@ -12,13 +13,21 @@
 
 static const char *usage =
     "usage: valve eval --data DIR --model CKPT[=LABEL] [--model ...] --out DIR [--split test]\n"
-    "                  [--points N]\n"
+    "                  [--points N] [--min-quality Q]\n"
     "\n"
-    "Evaluates each model on the split's cases (default: test) and writes\n"
+    "Evaluates each model on the split's cases (default: test), both its raw meshes (the\n"
+    "network's, \"LABEL (raw)\") and the ones valve predict writes (FE-ready: every element's\n"
+    "scaled Jacobian >= Q, default 0.2; \"LABEL\"), and writes\n"
     "  DIR/report.md     Table 1 of the paper: mean(std) over cases and components, with\n"
-    "                    paired t-test p-values of each model against the first one\n"
+    "                    paired t-test p-values of each model against the first one; then\n"
+    "                    per model raw and written: the worst scaled Jacobian per case, cases\n"
+    "                    with an inverted element, and the Chamfer change the untangling\n"
+    "                    costs (paired t-test raw vs written), node shifts and time\n"
     "  DIR/per_case.csv  model,case,component,cd_mm,hd_mm,one_minus_jac,skew,inverted\n"
     "                    (component \"landmarks\": the mean correspondence error in cd_mm)\n"
+    "  DIR/fe_ready.csv  model,case,worst_sj_raw,worst_sj_written,inverted_raw,\n"
+    "                    inverted_written,remaining,cd_raw_mm,cd_written_mm,mean_shift_mm,\n"
+    "                    max_shift_mm,seconds\n"
     "  --model template  the undeformed closed template, a reference without learning\n"
     "  --points N        points sampled on each surface for CD and HD (default 10000)\n";
 
@@ -119,6 +128,7 @@ int cmd_eval(int argc, char **argv) {
     enum { MAX_MODELS = 16 };
     char *models[MAX_MODELS];
     int n_models = 0, n_points = 10000;
+    double min_quality = VALVE_MIN_QUALITY_DEFAULT;
     for (int i = 1; i < argc; i++) {
         if (cli_is_help(argv[i])) { fputs(usage, stdout); return CLI_OK; }
         const char *v;
@@ -129,6 +139,10 @@ int cmd_eval(int argc, char **argv) {
             if (!(v = cli_value(cmd, argc, argv, &i))) return CLI_USAGE;
             if (!cli_parse_int(v, &n_points) || n_points < 10 || n_points > 10000000)
                 return cli_usage(cmd, "--points takes a whole number from 10 to 10000000, not '%s'", v);
+        } else if (!strcmp(argv[i], "--min-quality")) {
+            if (!(v = cli_value(cmd, argc, argv, &i))) return CLI_USAGE;
+            if (!valve_parse_min_quality(v, &min_quality))
+                return cli_usage(cmd, "--min-quality takes a number in (0, 1), not '%s'", v);
         } else if (!strcmp(argv[i], "--model")) {
             if (!(v = cli_value(cmd, argc, argv, &i))) return CLI_USAGE;
             if (n_models == MAX_MODELS) return cli_usage(cmd, "at most %d models", MAX_MODELS);
@@ -144,7 +158,14 @@ int cmd_eval(int argc, char **argv) {
 
     int status = CLI_FAIL;
     valve_dataset ds = {0};
-    valve_case_metrics *cm[MAX_MODELS] = {0};
+    valve_case_metrics *cm[MAX_MODELS] = {0}, *cm_raw[MAX_MODELS] = {0};   /* written, raw */
+    valve_fe_case *fe[MAX_MODELS] = {0};
+    double *cd_raw[MAX_MODELS] = {0}, *cd_written[MAX_MODELS] = {0};
+    /* the rows of the report: per checkpoint its raw and its written meshes */
+    const char *row_labels[2 * MAX_MODELS];
+    const valve_case_metrics *row_cm[2 * MAX_MODELS];
+    char *raw_labels[MAX_MODELS] = {0};
+    int n_rows = 0;
     char *labels[MAX_MODELS] = {0}, *paths[MAX_MODELS] = {0};
     hg_ctx *c = hg_ctx_new(0, 0);
     FILE *csv = NULL;
@@ -152,6 +173,8 @@ int cmd_eval(int argc, char **argv) {
     char csv_path[4200], md_path[4200];
     snprintf(csv_path, sizeof csv_path, "%s/per_case.csv", out);
     snprintf(md_path, sizeof md_path, "%s/report.md", out);
+    char fe_path[4200];
+    snprintf(fe_path, sizeof fe_path, "%s/fe_ready.csv", out);
     for (int m = 0; m < n_models; m++) { /* PATH[=LABEL] */
         paths[m] = strdup(models[m]);
         char *eq = strrchr(paths[m], '=');
@@ -179,14 +202,30 @@ int cmd_eval(int argc, char **argv) {
         }
         const valve_templates *t = is_template ? &ref : &run.tpl;
         cm[m] = calloc((size_t)ds.n, sizeof *cm[m]);
+        if (!is_template) {
+            cm_raw[m] = calloc((size_t)ds.n, sizeof *cm_raw[m]);
+            fe[m] = calloc((size_t)ds.n, sizeof *fe[m]);
+            cd_raw[m] = calloc((size_t)ds.n, sizeof *cd_raw[m]);
+            cd_written[m] = calloc((size_t)ds.n, sizeof *cd_written[m]);
+            if (!cm_raw[m] || !fe[m] || !cd_raw[m] || !cd_written[m]) { free(cm[m]); cm[m] = NULL; }
+        }
         double secs = 0;
         for (int i = 0; i < ds.n && cm[m]; i++) {
             double s = 0;
             mesh *pred = is_template ? template_prediction(t, ds.cases[i].image)
                                      : valve_run_predict(&run, c, ds.cases[i].image, ds.cases[i].name, &s);
             secs += s;
-            int bad = !pred || valve_case_metrics_compute(pred, &ds.cases[i], t->landmark_nodes, n_points,
-                                                          valve_seed(7, 5, (uint64_t)i), &cm[m][i]);
+            uint64_t seed = valve_seed(7, 5, (uint64_t)i);   /* the same points for raw and written */
+            int bad = !pred;
+            if (!bad && !is_template) {   /* the raw mesh, then the one valve predict writes */
+                bad = valve_case_metrics_compute(pred, &ds.cases[i], t->landmark_nodes, n_points, seed, &cm_raw[m][i]) ||
+                      valve_fe_case_compute(pred, t->closed, min_quality, &fe[m][i]);
+            }
+            bad = bad || valve_case_metrics_compute(pred, &ds.cases[i], t->landmark_nodes, n_points, seed, &cm[m][i]);
+            if (!bad && !is_template) {
+                cd_raw[m][i] = per_case(&cm_raw[m][i], M_CD);
+                cd_written[m][i] = per_case(&cm[m][i], M_CD);
+            }
             mesh_free(pred);
             if (bad) {
                 valve_run_free(&run);
@@ -199,27 +238,52 @@ int cmd_eval(int argc, char **argv) {
         valve_run_free(&run);
         valve_templates_free(&ref);
     }
+    for (int m = 0; m < n_models; m++) {
+        if (cm_raw[m]) {
+            size_t n = strlen(labels[m]) + 8;
+            if (!(raw_labels[m] = malloc(n))) { cli_fail(cmd, "out of memory"); goto done; }
+            snprintf(raw_labels[m], n, "%s (raw)", labels[m]);
+            row_labels[n_rows] = raw_labels[m];
+            row_cm[n_rows++] = cm_raw[m];
+        }
+        row_labels[n_rows] = labels[m];
+        row_cm[n_rows++] = cm[m];
+    }
     csv = hg_afile_open(&csv_file, csv_path, "w");
     if (!csv) { cli_fail(cmd, "%s", hg_error()); goto done; }
     fprintf(csv, "model,case,component,cd_mm,hd_mm,one_minus_jac,skew,inverted\n");
-    for (int m = 0; m < n_models; m++)
+    for (int r = 0; r < n_rows; r++)
         for (int i = 0; i < ds.n; i++) {
+            const valve_case_metrics *q = &row_cm[r][i];
             for (int k = 0; k < VALVE_N_COMP; k++)
-                fprintf(csv, "%s,%s,%s,%.6f,%.6f,%.6f,%.6f,%lld\n", labels[m], ds.cases[i].name, valve_components[k],
-                        cm[m][i].cd[k], cm[m][i].hd[k], cm[m][i].one_minus_jac[k], cm[m][i].skew[k],
-                        (long long)cm[m][i].inverted[k]);
-            fprintf(csv, "%s,%s,landmarks,%.6f,,,,\n", labels[m], ds.cases[i].name, per_case(&cm[m][i], M_CORR));
+                fprintf(csv, "%s,%s,%s,%.6f,%.6f,%.6f,%.6f,%lld\n", row_labels[r], ds.cases[i].name, valve_components[k],
+                        q->cd[k], q->hd[k], q->one_minus_jac[k], q->skew[k], (long long)q->inverted[k]);
+            fprintf(csv, "%s,%s,landmarks,%.6f,,,,\n", row_labels[r], ds.cases[i].name, per_case(q, M_CORR));
         }
     csv = NULL;
     if (hg_afile_commit(&csv_file)) { cli_fail(cmd, "%s", hg_error()); goto done; }
-    char *md = valve_eval_report((const char *const *)labels, n_models, (const valve_case_metrics *const *)cm, ds.n);
-    if (!md || hg_write_text_atomic(md_path, md)) { free(md); cli_fail(cmd, "%s", hg_error()); goto done; }
-    fputs(md, stdout);
+    if (valve_eval_write_fe_csv(fe_path, (const char *const *)labels, n_models, (const valve_fe_case *const *)fe,
+                                (const double *const *)cd_raw, (const double *const *)cd_written, ds.cases, ds.n)) {
+        cli_fail(cmd, "%s", hg_error());
+        goto done;
+    }
+    char *md = valve_eval_report(row_labels, n_rows, row_cm, ds.n);
+    char *fe_md = valve_fe_report((const char *const *)labels, n_models, (const valve_fe_case *const *)fe,
+                                  (const double *const *)cd_raw, (const double *const *)cd_written, ds.n, min_quality);
+    char *all = md && fe_md ? malloc(strlen(md) + strlen(fe_md) + 1) : NULL;
+    if (all) strcat(strcpy(all, md), fe_md);
     free(md);
+    free(fe_md);
+    if (!all || hg_write_text_atomic(md_path, all)) { free(all); cli_fail(cmd, "%s", hg_error()); goto done; }
+    fputs(all, stdout);
+    free(all);
     status = CLI_OK;
 done:
     if (csv) hg_afile_abort(&csv_file);
-    for (int m = 0; m < n_models; m++) { free(cm[m]); free(labels[m]); free(paths[m]); }
+    for (int m = 0; m < n_models; m++) {
+        free(cm[m]); free(labels[m]); free(paths[m]);
+        free(cm_raw[m]); free(fe[m]); free(cd_raw[m]); free(cd_written[m]); free(raw_labels[m]);
+    }
     hg_ctx_free(c);
     valve_dataset_free(&ds);
     return status;

@@ -1,8 +1,10 @@
 #include "apps/valve/fe_ready.h"
 #include "apps/valve/dataset.h"
 #include "apps/valve/model.h"
+#include "apps/valve/stats.h"
 #include "mesh/quality.h"
 #include "mesh/topology.h"
+#include "tensor/atomic_file.h"
 #include "tensor/error.h"
 #include <math.h>
 #include <stdlib.h>
@@ -97,17 +99,9 @@ void valve_untangle_print_remaining(FILE *f, const char *name, const mesh *m, do
 
 int valve_make_fe_ready(mesh *m, const mesh *tpl, const char *cmd, const char *name, double min_quality, bool raw) {
     if (raw) {
-        double *sj = malloc(sizeof(double) * (size_t)m->n_elems);
-        if (!sj) return hg_fail("out of memory");
-        if (mesh_quality(m, MESH_Q_SCALED_JACOBIAN, sj)) { free(sj); return hg_fail("%s: %s", name, hg_error()); }
-        double worst = INFINITY;
-        int64_t inverted = 0;
-        for (int64_t e = 0; e < m->n_elems; e++) {
-            double q = sj[e] > 1 ? -1 : sj[e];    /* Verdict's 1e30: degenerate */
-            worst = fmin(worst, q);
-            inverted += q <= 0;
-        }
-        free(sj);
+        int64_t inverted;
+        double worst = valve_worst_scaled_jacobian(m, &inverted);
+        if (isnan(worst)) return hg_fail("%s: %s", name, hg_error());
         printf("%s: raw mesh (not untangled): worst scaled Jacobian %.3f, %lld inverted elements\n", name, worst,
                (long long)inverted);
         return 0;
@@ -146,4 +140,98 @@ hg_tet_rest *valve_validity_rest(arena *a, const valve_templates *t) {
     free(x);
     free(tets);
     return r;
+}
+
+double valve_worst_scaled_jacobian(const mesh *m, int64_t *inverted) {
+    double *sj = malloc(sizeof(double) * (size_t)m->n_elems), worst = INFINITY;
+    *inverted = 0;
+    if (!sj) { hg_fail("out of memory"); return NAN; }
+    if (mesh_quality(m, MESH_Q_SCALED_JACOBIAN, sj)) { free(sj); return NAN; }
+    for (int64_t e = 0; e < m->n_elems; e++) {
+        double q = sj[e] > 1 ? -1 : sj[e];    /* Verdict's 1e30: degenerate */
+        worst = fmin(worst, q);
+        *inverted += q <= 0;
+    }
+    free(sj);
+    return worst;
+}
+
+int valve_fe_case_compute(mesh *pred, const mesh *tpl, double min_quality, valve_fe_case *out) {
+    memset(out, 0, sizeof *out);
+    hg_untangle_stats st;
+    int rc = valve_untangle(pred, tpl, min_quality, &st, NULL);
+    if (rc < 0) return -1;
+    *out = (valve_fe_case){st.worst_before, st.worst_after, st.inverted_before, st.inverted_after, st.bad_after,
+                           st.mean_shift, st.max_shift, st.seconds};
+    return 0;
+}
+
+char *valve_fe_report(const char *const *labels, int n_models, const valve_fe_case *const *fe,
+                      const double *const *cd_raw, const double *const *cd_written, int n_cases, double min_quality) {
+    size_t cap = 1 << 16, len = 0;
+    char *md = malloc(cap);
+    double *a = malloc(sizeof(double) * (size_t)(n_cases + 1));
+    if (!md || !a) { free(md); free(a); return NULL; }
+    md[0] = 0;
+#define OUT(...) do { if (len < cap) len += (size_t)snprintf(md + len, cap - len, __VA_ARGS__); } while (0)
+    OUT("\nFE-ready meshes (valve predict's default: every element's scaled Jacobian >= %g), raw = the network's "
+        "mesh, written = after the untangling:\n\n"
+        "| model | mesh | worst scaled Jacobian per case, mean(std) | min | cases with an inverted element | "
+        "cases below %g |\n|---|---|---|---|---|---|\n", min_quality, min_quality);
+    for (int m = 0; m < n_models; m++) {
+        if (!fe[m]) continue;
+        for (int w = 0; w < 2; w++) {
+            int inv = 0, below = 0;
+            double mn = INFINITY;
+            for (int i = 0; i < n_cases; i++) {
+                a[i] = w ? fe[m][i].worst_written : fe[m][i].worst_raw;
+                mn = fmin(mn, a[i]);
+                inv += (w ? fe[m][i].inverted_written : fe[m][i].inverted_raw) > 0;
+                below += a[i] < min_quality;
+            }
+            valve_meanstd s = valve_mean_std(a, n_cases);
+            OUT("| %s | %s | %.3f(%.3f) | %.3f | %d / %d | %d / %d |\n", labels[m], w ? "written" : "raw", s.mean,
+                s.std, mn, inv, n_cases, below, n_cases);
+        }
+    }
+    OUT("\nWhat the untangling costs: CD written - raw per case (mm; CD as in Table 1, mean over components; "
+        "paired two-sided t-test of the per-case CD, raw vs written), node shift (mm) and time per mesh:\n\n"
+        "| model | CD change mean(std) | max | p | mean node shift | max node shift | seconds mean (max) |\n"
+        "|---|---|---|---|---|---|---|\n");
+    for (int m = 0; m < n_models; m++) {
+        if (!fe[m]) continue;
+        double mx = -INFINITY, shift = 0, shift_max = 0, sec = 0, sec_max = 0;
+        for (int i = 0; i < n_cases; i++) {
+            a[i] = cd_written[m][i] - cd_raw[m][i];
+            mx = fmax(mx, a[i]);
+            shift += fe[m][i].mean_shift / n_cases;
+            shift_max = fmax(shift_max, fe[m][i].max_shift);
+            sec += fe[m][i].seconds / n_cases;
+            sec_max = fmax(sec_max, fe[m][i].seconds);
+        }
+        valve_meanstd s = valve_mean_std(a, n_cases);
+        valve_ttest t = valve_ttest_paired(cd_written[m], cd_raw[m], n_cases);
+        OUT("| %s | %+.4f(%.4f) | %+.4f | %.2g | %.4f | %.3f | %.2f (%.2f) |\n", labels[m], s.mean, s.std, mx, t.p,
+            shift, shift_max, sec, sec_max);
+    }
+#undef OUT
+    free(a);
+    return md;
+}
+
+int valve_eval_write_fe_csv(const char *path, const char *const *labels, int n_models, const valve_fe_case *const *fe,
+                            const double *const *cd_raw, const double *const *cd_written, const valve_case *cases,
+                            int n_cases) {
+    hg_afile f;
+    if (!hg_afile_open(&f, path, "w")) return -1;
+    fprintf(f.f, "model,case,worst_sj_raw,worst_sj_written,inverted_raw,inverted_written,remaining,cd_raw_mm,"
+                 "cd_written_mm,mean_shift_mm,max_shift_mm,seconds\n");
+    for (int m = 0; m < n_models; m++)
+        for (int i = 0; fe[m] && i < n_cases; i++) {
+            const valve_fe_case *q = &fe[m][i];
+            fprintf(f.f, "%s,%s,%.6f,%.6f,%lld,%lld,%lld,%.6f,%.6f,%.6f,%.6f,%.3f\n", labels[m], cases[i].name,
+                    q->worst_raw, q->worst_written, (long long)q->inverted_raw, (long long)q->inverted_written,
+                    (long long)q->remaining, cd_raw[m][i], cd_written[m][i], q->mean_shift, q->max_shift, q->seconds);
+        }
+    return hg_afile_commit(&f);
 }

@@ -5,6 +5,7 @@
 #ifndef VALVE_FE_READY_H
 #define VALVE_FE_READY_H
 #include <stdio.h>
+#include "apps/valve/dataset.h"
 #include "losses/losses.h"
 #include "mesh/mesh.h"
 
@@ -42,6 +43,34 @@ int cmd_untangle(int argc, char **argv);   /* cmd_untangle.c */
  * voxel frame, 14 tets per hex (hg_hex_validity_tets), in arena a. NULL + hg_error. */
 struct valve_templates;
 hg_tet_rest *valve_validity_rest(arena *a, const struct valve_templates *t);
+
+/* ---- valve eval: what the FE-ready step does to a model's predictions ------------------- */
+typedef struct valve_fe_case {
+    double worst_raw, worst_written;        /* lowest scaled Jacobian (degenerate: -1) */
+    int64_t inverted_raw, inverted_written; /* elements with scaled Jacobian <= 0 */
+    int64_t remaining;                      /* elements left below min_quality */
+    double mean_shift, max_shift, seconds;  /* node shift (mm), untangling time */
+} valve_fe_case;
+
+/* The worst scaled Jacobian of m and its inverted elements (<= 0, degenerate included). */
+double valve_worst_scaled_jacobian(const mesh *m, int64_t *inverted);
+/* pred: in the raw prediction, out the written (FE-ready) mesh; fills *out. 0, or -1 on
+ * bad input (hg_error); elements that cannot be made valid are counted, not an error. */
+int valve_fe_case_compute(mesh *pred, const mesh *tpl, double min_quality, valve_fe_case *out);
+/* Markdown: per model, raw and written: worst scaled Jacobian per case mean(std) and min,
+ * cases with an inverted element (the FEA pre-check refuses them), cases with an element
+ * below min_quality; the Chamfer change the
+ * step costs (CD written - raw, mean(std), max, paired t-test of the per-case CD), the node
+ * shifts and the time. cd_raw[m][i], cd_written[m][i]: case i's CD (mean over components).
+ * malloc'd. */
+char *valve_fe_report(const char *const *labels, int n_models, const valve_fe_case *const *fe,
+                      const double *const *cd_raw, const double *const *cd_written, int n_cases,
+                      double min_quality);
+
+/* DIR/fe_ready.csv of valve eval: one row per model with fe[m] and case (atomic). 0 or -1. */
+int valve_eval_write_fe_csv(const char *path, const char *const *labels, int n_models, const valve_fe_case *const *fe,
+                            const double *const *cd_raw, const double *const *cd_written, const valve_case *cases,
+                            int n_cases);
 
 /* "--min-quality" values: a number in (0, 1). false if not. */
 bool valve_parse_min_quality(const char *s, double *q);
