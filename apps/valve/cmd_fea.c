@@ -1,10 +1,13 @@
 /* valve fea: the valve-closure FE analysis of paper section 3.4 with CalculiX: deck, run,
  * maximum principal stress per component. Loads and materials: fea_valve.h, docs/fea.md. */
+#include <dirent.h>
 #include <math.h>
+#include <sys/stat.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include "apps/valve/cli.h"
+#include "apps/valve/fea_batch.h"
 #include "apps/valve/fea_valve.h"
 #include "apps/valve/template.h"
 #include "mesh/fea.h"
@@ -21,6 +24,7 @@ static const char *const COARSE_PARAMS[] = {"wall_circ=36", "wall_axial=10", "wa
 static void help(FILE *f) {
     fprintf(f,
             "usage: valve fea MESH --out DIR [--elem C3D8I] [--time-limit S] [--no-run]\n"
+            "       valve fea MESH MESH... | FOLDER --out DIR [--jobs N] [...]\n"
             "       valve fea --template|--coarse --out DIR [--param NAME=VALUE ...] [...]\n\n"
             "Valve closure in diastole (paper section 3.4) with CalculiX: writes DIR/JOB.inp\n"
             "(static, NLGEOM; neo-Hooke wall and leaflets; inflow and outflow rings fixed; leaflets\n"
@@ -34,13 +38,21 @@ static void help(FILE *f) {
             "displacement, mm) and DIR/JOB_report.txt. MESH: an .inp with the template's sets and\n"
             "surfaces (valve template, valve predict). Meshes with inverted or degenerate elements\n"
             "are refused; elements with scaled Jacobian < 0.2 are reported.\n\n"
+            "Several meshes (or a FOLDER: its *.inp files, e.g. valve predict's output): each is\n"
+            "analysed into DIR/NAME/ (NAME: the file name without extension; its log in\n"
+            "DIR/NAME/fea.log), N at a time with ccx on one thread each, and DIR/summary.csv,\n"
+            "DIR/summary.md (per case: converged, increments, load fraction, time, wall and\n"
+            "leaflet max / p99 / mean maximum principal stress) and DIR/stress.png (per case the\n"
+            "leaflets from the aorta and the wall from the side, coloured by stress, as the\n"
+            "paper's Fig. 4) are written; exit status 1 unless every case converged.\n\n"
             "  --out DIR          output directory (created if missing)\n"
             "  --template         analyse the closed template (default resolution) instead of MESH\n"
             "  --coarse           analyse a coarse closed template (~600 elements; runs in seconds)\n"
             "  --param NAME=VALUE template parameter for --template / --coarse (valve template --help)\n"
             "  --elem TYPE        C3D8I (default: accurate in bending), C3D8, C3D8R\n"
             "  --time-limit S     kill ccx after S seconds (default 1800)\n"
-            "  --no-run           write the deck only\n"
+            "  --no-run           write the deck only (one MESH)\n"
+            "  --jobs N           several meshes: analyses at a time (default 2)\n"
             "  --job NAME         job name (default valve_closure)\n"
             "  --contact-stiffness K  penalty slope, MPa/mm (default 50)\n"
             "  --friction MU      leaflet-leaflet Coulomb friction (default 0.1; 0: frictionless)\n"
@@ -50,14 +62,8 @@ static void help(FILE *f) {
             "ccx is $CCX or `ccx` on PATH (Debian/Ubuntu package calculix-ccx).\n");
 }
 
-typedef struct stress_row {
-    const char *name;
-    int64_t count;
-    double max, p99, mean;   /* kPa */
-} stress_row;
-
-static stress_row stress_of(const char *name, const double *s1, const int64_t *ids, int64_t n) {
-    stress_row r = {.name = name, .max = NAN, .mean = NAN};
+valve_fea_stress valve_fea_stress_of(const char *name, const double *s1, const int64_t *ids, int64_t n) {
+    valve_fea_stress r = {.name = name, .max = NAN, .mean = NAN};
     double sum = 0;
     for (int64_t i = 0; i < n; i++) {
         double v = s1[ids ? ids[i] : i];
@@ -73,7 +79,7 @@ static stress_row stress_of(const char *name, const double *s1, const int64_t *i
 
 static void print_report(FILE *f, const char *src, const mesh *m, const valve_fea_params *fp,
                          const fea_mesh_check *chk, const fea_sta *sta, double period,
-                         const fea_run_result *run, const stress_row *rows, int n_rows) {
+                         const fea_run_result *run, const valve_fea_stress *rows, int n_rows) {
     fprintf(f, "mesh: %s: %lld nodes, %lld elements (%s)\n", src, (long long)m->n_nodes,
             (long long)m->n_elems, fp->elem_name);
     if (fp->friction > 0)
@@ -92,92 +98,21 @@ static void print_report(FILE *f, const char *src, const mesh *m, const valve_fe
                 rows[i].max, rows[i].p99, rows[i].mean);
 }
 
-int cmd_fea(int argc, char **argv) {
-    const char *path = NULL, *out = NULL, *job = "valve_closure";
-    bool use_template = false, coarse = false, no_run = false;
-    double time_limit = 1800;
-    valve_fea_params fp;
-    valve_fea_defaults(&fp);
-    valve_template_params tp;
-    valve_template_defaults(&tp);
-    const char *user_params[64];
-    int n_user = 0;
-    for (int i = 1; i < argc; i++) {
-        const char *a = argv[i], *v;
-        if (cli_is_help(a)) { help(stdout); return CLI_OK; }
-        else if (!strcmp(a, "--out")) { if (!(out = cli_value(NAME, argc, argv, &i))) return CLI_USAGE; }
-        else if (!strcmp(a, "--template")) use_template = true;
-        else if (!strcmp(a, "--coarse")) coarse = true;
-        else if (!strcmp(a, "--no-run")) no_run = true;
-        else if (!strcmp(a, "--contact-rim")) fp.contact_rim = true;
-        else if (!strcmp(a, "--param")) {
-            if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
-            if (n_user >= 64) return cli_usage(NAME, "too many --param options");
-            user_params[n_user++] = v;
-        } else if (!strcmp(a, "--elem")) {
-            if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
-            if (strcasecmp(v, "C3D8I") && strcasecmp(v, "C3D8") && strcasecmp(v, "C3D8R"))
-                return cli_usage(NAME, "--elem: '%s' is not C3D8I, C3D8 or C3D8R", v);
-            fp.elem_name = v;
-        } else if (!strcmp(a, "--time-limit")) {
-            if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
-            if (!cli_parse_double(v, &time_limit) || !(time_limit > 0))
-                return cli_usage(NAME, "--time-limit: '%s' is not a positive number of seconds", v);
-        } else if (!strcmp(a, "--job")) {
-            if (!(job = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
-            if (strchr(job, '/') || strchr(job, ' ')) return cli_usage(NAME, "--job: '%s' must be a plain name", job);
-        } else if (!strcmp(a, "--friction")) {
-            if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
-            if (!cli_parse_double(v, &fp.friction) || !(fp.friction >= 0))
-                return cli_usage(NAME, "--friction: '%s' is not a number >= 0", v);
-        } else if (!strcmp(a, "--stick-slope")) {
-            if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
-            if (!cli_parse_double(v, &fp.stick_slope) || !(fp.stick_slope > 0))
-                return cli_usage(NAME, "--stick-slope: '%s' is not a positive number", v);
-        } else if (!strcmp(a, "--contact-stiffness")) {
-            if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
-            if (!cli_parse_double(v, &fp.contact_stiffness) || !(fp.contact_stiffness > 0))
-                return cli_usage(NAME, "--contact-stiffness: '%s' is not a positive number", v);
-        } else if (a[0] == '-' && a[1] != '\0') {
-            return cli_usage(NAME, "unknown option '%s'", a);
-        } else if (path) {
-            return cli_usage(NAME, "one MESH expected, got '%s' and '%s'", path, a);
-        } else {
-            path = a;
-        }
-    }
-    if (!out) return cli_usage(NAME, "--out DIR missing");
-    if (use_template && coarse) return cli_usage(NAME, "--template and --coarse exclude each other");
-    if ((use_template || coarse) && path) return cli_usage(NAME, "MESH given together with --%s", coarse ? "coarse" : "template");
-    if (!use_template && !coarse && !path) return cli_usage(NAME, "MESH missing (or --template / --coarse)");
-    if (n_user && !use_template && !coarse) return cli_usage(NAME, "--param needs --template or --coarse");
-    if (coarse)
-        for (size_t k = 0; k < sizeof COARSE_PARAMS / sizeof *COARSE_PARAMS; k++) valve_template_set(&tp, COARSE_PARAMS[k]);
-    for (int k = 0; k < n_user; k++)
-        if (valve_template_set(&tp, user_params[k])) return cli_usage(NAME, "--param: %s", hg_error());
-
-    char src[4200];
-    mesh *m = NULL;
-    if (use_template || coarse) {
-        if (valve_template_check(&tp)) return cli_usage(NAME, "--param: %s", hg_error());
-        m = valve_template_build(&tp, 0.0);
-        if (!m) return cli_fail(NAME, "template: %s", hg_error());
-        snprintf(src, sizeof src, "%s closed template%s", coarse ? "coarse" : "default",
-                 n_user ? " with --param changes" : "");
-    } else {
-        m = mesh_read(path);
-        if (!m) {
-            if (strstr(hg_error(), path)) return cli_fail(NAME, "%s", hg_error());
-            return cli_fail(NAME, "%s: %s", path, hg_error());
-        }
-        snprintf(src, sizeof src, "%s", path);
-    }
+/* The analysis of one mesh into `out` (created): deck, ccx, report. *o (may be NULL) gets
+ * what happened. Returns the exit status (CLI_OK or CLI_FAIL after printing why). */
+int valve_fea_analyse(mesh *m, const char *src, const char *out, const char *job, const valve_fea_params *fp_in,
+                      double time_limit, bool no_run, valve_fea_outcome *o) {
+    valve_fea_params fp = *fp_in;
+    valve_fea_outcome dummy;
+    if (!o) o = &dummy;
+    memset(o, 0, sizeof *o);
     int rc = CLI_FAIL;
     double *s1 = NULL, *vm = NULL, *u = NULL;
     char deck[4200], file[4300];
 
     fea_mesh_check chk;
     if (fea_check_mesh(m, 0.2, &chk)) {
+        snprintf(o->message, sizeof o->message, "refused: %s", hg_error());
         rc = cli_fail(NAME, "%s: %s", src, hg_error());
         goto done;
     }
@@ -223,7 +158,13 @@ int cmd_fea(int argc, char **argv) {
     bool have_sta = fea_read_sta(file, &sta) == 0;
     double period = fp.step.period;
     bool reached = have_sta && sta.step_time >= period * (1 - 1e-9);
+    o->ran = true;
+    o->n_increments = sta.n_increments;
+    o->n_cutbacks = sta.n_cutbacks;
+    o->load_fraction = have_sta ? sta.step_time / period : 0;
+    o->seconds = run.seconds;
     if (run_rc || !reached) {
+        snprintf(o->message, sizeof o->message, "%s", run_msg);
         hg_fail("%s", run_msg);   /* for callers: the run's failure, not a later read's */
         fprintf(stderr, "valve %s: the analysis failed: %s\n", NAME, run_msg);
         if (have_sta)
@@ -240,6 +181,7 @@ int cmd_fea(int argc, char **argv) {
         rc = CLI_FAIL;
         goto done;
     }
+    o->converged = true;
     int64_t ne = m->n_elems;
     s1 = malloc((size_t)ne * sizeof *s1);
     vm = malloc((size_t)ne * sizeof *vm);
@@ -257,12 +199,22 @@ int cmd_fea(int argc, char **argv) {
         fprintf(stderr, "valve %s: warning: stresses in %s are at time %g, the last increment at %g\n", NAME,
                 file, t_dat, sta.step_time);
     for (int64_t e = 0; e < ne; e++) { s1[e] *= 1000.0; vm[e] *= 1000.0; }   /* MPa -> kPa */
-    stress_row rows[5];
+    valve_fea_stress rows[5];
     for (int c = 0; c < 4; c++) {
         const mesh_set *s = mesh_find_elset(m, valve_fea_components[c]);
-        rows[c] = stress_of(s->name, s1, s->ids, s->n);
+        rows[c] = valve_fea_stress_of(s->name, s1, s->ids, s->n);
     }
-    rows[4] = stress_of("all", s1, NULL, ne);
+    rows[4] = valve_fea_stress_of("all", s1, NULL, ne);
+    o->wall = rows[0];
+    int64_t n_leaf = 0, *leaf = malloc(sizeof(int64_t) * (size_t)ne);
+    if (!leaf) { rc = cli_fail(NAME, "out of memory"); goto done; }
+    for (int c = 1; c < 4; c++) {
+        const mesh_set *s = mesh_find_elset(m, valve_fea_components[c]);
+        memcpy(leaf + n_leaf, s->ids, sizeof(int64_t) * (size_t)s->n);
+        n_leaf += s->n;
+    }
+    o->leaflets = valve_fea_stress_of("leaflets", s1, leaf, n_leaf);
+    free(leaf);
     print_report(stdout, src, m, &fp, &chk, &sta, period, &run, rows, 5);
     snprintf(file, sizeof file, "%s/%s_report.txt", out, job);
     hg_afile rep;   /* atomically, like every output */
@@ -279,6 +231,138 @@ done:
     free(s1);
     free(vm);
     free(u);
+    return rc;
+}
+
+static int by_name(const void *a, const void *b) { return strcmp(*(char *const *)a, *(char *const *)b); }
+
+/* valve fea FOLDER: its *.inp files in name order. */
+static int batch_folder(const char *dir, const char *out, const char *job, const valve_fea_params *fp,
+                        double time_limit, int jobs) {
+    if (!out) return cli_usage(NAME, "--out DIR missing");
+    DIR *d = opendir(dir);
+    if (!d) return cli_fail(NAME, "%s: cannot read: %s", dir, strerror(errno));
+    char **names = NULL;
+    int n = 0, cap = 0;
+    struct dirent *e;
+    while ((e = readdir(d))) {
+        size_t len = strlen(e->d_name);
+        if (len < 5 || strcmp(e->d_name + len - 4, ".inp")) continue;
+        if (n == cap) {
+            cap = cap ? 2 * cap : 64;
+            char **grown = realloc(names, sizeof *names * (size_t)cap);
+            if (!grown) break;
+            names = grown;
+        }
+        size_t plen = strlen(dir) + len + 2;
+        if (!(names[n] = malloc(plen))) break;
+        snprintf(names[n++], plen, "%s/%s", dir, e->d_name);
+    }
+    closedir(d);
+    int rc;
+    if (!n) {
+        rc = cli_fail(NAME, "%s: no .inp mesh in this folder", dir);
+    } else {
+        qsort(names, (size_t)n, sizeof *names, by_name);
+        rc = valve_fea_batch((const char *const *)names, n, out, job, fp, time_limit, jobs);
+    }
+    for (int k = 0; k < n; k++) free(names[k]);
+    free(names);
+    return rc;
+}
+
+int cmd_fea(int argc, char **argv) {
+    const char *path = NULL, *out = NULL, *job = "valve_closure";
+    bool use_template = false, coarse = false, no_run = false;
+    double time_limit = 1800;
+    valve_fea_params fp;
+    valve_fea_defaults(&fp);
+    valve_template_params tp;
+    valve_template_defaults(&tp);
+    const char *user_params[64];
+    int n_user = 0, jobs = 2, n_paths = 0;
+    const char *paths[argc > 0 ? argc : 1];
+    for (int i = 1; i < argc; i++) {
+        const char *a = argv[i], *v;
+        if (cli_is_help(a)) { help(stdout); return CLI_OK; }
+        else if (!strcmp(a, "--out")) { if (!(out = cli_value(NAME, argc, argv, &i))) return CLI_USAGE; }
+        else if (!strcmp(a, "--template")) use_template = true;
+        else if (!strcmp(a, "--coarse")) coarse = true;
+        else if (!strcmp(a, "--no-run")) no_run = true;
+        else if (!strcmp(a, "--contact-rim")) fp.contact_rim = true;
+        else if (!strcmp(a, "--param")) {
+            if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
+            if (n_user >= 64) return cli_usage(NAME, "too many --param options");
+            user_params[n_user++] = v;
+        } else if (!strcmp(a, "--elem")) {
+            if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
+            if (strcasecmp(v, "C3D8I") && strcasecmp(v, "C3D8") && strcasecmp(v, "C3D8R"))
+                return cli_usage(NAME, "--elem: '%s' is not C3D8I, C3D8 or C3D8R", v);
+            fp.elem_name = v;
+        } else if (!strcmp(a, "--time-limit")) {
+            if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
+            if (!cli_parse_double(v, &time_limit) || !(time_limit > 0))
+                return cli_usage(NAME, "--time-limit: '%s' is not a positive number of seconds", v);
+        } else if (!strcmp(a, "--job")) {
+            if (!(job = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
+            if (strchr(job, '/') || strchr(job, ' ')) return cli_usage(NAME, "--job: '%s' must be a plain name", job);
+        } else if (!strcmp(a, "--friction")) {
+            if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
+            if (!cli_parse_double(v, &fp.friction) || !(fp.friction >= 0))
+                return cli_usage(NAME, "--friction: '%s' is not a number >= 0", v);
+        } else if (!strcmp(a, "--stick-slope")) {
+            if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
+            if (!cli_parse_double(v, &fp.stick_slope) || !(fp.stick_slope > 0))
+                return cli_usage(NAME, "--stick-slope: '%s' is not a positive number", v);
+        } else if (!strcmp(a, "--contact-stiffness")) {
+            if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
+            if (!cli_parse_double(v, &fp.contact_stiffness) || !(fp.contact_stiffness > 0))
+                return cli_usage(NAME, "--contact-stiffness: '%s' is not a positive number", v);
+        } else if (!strcmp(a, "--jobs")) {
+            if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
+            if (!cli_parse_int(v, &jobs) || jobs < 1 || jobs > 64)
+                return cli_usage(NAME, "--jobs: '%s' is not a whole number from 1 to 64", v);
+        } else if (a[0] == '-' && a[1] != '\0') {
+            return cli_usage(NAME, "unknown option '%s'", a);
+        } else {
+            paths[n_paths++] = a;
+            path = a;
+        }
+    }
+    struct stat st;
+    if (n_paths == 1 && !stat(paths[0], &st) && S_ISDIR(st.st_mode)) return batch_folder(paths[0], out, job, &fp, time_limit, jobs);
+    if (n_paths > 1) {
+        if (!out) return cli_usage(NAME, "--out DIR missing");
+        if (use_template || coarse || no_run || n_user) return cli_usage(NAME, "several meshes: no --template, --coarse, --param or --no-run");
+        return valve_fea_batch(paths, n_paths, out, job, &fp, time_limit, jobs);
+    }
+    if (!out) return cli_usage(NAME, "--out DIR missing");
+    if (use_template && coarse) return cli_usage(NAME, "--template and --coarse exclude each other");
+    if ((use_template || coarse) && path) return cli_usage(NAME, "MESH given together with --%s", coarse ? "coarse" : "template");
+    if (!use_template && !coarse && !path) return cli_usage(NAME, "MESH missing (or --template / --coarse)");
+    if (n_user && !use_template && !coarse) return cli_usage(NAME, "--param needs --template or --coarse");
+    if (coarse)
+        for (size_t k = 0; k < sizeof COARSE_PARAMS / sizeof *COARSE_PARAMS; k++) valve_template_set(&tp, COARSE_PARAMS[k]);
+    for (int k = 0; k < n_user; k++)
+        if (valve_template_set(&tp, user_params[k])) return cli_usage(NAME, "--param: %s", hg_error());
+
+    char src[4200];
+    mesh *m = NULL;
+    if (use_template || coarse) {
+        if (valve_template_check(&tp)) return cli_usage(NAME, "--param: %s", hg_error());
+        m = valve_template_build(&tp, 0.0);
+        if (!m) return cli_fail(NAME, "template: %s", hg_error());
+        snprintf(src, sizeof src, "%s closed template%s", coarse ? "coarse" : "default",
+                 n_user ? " with --param changes" : "");
+    } else {
+        m = mesh_read(path);
+        if (!m) {
+            if (strstr(hg_error(), path)) return cli_fail(NAME, "%s", hg_error());
+            return cli_fail(NAME, "%s: %s", path, hg_error());
+        }
+        snprintf(src, sizeof src, "%s", path);
+    }
+    int rc = valve_fea_analyse(m, src, out, job, &fp, time_limit, no_run, NULL);
     mesh_free(m);
     return rc;
 }

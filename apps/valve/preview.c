@@ -10,7 +10,7 @@
 
 static const unsigned char colours[VALVE_N_COMP][3] = {{255, 220, 0}, {230, 40, 40}, {40, 200, 60}, {60, 110, 255}};
 
-static int write_png(const char *path, const unsigned char *rgb, int w, int h) {
+int valve_write_png(const char *path, const unsigned char *rgb, int w, int h) {
     hg_afile out;
     if (!hg_afile_open(&out, path, "wb")) return -1;
     png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, NULL, NULL, NULL);
@@ -73,7 +73,7 @@ int valve_write_preview(const char *path, const volume *v, const mesh *m, int sc
             }
         x0 += pw[p];
     }
-    rc = write_png(path, rgb, W, H);
+    rc = valve_write_png(path, rgb, W, H);
 done:
     for (int k = 0; k < VALVE_N_COMP; k++) hex_locator_free(loc[k]);
     free(rgb);

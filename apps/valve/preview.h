@@ -10,4 +10,7 @@
  * Written atomically. 0 or -1 (hg_error). */
 int valve_write_preview(const char *path, const volume *image, const mesh *m, int scale);
 
+/* An RGB image (w x h, rows top to bottom, 3 bytes a pixel) as an 8-bit PNG, atomically. */
+int valve_write_png(const char *path, const unsigned char *rgb, int w, int h);
+
 #endif

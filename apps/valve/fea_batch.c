@@ -1,0 +1,441 @@
+#include "apps/valve/fea_batch.h"
+#include "apps/valve/cli.h"
+#include "apps/valve/preview.h"
+#include "mesh/fea.h"
+#include "mesh/io.h"
+#include "mesh/topology.h"
+#include "tensor/atomic_file.h"
+#include "tensor/error.h"
+#include <fcntl.h>
+#include <libgen.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+/* ---- one case in a child process ---------------------------------------------------------- */
+
+typedef struct fea_case {
+    const char *path;
+    char name[256], dir[4400];
+    valve_fea_outcome o;
+    bool have_stress; /* stresses read back for the figure */
+    mesh *m;          /* read back for the figure (converged cases) */
+    double *s1;       /* kPa per element */
+    pid_t pid;
+} fea_case;
+
+static void outcome_path(const fea_case *c, const char *job, char *buf, size_t n) {
+    snprintf(buf, n, "%s/%s_outcome.txt", c->dir, job);
+}
+
+static int write_outcome(const fea_case *c, const char *job) {
+    char path[4600];
+    outcome_path(c, job, path, sizeof path);
+    hg_afile f;
+    if (!hg_afile_open(&f, path, "w")) return -1;
+    char msg[sizeof c->o.message];
+    snprintf(msg, sizeof msg, "%s", c->o.message);
+    for (char *p = msg; *p; p++) if (*p == '\n') *p = ' ';   /* one line */
+    const valve_fea_stress *w = &c->o.wall, *l = &c->o.leaflets;
+    fprintf(f.f, "ran %d\nconverged %d\nincrements %d\ncutbacks %d\nload_fraction %.6f\nseconds %.3f\n"
+                 "wall %lld %.17g %.17g %.17g\nleaflets %lld %.17g %.17g %.17g\nmessage %s\n",
+            c->o.ran, c->o.converged, c->o.n_increments, c->o.n_cutbacks, c->o.load_fraction, c->o.seconds,
+            (long long)w->count, w->max, w->p99, w->mean, (long long)l->count, l->max, l->p99, l->mean, msg);
+    return hg_afile_commit(&f);
+}
+
+static int read_outcome(fea_case *c, const char *job) {
+    char path[4600], line[1400];
+    outcome_path(c, job, path, sizeof path);
+    FILE *f = fopen(path, "r");
+    if (!f) return -1;
+    int ran = 0, conv = 0;
+    while (fgets(line, sizeof line, f)) {
+        if (sscanf(line, "ran %d", &ran) == 1) c->o.ran = ran;
+        else if (sscanf(line, "converged %d", &conv) == 1) c->o.converged = conv;
+        else if (sscanf(line, "increments %d", &c->o.n_increments) == 1) {}
+        else if (sscanf(line, "cutbacks %d", &c->o.n_cutbacks) == 1) {}
+        else if (sscanf(line, "load_fraction %lf", &c->o.load_fraction) == 1) {}
+        else if (sscanf(line, "seconds %lf", &c->o.seconds) == 1) {}
+        else if (!strncmp(line, "wall ", 5) || !strncmp(line, "leaflets ", 9)) {
+            valve_fea_stress *s = line[0] == 'w' ? &c->o.wall : &c->o.leaflets;
+            long long cnt;
+            if (sscanf(strchr(line, ' ') + 1, "%lld %lf %lf %lf", &cnt, &s->max, &s->p99, &s->mean) == 4) s->count = cnt;
+        }
+        else if (!strncmp(line, "message ", 8)) {
+            snprintf(c->o.message, sizeof c->o.message, "%.1000s", line + 8);
+            c->o.message[strcspn(c->o.message, "\n")] = 0;
+        }
+    }
+    fclose(f);
+    return 0;
+}
+
+/* The child: output to DIR/fea.log, ccx on one thread, the analysis, the outcome file. */
+static void run_child(fea_case *c, const char *job, const valve_fea_params *fp, double time_limit) {
+    char log[4500];
+    snprintf(log, sizeof log, "%s/fea.log", c->dir);
+    int fd = open(log, O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    if (fd >= 0) { dup2(fd, 1); dup2(fd, 2); close(fd); }
+    setenv("OMP_NUM_THREADS", "1", 1);
+    mesh *m = mesh_read(c->path);
+    int rc = CLI_FAIL;
+    if (!m) {
+        snprintf(c->o.message, sizeof c->o.message, "%s", hg_error());
+        fprintf(stderr, "valve fea: %s\n", hg_error());
+    } else {
+        rc = valve_fea_analyse(m, c->path, c->dir, job, fp, time_limit, false, &c->o);
+    }
+    mesh_free(m);
+    fflush(stdout);
+    if (write_outcome(c, job)) rc = CLI_FAIL;
+    _exit(rc);
+}
+
+/* The stresses of a converged case read back from its JOB.dat, for the figure (after every
+ * child has ended: the parent runs no OpenMP region while it still forks). */
+static int collect_stress(fea_case *c, const char *job) {
+    char dat[4600];
+    snprintf(dat, sizeof dat, "%s/%s.dat", c->dir, job);
+    c->m = mesh_read(c->path);
+    if (!c->m) return -1;
+    c->s1 = malloc(sizeof(double) * (size_t)c->m->n_elems);
+    if (!c->s1) return hg_fail("out of memory");
+    double t;
+    int64_t n_ip;
+    if (fea_read_dat_stress(dat, c->m, c->s1, NULL, NULL, &t, &n_ip)) return -1;
+    for (int64_t e = 0; e < c->m->n_elems; e++) c->s1[e] *= 1000.0;   /* MPa -> kPa */
+    c->have_stress = true;
+    return 0;
+}
+
+/* ---- the figure ------------------------------------------------------------------------- */
+
+/* 5x7 glyphs (rows top to bottom, bit 4 = left column) for the labels; lower case is drawn
+ * as upper case. */
+static const struct { char c; unsigned char rows[7]; } font[] = {
+    {'0', {14, 17, 19, 21, 25, 17, 14}}, {'1', {4, 12, 4, 4, 4, 4, 14}}, {'2', {14, 17, 1, 2, 4, 8, 31}},
+    {'3', {31, 2, 4, 2, 1, 17, 14}}, {'4', {2, 6, 10, 18, 31, 2, 2}}, {'5', {31, 16, 30, 1, 1, 17, 14}},
+    {'6', {6, 8, 16, 30, 17, 17, 14}}, {'7', {31, 1, 2, 4, 8, 8, 8}}, {'8', {14, 17, 17, 14, 17, 17, 14}},
+    {'9', {14, 17, 17, 15, 1, 2, 12}}, {'A', {14, 17, 17, 31, 17, 17, 17}}, {'B', {30, 17, 17, 30, 17, 17, 30}},
+    {'C', {14, 17, 16, 16, 16, 17, 14}}, {'D', {28, 18, 17, 17, 17, 18, 28}}, {'E', {31, 16, 16, 30, 16, 16, 31}},
+    {'F', {31, 16, 16, 30, 16, 16, 16}}, {'G', {14, 17, 16, 23, 17, 17, 15}}, {'H', {17, 17, 17, 31, 17, 17, 17}},
+    {'I', {14, 4, 4, 4, 4, 4, 14}}, {'J', {7, 2, 2, 2, 2, 18, 12}}, {'K', {17, 18, 20, 24, 20, 18, 17}},
+    {'L', {16, 16, 16, 16, 16, 16, 31}}, {'M', {17, 27, 21, 21, 17, 17, 17}}, {'N', {17, 17, 25, 21, 19, 17, 17}},
+    {'O', {14, 17, 17, 17, 17, 17, 14}}, {'P', {30, 17, 17, 30, 16, 16, 16}}, {'Q', {14, 17, 17, 17, 21, 18, 13}},
+    {'R', {30, 17, 17, 30, 20, 18, 17}}, {'S', {15, 16, 16, 14, 1, 1, 30}}, {'T', {31, 4, 4, 4, 4, 4, 4}},
+    {'U', {17, 17, 17, 17, 17, 17, 14}}, {'V', {17, 17, 17, 17, 17, 10, 4}}, {'W', {17, 17, 17, 21, 21, 21, 10}},
+    {'X', {17, 17, 10, 4, 10, 17, 17}}, {'Y', {17, 17, 10, 4, 4, 4, 4}}, {'Z', {31, 1, 2, 4, 8, 16, 31}},
+    {'_', {0, 0, 0, 0, 0, 0, 31}}, {'.', {0, 0, 0, 0, 0, 12, 12}}, {'-', {0, 0, 0, 31, 0, 0, 0}},
+    {'(', {2, 4, 8, 8, 8, 4, 2}}, {')', {8, 4, 2, 2, 2, 4, 8}}, {'/', {1, 1, 2, 4, 8, 16, 16}},
+    {':', {0, 12, 12, 0, 12, 12, 0}}, {',', {0, 0, 0, 0, 12, 4, 8}}, {'+', {0, 4, 4, 31, 4, 4, 0}},
+};
+
+typedef struct canvas { unsigned char *rgb; int w, h; } canvas;
+
+static void put(canvas *cv, int x, int y, const unsigned char c[3]) {
+    if (x < 0 || y < 0 || x >= cv->w || y >= cv->h) return;
+    memcpy(cv->rgb + 3 * ((size_t)y * cv->w + x), c, 3);
+}
+
+static void text(canvas *cv, int x, int y, const char *s, const unsigned char colour[3]) {
+    for (; *s; s++, x += 6) {
+        char ch = (*s >= 'a' && *s <= 'z') ? (char)(*s - 32) : *s;
+        for (size_t g = 0; g < sizeof font / sizeof *font; g++) {
+            if (font[g].c != ch) continue;
+            for (int r = 0; r < 7; r++)
+                for (int b = 0; b < 5; b++)
+                    if (font[g].rows[r] >> (4 - b) & 1) put(cv, x + b, y + r, colour);
+            break;
+        }
+    }
+}
+
+/* blue (0) -> cyan -> green -> yellow -> red (1), clipped */
+static void colour_map(double t, unsigned char out[3]) {
+    static const double stops[5][3] = {{0.15, 0.25, 0.85}, {0.1, 0.75, 0.9}, {0.2, 0.8, 0.3}, {0.95, 0.85, 0.15}, {0.85, 0.1, 0.1}};
+    t = t < 0 ? 0 : t > 1 ? 1 : t;
+    double x = t * 4;
+    int k = x >= 4 ? 3 : (int)x;
+    double f = x - k;
+    for (int i = 0; i < 3; i++) out[i] = (unsigned char)(255 * ((1 - f) * stops[k][i] + f * stops[k + 1][i]) + 0.5);
+}
+
+typedef struct view {
+    int u, v;          /* world axes along the panel's x (right) and y (up) */
+    int depth_axis;    /* world axis towards the viewer ... */
+    double depth_sign; /* ... with this sign */
+} view;
+static const view VIEW_TOP = {0, 1, 2, 1.0};    /* from the aorta (+z), x right, y up */
+static const view VIEW_SIDE = {0, 2, 1, -1.0};  /* from -y, x right, z up */
+
+/* The boundary faces of the element sets `sets` drawn into the panel at (x0, y0) of size pw x
+ * ph: orthographic, z-buffered, coloured by s1 / vmax, shaded by the face's tilt. */
+static int draw_panel(canvas *cv, int x0, int y0, int pw, int ph, const mesh *m, const double *s1, const char *const *sets,
+                      int n_sets, const view *vw, const double centre[2], double px_per_mm, double vmax) {
+    float *z = malloc(sizeof(float) * (size_t)pw * ph);
+    if (!z) return hg_fail("out of memory");
+    for (int i = 0; i < pw * ph; i++) z[i] = -INFINITY;
+    for (int k = 0; k < n_sets; k++) {
+        const mesh_set *es = mesh_find_elset(m, sets[k]);
+        mesh_surface surf = {0};
+        if (!es || mesh_boundary_faces(m, es, &surf)) { free(z); return hg_fail("figure: element set %s", sets[k]); }
+        for (int64_t f = 0; f < surf.n; f++) {
+            int64_t q[4];
+            if (mesh_face_nodes(m, surf.elem[f], surf.face[f], q) != 4) continue;
+            double P[4][3], S[4][3];   /* world, screen (x px, y px, depth) */
+            for (int a = 0; a < 4; a++) {
+                memcpy(P[a], m->nodes + 3 * q[a], sizeof P[a]);
+                S[a][0] = pw / 2.0 + (P[a][vw->u] - centre[0]) * px_per_mm;
+                S[a][1] = ph / 2.0 - (P[a][vw->v] - centre[1]) * px_per_mm;
+                S[a][2] = vw->depth_sign * P[a][vw->depth_axis];
+            }
+            double d1[3], d2[3], n[3];
+            for (int i = 0; i < 3; i++) { d1[i] = P[2][i] - P[0][i]; d2[i] = P[3][i] - P[1][i]; }
+            n[0] = d1[1] * d2[2] - d1[2] * d2[1], n[1] = d1[2] * d2[0] - d1[0] * d2[2], n[2] = d1[0] * d2[1] - d1[1] * d2[0];
+            double len = sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+            double shade = len > 0 ? 0.35 + 0.65 * fabs(n[vw->depth_axis]) / len : 0.35;
+            unsigned char c[3];
+            double v = s1 ? s1[surf.elem[f]] : 0;
+            colour_map(isnan(v) ? 0 : v / vmax, c);
+            for (int i = 0; i < 3; i++) c[i] = (unsigned char)(c[i] * shade);
+            for (int t = 0; t < 2; t++) {   /* triangles (0,1,2), (0,2,3) */
+                const double *A = S[0], *B = S[1 + t], *C = S[2 + t];
+                double area = (B[0] - A[0]) * (C[1] - A[1]) - (B[1] - A[1]) * (C[0] - A[0]);
+                if (fabs(area) < 1e-12) continue;
+                int xa = (int)floor(fmin(A[0], fmin(B[0], C[0]))), xb = (int)ceil(fmax(A[0], fmax(B[0], C[0])));
+                int ya = (int)floor(fmin(A[1], fmin(B[1], C[1]))), yb = (int)ceil(fmax(A[1], fmax(B[1], C[1])));
+                if (xa < 0) xa = 0;
+                if (ya < 0) ya = 0;
+                if (xb > pw - 1) xb = pw - 1;
+                if (yb > ph - 1) yb = ph - 1;
+                for (int y = ya; y <= yb; y++)
+                    for (int x = xa; x <= xb; x++) {
+                        double px = x + 0.5, py = y + 0.5;
+                        double wa = ((B[0] - px) * (C[1] - py) - (B[1] - py) * (C[0] - px)) / area;
+                        double wb = ((C[0] - px) * (A[1] - py) - (C[1] - py) * (A[0] - px)) / area;
+                        double wc = 1 - wa - wb;
+                        if (wa < 0 || wb < 0 || wc < 0) continue;
+                        float d = (float)(wa * A[2] + wb * B[2] + wc * C[2]);
+                        if (d <= z[y * pw + x]) continue;
+                        z[y * pw + x] = d;
+                        put(cv, x0 + x, y0 + y, c);
+                    }
+            }
+        }
+        mesh_surface_clear(&surf);
+    }
+    free(z);
+    return 0;
+}
+
+/* The extent (mm) a view needs: the largest bounding box of all meshes along its axes. */
+static double view_extent(fea_case *cs, int n, const view *vw) {
+    double ext = 1;
+    for (int i = 0; i < n; i++) {
+        if (!cs[i].m) continue;
+        double lo[3], hi[3];
+        if (mesh_bbox(cs[i].m, lo, hi)) continue;
+        ext = fmax(ext, fmax(hi[vw->u] - lo[vw->u], hi[vw->v] - lo[vw->v]));
+    }
+    return ext;
+}
+
+static int write_figure(const char *path, fea_case *cs, int n) {
+    enum { PANEL = 200, GAP = 10, TITLE = 26, HEADER = 40, BAR_W = 90, PER_ROW = 5 };
+    int n_draw = 0;
+    double vmax = 100;
+    for (int i = 0; i < n; i++)
+        if (cs[i].have_stress) { n_draw++; vmax = fmax(vmax, fmax(cs[i].o.leaflets.p99, cs[i].o.wall.p99)); }
+    vmax = 100 * ceil(vmax / 100);
+    int cols = n_draw < PER_ROW ? (n_draw ? n_draw : 1) : PER_ROW, rows = n_draw ? (n_draw + PER_ROW - 1) / PER_ROW : 1;
+    canvas cv = {NULL, GAP + cols * (PANEL + GAP) + BAR_W, HEADER + rows * (TITLE + 2 * PANEL + 2 * GAP)};
+    cv.rgb = malloc((size_t)3 * cv.w * cv.h);
+    if (!cv.rgb) return hg_fail("out of memory");
+    memset(cv.rgb, 255, (size_t)3 * cv.w * cv.h);
+    const unsigned char black[3] = {0, 0, 0}, grey[3] = {235, 235, 235};
+    text(&cv, GAP, 8, "maximum principal stress (kPa) at the full closure load", black);
+    text(&cv, GAP, 22, "per case: leaflets seen from the aorta (top), wall from the side (bottom)", black);
+    double ext_top = view_extent(cs, n, &VIEW_TOP), ext_side = view_extent(cs, n, &VIEW_SIDE);
+    double ppm = (PANEL - 10) / fmax(ext_top, ext_side);   /* one scale for every panel */
+    const char *leaflet_sets[3] = {"leaflet1", "leaflet2", "leaflet3"}, *wall_set[1] = {"wall"};
+    int k = 0;
+    for (int i = 0; i < n; i++) {
+        if (!cs[i].have_stress) continue;
+        int x0 = GAP + (k % PER_ROW) * (PANEL + GAP), y0 = HEADER + (k / PER_ROW) * (TITLE + 2 * PANEL + 2 * GAP);
+        k++;
+        char label[128];
+        snprintf(label, sizeof label, "%.33s", cs[i].name);
+        text(&cv, x0, y0 + 2, label, black);
+        snprintf(label, sizeof label, "p99 l %.0f w %.0f", cs[i].o.leaflets.p99, cs[i].o.wall.p99);
+        text(&cv, x0, y0 + 12, label, black);
+        for (int p = 0; p < 2; p++) {
+            int py = y0 + TITLE + p * (PANEL + GAP);
+            for (int y = 0; y < PANEL; y++)
+                for (int x = 0; x < PANEL; x++) put(&cv, x0 + x, py + y, grey);
+            const view *vw = p ? &VIEW_SIDE : &VIEW_TOP;
+            double lo[3], hi[3], centre[2];
+            mesh_bbox(cs[i].m, lo, hi);
+            centre[0] = (lo[vw->u] + hi[vw->u]) / 2;
+            centre[1] = (lo[vw->v] + hi[vw->v]) / 2;
+            if (draw_panel(&cv, x0, py, PANEL, PANEL, cs[i].m, cs[i].s1, p ? wall_set : leaflet_sets, p ? 1 : 3, vw,
+                           centre, ppm, vmax)) {
+                free(cv.rgb);
+                return -1;
+            }
+        }
+    }
+    /* colour bar with ticks at 0, vmax / 2, vmax */
+    int bx = cv.w - BAR_W + 10, by = HEADER + TITLE, bh = 2 * PANEL;
+    for (int y = 0; y < bh; y++) {
+        unsigned char c[3];
+        colour_map(1 - (double)y / (bh - 1), c);
+        for (int x = 0; x < 18; x++) put(&cv, bx + x, by + y, c);
+    }
+    for (int t = 0; t <= 2; t++) {
+        char tick[32];
+        snprintf(tick, sizeof tick, "%.0f%s", vmax * t / 2, t == 2 ? "+" : "");
+        text(&cv, bx + 22, by + bh - 1 - t * (bh - 1) / 2 - 3, tick, black);
+    }
+    text(&cv, bx + 22, by + bh + 8, "kPa", black);
+    int rc = valve_write_png(path, cv.rgb, cv.w, cv.h);
+    free(cv.rgb);
+    return rc;
+}
+
+/* ---- the summary ------------------------------------------------------------------------ */
+
+static int write_summary(const char *out, fea_case *cs, int n) {
+    char path[4200];
+    snprintf(path, sizeof path, "%s/summary.csv", out);
+    hg_afile f;
+    if (!hg_afile_open(&f, path, "w")) return -1;
+    fprintf(f.f, "case,converged,increments,cutbacks,load_fraction,seconds,wall_max_kPa,wall_p99_kPa,wall_mean_kPa,"
+                 "leaflet_max_kPa,leaflet_p99_kPa,leaflet_mean_kPa,message\n");
+    for (int i = 0; i < n; i++) {
+        const fea_case *c = &cs[i];
+        char msg[sizeof c->o.message];
+        snprintf(msg, sizeof msg, "%s", c->o.message);
+        for (char *p = msg; *p; p++) if (*p == '"') *p = '\'';
+        if (c->o.converged)
+            fprintf(f.f, "%s,%d,%d,%d,%.4f,%.1f,%.1f,%.1f,%.1f,%.1f,%.1f,%.1f,\"%s\"\n", c->name, c->o.converged,
+                    c->o.n_increments, c->o.n_cutbacks, c->o.load_fraction, c->o.seconds, c->o.wall.max, c->o.wall.p99,
+                    c->o.wall.mean, c->o.leaflets.max, c->o.leaflets.p99, c->o.leaflets.mean, msg);
+        else
+            fprintf(f.f, "%s,%d,%d,%d,%.4f,%.1f,,,,,,,\"%s\"\n", c->name, c->o.converged, c->o.n_increments,
+                    c->o.n_cutbacks, c->o.load_fraction, c->o.seconds, msg);
+    }
+    if (hg_afile_commit(&f)) return -1;
+    snprintf(path, sizeof path, "%s/summary.md", out);
+    if (!hg_afile_open(&f, path, "w")) return -1;
+    int conv = 0;
+    for (int i = 0; i < n; i++) conv += cs[i].o.converged;
+    fprintf(f.f, "Valve closure (valve fea): %d of %d cases converged to the full load. Maximum principal stress "
+                 "(kPa; per element the largest over its integration points; leaflets: all three together).\n\n"
+                 "| case | converged | increments (cut-backs) | load | time (s) | wall max | wall p99 | wall mean | "
+                 "leaflet max | leaflet p99 | leaflet mean |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+            conv, n);
+    for (int i = 0; i < n; i++) {
+        const fea_case *c = &cs[i];
+        fprintf(f.f, "| %s | %s | %d (%d) | %.3f | %.0f |", c->name, c->o.converged ? "yes" : "**no**",
+                c->o.n_increments, c->o.n_cutbacks, c->o.load_fraction, c->o.seconds);
+        if (c->o.converged)
+            fprintf(f.f, " %.0f | %.0f | %.0f | %.0f | %.0f | %.0f |\n", c->o.wall.max, c->o.wall.p99, c->o.wall.mean,
+                    c->o.leaflets.max, c->o.leaflets.p99, c->o.leaflets.mean);
+        else
+            fprintf(f.f, " - | - | - | - | - | - |\n");
+    }
+    for (int i = 0; i < n; i++)
+        if (!cs[i].o.converged) fprintf(f.f, "\n%s: %s\n", cs[i].name, cs[i].o.message[0] ? cs[i].o.message : "failed");
+    return hg_afile_commit(&f);
+}
+
+int valve_fea_batch(const char *const *paths, int n, const char *out, const char *job, const valve_fea_params *fp,
+                    double time_limit, int jobs) {
+    const char *NAME = "fea";
+    if (n < 1) return cli_usage(NAME, "no mesh given");
+    if (jobs < 1) jobs = 1;
+    fea_case *cs = calloc((size_t)n, sizeof *cs);
+    if (!cs) return cli_fail(NAME, "out of memory");
+    int rc = CLI_FAIL;
+    for (int i = 0; i < n; i++) {   /* names: file name without extension, all different */
+        cs[i].path = paths[i];
+        char buf[4096];
+        snprintf(buf, sizeof buf, "%s", paths[i]);
+        char *b = basename(buf), *dot = strrchr(b, '.');
+        if (dot && dot != b) *dot = 0;
+        snprintf(cs[i].name, sizeof cs[i].name, "%s", b);
+        for (int j = 0; j < i; j++)
+            if (!strcmp(cs[j].name, cs[i].name)) {
+                rc = cli_usage(NAME, "%s and %s would both write %s/%s", paths[j], paths[i], out, cs[i].name);
+                goto done;
+            }
+        snprintf(cs[i].dir, sizeof cs[i].dir, "%s/%s", out, cs[i].name);
+        if (access(paths[i], R_OK)) { rc = cli_fail(NAME, "%s: cannot read: %s", paths[i], strerror(errno)); goto done; }
+    }
+    if (!fea_find_ccx()) { rc = cli_fail(NAME, "ccx (CalculiX) not found on PATH (install calculix-ccx, or set CCX)"); goto done; }
+    printf("valve fea: %d meshes, %d at a time (ccx on one thread each) -> %s\n", n, jobs, out);
+    fflush(stdout);
+    int next = 0, running = 0, finished = 0;
+    while (finished < n) {
+        while (running < jobs && next < n) {
+            fea_case *c = &cs[next++];
+            if (cli_mkdirs(c->dir)) {
+                snprintf(c->o.message, sizeof c->o.message, "%s: cannot create: %s", c->dir, strerror(errno));
+                c->pid = -1;
+                finished++;
+                continue;
+            }
+            fflush(stdout);
+            fflush(stderr);
+            c->pid = fork();
+            if (c->pid == 0) run_child(c, job, fp, time_limit);
+            if (c->pid < 0) {
+                snprintf(c->o.message, sizeof c->o.message, "fork failed: %s", strerror(errno));
+                finished++;
+                continue;
+            }
+            running++;
+        }
+        if (!running) continue;
+        int st;
+        pid_t pid = wait(&st);
+        if (pid < 0) break;
+        for (int i = 0; i < n; i++) {
+            fea_case *c = &cs[i];
+            if (c->pid != pid) continue;
+            running--;
+            finished++;
+            c->pid = 0;
+            if (read_outcome(c, job))
+                snprintf(c->o.message, sizeof c->o.message, "the analysis ended without an outcome (%s %d; see %s/fea.log)",
+                         WIFSIGNALED(st) ? "signal" : "exit status", WIFSIGNALED(st) ? WTERMSIG(st) : WEXITSTATUS(st),
+                         c->dir);
+            if (c->o.converged)
+                printf("%s: converged, %d increments (%d cut-backs), %.0f s; max principal stress (kPa) wall max %.0f "
+                       "p99 %.0f mean %.0f, leaflets max %.0f p99 %.0f mean %.0f\n",
+                       c->name, c->o.n_increments, c->o.n_cutbacks, c->o.seconds, c->o.wall.max, c->o.wall.p99,
+                       c->o.wall.mean, c->o.leaflets.max, c->o.leaflets.p99, c->o.leaflets.mean);
+            else
+                printf("%s: not converged: %s\n", c->name, c->o.message[0] ? c->o.message : "see fea.log");
+            fflush(stdout);
+        }
+    }
+    for (int i = 0; i < n; i++)
+        if (cs[i].o.converged && collect_stress(&cs[i], job)) {
+            rc = cli_fail(NAME, "%s: reading the stresses for the figure: %s", cs[i].name, hg_error());
+            goto done;
+        }
+    char png[4200];
+    snprintf(png, sizeof png, "%s/stress.png", out);
+    if (write_summary(out, cs, n) || write_figure(png, cs, n)) { rc = cli_fail(NAME, "%s", hg_error()); goto done; }
+    int conv = 0;
+    for (int i = 0; i < n; i++) conv += cs[i].o.converged;
+    printf("valve fea: %d of %d converged to the full load; wrote %s/summary.csv, %s/summary.md, %s\n", conv, n, out, out,
+           png);
+    rc = conv == n ? CLI_OK : CLI_FAIL;
+    if (rc) fprintf(stderr, "valve fea: %d of %d cases did not converge (%s/summary.md says why)\n", n - conv, n, out);
+done:
+    for (int i = 0; i < n; i++) { mesh_free(cs[i].m); free(cs[i].s1); }
+    free(cs);
+    return rc;
+}

@@ -1,0 +1,135 @@
+/* valve fea over several meshes (apps/valve/fea_batch.c): the coarse closed template twice and
+ * a copy with inverted elements, from a folder, two at a time with ccx on one thread each; the
+ * summary (CSV, markdown) has both converged cases' stresses (equal: the same mesh) and the
+ * refused case's reason, the figure is written, the exit status says not every case
+ * converged; bad command lines. */
+#include "testutil.h"
+#include <sys/stat.h>
+#include <unistd.h>
+#include "apps/valve/cli.h"
+#include "apps/valve/fea_batch.h"
+#include "apps/valve/template.h"
+#include "apps/valve/util.h"
+#include "mesh/fea.h"
+#include "mesh/io.h"
+
+static int run_cmd(int argc, const char **argv) { return cmd_fea(argc, (char **)argv); }
+
+static mesh *coarse(void) {
+    valve_template_params p;
+    valve_template_defaults(&p);
+    const char *set[] = {"wall_circ=36", "wall_axial=10", "wall_layers=1", "leaflet_nu=13", "leaflet_nv=9"};
+    for (int k = 0; k < 5; k++) OK_INT(valve_template_set(&p, set[k]));
+    return OK_PTR(valve_template_build(&p, 0.0));
+}
+
+static void test_batch_on_the_coarse_template(void **state) {
+    if (!fea_find_ccx()) {
+        print_message("ccx (calculix-ccx) not installed: batch FEA skipped\n");
+        skip();
+    }
+    char root[] = "/tmp/hg_fea_batch_XXXXXX", in[128], out[128], path[512];
+    assert_non_null(mkdtemp(root));
+    snprintf(in, sizeof in, "%s/pred", root);
+    snprintf(out, sizeof out, "%s/fea", root);
+    assert_int_equal(mkdir(in, 0755), 0);
+    mesh *m = coarse();
+    snprintf(path, sizeof path, "%s/case_a.inp", in);
+    OK_INT(mesh_write_inp(m, path, NULL));
+    snprintf(path, sizeof path, "%s/case_b.inp", in);
+    OK_INT(mesh_write_inp(m, path, NULL));
+    /* case_c: a leaflet's element folded (a node pushed through its opposite face) */
+    const mesh_set *l1 = OK_PTR(mesh_find_elset(m, "leaflet1"));
+    int64_t e = l1->ids[l1->n / 2], a = m->elems[8 * e], b = m->elems[8 * e + 6];
+    for (int i = 0; i < 3; i++) m->nodes[3 * a + i] += 1.6 * (m->nodes[3 * b + i] - m->nodes[3 * a + i]);
+    snprintf(path, sizeof path, "%s/case_c.inp", in);
+    OK_INT(mesh_write_inp(m, path, NULL));
+    snprintf(path, sizeof path, "%s/notes.txt", in);   /* not a mesh: ignored */
+    FILE *f = fopen(path, "w");
+    fputs("x\n", f);
+    fclose(f);
+
+    assert_int_equal(run_cmd(6, (const char *[]){"fea", in, "--out", out, "--jobs", "2"}), CLI_FAIL);
+    snprintf(path, sizeof path, "%s/summary.csv", out);
+    char *csv = OK_PTR(valve_read_text(path));
+    double s[2][6];
+    for (int k = 0; k < 2; k++) {
+        char key[32];
+        snprintf(key, sizeof key, "\ncase_%c,1,", 'a' + k);
+        char *row = strstr(csv, key);
+        if (!row) fail_msg("summary.csv lacks a converged %s:\n%s", key + 1, csv);
+        int inc, cut;
+        double load, sec;
+        assert_int_equal(sscanf(strchr(row + 1, ',') + 3, "%d,%d,%lf,%lf,%lf,%lf,%lf,%lf,%lf,%lf", &inc, &cut, &load, &sec,
+                                &s[k][0], &s[k][1], &s[k][2], &s[k][3], &s[k][4], &s[k][5]), 10);
+        assert_true(inc >= 1);
+        assert_near(load, 1.0, 1e-9);
+        /* wall below leaflets, all in the range the closure analysis gives here (docs/fea.md) */
+        assert_true(s[k][2] > 20 && s[k][2] < s[k][0] && s[k][1] <= s[k][0]);
+        assert_true(s[k][5] > 50 && s[k][5] < 1000 && s[k][4] <= s[k][3]);
+        assert_true(s[k][5] > s[k][2]);
+    }
+    for (int j = 0; j < 6; j++) assert_near(s[0][j], s[1][j], 1e-6 * fabs(s[0][j]) + 0.051);   /* the same mesh */
+    char *c = strstr(csv, "\ncase_c,0,");
+    if (!c) fail_msg("summary.csv lacks the refused case_c:\n%s", csv);
+    assert_non_null(strstr(c, "inverted"));
+    assert_null(strstr(csv, "notes"));
+    free(csv);
+    snprintf(path, sizeof path, "%s/summary.md", out);
+    char *md = OK_PTR(valve_read_text(path));
+    assert_non_null(strstr(md, "2 of 3 cases converged"));
+    assert_non_null(strstr(md, "| case_a | yes |"));
+    assert_non_null(strstr(md, "| case_c | **no** |"));
+    free(md);
+    /* ccx ran on one thread */
+    snprintf(path, sizeof path, "%s/case_a/valve_closure.log", out);
+    char *log = OK_PTR(valve_read_text(path));
+    assert_non_null(strstr(log, "Using up to 1 cpu(s)"));
+    free(log);
+    /* the figure: a PNG */
+    snprintf(path, sizeof path, "%s/stress.png", out);
+    f = fopen(path, "rb");
+    assert_non_null(f);
+    unsigned char sig[8];
+    assert_int_equal(fread(sig, 1, 8, f), 8);
+    fclose(f);
+    assert_memory_equal(sig, "\x89PNG\r\n\x1a\n", 8);
+    mesh_free(m);
+    char cmd[256];
+    snprintf(cmd, sizeof cmd, "rm -rf '%s'", root);
+    assert_int_equal(system(cmd), 0);
+}
+
+static void test_batch_usage(void **state) {
+    char root[] = "/tmp/hg_fea_batch_XXXXXX", a[128], b[160], out[128];
+    assert_non_null(mkdtemp(root));
+    snprintf(a, sizeof a, "%s/x.inp", root);
+    mesh *m = coarse();
+    OK_INT(mesh_write_inp(m, a, NULL));
+    snprintf(b, sizeof b, "%s/sub", root);
+    assert_int_equal(mkdir(b, 0755), 0);
+    snprintf(b, sizeof b, "%s/sub/x.inp", root);
+    OK_INT(mesh_write_inp(m, b, NULL));
+    snprintf(out, sizeof out, "%s/out", root);
+    /* two meshes that would write the same folder, a bad --jobs, --no-run with several */
+    assert_int_equal(run_cmd(5, (const char *[]){"fea", a, b, "--out", out}), CLI_USAGE);
+    assert_int_equal(run_cmd(7, (const char *[]){"fea", a, a, "--out", out, "--jobs", "0"}), CLI_USAGE);
+    assert_int_equal(run_cmd(6, (const char *[]){"fea", a, b, "--out", out, "--no-run"}), CLI_USAGE);
+    /* a folder without meshes */
+    snprintf(b, sizeof b, "%s/empty", root);
+    assert_int_equal(mkdir(b, 0755), 0);
+    assert_int_equal(run_cmd(4, (const char *[]){"fea", b, "--out", out}), CLI_FAIL);
+    assert_int_not_equal(access(out, F_OK), 0);   /* nothing written */
+    mesh_free(m);
+    char cmd[256];
+    snprintf(cmd, sizeof cmd, "rm -rf '%s'", root);
+    assert_int_equal(system(cmd), 0);
+}
+
+int main(void) {
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_batch_usage),
+        cmocka_unit_test(test_batch_on_the_coarse_template),
+    };
+    return cmocka_run_group_tests(tests, NULL, NULL);
+}
