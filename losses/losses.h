@@ -150,6 +150,20 @@ tensor *hg_sample_surface(hg_ctx *c, tensor *verts, const int64_t *faces, int64_
  * + u[i-1,j-1]) / 4 (central differences). D, H, W >= 3. Output shape (). */
 tensor *hg_bending_energy(hg_ctx *c, tensor *u);
 
+/* The authors' bending form (eval_helper.py, get_squared_2nd_deriv_displacement_field):
+ * sqrt of the sum over n, c and every voxel of
+ *   dxdx^2 + dydy^2 + dzdz^2 + 2 (dxdy^2 + dxdz^2 + dydz^2),
+ * d_a d_b = sobel_b * (sobel_a * u) (3x3x3 Sobel kernels, zero padding 1 at each stage, as
+ * F.conv3d; d_z is along D, d_y along H, d_x along W), plus 1e-6 under the root when the sum
+ * is exactly 0. Unnormalized (a norm, not a mean): scale u as the authors' grid-unit fields.
+ * u (N, C, D, H, W), D, H, W >= 3. Output shape (). */
+tensor *hg_bending_sobel(hg_ctx *c, tensor *u);
+/* The authors' edge "correspondence" loss (eval_helper.py, get_mesh_correspondence_edge_loss):
+ * mean over the edges (E, 2) of (l0_e / max l0 - l_e / max l)^2, l the edge lengths of verts
+ * (V, 3), l0 those of rest (V, 3, a constant). Gradient through the max to its first argmax.
+ * Output shape (). */
+tensor *hg_edge_correspondence(hg_ctx *c, tensor *verts, tensor *rest, const int64_t *edges, int64_t n_edges);
+
 /* PyTorch3D mesh losses for one triangle mesh verts (V, 3), faces (F, 3). Output shape ().
  * edge loss: mean over unique edges of (|v_a - v_b| - target_length)^2. */
 tensor *hg_mesh_edge_loss(hg_ctx *c, tensor *verts, const int64_t *faces, int64_t n_faces,

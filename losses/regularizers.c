@@ -3,6 +3,7 @@
  * baseline). Each is one fused op with its own backward. Mesh topology (unique edges, faces
  * per edge) is rebuilt per call: O(F log F), small next to the rest of a training step. */
 #include "losses.h"
+#include "nn/nn.h"
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -380,4 +381,81 @@ void hg_mesh_laplacian_smoothing_backward(hg_ctx *c, hg_node *n) {
             for (int k = 0; k < 3; k++)
                 tensor_set(gv, 3 * p->nbr[e] + k, tensor_get(gv, 3 * p->nbr[e] + k) + h[k] / (double)deg);
     }
+}
+
+/* ---- the authors' forms (danpak94/Deep-Cardiac-Volumetric-Mesh, eval_helper.py) ----------
+ * Composed from engine ops (conv3d, index_select, sqrt, max_axis, ...), so their backward is
+ * those ops' backward; float64 gradchecks and torch fixtures in tests/test_losses_regularizers.c. */
+
+/* The 3x3x3 Sobel kernels of get_squared_2nd_deriv_displacement_field as (3, 1, 3, 3, 3)
+ * (out = x, y, z; cross-correlation as F.conv3d): with s = (-1, 0, 1), t = (1, 2, 1) over
+ * kernel axes (d0, d1, d2) = (D, H, W): x = 1 (d0) t (d1) s (d2), y = 1 (d0) s (d1) t (d2),
+ * z = s (d0) t (d1) 1 (d2). */
+static tensor *sobel_kernels(hg_ctx *c, hg_dtype dt) {
+    static const double s[3] = {-1, 0, 1}, t[3] = {1, 2, 1};
+    double k[81];
+    for (int a = 0; a < 3; a++)
+        for (int i = 0; i < 3; i++)
+            for (int j = 0; j < 3; j++) {
+                k[0 * 27 + 9 * a + 3 * i + j] = t[i] * s[j];
+                k[1 * 27 + 9 * a + 3 * i + j] = s[i] * t[j];
+                k[2 * 27 + 9 * a + 3 * i + j] = s[a] * t[i];
+            }
+    return tensor_from(c->step, dt, 5, (int64_t[]){3, 1, 3, 3, 3}, k);
+}
+
+tensor *hg_bending_sobel(hg_ctx *c, tensor *u) {
+    if (!u) return NULL;
+    if (bending_check(u)) return NULL;
+    int64_t nc = u->shape[0] * u->shape[1], D = u->shape[2], H = u->shape[3], W = u->shape[4];
+    tensor *K = sobel_kernels(c, u->dtype);
+    /* first derivatives g[nc, a] = sobel_a * u[nc], then h[nc, a, b] = sobel_b * g[nc, a] */
+    tensor *g = hg_conv3d(c, hg_reshape(c, u, 5, (int64_t[]){nc, 1, D, H, W}), K, NULL, HG_CONV_ARGS(1, 1));
+    tensor *h = hg_conv3d(c, hg_reshape(c, g, 5, (int64_t[]){nc * 3, 1, D, H, W}), K, NULL, HG_CONV_ARGS(1, 1));
+    h = hg_reshape(c, h, 4, (int64_t[]){nc, 3, 3, D * H * W});
+    /* xx + yy + zz + 2 (xy + xz + yz): the (a, b) pairs with a <= b, off-diagonal twice */
+    static const double pair_w[9] = {1, 2, 2, 0, 1, 2, 0, 0, 1};
+    tensor *w = tensor_from(c->step, u->dtype, 3, (int64_t[]){3, 3, 1}, pair_w);
+    tensor *s = hg_sum(c, hg_mul(c, hg_mul(c, h, h), w));
+    if (!s) return NULL;
+    if (tensor_item(s) == 0) s = hg_add_scalar(c, s, 1e-6); /* as theirs: sqrt(0 + eps) */
+    return hg_sqrt(c, s);
+}
+
+/* |X[a] - X[b]| for the edges (E, 2): (E). */
+static tensor *edge_lengths(hg_ctx *c, tensor *X, const int64_t *ia, const int64_t *ib, int64_t n) {
+    tensor *d = hg_sub(c, hg_index_select(c, X, 0, ia, n), hg_index_select(c, X, 0, ib, n));
+    return hg_sqrt(c, hg_sum_axis(c, hg_mul(c, d, d), 1, false));
+}
+
+tensor *hg_edge_correspondence(hg_ctx *c, tensor *verts, tensor *rest, const int64_t *edges, int64_t n_edges) {
+    if (!verts || !rest) return NULL;
+    char a[96], b[96];
+    if (verts->ndim != 2 || verts->shape[1] != 3 || rest->ndim != 2 || rest->shape[0] != verts->shape[0] ||
+        rest->shape[1] != 3) {
+        hg_fail("hg_edge_correspondence: verts %s and rest %s must both be (V, 3)", tensor_shape_str(verts, a, sizeof a),
+                tensor_shape_str(rest, b, sizeof b));
+        return NULL;
+    }
+    if (n_edges < 1 || !edges) { hg_fail("hg_edge_correspondence: no edges"); return NULL; }
+    int64_t *ia = malloc(sizeof(int64_t) * 2 * (size_t)n_edges), *ib = ia ? ia + n_edges : NULL;
+    if (!ia) { hg_fail("hg_edge_correspondence: out of memory"); return NULL; }
+    for (int64_t e = 0; e < n_edges; e++) {
+        ia[e] = edges[2 * e], ib[e] = edges[2 * e + 1];
+        if (ia[e] < 0 || ia[e] >= verts->shape[0] || ib[e] < 0 || ib[e] >= verts->shape[0]) {
+            free(ia);
+            hg_fail("hg_edge_correspondence: edge %lld (%lld, %lld) is out of range for %lld vertices", (long long)e,
+                    (long long)edges[2 * e], (long long)edges[2 * e + 1], (long long)verts->shape[0]);
+            return NULL;
+        }
+    }
+    bool was = hg_set_grad_enabled(c, false); /* the rest shape is a constant */
+    tensor *l0 = edge_lengths(c, rest, ia, ib, n_edges);
+    tensor *r = l0 ? hg_div(c, l0, hg_max_axis(c, l0, 0, false)) : NULL;
+    hg_set_grad_enabled(c, was);
+    tensor *l = edge_lengths(c, verts, ia, ib, n_edges);
+    free(ia);
+    if (!r || !l) return NULL;
+    tensor *d = hg_sub(c, r, hg_div(c, l, hg_max_axis(c, l, 0, false)));
+    return hg_scale(c, hg_sum(c, hg_mul(c, d, d)), 1.0 / (double)n_edges);
 }

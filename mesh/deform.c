@@ -116,6 +116,13 @@ double bspline_field_randomize(bspline_field *f, hg_rng *r, double amplitude, do
                        amplitude, max_lipschitz);
     int64_t total = f->n[0] * f->n[1] * f->n[2] * 3;
     for (int64_t t = 0; t < total; t++) f->coef[t] = amplitude * hg_rng_normal(r);
+    return bspline_field_limit_lipschitz(f, max_lipschitz);
+}
+
+double bspline_field_limit_lipschitz(bspline_field *f, double max_lipschitz) {
+    if (!f || !(max_lipschitz > 0 && max_lipschitz < 1))
+        return hg_fail("bspline_field_limit_lipschitz: no field, or max_lipschitz %g not in (0, 1)", max_lipschitz);
+    int64_t total = f->n[0] * f->n[1] * f->n[2] * 3;
     double L = bspline_field_max_jacobian_norm(f, 4), scale = 1;
     if (L > max_lipschitz) {
         scale = max_lipschitz / L;

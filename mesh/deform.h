@@ -32,6 +32,10 @@ void bspline_field_free(bspline_field *f);
  * (in (0, 1): keeps phi invertible and the fixed-point inverse contractive). Returns the
  * scale applied (1 if none), or -1. */
 double bspline_field_randomize(bspline_field *f, hg_rng *r, double amplitude, double max_lipschitz);
+/* Scale the coefficients down, if needed, so that the sharp Lipschitz estimate
+ * (bspline_field_max_jacobian_norm, 4 per cell) is at most max_lipschitz in (0, 1). Returns
+ * the scale applied (1 if none), or -1. */
+double bspline_field_limit_lipschitz(bspline_field *f, double max_lipschitz);
 
 /* A rigorous but loose upper bound of the spectral norm of the Jacobian of u anywhere: the
  * Frobenius norm of the per-entry bounds max |coef difference along the axis| / spacing (the

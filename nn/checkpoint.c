@@ -560,19 +560,25 @@ int hg_checkpoint_load(const char *path, hg_checkpoint *ck, unsigned flags, char
     problems pr = {.len = 0};
     char name[512];
     /* Match every file tensor to a model slot (NULL = none). */
-    const hg_st_tensor **vals = calloc((size_t)p->n * 3 + 1, sizeof *vals);
-    const hg_st_tensor **ms = vals + p->n, **vs = vals + 2 * p->n;
+    const hg_st_tensor **vals = calloc((size_t)p->n * 4 + 1, sizeof *vals);
+    const hg_st_tensor **ms = vals + p->n, **vs = vals + 2 * p->n, **found = vals + 3 * p->n;
     int rc = -1;
     if (!vals) { hg_fail("%s: out of memory", path); goto done; }
+    char legacy[400];
     for (int i = 0; i < p->n; i++) {
         const hg_param *it = &p->items[i];
-        const hg_st_tensor *t = hg_st_find(f, it->name);
+        const char *stored = it->name; /* its name in the file */
+        const hg_st_tensor *t = hg_st_find(f, stored);
+        if (!t && ck->legacy_name && ck->legacy_name(it->name, legacy, sizeof legacy) &&
+            (t = hg_st_find(f, legacy)))
+            stored = legacy;
+        found[i] = t;
         if (!t) {
             if (!(flags & HG_CKPT_ALLOW_MISSING)) problem(&pr, "missing %s", it->name);
         } else if (fits(&pr, t, it->value, it->name, flags))
             vals[i] = t;
         for (int mv = 0; o && mv < 2; mv++) {
-            snprintf(name, sizeof name, "adam.%c.%s", mv ? 'v' : 'm', it->name);
+            snprintf(name, sizeof name, "adam.%c.%s", mv ? 'v' : 'm', stored);
             const hg_st_tensor *s = hg_st_find(f, name);
             if (!s) {
                 if (!(flags & HG_CKPT_ALLOW_MISSING)) problem(&pr, "missing %s", name);
@@ -584,7 +590,10 @@ int hg_checkpoint_load(const char *path, hg_checkpoint *ck, unsigned flags, char
         const char *nm = f->tensors[k].name;
         bool is_state = !strncmp(nm, "adam.m.", 7) || !strncmp(nm, "adam.v.", 7);
         if (is_state && !o) continue; /* optimizer state not asked for */
-        if (!hg_params_find(p, is_state ? nm + 7 : nm)) problem(&pr, "unexpected %s", nm);
+        bool loaded = false; /* under an older name */
+        for (int i = 0; i < p->n && !loaded; i++)
+            loaded = found[i] && !strcmp(found[i]->name, is_state ? nm + 7 : nm);
+        if (!loaded && !hg_params_find(p, is_state ? nm + 7 : nm)) problem(&pr, "unexpected %s", nm);
     }
     long long step = 0;
     if (o) {

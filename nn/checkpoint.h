@@ -95,6 +95,11 @@ typedef struct hg_checkpoint {
     const char *config;       /* save: optional JSON text stored as "config" */
     const hg_st_meta *meta;   /* save: optional extra string pairs (not the reserved keys) */
     int n_meta;
+    /* load: optional; for a parameter the file lacks, the name an older writer gave it (in
+     * buf, returned) or NULL: e.g. hg_unet_legacy_name, the U-Net's names before they became
+     * the authors'. The file's tensor (and its "adam.m."/"adam.v." moments) under that name
+     * is loaded instead, and is not unexpected. */
+    const char *(*legacy_name)(const char *name, char *buf, size_t n);
 } hg_checkpoint;
 
 enum {

@@ -1,49 +1,68 @@
 /* The paper's 3D U-Net (architecture, names and taps documented in unet.h). */
 #include "unet.h"
 #include "module.h"
+#include <math.h>
 #include <stdio.h>
 #include <string.h>
 
 /* One convolution: torch name, Cin and Cout as (multiple of B) + (absolute), kernel size,
  * stride, and whether it is one of the final 1x1 convs that start near zero. */
 typedef struct conv_spec {
-    const char *name;
+    const char *name;        /* the authors' Net (dcvm/models/unet3d_mtm_only_displacements.py) */
+    const char *legacy;      /* this project's names before (checkpoints written with them load) */
     int cin_b, cin_abs, cout_b, cout_abs;
     int k, stride;
     bool small_init;
 } conv_spec;
 
 static const conv_spec specs[HG_UNET_N_WEIGHTS] = {
-    [HG_UNET_C1_1] = {"c1_1.weight", 0, 1, 1, 0, 3, 1, false},
-    [HG_UNET_C1_2] = {"c1_2.weight", 1, 0, 1, 0, 3, 1, false},
-    [HG_UNET_LC1] = {"lc1.1.weight", 1, 0, 1, 0, 3, 1, false},
-    [HG_UNET_C2] = {"c2.weight", 1, 0, 2, 0, 3, 2, false},
-    [HG_UNET_N2] = {"n2.2.weight", 2, 0, 2, 0, 3, 1, false},
-    [HG_UNET_C3] = {"c3.weight", 2, 0, 4, 0, 3, 2, false},
-    [HG_UNET_N3] = {"n3.2.weight", 4, 0, 4, 0, 3, 1, false},
-    [HG_UNET_C4] = {"c4.weight", 4, 0, 8, 0, 3, 2, false},
-    [HG_UNET_N4] = {"n4.2.weight", 8, 0, 8, 0, 3, 1, false},
-    [HG_UNET_C5] = {"c5.weight", 8, 0, 16, 0, 3, 2, false},
-    [HG_UNET_N5] = {"n5.2.weight", 16, 0, 16, 0, 3, 1, false},
-    [HG_UNET_L0U] = {"l0u.3.weight", 16, 0, 8, 0, 3, 1, false},
-    [HG_UNET_L0] = {"l0.weight", 8, 0, 8, 0, 1, 1, false},
-    [HG_UNET_L1C] = {"l1c.0.weight", 16, 0, 16, 0, 3, 1, false},
-    [HG_UNET_L1] = {"l1.weight", 16, 0, 8, 0, 1, 1, false},
-    [HG_UNET_L1U] = {"l1u.3.weight", 8, 0, 4, 0, 3, 1, false},
-    [HG_UNET_L2C] = {"l2c.0.weight", 8, 0, 8, 0, 3, 1, false},
-    [HG_UNET_L2] = {"l2.weight", 8, 0, 4, 0, 1, 1, false},
-    [HG_UNET_L2U] = {"l2u.3.weight", 4, 0, 2, 0, 3, 1, false},
-    [HG_UNET_L3C] = {"l3c.0.weight", 4, 0, 4, 0, 3, 1, false},
-    [HG_UNET_L3] = {"l3.weight", 4, 0, 2, 0, 1, 1, false},
-    [HG_UNET_L3U] = {"l3u.3.weight", 2, 0, 1, 0, 3, 1, false},
-    [HG_UNET_L4C] = {"l4c.0.weight", 2, 0, 2, 0, 3, 1, false},
-    [HG_UNET_L4] = {"l4.weight", 2, 0, 0, 3, 1, 1, true},
-    [HG_UNET_DS2] = {"ds2.weight", 8, 0, 0, 3, 1, 1, true},
-    [HG_UNET_DS3] = {"ds3.weight", 4, 0, 0, 3, 1, 1, true},
+    [HG_UNET_C1_1] = {"conv3d_c1_1.weight", "c1_1.weight", 0, 1, 1, 0, 3, 1, false},
+    [HG_UNET_C1_2] = {"conv3d_c1_2.weight", "c1_2.weight", 1, 0, 1, 0, 3, 1, false},
+    [HG_UNET_LC1] = {"lrelu_conv_c1.1.weight", "lc1.1.weight", 1, 0, 1, 0, 3, 1, false},
+    [HG_UNET_C2] = {"conv3d_c2.weight", "c2.weight", 1, 0, 2, 0, 3, 2, false},
+    [HG_UNET_N2] = {"norm_lrelu_conv_c2.2.weight", "n2.2.weight", 2, 0, 2, 0, 3, 1, false},
+    [HG_UNET_C3] = {"conv3d_c3.weight", "c3.weight", 2, 0, 4, 0, 3, 2, false},
+    [HG_UNET_N3] = {"norm_lrelu_conv_c3.2.weight", "n3.2.weight", 4, 0, 4, 0, 3, 1, false},
+    [HG_UNET_C4] = {"conv3d_c4.weight", "c4.weight", 4, 0, 8, 0, 3, 2, false},
+    [HG_UNET_N4] = {"norm_lrelu_conv_c4.2.weight", "n4.2.weight", 8, 0, 8, 0, 3, 1, false},
+    [HG_UNET_C5] = {"conv3d_c5.weight", "c5.weight", 8, 0, 16, 0, 3, 2, false},
+    [HG_UNET_N5] = {"norm_lrelu_conv_c5.2.weight", "n5.2.weight", 16, 0, 16, 0, 3, 1, false},
+    [HG_UNET_L0U] = {"norm_lrelu_upscale_conv_norm_lrelu_l0.3.weight", "l0u.3.weight", 16, 0, 8, 0, 3, 1, false},
+    [HG_UNET_L0] = {"conv3d_l0.weight", "l0.weight", 8, 0, 8, 0, 1, 1, false},
+    [HG_UNET_L1C] = {"conv_norm_lrelu_l1.0.weight", "l1c.0.weight", 16, 0, 16, 0, 3, 1, false},
+    [HG_UNET_L1] = {"conv3d_l1.weight", "l1.weight", 16, 0, 8, 0, 1, 1, false},
+    [HG_UNET_L1U] = {"norm_lrelu_upscale_conv_norm_lrelu_l1.3.weight", "l1u.3.weight", 8, 0, 4, 0, 3, 1, false},
+    [HG_UNET_L2C] = {"conv_norm_lrelu_l2.0.weight", "l2c.0.weight", 8, 0, 8, 0, 3, 1, false},
+    [HG_UNET_L2] = {"conv3d_l2.weight", "l2.weight", 8, 0, 4, 0, 1, 1, false},
+    [HG_UNET_L2U] = {"norm_lrelu_upscale_conv_norm_lrelu_l2.3.weight", "l2u.3.weight", 4, 0, 2, 0, 3, 1, false},
+    [HG_UNET_L3C] = {"conv_norm_lrelu_l3.0.weight", "l3c.0.weight", 4, 0, 4, 0, 3, 1, false},
+    [HG_UNET_L3] = {"conv3d_l3.weight", "l3.weight", 4, 0, 2, 0, 1, 1, false},
+    [HG_UNET_L3U] = {"norm_lrelu_upscale_conv_norm_lrelu_l3.3.weight", "l3u.3.weight", 2, 0, 1, 0, 3, 1, false},
+    [HG_UNET_L4C] = {"conv_norm_lrelu_l4.0.weight", "l4c.0.weight", 2, 0, 2, 0, 3, 1, false},
+    [HG_UNET_L4] = {"conv3d_l4.weight", "l4.weight", 2, 0, 0, 3, 1, 1, true},
+    [HG_UNET_DS2] = {"ds2_1x1_conv3d.weight", "ds2.weight", 8, 0, 0, 3, 1, 1, true},
+    [HG_UNET_DS3] = {"ds3_1x1_conv3d.weight", "ds3.weight", 4, 0, 0, 3, 1, 1, true},
 };
+
+/* The optional bias of ds3 (cfg.ds3_bias), after all the weights as in the authors' state_dict. */
+static const char *const ds3_bias_name = "ds3_1x1_conv3d.bias", *const ds3_bias_legacy = "ds3.bias";
 
 const char *hg_unet_weight_name(hg_unet_weight i) {
     return (unsigned)i < HG_UNET_N_WEIGHTS ? specs[i].name : "?";
+}
+
+const char *hg_unet_legacy_name(const char *name, char *buf, size_t n) {
+    size_t len = strlen(name);
+    for (int i = 0; i <= HG_UNET_N_WEIGHTS; i++) {
+        const char *now = i < HG_UNET_N_WEIGHTS ? specs[i].name : ds3_bias_name;
+        const char *old = i < HG_UNET_N_WEIGHTS ? specs[i].legacy : ds3_bias_legacy;
+        size_t k = strlen(now);
+        /* "<prefix><name>", the prefix empty or ending in a dot */
+        if (len < k || strcmp(name + len - k, now) || (len > k && name[len - k - 1] != '.')) continue;
+        if ((size_t)snprintf(buf, n, "%.*s%s", (int)(len - k), name, old) >= n) return NULL;
+        return buf;
+    }
+    return NULL;
 }
 
 void hg_unet_weight_shape(hg_unet_config cfg, hg_unet_weight i, int64_t shape[5]) {
@@ -59,7 +78,7 @@ int64_t hg_unet_param_count(hg_unet_config cfg) {
         hg_unet_weight_shape(cfg, (hg_unet_weight)i, shape);
         n += hg_numel(5, shape);
     }
-    return n;
+    return n + (cfg.ds3_bias ? shape[0] : 0); /* shape: ds3's, the last */
 }
 
 int hg_unet_tap_channels(hg_unet_config cfg) { return 14 * cfg.base; }
@@ -83,8 +102,17 @@ int hg_unet_init(hg_unet *m, hg_params *p, const char *prefix, hg_unet_config cf
         if (!w) return -1;
         m->w[i] = w;
         if (!rng) continue;
-        if (specs[i].small_init) hg_init_uniform(w, rng, -1e-3, 1e-3);
-        else hg_init_kaiming_uniform(w, rng, shape[1] * shape[2] * shape[3] * shape[4]);
+        int64_t fan_in = shape[1] * shape[2] * shape[3] * shape[4];
+        if (!specs[i].small_init || (cfg.zero_last && i == HG_UNET_DS3)) hg_init_kaiming_uniform(w, rng, fan_in);
+        else if (!cfg.zero_last) hg_init_uniform(w, rng, -1e-3, 1e-3); /* else left 0 */
+    }
+    if (cfg.ds3_bias) {
+        int64_t shape[5];
+        hg_unet_weight_shape(cfg, HG_UNET_DS3, shape);
+        if (!(m->ds3_bias = hg_param_prefixed(p, prefix, ds3_bias_name, 1, shape))) return -1;
+        /* torch's Conv3d default: U(+-1/sqrt(fan_in)); else as the weight, U(+-1e-3) */
+        double bound = cfg.zero_last ? 1 / sqrt((double)shape[1]) : 1e-3;
+        if (rng) hg_init_uniform(m->ds3_bias, rng, -bound, bound);
     }
     return 0;
 }
@@ -107,6 +135,14 @@ int hg_unet_bind(hg_unet *m, hg_params *p, const char *prefix, hg_unet_config cf
                            (long long)shape[1], (int)shape[2], (int)shape[3], (int)shape[4]);
         }
         m->w[i] = it->value;
+    }
+    if (cfg.ds3_bias) {
+        char full[512];
+        snprintf(full, sizeof full, "%s%s", prefix ? prefix : "", ds3_bias_name);
+        hg_param *it = hg_params_find(p, full);
+        if (!it || it->value->ndim != 1 || it->value->shape[0] != 3)
+            return hg_fail("unet: the store has no parameter %s of shape (3)", full);
+        m->ds3_bias = it->value;
     }
     return 0;
 }
@@ -136,7 +172,8 @@ typedef struct pass {
 /* x (N,Cin,D,H,W) -> (N,Cout,D/stride,...): 3x3x3 pad 1 or 1x1x1, no bias. */
 static tensor *conv(pass *r, hg_unet_weight i, tensor *x) {
     int pad = specs[i].k == 3 ? 1 : 0;
-    return hg_conv3d(r->c, x, r->m->w[i], NULL, HG_CONV_ARGS(specs[i].stride, pad));
+    tensor *bias = i == HG_UNET_DS3 ? r->m->ds3_bias : NULL; /* NULL unless cfg.ds3_bias */
+    return hg_conv3d(r->c, x, r->m->w[i], bias, HG_CONV_ARGS(specs[i].stride, pad));
 }
 static tensor *inorm(pass *r, tensor *x) { return hg_instance_norm3d(r->c, x, NULL, NULL, r->m->cfg.eps); }
 static tensor *lrelu(pass *r, tensor *x) { return hg_leaky_relu(r->c, x, r->m->cfg.slope); }

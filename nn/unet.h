@@ -17,14 +17,24 @@
  * Convs 3x3x3 pad 1 (1x1x1 where noted) without bias; InstanceNorm without affine, eps 1e-5;
  * LeakyReLU slope 0.01; Dropout3d p = 0.4 (whole channels, only when c->training).
  *
- * Parameters are the torch module's state_dict, same names, shapes and order:
- *   c1_1.weight c1_2.weight lc1.1.weight c2.weight n2.2.weight c3.weight n3.2.weight
- *   c4.weight n4.2.weight c5.weight n5.2.weight l0u.3.weight l0.weight l1c.0.weight
- *   l1.weight l1u.3.weight l2c.0.weight l2.weight l2u.3.weight l3c.0.weight l3.weight
- *   l3u.3.weight l4c.0.weight l4.weight ds2.weight ds3.weight
+ * Parameters are the state_dict of the authors' `Net` (class Net of
+ * dcvm/models/unet3d_mtm_only_displacements.py, danpak94/Deep-Cardiac-Volumetric-Mesh), same
+ * names, shapes and order, so their Net.load_state_dict(strict=True) takes our weights
+ * (tests/fixtures/nn_unet_authors.py checks it):
+ *   conv3d_c1_1 conv3d_c1_2 lrelu_conv_c1.1 conv3d_c2 norm_lrelu_conv_c2.2 conv3d_c3
+ *   norm_lrelu_conv_c3.2 conv3d_c4 norm_lrelu_conv_c4.2 conv3d_c5 norm_lrelu_conv_c5.2
+ *   norm_lrelu_upscale_conv_norm_lrelu_l0.3 conv3d_l0 conv_norm_lrelu_l1.0 conv3d_l1
+ *   norm_lrelu_upscale_conv_norm_lrelu_l1.3 conv_norm_lrelu_l2.0 conv3d_l2
+ *   norm_lrelu_upscale_conv_norm_lrelu_l2.3 conv_norm_lrelu_l3.0 conv3d_l3
+ *   norm_lrelu_upscale_conv_norm_lrelu_l3.3 conv_norm_lrelu_l4.0 conv3d_l4 ds2_1x1_conv3d
+ *   ds3_1x1_conv3d (each ".weight"), then with cfg.ds3_bias "ds3_1x1_conv3d.bias" (their
+ *   model/unet3d_mtm.py, which the released experiments name, has that bias)
  * (the digit is the conv's index inside its nn.Sequential), 7,124,560 elements at B = 16.
- * Init as torch: l4, ds2, ds3 uniform(-1e-3, 1e-3) so the initial field is ~0; the others
- * PyTorch's default kaiming_uniform(a = sqrt 5), i.e. U(+-1/sqrt(fan_in)).
+ * Until this naming, the names were short (c1_1, lc1.1, n2.2, l0u.3, l1c.0, ds3, ...):
+ * hg_unet_legacy_name maps the new names to them so older checkpoints still load.
+ * Init: l4, ds2, ds3 uniform(-1e-3, 1e-3) so the initial field is ~0 (cfg.zero_last: l4 and
+ * ds2 zero and ds3 torch's default, as unet3d_mtm.py); the others PyTorch's default
+ * kaiming_uniform(a = sqrt 5), i.e. U(+-1/sqrt(fan_in)).
  *
  * Decoder taps for the GCN head (features sampled at mesh nodes from the last three decoder
  * levels, REFERENCE.md): the conv-inorm-lrelu outputs of decoder levels 4, 3, 2:
@@ -42,6 +52,9 @@ typedef struct hg_unet_config {
     double dropout;  /* Dropout3d probability (0.4) */
     double slope;    /* LeakyReLU negative slope (0.01) */
     double eps;      /* InstanceNorm eps (1e-5) */
+    bool ds3_bias;   /* ds3 has a bias, "ds3_1x1_conv3d.bias" (3) (the authors' model/unet3d_mtm.py) */
+    bool zero_last;  /* init l4 and ds2 to 0, ds3 (and its bias) as torch's default, as that file;
+                      * false: all three U(+-1e-3) (and the bias), as dcvm/models/... */
 } hg_unet_config;
 #define HG_UNET_PAPER ((hg_unet_config){.base = 16, .dropout = 0.4, .slope = 0.01, .eps = 1e-5})
 
@@ -56,6 +69,7 @@ typedef enum {
 typedef struct hg_unet {
     hg_unet_config cfg;
     tensor *w[HG_UNET_N_WEIGHTS]; /* views into the parameter store */
+    tensor *ds3_bias;             /* (3), or NULL without cfg.ds3_bias */
 } hg_unet;
 
 typedef struct hg_unet_out {
@@ -65,8 +79,12 @@ typedef struct hg_unet_out {
                         * skips, block temporaries; conv scratch not included); 0 otherwise */
 } hg_unet_out;
 
-/* Its state_dict name without prefix ("n2.2.weight"), and its shape for a config. */
+/* Its state_dict name without prefix ("norm_lrelu_conv_c2.2.weight"), and its shape for a config. */
 const char *hg_unet_weight_name(hg_unet_weight i);
+/* For "<prefix><name>" of one of the U-Net's tensors, "<prefix><older name>" in buf (the
+ * names before they became the authors': "unet.conv3d_c1_1.weight" -> "unet.c1_1.weight");
+ * NULL for any other name. For hg_checkpoint.legacy_name, so older checkpoints load. */
+const char *hg_unet_legacy_name(const char *name, char *buf, size_t n);
 void hg_unet_weight_shape(hg_unet_config cfg, hg_unet_weight i, int64_t shape[5]);
 int64_t hg_unet_param_count(hg_unet_config cfg);
 /* Channels of the three decoder taps (2B, 4B, 8B) summed: 224 at B = 16. */

@@ -361,8 +361,9 @@ static void test_atomic_write(void **state) {
     free_model(&big);
 }
 
-/* The state_dict that Python wrote by hand (json + struct) loads into the U-Net's store: every
- * name and shape of the torch module matches ours. */
+/* The state_dict that Python wrote by hand (json + struct), with the U-Net's names of before
+ * (c1_1.weight, ...), loads into the U-Net's store through hg_unet_legacy_name: every shape
+ * matches; without the map it is missing every authors' name. */
 static void test_python_written_file_loads_into_unet(void **state) {
     hg_unet_config cfg = HG_UNET_PAPER;
     cfg.base = 2;
@@ -370,12 +371,18 @@ static void test_python_written_file_loads_into_unet(void **state) {
     hg_unet m;
     OK_INT(hg_unet_init(&m, p, NULL, cfg, NULL));
     hg_checkpoint ck = {.params = p};
+    assert_int_equal(hg_checkpoint_load(FIXTURES "unet_b2.safetensors", &ck, HG_CKPT_STRICT, NULL), -1);
+    assert_non_null(strstr(hg_error(), "missing conv3d_c1_1.weight"));
+    assert_non_null(strstr(hg_error(), "52 problems")); /* 26 missing, 26 unexpected */
+    ck.legacy_name = hg_unet_legacy_name;
     OK_INT(hg_checkpoint_load(FIXTURES "unet_b2.safetensors", &ck, HG_CKPT_STRICT, NULL));
     hg_st_file *f = OK_PTR(hg_st_read(FIXTURES "unet_b2.safetensors"));
     assert_int_equal(f->n_tensors, HG_UNET_N_WEIGHTS);
     assert_string_equal(hg_st_meta_get(f, "B"), "2");
+    char buf[128];
     for (int i = 0; i < HG_UNET_N_WEIGHTS; i++) {
-        const hg_st_tensor *t = OK_PTR(hg_st_find(f, hg_unet_weight_name((hg_unet_weight)i)));
+        const char *old = OK_PTR(hg_unet_legacy_name(hg_unet_weight_name((hg_unet_weight)i), buf, sizeof buf));
+        const hg_st_tensor *t = OK_PTR(hg_st_find(f, old));
         assert_memory_equal(t->data, m.w[i]->data, (size_t)(t->end - t->begin));
     }
     hg_st_free(f);
@@ -387,9 +394,63 @@ static void test_python_written_file_loads_into_unet(void **state) {
     OK_INT(hg_unet_init(&m, p, NULL, cfg, NULL));
     ck.params = p;
     assert_int_equal(hg_checkpoint_load(FIXTURES "unet_b2.safetensors", &ck, 0, NULL), -1);
-    assert_non_null(strstr(hg_error(), "c1_1.weight: shape (2, 1, 3, 3, 3) in file vs (3, 1, 3, 3, 3) in model"));
+    assert_non_null(strstr(hg_error(), "conv3d_c1_1.weight: shape (2, 1, 3, 3, 3) in file vs (3, 1, 3, 3, 3) in model"));
     assert_non_null(strstr(hg_error(), "26 problems"));
     hg_params_free(p);
+}
+
+/* A training checkpoint written under the older U-Net names (prefixed, with Adam's moments,
+ * as a last.safetensors of before) resumes into a model with the authors' names: weights and
+ * moments land in the right slots. A checkpoint written now uses the authors' names. */
+static void test_legacy_unet_names_with_moments(void **state) {
+    hg_unet_config cfg = HG_UNET_PAPER;
+    cfg.base = 2;
+    char buf[128], full[160];
+    hg_params *old = OK_PTR(hg_params_new(HG_F32, 1 << 20));
+    hg_rng r;
+    hg_rng_seed(&r, 3);
+    for (int i = 0; i < HG_UNET_N_WEIGHTS; i++) {
+        int64_t shape[5];
+        hg_unet_weight_shape(cfg, (hg_unet_weight)i, shape);
+        snprintf(full, sizeof full, "unet.%s", hg_unet_weight_name((hg_unet_weight)i));
+        OK_PTR(hg_unet_legacy_name(full, buf, sizeof buf));
+        assert_int_equal(strncmp(buf, "unet.", 5), 0);
+        tensor_uniform(OK_PTR(hg_param_new(old, buf, 5, shape)), &r, -1, 1);
+    }
+    hg_adam *oa = OK_PTR(hg_adam_new(old, 1e-3));
+    for (int s = 0; s < 2; s++) {
+        for (int i = 0; i < old->n; i++) tensor_uniform(old->items[i].value->grad, &r, -1, 1);
+        OK_INT(hg_adam_step(oa));
+    }
+    const char *path = tmp_path("legacy_unet.safetensors");
+    OK_INT(hg_checkpoint_save(path, &(hg_checkpoint){.params = old, .adam = oa}));
+    hg_params *p = OK_PTR(hg_params_new(HG_F32, 1 << 20));
+    hg_unet m;
+    OK_INT(hg_unet_init(&m, p, "unet.", cfg, NULL));
+    hg_adam *a = OK_PTR(hg_adam_new(p, 1e-3));
+    hg_checkpoint ck = {.params = p, .adam = a, .legacy_name = hg_unet_legacy_name};
+    OK_INT(hg_checkpoint_load(path, &ck, HG_CKPT_STRICT, NULL));
+    assert_int_equal(a->step, 2);
+    for (int i = 0; i < HG_UNET_N_WEIGHTS; i++) {
+        assert_memory_equal(p->items[i].value->data, old->items[i].value->data, (size_t)old->items[i].value->numel * 4);
+        assert_int_equal(p->items[i].offset, old->items[i].offset);
+    }
+    assert_memory_equal(a->m, oa->m, (size_t)p->numel * 4);
+    assert_memory_equal(a->v, oa->v, (size_t)p->numel * 4);
+    /* not a U-Net name: no legacy name */
+    assert_null(hg_unet_legacy_name("gcn.layers.0.weight", buf, sizeof buf));
+    assert_null(hg_unet_legacy_name("unet.xconv3d_c1_1.weight", buf, sizeof buf));
+    /* saved now: the authors' names */
+    OK_INT(hg_checkpoint_save(path, &(hg_checkpoint){.params = p}));
+    hg_st_file *f = OK_PTR(hg_st_read(path));
+    assert_non_null(hg_st_find(f, "unet.conv3d_c1_1.weight"));
+    assert_non_null(hg_st_find(f, "unet.ds3_1x1_conv3d.weight"));
+    assert_null(hg_st_find(f, "unet.c1_1.weight"));
+    hg_st_free(f);
+    hg_adam_free(a);
+    hg_adam_free(oa);
+    hg_params_free(p);
+    hg_params_free(old);
 }
 
 /* An optimizer created before the last parameter covers too little: refused, never read
@@ -443,6 +504,7 @@ int main(void) {
         cmocka_unit_test(test_corrupt_files_rejected),
         cmocka_unit_test(test_atomic_write),
         cmocka_unit_test(test_python_written_file_loads_into_unet),
+        cmocka_unit_test(test_legacy_unet_names_with_moments),
         cmocka_unit_test(test_stale_optimizer_refused),
         cmocka_unit_test(test_rng_text),
     };

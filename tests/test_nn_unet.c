@@ -8,7 +8,18 @@
 
 #define FIXTURES "tests/fixtures/nn_unet/"
 
+/* The authors' Net (dcvm/models/unet3d_mtm_only_displacements.py): its state_dict names. */
 static const char *const torch_names[HG_UNET_N_WEIGHTS] = {
+    "conv3d_c1_1.weight", "conv3d_c1_2.weight", "lrelu_conv_c1.1.weight", "conv3d_c2.weight",
+    "norm_lrelu_conv_c2.2.weight", "conv3d_c3.weight", "norm_lrelu_conv_c3.2.weight", "conv3d_c4.weight",
+    "norm_lrelu_conv_c4.2.weight", "conv3d_c5.weight", "norm_lrelu_conv_c5.2.weight",
+    "norm_lrelu_upscale_conv_norm_lrelu_l0.3.weight", "conv3d_l0.weight", "conv_norm_lrelu_l1.0.weight",
+    "conv3d_l1.weight", "norm_lrelu_upscale_conv_norm_lrelu_l1.3.weight", "conv_norm_lrelu_l2.0.weight",
+    "conv3d_l2.weight", "norm_lrelu_upscale_conv_norm_lrelu_l2.3.weight", "conv_norm_lrelu_l3.0.weight",
+    "conv3d_l3.weight", "norm_lrelu_upscale_conv_norm_lrelu_l3.3.weight", "conv_norm_lrelu_l4.0.weight",
+    "conv3d_l4.weight", "ds2_1x1_conv3d.weight", "ds3_1x1_conv3d.weight"};
+/* The names this project gave them before (checkpoints written then still load). */
+static const char *const legacy_names[HG_UNET_N_WEIGHTS] = {
     "c1_1.weight", "c1_2.weight", "lc1.1.weight", "c2.weight", "n2.2.weight", "c3.weight",
     "n3.2.weight", "c4.weight", "n4.2.weight", "c5.weight", "n5.2.weight", "l0u.3.weight",
     "l0.weight", "l1c.0.weight", "l1.weight", "l1u.3.weight", "l2c.0.weight", "l2.weight",
@@ -49,15 +60,16 @@ static void test_param_names_count_and_init(void **state) {
             fail_msg("%s: std %g, expected %g", torch_names[i], sd, want);
     }
     /* Helpers by prefix; a prefixed copy binds back. */
-    assert_int_equal(hg_params_count_prefix(p, "l4"), 32 * 32 * 27 + 3 * 32);
-    assert_int_equal(hg_params_n_prefix(p, "n"), 4);
-    assert_int_equal(hg_params_freeze(p, "c", true), 6);
+    assert_int_equal(hg_params_count_prefix(p, "conv3d_l4"), 3 * 32);
+    assert_int_equal(hg_params_n_prefix(p, "norm_lrelu_"), 8);
+    assert_int_equal(hg_params_n_prefix(p, "n"), 8);
+    assert_int_equal(hg_params_freeze(p, "conv3d_c", true), 6);
     char *listing = NULL;
     size_t listing_len = 0;
     FILE *mem = open_memstream(&listing, &listing_len);
-    hg_params_print(p, "n", mem);
+    hg_params_print(p, "norm_lrelu_conv_", mem);
     fclose(mem);
-    assert_non_null(strstr(listing, "n2.2.weight"));
+    assert_non_null(strstr(listing, "norm_lrelu_conv_c2.2.weight"));
     assert_non_null(strstr(listing, "(32, 32, 3, 3, 3)"));
     assert_null(strstr(listing, "c1_1"));
     assert_non_null(strstr(listing, "4 parameters, 2350080 elements (0 frozen), float32"));
@@ -65,7 +77,7 @@ static void test_param_names_count_and_init(void **state) {
     mem = open_memstream(&listing, &listing_len);
     hg_params_print(p, NULL, mem);
     fclose(mem);
-    char *line = strstr(listing, "c1_1.weight");
+    char *line = strstr(listing, "conv3d_c1_1.weight");
     assert_non_null(line);
     *strchr(line, '\n') = 0;
     assert_non_null(strstr(line, "(16, 1, 3, 3, 3)"));
@@ -77,14 +89,14 @@ static void test_param_names_count_and_init(void **state) {
     hg_unet_config small = cfg;
     small.base = 2;
     OK_INT(hg_unet_init(&m, q, "unet.", small, NULL));
-    assert_string_equal(q->items[4].name, "unet.n2.2.weight");
+    assert_string_equal(q->items[4].name, "unet.norm_lrelu_conv_c2.2.weight");
     assert_int_equal(hg_params_count(q), hg_unet_param_count(small));
     hg_unet b;
     OK_INT(hg_unet_bind(&b, q, "unet.", small));
     assert_ptr_equal(b.w[HG_UNET_L3U], m.w[HG_UNET_L3U]);
     small.base = 3;
     assert_int_equal(hg_unet_bind(&b, q, "unet.", small), -1);
-    assert_non_null(strstr(hg_error(), "unet.c1_1.weight has shape (2, 1, 3, 3, 3)"));
+    assert_non_null(strstr(hg_error(), "unet.conv3d_c1_1.weight has shape (2, 1, 3, 3, 3)"));
     hg_params_free(q);
     hg_params_free(p);
 }
@@ -122,7 +134,8 @@ static fixture_model load_fixture_model_as(hg_dtype dt) {
     cfg.base = 2;
     f.p = OK_PTR(hg_params_new(dt, 1 << 20));
     OK_INT(hg_unet_init(&f.m, f.p, NULL, cfg, NULL));
-    hg_checkpoint ck = {.params = f.p};
+    /* the fixture was written with the older names: they load through the legacy map */
+    hg_checkpoint ck = {.params = f.p, .legacy_name = hg_unet_legacy_name};
     OK_INT(hg_checkpoint_load(FIXTURES "unet_b2.safetensors", &ck, HG_CKPT_CAST, NULL));
     return f;
 }
@@ -171,7 +184,7 @@ static void torch_parity(hg_dtype dt) {
         const char *name = i < HG_UNET_N_WEIGHTS ? torch_names[i] : "input";
         tensor *want, *got;
         if (i < HG_UNET_N_WEIGHTS) {
-            const hg_st_tensor *t = OK_PTR(hg_st_find(g, name));
+            const hg_st_tensor *t = OK_PTR(hg_st_find(g, legacy_names[i])); /* the fixture's names */
             want = OK_PTR(tensor_new(c->step, dt, t->ndim, t->shape));
             OK_INT(hg_st_copy_to(g, t, want->data, f64 ? HG_ST_F64 : HG_ST_F32));
             got = f.m.w[i]->grad;

@@ -4,7 +4,8 @@
 #include <stdio.h>
 #include <string.h>
 
-int valve_augment(const valve_case *src, hg_rng *r, double spacing_mm, double amplitude_mm, valve_case *dst) {
+int valve_augment(const valve_case *src, hg_rng *r, double spacing_mm, double amplitude_mm, bool uniform,
+                  valve_case *dst) {
     memset(dst, 0, sizeof *dst);
     const volume *v = src->image;
     /* the field covers the image's world bounding box */
@@ -18,7 +19,13 @@ int valve_augment(const valve_case *src, hg_rng *r, double spacing_mm, double am
     bspline_field *f = bspline_field_new(lo, hi, spacing_mm);
     if (!f) return -1;
     int rc = -1;
-    if (bspline_field_randomize(f, r, amplitude_mm, 0.4) < 0) goto done;
+    if (uniform) {
+        int64_t total = f->n[0] * f->n[1] * f->n[2] * 3;
+        for (int64_t t = 0; t < total; t++) f->coef[t] = amplitude_mm * (2 * hg_rng_uniform(r) - 1);
+        if (bspline_field_limit_lipschitz(f, 0.4) < 0) goto done;
+    } else if (bspline_field_randomize(f, r, amplitude_mm, 0.4) < 0) {
+        goto done;
+    }
     snprintf(dst->name, sizeof dst->name, "%s", src->name);
     memcpy(dst->world_to_voxel, src->world_to_voxel, sizeof dst->world_to_voxel);
     dst->image = volume_clone(v);

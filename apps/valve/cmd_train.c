@@ -44,7 +44,8 @@
 enum { STREAM_INIT = 1, STREAM_ORDER = 2, STREAM_SAMPLE = 3, STREAM_VAL = 4 };
 
 static const char *usage =
-    "usage: valve train --data DIR --out RUN [--config FILE] [--resume] [--quiet] [settings]\n"
+    "usage: valve train --data DIR --out RUN [--config FILE] [--preset NAME] [--resume] [--quiet] [settings]\n"
+    "       valve train [--config FILE] [--preset NAME] [settings] --print-config\n"
     "       mpirun -np N valve-mpi train ...   (data parallel: see docs/mpi.md)\n"
     "\n"
     "Train a model on the cases of DIR (a `valve phantoms` folder or any folder with the same\n"
@@ -52,6 +53,11 @@ static const char *usage =
     "  --data DIR      data set (manifest.json with train/val splits)\n"
     "  --out RUN       run folder: config.json, last/best.safetensors, log.csv, val.csv\n"
     "  --config FILE   settings from a JSON file (flags given after it override them)\n"
+    "  --preset NAME   the authors' settings of one of their six experiments: unet-bending,\n"
+    "                  unet-arap, unet-warap, gcn-geo, gcn-arap, gcn-warap (docs/experiment.md,\n"
+    "                  the departures table); it replaces the settings before it, flags after\n"
+    "                  it override it\n"
+    "  --print-config  print the resolved settings as config.json holds them, and exit\n"
     "  --resume        continue RUN from last.safetensors, bit-exactly; only epochs,\n"
     "                  max_steps, checkpoint_every and threads may change (and the number\n"
     "                  of MPI processes, up to global_batch), and lr_drop_step and\n"
@@ -169,7 +175,7 @@ static void format_eta(double s, char *buf, size_t n) {
 }
 
 /* The sums reduced over the ranks after every step: failures, then the loss terms. */
-enum { R_FAILED, R_NONFINITE, R_TOTAL, R_ACC, R_REG, R_COMP, R_ALPHA = R_COMP + VALVE_N_COMP, R_N };
+enum { R_FAILED, R_NONFINITE, R_TOTAL, R_ACC, R_REG, R_COMP, R_ALPHA = R_COMP + VALVE_N_COMP, R_MIXED, R_N };
 
 /* One sample's forward and backward, its gradient added to params->grad. 0, or -1 after
  * printing why; a non-finite loss sets *nonfinite (nothing is added). */
@@ -182,7 +188,7 @@ static int train_sample(hg_ctx *c, const valve_model *m, const valve_config *cfg
     valve_case aug = {0};
     bool augmented = cfg->aug_prob > 0 && cfg->aug_mm > 0 && hg_rng_uniform(&r) < cfg->aug_prob;
     if (augmented) {
-        if (valve_augment(cs, &r, cfg->aug_sigma * voxel_mm, cfg->aug_mm, &aug))
+        if (valve_augment(cs, &r, cfg->aug_sigma * voxel_mm, cfg->aug_mm, !strcmp(cfg->aug_dist, "uniform"), &aug))
             return train_fail("step %lld (%s): augmentation: %s", (long long)step + 1, cs0->name, hg_error()), -1;
         cs = &aug;
     }
@@ -289,7 +295,7 @@ int valve_train_keep(const valve_config *cfg_in, const char *data, const char *o
      * rank 0's weights and optimizer state. */
     bad = 0;
     if (root && resume) {
-        hg_checkpoint ck = {.params = P, .adam = adam};
+        hg_checkpoint ck = {.params = P, .adam = adam, .legacy_name = hg_unet_legacy_name};
         hg_st_file *f = NULL;
         const char *s = NULL, *b = NULL, *bs = NULL;
         if (hg_checkpoint_load(last_path, &ck, HG_CKPT_STRICT, NULL)) {
@@ -327,7 +333,7 @@ int valve_train_keep(const valve_config *cfg_in, const char *data, const char *o
             bad = train_fail("%s: cannot write: %s", log_path, strerror(errno));
         if (!bad && !resume)
             fprintf(log, "step,epoch,case,loss,chamfer,reg,chamfer_wall,chamfer_leaflet1,chamfer_leaflet2,"
-                         "chamfer_leaflet3,alpha_closed,seconds\n");
+                         "chamfer_leaflet3,alpha_closed,alpha_mixed,seconds\n");
         if (!bad && val.n) {
             bool fresh = access(val_path, F_OK) != 0 || !resume;
             if (!(vlog = fopen(val_path, fresh ? "w" : "a")))
@@ -393,6 +399,8 @@ int valve_train_keep(const valve_config *cfg_in, const char *data, const char *o
             red[R_REG] += terms.reg;
             for (int k = 0; k < VALVE_N_COMP; k++) red[R_COMP + k] += terms.acc_comp[k];
             red[R_ALPHA] += terms.alpha_closed;
+            /* wARAP: how often the weights mix the two rest shapes rather than pick one */
+            red[R_MIXED] += !strcmp(cfg.reg, "warap") && terms.alpha_closed > 0.1 && terms.alpha_closed < 0.9;
         }
         if (mine > 1) HG_DISPATCH(P->dtype, { /* acc + the last sample's gradient */
             real *a = acc;
@@ -428,9 +436,9 @@ int valve_train_keep(const valve_config *cfg_in, const char *data, const char *o
             char *o = names;
             for (int64_t j = lo; j < hi; j++)
                 o += snprintf(o, 64, "%s%.62s", j > lo ? "+" : "", train.cases[order[j]].name);
-            fprintf(log, "%lld,%lld,%s,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.6g,%.4f\n", (long long)st.step,
+            fprintf(log, "%lld,%lld,%s,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.6g,%d,%.4f\n", (long long)st.step,
                     (long long)epoch + 1, names, mean.total, mean.acc, mean.reg, mean.acc_comp[0], mean.acc_comp[1],
-                    mean.acc_comp[2], mean.acc_comp[3], mean.alpha_closed, dt);
+                    mean.acc_comp[2], mean.acc_comp[3], mean.alpha_closed, (int)red[R_MIXED], dt);
             fflush(log);
         }
         bool epoch_end = st.step % steps_per_epoch == 0 || st.step == total;
@@ -510,7 +518,7 @@ static int train_command(int argc, char **argv) {
     valve_config cfg;
     valve_config_defaults(&cfg);
     const char *data = NULL, *out = NULL, *config = NULL;
-    bool resume = false, quiet = false;
+    bool resume = false, quiet = false, print_config = false;
     for (int i = 1; i < argc; i++) /* the config file first: flags override it */
         if (!strcmp(argv[i], "--config") && i + 1 < argc) config = argv[i + 1];
     for (int i = 1; i < argc; i++) {
@@ -541,10 +549,25 @@ static int train_command(int argc, char **argv) {
             return CLI_OK;
         }
         if (!strcmp(argv[i], "--out") || !strcmp(argv[i], "--data") || !strcmp(argv[i], "--config")) { i++; continue; }
+        if (!strcmp(argv[i], "--print-config")) { print_config = true; continue; }
+        if (!strcmp(argv[i], "--preset")) { /* in its place: it replaces what came before */
+            const char *v = cli_value(cmd, argc, argv, &i);
+            if (!v) return CLI_USAGE;
+            if (valve_config_preset(&cfg, v)) return cli_usage(cmd, "--preset: %s", hg_error());
+            continue;
+        }
         if (!strcmp(argv[i], "--resume") || !strcmp(argv[i], "--quiet")) { quiet |= argv[i][2] == 'q'; continue; }
         int k = valve_config_flag(&cfg, argc, argv, &i);
         if (k < 0) return cli_usage(cmd, "%s", hg_error());
         if (k == 0) return cli_usage(cmd, "unknown option %s", argv[i]);
+    }
+    if (print_config) {
+        if (valve_config_check(&cfg)) return cli_usage(cmd, "%s", hg_error());
+        char *json = valve_config_to_json(&cfg);
+        if (!json) return cli_fail(cmd, "out of memory");
+        printf("%s\n", json);
+        free(json);
+        return CLI_OK;
     }
     if (!data) return cli_usage(cmd, "--data DIR is required");
     if (!out) return cli_usage(cmd, "--out RUN is required");

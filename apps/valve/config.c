@@ -21,6 +21,9 @@ typedef struct {
 static const field fields[] = {
     F(model, F_STR, 0, 0, "unet (B-spline space deformation) or gcn (node displacements)"),
     F(reg, F_STR, 0, 0, "regularizer: bending (unet baseline), geo (gcn baseline), arap, warap"),
+    F(template, F_STR, 0, 0, "template deformed and plain ARAP's rest shape: closed or open (the authors')"),
+    F(bending_form, F_STR, 0, 0, "bending energy: central (mean of squared 2nd differences) or sobel (the authors')"),
+    F(geo_form, F_STR, 0, 0, "geo terms: union (PyTorch3D's on the union surface) or authors (edge correspondence, per-component means)"),
     F(lambda, F_DOUBLE, 0, 1e6, "weight of the bending / arap / warap term"),
     F(w_edge, F_DOUBLE, 0, 1e6, "geo baseline: edge-length weight"),
     F(w_laplacian, F_DOUBLE, 0, 1e6, "geo baseline: uniform Laplacian weight"),
@@ -30,6 +33,8 @@ static const field fields[] = {
     F(dropout, F_DOUBLE, 0, 0.95, "Dropout3d probability"),
     F(sigma, F_INT, 1, 32, "B-spline control-point spacing (voxels)"),
     F(squarings, F_INT, 0, 16, "scaling-and-squaring steps"),
+    F(ds3_bias, F_BOOL, 0, 1, "the U-Net's ds3 1x1 conv has a bias (true/false)"),
+    F(last_init, F_STR, 0, 0, "init of the last convs l4, ds2, ds3: small (U(+-1e-3)) or authors (0, 0, torch default)"),
     F(points_wall, F_INT, 10, 1000000, "points sampled on the wall per step"),
     F(points_leaflet, F_INT, 10, 1000000, "points sampled on each leaflet per step"),
     F(softmax_base, F_DOUBLE, 1.0001, 1e6, "base of the wARAP softmax"),
@@ -41,6 +46,7 @@ static const field fields[] = {
     F(max_steps, F_I64, 0, 1e15, "stop after this many steps (0: epochs decide)"),
     F(aug_prob, F_DOUBLE, 0, 1, "probability of a random B-spline augmentation"),
     F(aug_mm, F_DOUBLE, 0, 20, "augmentation displacement scale (mm)"),
+    F(aug_dist, F_STR, 0, 0, "augmentation coefficients: normal (std aug_mm) or uniform (+-aug_mm, the authors')"),
     F(aug_sigma, F_INT, 2, 64, "augmentation control-point spacing (voxels)"),
     F(checkpoint_every, F_INT, 0, 100000000, "steps between checkpoints (0: every epoch)"),
     F(seed, F_U64, 0, 0, "random seed (data order, augmentation, dropout, init)"),
@@ -54,6 +60,11 @@ void valve_config_defaults(valve_config *c) {
     memset(c, 0, sizeof *c);
     strcpy(c->model, "unet");
     strcpy(c->reg, "warap");
+    strcpy(c->template, "closed");
+    strcpy(c->bending_form, "central");
+    strcpy(c->geo_form, "union");
+    strcpy(c->last_init, "small");
+    strcpy(c->aug_dist, "normal");
     c->lambda = 5;              /* paper, section 3.2 */
     c->w_edge = 10;             /* the authors' geo baseline weights (edge, Laplacian, normal) */
     c->w_laplacian = 1;
@@ -79,13 +90,19 @@ void valve_config_defaults(valve_config *c) {
 static void *at(valve_config *c, const field *f) { return (char *)c + f->offset; }
 static const void *cat_(const valve_config *c, const field *f) { return (const char *)c + f->offset; }
 
+/* A word setting (shorter than 16), zero-padded: configs compare with memcmp. */
+static void set_word(char *dst, const char *word) {
+    memset(dst, 0, 16);
+    memcpy(dst, word, strnlen(word, 15));
+}
+
 static int set_field(valve_config *c, const field *f, const char *v, const char *what) {
     char *end = NULL;
     errno = 0;
     switch (f->type) {
     case F_STR:
         if (strlen(v) >= 16) return hg_fail("%s: %s: '%s' is too long", what, f->name, v);
-        strcpy(at(c, f), v);
+        set_word(at(c, f), v);
         return 0;
     case F_BOOL:
         if (!strcmp(v, "true") || !strcmp(v, "1")) *(bool *)at(c, f) = true;
@@ -134,7 +151,18 @@ int valve_config_flag(valve_config *c, int argc, char **argv, int *i) {
     return 0;
 }
 
+/* A setting that takes one of two words. */
+static int check_word(const char *key, const char *v, const char *a, const char *b) {
+    return strcmp(v, a) && strcmp(v, b) ? hg_fail("config: %s '%s' (%s or %s)", key, v, a, b) : 0;
+}
+
 int valve_config_check(const valve_config *c) {
+    if (check_word("template", c->template, "closed", "open") ||
+        check_word("bending_form", c->bending_form, "central", "sobel") ||
+        check_word("geo_form", c->geo_form, "union", "authors") ||
+        check_word("last_init", c->last_init, "small", "authors") ||
+        check_word("aug_dist", c->aug_dist, "normal", "uniform"))
+        return -1;
     bool unet = !strcmp(c->model, "unet"), gcn = !strcmp(c->model, "gcn");
     if (!unet && !gcn) return hg_fail("config: model '%s' (unet or gcn)", c->model);
     if (strcmp(c->reg, "bending") && strcmp(c->reg, "geo") && strcmp(c->reg, "arap") && strcmp(c->reg, "warap"))
@@ -147,6 +175,56 @@ int valve_config_check(const valve_config *c) {
         return hg_fail("config: image_size %d is not a multiple of 16 (the U-Net halves it 4 times)", c->image_size);
     if (c->sigma > c->image_size / 2)
         return hg_fail("config: sigma %d is too coarse for image_size %d", c->sigma, c->image_size);
+    return 0;
+}
+
+/* ---- the authors' six configurations ------------------------------------------------
+ * experiments/<their name>/params.json at commit 6d9e66a of danpak94/Deep-Cardiac-Volumetric-Mesh;
+ * each line of docs/experiment.md's departures table names the file and key. */
+typedef struct preset {
+    const char *name, *theirs;
+    const char *model, *reg;
+    double lambda;
+    int sigma;            /* bspline_sigma (U-Net); unused by the GCN */
+    double softmax_base;  /* arap_softmax_base_exp (wARAP) */
+} preset;
+
+static const preset presets[] = {
+    {"unet-bending", "mtm_smooth", "unet", "bending", 3e-3, 1, 2},
+    {"unet-arap", "mtm_arap", "unet", "arap", 5, 1, 2},
+    {"unet-warap", "mtm_weighted_arap", "unet", "warap", 1, 3, 2},
+    {"gcn-geo", "gcn_geo", "gcn", "geo", 1, 3, 2}, /* loss_lambdas [10, 1, 10] are w_edge, w_laplacian, w_normal */
+    {"gcn-arap", "gcn_arap", "gcn", "arap", 5, 3, 2},
+    {"gcn-warap", "gcn_weighted_arap", "gcn", "warap", 5, 3, 2.718281828459045},
+};
+const char *const valve_config_preset_names = "unet-bending, unet-arap, unet-warap, gcn-geo, gcn-arap, gcn-warap";
+
+
+int valve_config_preset(valve_config *c, const char *name) {
+    const preset *p = NULL;
+    for (size_t k = 0; k < sizeof presets / sizeof presets[0]; k++)
+        if (!strcmp(presets[k].name, name)) p = &presets[k];
+    if (!p) return hg_fail("unknown preset '%s' (%s)", name, valve_config_preset_names);
+    valve_config_defaults(c);
+    set_word(c->model, p->model);
+    set_word(c->reg, p->reg);
+    c->lambda = p->lambda;
+    c->sigma = p->sigma;
+    c->softmax_base = p->softmax_base;
+    /* common to all six */
+    set_word(c->template, "open");       /* template_load_fn cad_open_valve_*; ARAP: the open vol mesh */
+    set_word(c->bending_form, "sobel");  /* eval_helper.py get_squared_2nd_deriv_displacement_field */
+    set_word(c->geo_form, "authors");    /* gcn_geo edge_loss_which "correspondence", ChamferGeoGtPcl */
+    c->w_edge = 10, c->w_laplacian = 1, c->w_normal = 10;
+    c->squarings = 10;                     /* airlab Diffeomorphic(scaling=10) */
+    c->aug_prob = 0.9;                     /* bspline_deform_chance */
+    c->aug_sigma = 12;                     /* bspline_deform_sigma */
+    set_word(c->aug_dist, "uniform");    /* data_transforms.py: cp uniform(+-max_cp_shift) */
+    c->aug_mm = 12.6;                      /* max_cp_shift 0.4 grid units = 0.4 * 31.5 voxels at 64^3 */
+    if (!strcmp(p->model, "unet")) {       /* model/unet3d_mtm.py (the GCN head does not use the field) */
+        c->ds3_bias = true;
+        set_word(c->last_init, "authors");
+    }
     return 0;
 }
 

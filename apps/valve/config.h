@@ -9,6 +9,11 @@
 typedef struct valve_config {
     char model[16];          /* "unet" (B-spline space deformation) | "gcn" (node displacements) */
     char reg[16];            /* "bending" | "geo" | "arap" | "warap" */
+    char template[16];       /* the template deformed (and plain ARAP's rest shape): "closed" | "open" */
+    char bending_form[16];   /* "central" (Rueckert, mean) | "sobel" (the authors' Sobel norm) */
+    char geo_form[16];       /* geo terms: "union" (PyTorch3D's on the union surface, edge length
+                              * target 0) | "authors" (edge correspondence over the hex edges,
+                              * per-component means: model.c geo_authors) */
     double lambda;           /* weight of bending / arap / warap */
     double w_edge, w_laplacian, w_normal; /* "geo" baseline weights */
     int image_size;          /* voxels per axis (64 in the paper) */
@@ -16,6 +21,8 @@ typedef struct valve_config {
     double dropout;          /* Dropout3d p (0.4) */
     int sigma;               /* B-spline control-point spacing, voxels */
     int squarings;           /* scaling-and-squaring steps */
+    bool ds3_bias;           /* the U-Net's ds3 1x1 conv has a bias (as the authors' unet3d_mtm.py) */
+    char last_init[16];      /* l4, ds2, ds3 init: "small" (all U(+-1e-3)) | "authors" (l4, ds2 0; ds3 torch default) */
     int points_wall, points_leaflet; /* points sampled per component for Chamfer */
     double softmax_base;     /* wARAP weights: softmax with this base (e = 2.718...) */
     bool alpha_grad;         /* wARAP weights carry gradient (as the authors' code) */
@@ -25,7 +32,8 @@ typedef struct valve_config {
     int epochs;
     int64_t max_steps;       /* stop after this many steps (0 = epochs decide) */
     double aug_prob;         /* chance of a random B-spline augmentation per sample */
-    double aug_mm;           /* its displacement scale, mm */
+    double aug_mm;           /* its displacement scale, mm: coefficient std ("normal") or half-width ("uniform") */
+    char aug_dist[16];       /* control-point coefficients: "normal" | "uniform" (the authors') */
     int aug_sigma;           /* its control-point spacing, voxels */
     int checkpoint_every;    /* steps between checkpoints (0 = end of each epoch) */
     uint64_t seed;
@@ -34,6 +42,11 @@ typedef struct valve_config {
 } valve_config;
 
 void valve_config_defaults(valve_config *c);
+/* The authors' released configurations (REFERENCE.md section 8; docs/experiment.md, the
+ * departures table): unet-bending, unet-arap, unet-warap, gcn-geo, gcn-arap, gcn-warap.
+ * Sets *c to the defaults with the preset's settings. -1 (hg_error) on an unknown name. */
+int valve_config_preset(valve_config *c, const char *name);
+extern const char *const valve_config_preset_names; /* "unet-bending, unet-arap, ..." */
 /* Parse `--name value` pairs from argv[*i]; returns 1 if argv[*i] was a config flag (and
  * advances *i past its value), 0 if not a config flag, -1 on a bad value (hg_error set). */
 int valve_config_flag(valve_config *c, int argc, char **argv, int *i);

@@ -37,6 +37,7 @@ void valve_templates_free(valve_templates *t) {
     free(t->surf_nodes);
     for (int k = 0; k < VALVE_N_COMP; k++) free(t->surf_faces[k]);
     free(t->surf_tris);
+    free(t->hex_edges);
     arena_free(t->mem);
     memset(t, 0, sizeof *t);
 }
@@ -72,7 +73,15 @@ static int build_surface(valve_templates *t) {
         }
         t->n_surf_faces[k] = s->n;
         total_faces += s->n;
+        t->surf_node_start[k + 1] = t->n_surf_nodes;
     }
+    /* apart: every face of component k uses only nodes numbered within its own range */
+    bool apart = true;
+    for (int k = 0; k < VALVE_N_COMP && apart; k++)
+        for (int64_t q = 0; q < 4 * t->n_surf_faces[k] && apart; q++)
+            apart = t->surf_faces[k][q] >= t->surf_node_start[k] && t->surf_faces[k][q] < t->surf_node_start[k + 1];
+    if (!apart)
+        for (int k = 0; k <= VALVE_N_COMP; k++) t->surf_node_start[k] = -1;
     free(compact);
     t->surf_tris = malloc(sizeof(int64_t) * 6 * (size_t)total_faces);
     if (!t->surf_tris) return hg_fail("template: out of memory");
@@ -109,7 +118,7 @@ int valve_templates_init(valve_templates *t, mesh *closed, mesh *open, int size,
     t->size = size;
     int rc = -1;
     double *xc = NULL, *xo = NULL;
-    int64_t *tets = NULL, *edges = NULL;
+    int64_t *tets = NULL;
     if (!closed || !open) { hg_fail("template: missing"); goto done; }
     if (closed->type != MESH_HEX8) { hg_fail("template: the closed template is %s, not hexahedral", mesh_elem_type_name(closed->type)); goto done; }
     if (!same_topology(closed, open)) { hg_fail("template: the open and closed templates differ in topology (nodes, elements or connectivity)"); goto done; }
@@ -122,11 +131,15 @@ int valve_templates_init(valve_templates *t, mesh *closed, mesh *open, int size,
     xo = nodes_in_frame(open, t->world_to_voxel);
     if (!xc || !xo) goto done;
     t->x0_vox = nodes_tensor(t->mem, closed->nodes, closed->n_nodes, t->world_to_voxel);
+    t->x0_vox_open = nodes_tensor(t->mem, open->nodes, open->n_nodes, t->world_to_voxel);
     t->x0_norm = tensor_new(t->mem, HG_F32, HG_SHAPE(1, closed->n_nodes, 3));
-    if (!t->x0_vox || !t->x0_norm) goto done;
+    t->x0_norm_open = tensor_new(t->mem, HG_F32, HG_SHAPE(1, open->n_nodes, 3));
+    if (!t->x0_vox || !t->x0_norm || !t->x0_vox_open || !t->x0_norm_open) goto done;
     double half = (size - 1) / 2.0;
-    for (int64_t i = 0; i < 3 * closed->n_nodes; i++)
+    for (int64_t i = 0; i < 3 * closed->n_nodes; i++) {
         ((float *)t->x0_norm->data)[i] = (float)(xc[i] / half - 1.0);
+        ((float *)t->x0_norm_open->data)[i] = (float)(xo[i] / half - 1.0);
+    }
     if (build_surface(t)) goto done;
     int64_t n_tets;
     tets = mesh_hex_to_tets(closed, &n_tets);
@@ -134,10 +147,9 @@ int valve_templates_init(valve_templates *t, mesh *closed, mesh *open, int size,
     t->rest_closed = hg_tet_rest_new(t->mem, xc, closed->n_nodes, tets, n_tets);
     t->rest_open = hg_tet_rest_new(t->mem, xo, open->n_nodes, tets, n_tets);
     if (!t->rest_closed || !t->rest_open) goto done;
-    int64_t n_edges;
-    edges = mesh_edges(closed, &n_edges);
-    if (!edges) goto done;
-    t->graph = hg_graph_from_edges(t->mem, closed->n_nodes, edges, n_edges);
+    t->hex_edges = mesh_edges(closed, &t->n_hex_edges);
+    if (!t->hex_edges) goto done;
+    t->graph = hg_graph_from_edges(t->mem, closed->n_nodes, t->hex_edges, t->n_hex_edges);
     if (!t->graph) goto done;
     t->tpl_pts_closed = template_points(t, xc, n_template_points);
     t->tpl_pts_open = template_points(t, xo, n_template_points);
@@ -152,7 +164,6 @@ done:
     free(xc);
     free(xo);
     free(tets);
-    free(edges);
     if (rc) {
         t->closed = t->open = NULL; /* the caller still owns them on failure */
         valve_templates_free(t);
@@ -189,6 +200,8 @@ int valve_model_init(valve_model *m, const valve_config *cfg, const valve_templa
     hg_unet_config ucfg = HG_UNET_PAPER;
     ucfg.base = cfg->base_filters;
     ucfg.dropout = cfg->dropout;
+    ucfg.ds3_bias = cfg->ds3_bias;
+    ucfg.zero_last = !strcmp(cfg->last_init, "authors");
     if (hg_unet_init(&m->unet, m->params, "unet.", ucfg, init_rng)) { valve_model_free(m); return -1; }
     if (m->gcn_head) {
         if (hg_gcn_init(&m->gcn, m->params, "gcn.", HG_GCN_PAPER(cfg->base_filters), init_rng)) { valve_model_free(m); return -1; }
@@ -199,6 +212,10 @@ int valve_model_init(valve_model *m, const valve_config *cfg, const valve_templa
     }
     return 0;
 }
+
+static bool deforms_open(const valve_model *m) { return !strcmp(m->cfg.template, "open"); }
+tensor *valve_model_x0_vox(const valve_model *m) { return deforms_open(m) ? m->tpl->x0_vox_open : m->tpl->x0_vox; }
+tensor *valve_model_x0_norm(const valve_model *m) { return deforms_open(m) ? m->tpl->x0_norm_open : m->tpl->x0_norm; }
 
 void valve_model_free(valve_model *m) {
     hg_params_free(m->params);
@@ -216,18 +233,53 @@ int valve_model_forward(hg_ctx *c, const valve_model *m, tensor *image, hg_rng *
     double half = (m->cfg.image_size - 1) / 2.0; /* grid units -> voxels */
     tensor *disp;
     if (m->gcn_head) {
-        tensor *pos = hg_reshape(c, t->x0_norm, HG_SHAPE(t->n_nodes, 3));
+        tensor *pos = hg_reshape(c, valve_model_x0_norm(m), HG_SHAPE(t->n_nodes, 3));
         disp = hg_gcn_displacement(c, &m->gcn, t->graph, pos, &u);
     } else {
         tensor *cp = hg_bspline_control_points(c, &m->bspline, u.field);
         tensor *flow = hg_bspline_dense(c, &m->bspline, cp);
         tensor *d = hg_scaling_squaring(c, flow, m->cfg.squarings, m->bspline.image_grid);
-        disp = hg_reshape(c, hg_sample_points3d(c, d, t->x0_norm, true, HG_PAD_ZEROS), HG_SHAPE(t->n_nodes, 3));
+        disp = hg_reshape(c, hg_sample_points3d(c, d, valve_model_x0_norm(m), true, HG_PAD_ZEROS), HG_SHAPE(t->n_nodes, 3));
         out->field = hg_scale(c, d, half);
         if (!out->field) return -1;
     }
-    out->X = hg_add(c, t->x0_vox, hg_scale(c, disp, half));
+    out->X = hg_add(c, valve_model_x0_vox(m), hg_scale(c, disp, half));
     return out->X ? 0 : -1;
+}
+
+/* The authors' geo terms (eval_helper.py ChamferGeoGtPcl with edge_loss_which
+ * "correspondence"): their four component meshes form one PyTorch3D batch (N = 4), so
+ *   edge    get_mesh_correspondence_edge_loss over all hex edges (pyvista's edges of the
+ *           volume mesh), against the deformed template's lengths, / N;
+ *   lapl.   mesh_laplacian_smoothing_DP: per mesh, the mean over its connected vertices of
+ *           the uniform Laplacian's norm; mean over the N meshes;
+ *   normal  mesh_normal_consistency: per mesh the mean over face pairs; mean over meshes. */
+static tensor *geo_authors(hg_ctx *c, const valve_model *m, tensor *X, tensor *Xs) {
+    const valve_templates *t = m->tpl;
+    const valve_config *cfg = &m->cfg;
+    if (t->surf_node_start[0] < 0) {
+        hg_fail("geo_form authors: the template's components share surface nodes (they must be apart)");
+        return NULL;
+    }
+    tensor *e = hg_edge_correspondence(c, X, valve_model_x0_vox(m), t->hex_edges, t->n_hex_edges);
+    tensor *lap = NULL, *nc = NULL;
+    int64_t tri0 = 0;
+    for (int k = 0; k < VALVE_N_COMP; k++) {
+        int64_t n_tris = 2 * t->n_surf_faces[k], start = t->surf_node_start[k];
+        int64_t *tris = malloc(sizeof(int64_t) * 3 * (size_t)n_tris);
+        if (!tris) { hg_fail("geo: out of memory"); return NULL; }
+        for (int64_t q = 0; q < 3 * n_tris; q++) tris[q] = t->surf_tris[3 * tri0 + q] - start;
+        tensor *Xk = hg_slice(c, Xs, 0, start, t->surf_node_start[k + 1]);
+        tensor *lk = hg_mesh_laplacian_smoothing(c, Xk, tris, n_tris);
+        tensor *nk = hg_mesh_normal_consistency(c, Xk, tris, n_tris);
+        free(tris);
+        lap = lap ? hg_add(c, lap, lk) : lk;
+        nc = nc ? hg_add(c, nc, nk) : nk;
+        tri0 += n_tris;
+    }
+    double n = VALVE_N_COMP;
+    return hg_add(c, hg_add(c, hg_scale(c, e, cfg->w_edge / n), hg_scale(c, lap, cfg->w_laplacian / n)),
+                  hg_scale(c, nc, cfg->w_normal / n));
 }
 
 tensor *valve_loss(hg_ctx *c, const valve_model *m, const valve_forward *f, tensor *const gt_pts[VALVE_N_COMP],
@@ -249,8 +301,13 @@ tensor *valve_loss(hg_ctx *c, const valve_model *m, const valve_forward *f, tens
     }
     acc = hg_scale(c, acc, 1.0 / VALVE_N_COMP);
     tensor *reg = NULL;
-    if (!strcmp(cfg->reg, "bending")) {
+    double half = (cfg->image_size - 1) / 2.0;
+    if (!strcmp(cfg->reg, "bending") && !strcmp(cfg->bending_form, "sobel")) {
+        reg = hg_bending_sobel(c, hg_scale(c, f->field, 1 / half)); /* on their grid-unit field */
+    } else if (!strcmp(cfg->reg, "bending")) {
         reg = hg_bending_energy(c, f->field);
+    } else if (!strcmp(cfg->reg, "geo") && !strcmp(cfg->geo_form, "authors")) {
+        reg = geo_authors(c, m, f->X, Xs);
     } else if (!strcmp(cfg->reg, "geo")) {
         tensor *e = hg_mesh_edge_loss(c, Xs, t->surf_tris, t->n_surf_tris, 0.0);
         tensor *l = hg_mesh_laplacian_smoothing(c, Xs, t->surf_tris, t->n_surf_tris);
@@ -258,7 +315,7 @@ tensor *valve_loss(hg_ctx *c, const valve_model *m, const valve_forward *f, tens
         reg = hg_add(c, hg_add(c, hg_scale(c, e, cfg->w_edge), hg_scale(c, l, cfg->w_laplacian)),
                      hg_scale(c, nc, cfg->w_normal));
     } else if (!strcmp(cfg->reg, "arap")) {
-        reg = hg_arap(c, f->X, t->rest_closed);
+        reg = hg_arap(c, f->X, deforms_open(m) ? t->rest_open : t->rest_closed);
     } else { /* warap, Eq. 8: weights from the distances to both templates' surfaces */
         tensor *all = hg_concat(c, VALVE_N_COMP, pts, 0);
         double ln_base = log(cfg->softmax_base); /* softmax in base b = softmax of x ln b */

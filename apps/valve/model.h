@@ -8,8 +8,8 @@
  *         displacement sampled at the template's nodes (paper 2.1.1);
  *   gcn:  U-Net decoder features sampled at the nodes + positions -> graph convs -> a
  *         displacement per node (paper 2.1.2).
- * Both deform the closed template (the starting mesh); the open one is the second rest shape
- * of weighted ARAP. */
+ * Both deform the template cfg.template names (closed by default; the authors deform the open
+ * one), which is also plain ARAP's rest shape; weighted ARAP has both as rest shapes. */
 #ifndef VALVE_MODEL_H
 #define VALVE_MODEL_H
 #include "apps/valve/config.h"
@@ -26,8 +26,8 @@ typedef struct valve_templates {
     int size;                      /* S */
     double world_to_voxel[4][4], voxel_to_world[4][4];
     int64_t n_nodes;
-    tensor *x0_vox;                /* (V, 3) closed template, voxel frame, float32 */
-    tensor *x0_norm;               /* (1, V, 3) the same in grid coordinates */
+    tensor *x0_vox, *x0_vox_open;  /* (V, 3) closed / open template, voxel frame, float32 */
+    tensor *x0_norm, *x0_norm_open; /* (1, V, 3) the same in grid coordinates */
     /* the base surfaces of the four components as one compact quad mesh */
     int64_t n_surf_nodes;
     int64_t *surf_nodes;           /* (Ns) compact -> volume node */
@@ -35,6 +35,11 @@ typedef struct valve_templates {
     int64_t n_surf_faces[VALVE_N_COMP];
     int64_t *surf_tris;            /* (2 sum F_k, 3) the union triangulated (geo baseline) */
     int64_t n_surf_tris;
+    int64_t surf_node_start[VALVE_N_COMP + 1]; /* component k's compact nodes are
+                                   * [start[k], start[k+1]) when the components share no node;
+                                   * else all -1 (the geo_form "authors" needs them apart) */
+    int64_t *hex_edges;            /* (E, 2) the hex mesh's unique edges */
+    int64_t n_hex_edges;
     hg_tet_rest *rest_closed, *rest_open;  /* ARAP rest shapes (voxel frame) */
     hg_graph *graph;               /* the hex mesh's unique edges (GCN) */
     tensor *tpl_pts_closed, *tpl_pts_open; /* fixed points on each template's base surface */
@@ -61,6 +66,11 @@ typedef struct valve_model {
     hg_bspline bspline;
     arena *consts;
 } valve_model;
+
+/* The template the model deforms (cfg.template): x0 (V, 3) voxel frame and (1, V, 3) grid
+ * coordinates, and plain ARAP's rest shape. */
+tensor *valve_model_x0_vox(const valve_model *m);
+tensor *valve_model_x0_norm(const valve_model *m);
 
 /* Create the parameters (initialised from init_rng as PyTorch does; NULL: zeros, to be
  * loaded from a checkpoint). */

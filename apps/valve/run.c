@@ -48,7 +48,7 @@ int valve_run_load(valve_run *r, const char *path) {
         valve_run_free(r);
         return hg_fail("%s: %s", path, hg_error());
     }
-    hg_checkpoint ck = {.params = r->model.params};
+    hg_checkpoint ck = {.params = r->model.params, .legacy_name = hg_unet_legacy_name}; /* older names load */
     if (hg_checkpoint_load(path, &ck, HG_CKPT_STRICT, NULL)) { valve_run_free(r); return -1; }
     return 0;
 }
