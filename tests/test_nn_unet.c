@@ -197,7 +197,7 @@ static void torch_parity(hg_dtype dt) {
             continue;
         }
         char key[128];
-        snprintf(key, sizeof key, "torch_float32_l2_err.%s", name);
+        snprintf(key, sizeof key, "torch_float32_l2_err.%s", i < HG_UNET_N_WEIGHTS ? legacy_names[i] : name);
         errs[i] = rel_l2(got, want);
         torch_errs[i] = strtod(OK_PTR(hg_st_meta_get(g, key)), NULL);
         worst = fmax(worst, errs[i]);
