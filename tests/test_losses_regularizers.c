@@ -1,5 +1,6 @@
 /* Baseline regularizers against torch fixtures (PyTorch3D definitions written in torch) and
- * float64 gradchecks: bending energy, mesh edge loss, normal consistency, uniform Laplacian. */
+ * float64 gradchecks: bending energy, mesh edge loss, normal consistency, uniform Laplacian, and
+ * the authors' forms (tests/fixtures/losses_authors.py): Sobel bending norm, edge correspondence. */
 #include "testutil.h"
 #include "losses/losses.h"
 
@@ -114,10 +115,80 @@ static void test_mesh_regularizers(void **state) {
     arena_free(a);
 }
 
+static tensor *f_sobel(hg_ctx *c, tensor *const *in, void *user) { return hg_bending_sobel(c, in[0]); }
+
+/* The authors' bending form against torch; its zero-field value; a float64 gradcheck. */
+static void test_bending_sobel(void **state) {
+    arena *a = OK_PTR(arena_new("t", 1 << 24));
+    hg_ctx *c = OK_PTR(hg_ctx_new(1 << 26, 1 << 26));
+    tensor *want = load_npy(a, FIX "authors_sobel_loss.npy", HG_F64), *grad = load_npy(a, FIX "authors_sobel_grad.npy", HG_F64);
+    for (int dt = 0; dt < 2; dt++) {
+        tensor *u = load_npy(a, FIX "authors_sobel_u.npy", dt ? HG_F32 : HG_F64);
+        OK_INT(tensor_requires_grad(a, u));
+        tensor *L = OK_PTR(hg_bending_sobel(c, u));
+        assert_near(tensor_item(L), tensor_item(want), (dt ? 1e-5 : 1e-12) * tensor_item(want));
+        OK_INT(hg_backward(c, L));
+        assert_close(u->grad, grad, dt ? 1e-4 : 1e-10, dt ? 1e-6 : 1e-14);
+        hg_ctx_reset(c);
+    }
+    /* zero field: sqrt(0 + 1e-6), as theirs; a constant field is not zero under zero padding */
+    tensor *z = OK_PTR(tensor_zeros(a, HG_F64, HG_SHAPE(1, 3, 4, 4, 4)));
+    assert_near(tensor_item(OK_PTR(hg_bending_sobel(c, z))), 1e-3, 1e-15);
+    hg_rng r; hg_rng_seed(&r, 5);
+    tensor *small = rand_tensor(a, &r, HG_F64, HG_SHAPE(1, 2, 3, 4, 5), -1, 1);
+    GRADCHECK(f_sobel, 1, &small, NULL, NULL);
+    assert_null(hg_bending_sobel(c, OK_PTR(tensor_zeros(a, HG_F64, HG_SHAPE(1, 3, 2, 4, 4)))));
+    assert_non_null(strstr(hg_error(), ">= 3"));
+    hg_ctx_free(c);
+    arena_free(a);
+}
+
+typedef struct corr_user { tensor *rest; const int64_t *edges; int64_t n; } corr_user;
+static tensor *f_corr(hg_ctx *c, tensor *const *in, void *user) {
+    corr_user *u = user;
+    return hg_edge_correspondence(c, in[0], u->rest, u->edges, u->n);
+}
+
+/* The authors' edge correspondence loss against torch; 0 at any scaled copy of the rest
+ * shape; a float64 gradcheck (the max's edge included); bad edges. */
+static void test_edge_correspondence(void **state) {
+    arena *a = OK_PTR(arena_new("t", 1 << 24));
+    hg_ctx *c = OK_PTR(hg_ctx_new(1 << 26, 1 << 26));
+    tensor *rest = load_npy(a, FIX "authors_corr_rest.npy", HG_F64), *ef = load_npy(a, FIX "authors_corr_edges.npy", HG_F64);
+    tensor *want = load_npy(a, FIX "authors_corr_loss.npy", HG_F64), *grad = load_npy(a, FIX "authors_corr_grad.npy", HG_F64);
+    int64_t n = ef->shape[0], *edges = malloc(sizeof(int64_t) * 2 * (size_t)n);
+    for (int64_t i = 0; i < 2 * n; i++) edges[i] = (int64_t)tensor_get(ef, i);
+    for (int dt = 0; dt < 2; dt++) {
+        tensor *X = load_npy(a, FIX "authors_corr_X.npy", dt ? HG_F32 : HG_F64);
+        tensor *R = load_npy(a, FIX "authors_corr_rest.npy", dt ? HG_F32 : HG_F64);
+        OK_INT(tensor_requires_grad(a, X));
+        tensor *L = OK_PTR(hg_edge_correspondence(c, X, R, edges, n));
+        assert_near(tensor_item(L), tensor_item(want), (dt ? 1e-5 : 1e-12) * tensor_item(want));
+        OK_INT(hg_backward(c, L));
+        assert_close(X->grad, grad, dt ? 1e-4 : 1e-10, dt ? 1e-6 : 1e-14);
+        hg_ctx_reset(c);
+    }
+    tensor *scaled = OK_PTR(tensor_new(a, HG_F64, 2, rest->shape));
+    for (int64_t i = 0; i < rest->numel; i++) tensor_set(scaled, i, 2.5 * tensor_get(rest, i) + (i % 3));
+    assert_near(tensor_item(OK_PTR(hg_edge_correspondence(c, scaled, rest, edges, n))), 0, 1e-28);
+    hg_rng r; hg_rng_seed(&r, 7);
+    tensor *X = rand_tensor(a, &r, HG_F64, 2, rest->shape, -2, 2);
+    corr_user u = {rest, edges, n};
+    GRADCHECK(f_corr, 1, &X, &u, NULL);
+    int64_t bad[2] = {0, 99};
+    assert_null(hg_edge_correspondence(c, X, rest, bad, 1));
+    assert_non_null(strstr(hg_error(), "out of range"));
+    free(edges);
+    hg_ctx_free(c);
+    arena_free(a);
+}
+
 int main(void) {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_bending_energy),
         cmocka_unit_test(test_mesh_regularizers),
+        cmocka_unit_test(test_bending_sobel),
+        cmocka_unit_test(test_edge_correspondence),
     };
     return cmocka_run_group_tests_name("losses_regularizers", tests, NULL, NULL);
 }
