@@ -573,6 +573,7 @@ static int train_command(int argc, char **argv) {
     if (!out) return cli_usage(cmd, "--out RUN is required");
     if (valve_config_check(&cfg)) return cli_usage(cmd, "%s", hg_error());
     if (resume) { /* only the length of the run and the machine's settings may change */
+        if (cfg.global_batch == 0) cfg.global_batch = stored.global_batch; /* a preset's 0: as resolved when stored */
         valve_config a = cfg;
         a.epochs = stored.epochs;
         a.max_steps = stored.max_steps;

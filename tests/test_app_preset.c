@@ -1,0 +1,323 @@
+/* The authors' six configurations as presets (`valve train --preset NAME`): --print-config
+ * prints their settings (checked against a table written here from their params.json files,
+ * not from config.c's), flags after a preset override it and flags before it do not, a bad
+ * name is one line and exit 2, a run with a preset resumes; the open template is the one
+ * deformed and ARAP's rest shape; every preset trains. */
+#include "testutil.h"
+#include <cjson/cJSON.h>
+#include <fcntl.h>
+#include <unistd.h>
+#include "apps/valve/cli.h"
+#include "apps/valve/model.h"
+#include "apps/valve/train.h"
+#include "apps/valve/util.h"
+
+static char root[256], data[300];
+
+static int call(int (*fn)(int, char **), int argc, const char **argv) { return fn(argc, (char **)argv); }
+
+static int setup(void **state) {
+    snprintf(root, sizeof root, "/tmp/hg_test_preset_%d", (int)getpid());
+    snprintf(data, sizeof data, "%s/data", root);
+    const char *ph[] = {"phantoms", "--out", data, "--n", "3", "--split", "2,1,0", "--size", "32",
+                        "--supersample", "1", "--label-cell", "0.5", "--seed", "11"};
+    return call(cmd_phantoms, 15, ph);
+}
+
+static int teardown(void **state) {
+    char cmd[400];
+    snprintf(cmd, sizeof cmd, "rm -rf %s", root);
+    return system(cmd);
+}
+
+/* Run `valve train argv...` with stdout (fd 1) and stderr (fd 2) going to files; returns the
+ * exit code, *out and *err the texts (malloc'd). */
+static int train_captured(int argc, const char **argv, char **out, char **err) {
+    char po[400], pe[400];
+    snprintf(po, sizeof po, "%s/stdout.txt", root);
+    snprintf(pe, sizeof pe, "%s/stderr.txt", root);
+    fflush(stdout);
+    fflush(stderr);
+    int so = dup(1), se = dup(2);
+    int fo = open(po, O_WRONLY | O_CREAT | O_TRUNC, 0644), fe = open(pe, O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    assert_true(so >= 0 && se >= 0 && fo >= 0 && fe >= 0);
+    dup2(fo, 1);
+    dup2(fe, 2);
+    int rc = call(cmd_train, argc, argv);
+    fflush(stdout);
+    fflush(stderr);
+    dup2(so, 1);
+    dup2(se, 2);
+    close(so), close(se), close(fo), close(fe);
+    *out = OK_PTR(valve_read_text(po));
+    *err = OK_PTR(valve_read_text(pe));
+    return rc;
+}
+
+/* The authors' values: experiments/<theirs>/params.json at commit 6d9e66a, their loss and
+ * augmentation code (docs/experiment.md, the departures table). */
+typedef struct authors {
+    const char *preset, *model, *reg;
+    double lambda;       /* loss_lambdas (gcn_geo: [10, 1, 10] are the three weights) */
+    int sigma;           /* bspline_sigma (U-Net) */
+    double softmax_base; /* arap_softmax_base_exp (wARAP) */
+} authors;
+static const authors table[] = {
+    {"unet-bending", "unet", "bending", 3e-3, 1, 0},
+    {"unet-arap", "unet", "arap", 5, 1, 0},
+    {"unet-warap", "unet", "warap", 1, 3, 2},
+    {"gcn-geo", "gcn", "geo", 1, 0, 0},
+    {"gcn-arap", "gcn", "arap", 5, 0, 0},
+    {"gcn-warap", "gcn", "warap", 5, 0, 2.718281828459045},
+};
+
+static double num(cJSON *o, const char *k) {
+    cJSON *v = cJSON_GetObjectItem(o, k);
+    if (!cJSON_IsNumber(v)) fail_msg("--print-config: no number %s", k);
+    return v->valuedouble;
+}
+static const char *str(cJSON *o, const char *k) {
+    cJSON *v = cJSON_GetObjectItem(o, k);
+    if (!cJSON_IsString(v)) fail_msg("--print-config: no string %s", k);
+    return v->valuestring;
+}
+static bool boolean(cJSON *o, const char *k) {
+    cJSON *v = cJSON_GetObjectItem(o, k);
+    if (!cJSON_IsBool(v)) fail_msg("--print-config: no bool %s", k);
+    return cJSON_IsTrue(v);
+}
+
+static cJSON *print_config(int argc, const char **argv) {
+    char *out, *err;
+    assert_int_equal(train_captured(argc, argv, &out, &err), CLI_OK);
+    assert_string_equal(err, "");
+    cJSON *o = cJSON_Parse(out);
+    if (!cJSON_IsObject(o)) fail_msg("--print-config printed no JSON object: %s", out);
+    /* the object config.json holds: it reads back as a configuration */
+    valve_config back;
+    valve_config_defaults(&back);
+    OK_INT(valve_config_from_json(&back, out, "printed"));
+    free(out);
+    free(err);
+    return o;
+}
+
+static void test_presets_print_the_authors_settings(void **state) {
+    for (size_t k = 0; k < sizeof table / sizeof table[0]; k++) {
+        const authors *a = &table[k];
+        const char *argv[] = {"train", "--preset", a->preset, "--print-config"};
+        cJSON *o = print_config(4, argv);
+        assert_string_equal(str(o, "model"), a->model);
+        assert_string_equal(str(o, "reg"), a->reg);
+        assert_true(num(o, "lambda") == a->lambda);
+        if (a->sigma) assert_int_equal((int)num(o, "sigma"), a->sigma);
+        if (a->softmax_base) assert_true(fabs(num(o, "softmax_base") - a->softmax_base) < 1e-15);
+        /* all six: the open template (template_load_fn cad_open_valve_*; ARAP's rest shape
+         * CAD_open_valve_vol_mesh), lr 1e-4, 2000 epochs, batch 1, 64^3, 16 filters, dropout
+         * 0.4, augmentation chance 0.9 at spacing 12 with uniform coefficients of half-width
+         * 0.4 grid units, 10 squarings, geo weights 10/1/10, 10000/3000 points */
+        assert_string_equal(str(o, "template"), "open");
+        assert_true(num(o, "lr") == 1e-4);
+        assert_int_equal((int)num(o, "epochs"), 2000);
+        assert_int_equal((int)num(o, "global_batch"), 0); /* one sample per step */
+        assert_int_equal((int)num(o, "image_size"), 64);
+        assert_int_equal((int)num(o, "base_filters"), 16);
+        assert_true(num(o, "dropout") == 0.4);
+        assert_true(num(o, "aug_prob") == 0.9);
+        assert_int_equal((int)num(o, "aug_sigma"), 12);
+        assert_string_equal(str(o, "aug_dist"), "uniform");
+        assert_true(fabs(num(o, "aug_mm") - 0.4 * 31.5) < 1e-12);
+        assert_int_equal((int)num(o, "squarings"), 10);
+        assert_true(num(o, "w_edge") == 10 && num(o, "w_laplacian") == 1 && num(o, "w_normal") == 10);
+        assert_int_equal((int)num(o, "points_wall"), 10000);
+        assert_int_equal((int)num(o, "points_leaflet"), 3000);
+        assert_string_equal(str(o, "bending_form"), "sobel");
+        assert_string_equal(str(o, "geo_form"), "authors");
+        assert_true(boolean(o, "alpha_grad"));
+        assert_true(num(o, "lr_drop_step") == 0);
+        bool unet = !strcmp(a->model, "unet");
+        assert_true(boolean(o, "ds3_bias") == unet); /* model/unet3d_mtm.py: bias=True */
+        assert_string_equal(str(o, "last_init"), unet ? "authors" : "small");
+        cJSON_Delete(o);
+    }
+    /* without a preset: today's defaults (the closed template, our forms) */
+    const char *argv[] = {"train", "--print-config"};
+    cJSON *o = print_config(2, argv);
+    assert_string_equal(str(o, "template"), "closed");
+    assert_string_equal(str(o, "bending_form"), "central");
+    assert_string_equal(str(o, "geo_form"), "union");
+    assert_string_equal(str(o, "aug_dist"), "normal");
+    assert_false(boolean(o, "ds3_bias"));
+    cJSON_Delete(o);
+}
+
+static void test_flags_after_a_preset_override_it(void **state) {
+    const char *after[] = {"train", "--preset", "unet-arap", "--lambda", "7", "--template", "closed", "--print-config"};
+    cJSON *o = print_config(8, after);
+    assert_true(num(o, "lambda") == 7);
+    assert_string_equal(str(o, "template"), "closed");
+    assert_int_equal((int)num(o, "sigma"), 1); /* the rest is the preset's */
+    cJSON_Delete(o);
+    const char *before[] = {"train", "--lambda", "7", "--preset", "unet-arap", "--print-config"};
+    o = print_config(6, before);
+    assert_true(num(o, "lambda") == 5); /* the preset replaces what came before it */
+    cJSON_Delete(o);
+    /* an override is checked as any flag */
+    char *out, *err;
+    const char *bad[] = {"train", "--preset", "gcn-geo", "--template", "ajar", "--print-config"};
+    assert_int_equal(train_captured(6, bad, &out, &err), CLI_USAGE);
+    assert_non_null(strstr(err, "template 'ajar' (closed or open)"));
+    assert_string_equal(out, "");
+    free(out);
+    free(err);
+}
+
+static void test_bad_preset_name(void **state) {
+    char *out, *err;
+    const char *argv[] = {"train", "--data", data, "--out", "/tmp/never", "--preset", "unet-smooth"};
+    assert_int_equal(train_captured(7, argv, &out, &err), CLI_USAGE);
+    assert_string_equal(out, "");
+    int lines = 0;
+    for (char *p = err; *p; p++) lines += *p == '\n';
+    assert_int_equal(lines, 1);
+    assert_non_null(strstr(err, "unknown preset 'unet-smooth'"));
+    assert_non_null(strstr(err, "unet-bending, unet-arap, unet-warap, gcn-geo, gcn-arap, gcn-warap"));
+    free(out);
+    free(err);
+    const char *missing[] = {"train", "--preset"};
+    assert_int_equal(train_captured(2, missing, &out, &err), CLI_USAGE);
+    assert_non_null(strstr(err, "--preset needs a value"));
+    free(out);
+    free(err);
+    assert_int_not_equal(access("/tmp/never", F_OK), 0);
+}
+
+#define TINY "--image-size", "32", "--base-filters", "2", "--points-wall", "300", "--points-leaflet", "100", \
+             "--threads", "1", "--quiet"
+
+/* Rows of a log.csv after its header. */
+static int log_rows(const char *run) {
+    char p[500];
+    snprintf(p, sizeof p, "%s/log.csv", run);
+    char *t = OK_PTR(valve_read_text(p));
+    int rows = -1;
+    for (char *q = t; *q; q++) rows += *q == '\n';
+    assert_non_null(strstr(t, ",alpha_closed,alpha_mixed,seconds\n"));
+    free(t);
+    return rows;
+}
+
+static void test_resume_with_a_preset(void **state) {
+    char run[400];
+    snprintf(run, sizeof run, "%s/warap", root);
+    const char *first[] = {"train", "--data", data, "--out", run, "--preset", "unet-warap", TINY, "--max-steps", "2"};
+    assert_int_equal(call(cmd_train, 20, first), CLI_OK);
+    assert_int_equal(log_rows(run), 2);
+    const char *more[] = {"train", "--data", data, "--out", run, "--resume", "--preset", "unet-warap", TINY,
+                          "--max-steps", "3"};
+    assert_int_equal(call(cmd_train, 21, more), CLI_OK);
+    assert_int_equal(log_rows(run), 3);
+    /* the stored settings are the preset's */
+    char p[500];
+    snprintf(p, sizeof p, "%s/config.json", run);
+    valve_config c;
+    valve_config_defaults(&c);
+    OK_INT(valve_config_load(&c, p));
+    assert_string_equal(c.template, "open");
+    assert_true(c.lambda == 1 && c.squarings == 10 && c.ds3_bias);
+    /* resuming with only --resume (the stored settings) works too; another preset is refused */
+    const char *plain[] = {"train", "--data", data, "--out", run, "--resume", "--max-steps", "4", "--quiet"};
+    assert_int_equal(call(cmd_train, 9, plain), CLI_OK);
+    assert_int_equal(log_rows(run), 4);
+    const char *other[] = {"train", "--data", data, "--out", run, "--resume", "--preset", "unet-arap", TINY,
+                           "--max-steps", "5"};
+    assert_int_equal(call(cmd_train, 21, other), CLI_USAGE);
+    assert_int_equal(log_rows(run), 4);
+}
+
+/* Every preset trains (at the tiny scale) with finite losses; wARAP logs alpha_mixed. */
+static void test_every_preset_trains(void **state) {
+    for (size_t k = 0; k < sizeof table / sizeof table[0]; k++) {
+        char run[400], p[500];
+        snprintf(run, sizeof run, "%s/run_%s", root, table[k].preset);
+        const char *argv[] = {"train", "--data", data, "--out", run, "--preset", table[k].preset, TINY, "--max-steps", "1"};
+        if (call(cmd_train, 20, argv) != CLI_OK) fail_msg("preset %s does not train", table[k].preset);
+        assert_int_equal(log_rows(run), 1);
+        snprintf(p, sizeof p, "%s/log.csv", run);
+        char *t = OK_PTR(valve_read_text(p));
+        double loss = strtod(strchr(strchr(strchr(strchr(t, '\n') + 1, ',') + 1, ',') + 1, ',') + 1, NULL);
+        if (!(isfinite(loss) && loss > 0)) fail_msg("preset %s: loss %g", table[k].preset, loss);
+        free(t);
+    }
+}
+
+/* With template open the model deforms the open template: a fresh U-Net (field ~0) or GCN
+ * (displacements ~0) puts the nodes on the open template, and plain ARAP (rest = open) is ~0
+ * there; with template closed, on the closed one. */
+static void test_the_open_template_is_deformed(void **state) {
+    double v2w[4][4] = {{2, 0, 0, 0}, {0, 2, 0, 0}, {0, 0, 2, 0}, {0, 0, 0, 1}}; /* 32 voxels of 2 mm */
+    valve_templates tpl;
+    OK_INT(valve_templates_builtin(&tpl, 32, v2w, 500));
+    assert_true(tpl.surf_node_start[0] == 0 && tpl.surf_node_start[VALVE_N_COMP] == tpl.n_surf_nodes);
+    double apart = 0;
+    for (int64_t i = 0; i < tpl.x0_vox->numel; i++)
+        apart = fmax(apart, fabs(tensor_get(tpl.x0_vox, i) - tensor_get(tpl.x0_vox_open, i)));
+    assert_true(apart > 2); /* voxels */
+    hg_ctx *c = OK_PTR(hg_ctx_new((size_t)1 << 28, (size_t)1 << 28));
+    arena *a = OK_PTR(arena_new("image", (size_t)1 << 20));
+    tensor *img = OK_PTR(tensor_zeros(a, HG_F32, HG_SHAPE(1, 1, 32, 32, 32)));
+    for (int model = 0; model < 2; model++)
+        for (int open = 0; open < 2; open++) {
+            valve_config cfg;
+            valve_config_defaults(&cfg);
+            strcpy(cfg.model, model ? "gcn" : "unet");
+            strcpy(cfg.reg, "arap");
+            strcpy(cfg.template, open ? "open" : "closed");
+            cfg.image_size = 32;
+            cfg.base_filters = 2;
+            cfg.sigma = 4;
+            cfg.points_wall = 300, cfg.points_leaflet = 100;
+            hg_rng r;
+            hg_rng_seed(&r, 1);
+            valve_model m;
+            OK_INT(valve_model_init(&m, &cfg, &tpl, &r));
+            c->training = false;
+            hg_set_grad_enabled(c, true);
+            valve_forward f;
+            OK_INT(valve_model_forward(c, &m, img, NULL, &f));
+            const tensor *want = open ? tpl.x0_vox_open : tpl.x0_vox, *other = open ? tpl.x0_vox : tpl.x0_vox_open;
+            assert_ptr_equal(valve_model_x0_vox(&m), want);
+            double d = 0, d_other = 0;
+            for (int64_t i = 0; i < want->numel; i++) {
+                d = fmax(d, fabs(tensor_get(f.X, i) - tensor_get(want, i)));
+                d_other = fmax(d_other, fabs(tensor_get(f.X, i) - tensor_get(other, i)));
+            }
+            if (!(d < 0.2 && d_other > 2)) fail_msg("model %d open %d: %g voxels off its template, %g off the other", model, open, d, d_other);
+            /* plain ARAP's rest shape is the deformed template: ~0 at the start, not ~0
+             * against the other one */
+            tensor *gt[VALVE_N_COMP];
+            for (int k = 0; k < VALVE_N_COMP; k++) gt[k] = rand_tensor(c->step, &r, HG_F32, HG_SHAPE(50, 3), 5, 25);
+            valve_loss_terms terms;
+            OK_PTR(valve_loss(c, &m, &f, gt, &r, &terms));
+            double to_other = tensor_item(OK_PTR(hg_arap(c, f.X, open ? tpl.rest_closed : tpl.rest_open)));
+            if (!(terms.reg < 0.1 * to_other))
+                fail_msg("model %d open %d: ARAP %g, against the other template %g", model, open, terms.reg, to_other);
+            hg_ctx_reset(c);
+            valve_model_free(&m);
+        }
+    hg_ctx_free(c);
+    arena_free(a);
+    valve_templates_free(&tpl);
+}
+
+int main(void) {
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_presets_print_the_authors_settings),
+        cmocka_unit_test(test_flags_after_a_preset_override_it),
+        cmocka_unit_test(test_bad_preset_name),
+        cmocka_unit_test(test_resume_with_a_preset),
+        cmocka_unit_test(test_every_preset_trains),
+        cmocka_unit_test(test_the_open_template_is_deformed),
+    };
+    return cmocka_run_group_tests_name("app_preset", tests, setup, teardown);
+}
