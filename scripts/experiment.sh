@@ -22,11 +22,20 @@
 # (OUT/unet_bending10, ...), shared out between the two streams, and evaluates them against
 # LAMBDA_BENDING.
 # Re-running continues unfinished runs bit-exactly (train --resume) and skips finished ones.
+#
+# PRESETS=1: the authors' six configurations instead (train --preset unet-bending, ...,
+# gcn-warap: the open template deformed and ARAP's rest shape, their lambdas, control
+# spacings, softmax bases, geo weights, loss forms, augmentation, 10 squarings; the
+# departures table of docs/experiment.md), in OUT/<preset> (default OUT out/experiment_presets),
+# at BASE filters and STEPS steps with the authors' constant lr unless LR_DROP is set (default
+# 0 here); the LAMBDA_* settings do not apply. Each wARAP run's log.csv counts, per step, the
+# samples whose alpha is between 0.1 and 0.9 (column alpha_mixed): the script prints how often.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-OUT=${1:-out/experiment}
+PRESETS=${PRESETS:-0}
+OUT=${1:-$([ "$PRESETS" = 1 ] && echo out/experiment_presets || echo out/experiment)}
 STEPS=${STEPS:-3600}
-LR_DROP=${LR_DROP:-3000}
+LR_DROP=${LR_DROP:-$([ "$PRESETS" = 1 ] && echo 0 || echo 3000)}
 BASE=${BASE:-8}
 SEED=${SEED:-1}
 JOBS=${JOBS:-2}
@@ -56,13 +65,25 @@ bending_extra() { # stream (0 or 1): every other lambda of BENDING_EXTRA
   done
   return 0
 }
+preset() { # NAME: the authors' configuration; resumed with its stored settings
+  local run="$OUT/$1"
+  if [ -f "$run/last.safetensors" ]; then
+    bin/valve train --data "$OUT/data" --out "$run" --resume --max-steps "$STEPS" \
+      --lr-drop-step "$LR_DROP" --threads "$threads" --quiet
+  else
+    bin/valve train --data "$OUT/data" --out "$run" --preset "$1" --base-filters "$BASE" \
+      --max-steps "$STEPS" --lr-drop-step "$LR_DROP" --seed "$SEED" --threads "$threads" --quiet
+  fi
+}
 unet_runs() {
+  if [ "$PRESETS" = 1 ]; then preset unet-bending; preset unet-arap; preset unet-warap; return; fi
   train unet bending "$LAMBDA_BENDING"
   train unet arap "$LAMBDA_ARAP"
   train unet warap "$LAMBDA_WARAP"
   bending_extra 0
 }
 gcn_runs() {
+  if [ "$PRESETS" = 1 ]; then preset gcn-geo; preset gcn-arap; preset gcn-warap; return; fi
   train gcn geo 1
   train gcn arap "$LAMBDA_ARAP"
   train gcn warap "$LAMBDA_WARAP"
@@ -77,7 +98,18 @@ else
   unet_runs
   gcn_runs
 fi
-m() { echo "--model $OUT/$1_$2/best.safetensors=$1+$2"; }  # labels: unet+warap, ...
+m() { # labels: unet+warap, ...
+  local d="$OUT/$1_$2"
+  [ "$PRESETS" = 1 ] && d="$OUT/$1-$2"
+  echo "--model $d/best.safetensors=$1+$2"
+}
+if [ "$PRESETS" = 1 ]; then # how often wARAP's weights mix the two rest shapes
+  for r in unet-warap gcn-warap; do
+    awk -F, -v r="$r" 'NR == 1 { for (i = 1; i <= NF; i++) if ($i == "alpha_mixed") c = i; next }
+      { n += 1; s += $c } END { printf "%s: alpha in (0.1, 0.9) in %d samples over %d steps (%.2f %%)\n", r, s, n, n ? 100 * s / n : 0 }' \
+      "$OUT/$r/log.csv"
+  done | tee "$OUT/alpha_mixed.txt"
+fi
 # p-values against the baseline (*), then against plain ARAP (dagger), per strategy
 bin/valve eval --data "$OUT/data" --out "$OUT/eval_unet_vs_baseline" $(m unet bending) \
   $(m unet arap) $(m unet warap)
