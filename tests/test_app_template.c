@@ -127,6 +127,37 @@ static void test_quality_at_every_opening(void **state) {
     }
 }
 
+/* The open leaflets' elements are no worse than the closed ones' (their grid lines follow
+ * the rows' orthogonal trajectories, template.c): mean 1 - scaled Jacobian and skew of the
+ * leaflet elements, open <= closed, and the open values measured after that change (0.040,
+ * 0.145; before it 0.079 and 0.287 against the closed 0.056 and 0.254). */
+static void leaflet_means(const mesh *m, double *one_minus_sj, double *skew_mean) {
+    double *sj = malloc((size_t)m->n_elems * sizeof *sj), *sk = malloc((size_t)m->n_elems * sizeof *sk);
+    OK_INT(mesh_quality(m, MESH_Q_SCALED_JACOBIAN, sj));
+    OK_INT(mesh_quality(m, MESH_Q_SKEW, sk));
+    const mesh_set *wall = OK_PTR(mesh_find_elset(m, "wall"));
+    double a = 0, b = 0;
+    int64_t n = 0;
+    for (int64_t e = wall->n; e < m->n_elems; e++, n++) a += 1 - sj[e], b += sk[e]; /* wall first */
+    *one_minus_sj = a / (double)n;
+    *skew_mean = b / (double)n;
+    free(sj);
+    free(sk);
+}
+
+static void test_open_leaflets_as_good_as_closed(void **state) {
+    valve_template_params p = defaults();
+    mesh *c = OK_PTR(valve_template_build(&p, 0.0)), *o = OK_PTR(valve_template_build(&p, 1.0));
+    double jc, sc, jo, so;
+    leaflet_means(c, &jc, &sc);
+    leaflet_means(o, &jo, &so);
+    if (!(jo <= jc && so <= sc)) fail_msg("open leaflets 1 - SJ %.4f skew %.4f, closed %.4f %.4f", jo, so, jc, sc);
+    assert_true(jo < 0.045 && so < 0.16);
+    assert_near(jc, 0.0556, 5e-4); /* the closed template is unchanged */
+    mesh_free(c);
+    mesh_free(o);
+}
+
 /* The radius of the wall's discrete inner surface at the angle and height of x, from the
  * inner node grid (wall nodes come first: node (i, j) of layer 0 is j * wall_circ + i). */
 static double wall_inner_radius(const mesh *m, const valve_template_params *p, const double *x) {
@@ -448,6 +479,7 @@ int main(void) {
         cmocka_unit_test(test_counts_and_components),
         cmocka_unit_test(test_same_topology_at_every_opening),
         cmocka_unit_test(test_quality_at_every_opening),
+        cmocka_unit_test(test_open_leaflets_as_good_as_closed),
         cmocka_unit_test(test_no_crossing),
         cmocka_unit_test(test_landmarks_and_sets),
         cmocka_unit_test(test_parameters),

@@ -424,6 +424,81 @@ static v3 turn_towards(v3 a, v3 b, double max_angle) {
     return v3_add(v3_scale(a, cos(max_angle)), v3_scale(perp, sin(max_angle)));
 }
 
+/* The leaflet's surface curve at u in [0, 1] (commissure k to k+1) in the sector centred at
+ * angle phi: from the hinge point H (on the wall's discrete inner surface; cells gets its wall
+ * cell and that of top, the attached side's upper point, when not NULL) to the free edge
+ * point F, a cubic Hermite with tangents T0, T1 (docs/template.md, "Leaflet surface"). */
+typedef struct leaflet_curve { v3 H, T0, F, T1, top; } leaflet_curve;
+
+static leaflet_curve curve_at(const geom *g, double phi, double u, double opening, int *cells) {
+    const valve_template_params *p = g->p;
+    const double t = p->leaflet_thickness, cph = cos(phi), sph = sin(phi);
+    leaflet_curve lc;
+    /* graded: slower near the tips, so the hinge and free edge nodes advance at similar
+     * speeds there (the grid stays close to orthogonal in the narrow tip regions) */
+    double gu = u - p->hinge_grading * sin(2 * PI * u) / (2 * PI);
+    double psi = g->psi0 + (PI - 2 * g->psi0) * gu;
+    double th, zh;
+    hinge_param(g, phi, psi, &th, &zh);
+    v3 H = wall_point(g, th, zh, cells ? &cells[0] : NULL, cells ? &cells[1] : NULL);
+    /* wall tangents at H (of the smooth analytic surface, over a step of about the
+     * leaflet thickness: directions must vary smoothly along the hinge, the faceted
+     * discrete surface's do not), outward normal, hinge tangent */
+    const double ez = t, eth = t / wall_radius(g, th, zh);
+    v3 Wth = v3_scale(v3_sub(wall_analytic(g, th + eth, zh), wall_analytic(g, th - eth, zh)), 0.5 / eth);
+    v3 Wz = v3_scale(v3_sub(wall_analytic(g, th, zh + ez), wall_analytic(g, th, zh - ez)), 0.5 / ez);
+    v3 nw = v3_unit(v3_cross(Wth, Wz));
+    double dth = g->half_angle * sin(psi), dzh = -p->commissure_height * cos(psi);
+    v3 Th = v3_unit(v3_add(v3_scale(Wth, dth), v3_scale(Wz, dzh)));
+    /* e: in the wall, perpendicular to the hinge, towards the sinus side (the aorta) */
+    v3 e = v3_unit(v3_cross(nw, Th));
+    /* top of the attached side: the wall point t along e (solve Wth a + Wz b = t e) */
+    double a11 = v3_dot(Wth, Wth), a12 = v3_dot(Wth, Wz), a22 = v3_dot(Wz, Wz);
+    double b1 = t * v3_dot(Wth, e), b2 = t * v3_dot(Wz, e), det = a11 * a22 - a12 * a12;
+    double da = (b1 * a22 - b2 * a12) / det, db = (a11 * b2 - a12 * b1) / det;
+    lc.top = wall_point(g, th + da, zh + db, cells ? &cells[2] : NULL, cells ? &cells[3] : NULL);
+    /* free edge point and the Hermite curve H -> F: it leaves the wall within
+     * hinge_angle_max of the wall's inward normal (perpendicular to the hinge), and
+     * reaches the closed free edge turned towards vertical (coaptation) */
+    v3 fl = free_edge_local(g, u, opening);
+    v3 F = {fl.x * cph - fl.y * sph, fl.x * sph + fl.y * cph, fl.z};
+    v3 C = v3_sub(F, H);
+    double L = v3_norm(C);
+    v3 ch = v3_scale(C, 1 / L);
+    /* aim: closed, horizontally inwards (the belly sags below the chord); open, the
+     * chord; whichever it is, kept within hinge_angle_max of the wall's inward normal */
+    v3 aim = v3_lerp(v3_unit((v3){-cos(th), -sin(th), 0}), ch, opening);
+    v3 D0 = turn_towards(v3_scale(nw, -1), v3_unit(aim), p->hinge_angle_max * PI / 180);
+    D0 = v3_unit(v3_sub(D0, v3_scale(Th, v3_dot(D0, Th))));
+    v3 D1 = v3_unit(v3_lerp(ch, (v3){0, 0, 1}, p->coapt_vertical * (1 - opening)));
+    lc.H = H, lc.F = F;
+    lc.T0 = v3_scale(D0, p->belly * L), lc.T1 = v3_scale(D1, p->belly * L);
+    return lc;
+}
+
+static v3 curve_point(const leaflet_curve *c, double v) {
+    if (v <= 0) return c->H;
+    double v2 = v * v, v3c = v2 * v;
+    double h00 = 2 * v3c - 3 * v2 + 1, h10 = v3c - 2 * v2 + v, h01 = -2 * v3c + 3 * v2, h11 = v3c - v2;
+    return v3_add(v3_add(v3_scale(c->H, h00), v3_scale(c->T0, h10)), v3_add(v3_scale(c->F, h01), v3_scale(c->T1, h11)));
+}
+
+static v3 surface_point(const geom *g, double phi, double u, double v, double opening) {
+    leaflet_curve c = curve_at(g, phi, u, opening, NULL);
+    return curve_point(&c, v);
+}
+
+/* The u of row v + dv on the grid line through (u, v) that crosses the rows at right angles
+ * (the orthogonal trajectory: du/dv = -(S_u . S_v) / |S_u|^2), weighted by w in [0, 1]. */
+static double orthogonal_step(const geom *g, double phi, double u, double v, double dv, double opening, double w) {
+    const double h = 1e-4;
+    double ua = u - h < 0 ? 0 : u - h, ub = u + h > 1 ? 1 : u + h;
+    double va = v - h < 0 ? 0 : v - h, vb = v + h > 1 ? 1 : v + h;
+    v3 Su = v3_scale(v3_sub(surface_point(g, phi, ub, v, opening), surface_point(g, phi, ua, v, opening)), 1 / (ub - ua));
+    v3 Sv = v3_scale(v3_sub(surface_point(g, phi, u, vb, opening), surface_point(g, phi, u, va, opening)), 1 / (vb - va));
+    return u - w * v3_dot(Su, Sv) / v3_dot(Su, Su) * dv;
+}
+
 /* Leaflet k (0-based) between commissures k and k+1. hinge_cells gets, per u node, the wall
  * cells (i, j) of its attached base point and of its attached top point. */
 static int build_leaflet(mesh *m, mesh_block *lb, const geom *g, int k, double opening,
@@ -432,7 +507,6 @@ static int build_leaflet(mesh *m, mesh_block *lb, const geom *g, int k, double o
     int nu = p->leaflet_nu, nv = p->leaflet_nv;
     int64_t ng = (int64_t)nu * nv;
     double phi = g->theta0 + (2 * k + 1) * PI / 3;       /* sector bisector */
-    double cph = cos(phi), sph = sin(phi);
     double *base = malloc((size_t)ng * 3 * sizeof *base);
     double *nrm = malloc((size_t)ng * 3 * sizeof *nrm);
     double *dir = malloc((size_t)ng * 3 * sizeof *dir);
@@ -440,55 +514,39 @@ static int build_leaflet(mesh *m, mesh_block *lb, const geom *g, int k, double o
     int rc = 0;
     if (!base || !nrm || !dir || !attach_top) { rc = hg_fail("template: out of memory"); goto done; }
     double t = p->leaflet_thickness;
+    /* The base grid: row j = 0 on the hinge at the graded u_i; each later row j at v_j on the
+     * curves through u_ij. Closed, u_ij = u_i (the curves are the grid lines). Opening, the
+     * grid lines bend from those curves towards the orthogonal trajectories of the rows
+     * (by the opening, and tapered to none at the tips, which stay on their cuts): the open
+     * leaflet's curves meet the rows at up to 25 deg off square in the belly otherwise, the
+     * cause of its lower scaled Jacobians (docs/template.md). */
+    double *uij = malloc((size_t)nu * sizeof *uij);
+    if (!uij) { rc = hg_fail("template: out of memory"); goto done; }
     for (int i = 0; i < nu; i++) {
-        double u = (double)i / (nu - 1);
-        /* graded: slower near the tips, so the hinge and free edge nodes advance at similar
-         * speeds there (the grid stays close to orthogonal in the narrow tip regions) */
-        double gu = u - p->hinge_grading * sin(2 * PI * u) / (2 * PI);
-        double psi = g->psi0 + (PI - 2 * g->psi0) * gu;
-        double th, zh;
-        hinge_param(g, phi, psi, &th, &zh);
-        v3 H = wall_point(g, th, zh, &hinge_cells[4 * i], &hinge_cells[4 * i + 1]);
-        /* wall tangents at H (of the smooth analytic surface, over a step of about the
-         * leaflet thickness: directions must vary smoothly along the hinge, the faceted
-         * discrete surface's do not), outward normal, hinge tangent */
-        const double ez = t, eth = t / wall_radius(g, th, zh);
-        v3 Wth = v3_scale(v3_sub(wall_analytic(g, th + eth, zh), wall_analytic(g, th - eth, zh)), 0.5 / eth);
-        v3 Wz = v3_scale(v3_sub(wall_analytic(g, th, zh + ez), wall_analytic(g, th, zh - ez)), 0.5 / ez);
-        v3 nw = v3_unit(v3_cross(Wth, Wz));
-        double dth = g->half_angle * sin(psi), dzh = -p->commissure_height * cos(psi);
-        v3 Th = v3_unit(v3_add(v3_scale(Wth, dth), v3_scale(Wz, dzh)));
-        /* e: in the wall, perpendicular to the hinge, towards the sinus side (the aorta) */
-        v3 e = v3_unit(v3_cross(nw, Th));
-        /* top of the attached side: the wall point t along e (solve Wth a + Wz b = t e) */
-        double a11 = v3_dot(Wth, Wth), a12 = v3_dot(Wth, Wz), a22 = v3_dot(Wz, Wz);
-        double b1 = t * v3_dot(Wth, e), b2 = t * v3_dot(Wz, e), det = a11 * a22 - a12 * a12;
-        double da = (b1 * a22 - b2 * a12) / det, db = (a11 * b2 - a12 * b1) / det;
-        attach_top[i] = wall_point(g, th + da, zh + db, &hinge_cells[4 * i + 2], &hinge_cells[4 * i + 3]);
-        /* free edge point and the Hermite curve H -> F: it leaves the wall within
-         * hinge_angle_max of the wall's inward normal (perpendicular to the hinge), and
-         * reaches the closed free edge turned towards vertical (coaptation) */
-        v3 fl = free_edge_local(g, u, opening);
-        v3 F = {fl.x * cph - fl.y * sph, fl.x * sph + fl.y * cph, fl.z};
-        v3 C = v3_sub(F, H);
-        double L = v3_norm(C);
-        v3 ch = v3_scale(C, 1 / L);
-        /* aim: closed, horizontally inwards (the belly sags below the chord); open, the
-         * chord; whichever it is, kept within hinge_angle_max of the wall's inward normal */
-        v3 aim = v3_lerp(v3_unit((v3){-cos(th), -sin(th), 0}), ch, opening);
-        v3 D0 = turn_towards(v3_scale(nw, -1), v3_unit(aim), p->hinge_angle_max * PI / 180);
-        D0 = v3_unit(v3_sub(D0, v3_scale(Th, v3_dot(D0, Th))));
-        v3 D1 = v3_unit(v3_lerp(ch, (v3){0, 0, 1}, p->coapt_vertical * (1 - opening)));
-        v3 T0 = v3_scale(D0, p->belly * L), T1 = v3_scale(D1, p->belly * L);
-        for (int j = 0; j < nv; j++) {
-            double v = (double)j / (nv - 1), v2 = v * v, v3c = v2 * v;
-            double h00 = 2 * v3c - 3 * v2 + 1, h10 = v3c - 2 * v2 + v, h01 = -2 * v3c + 3 * v2, h11 = v3c - v2;
-            v3 S = v3_add(v3_add(v3_scale(H, h00), v3_scale(T0, h10)), v3_add(v3_scale(F, h01), v3_scale(T1, h11)));
-            if (j == 0) S = H;
+        uij[i] = (double)i / (nu - 1);
+        leaflet_curve lc = curve_at(g, phi, uij[i], opening, &hinge_cells[4 * i]);
+        attach_top[i] = lc.top;
+        double *q = base + 3 * i;
+        q[0] = lc.H.x; q[1] = lc.H.y; q[2] = lc.H.z;
+    }
+    for (int j = 1; j < nv; j++) {
+        double v = (double)j / (nv - 1), dv = 1.0 / (nv - 1);
+        for (int i = 0; i < nu; i++) {
+            double u0 = (double)i / (nu - 1);
+            if (opening > 0 && i > 0 && i < nu - 1)
+                uij[i] = orthogonal_step(g, phi, uij[i], v - dv, dv, opening, opening * sin(PI * u0));
+            v3 S = surface_point(g, phi, uij[i], v, opening);
             double *q = base + 3 * ((int64_t)j * nu + i);
             q[0] = S.x; q[1] = S.y; q[2] = S.z;
         }
+        for (int i = 1; i < nu; i++)
+            if (!(uij[i] > uij[i - 1])) {
+                free(uij);
+                rc = hg_fail("template: leaflet %d: its grid lines cross at opening %g (internal error)", k + 1, opening);
+                goto done;
+            }
     }
+    free(uij);
     if ((rc = mesh_grid_normals(nu, nv, false, base, nrm))) goto done;
     /* thickness directions: the grid normal (towards the aorta = dP/du x dP/dv), turned into
      * the wall near the attached edge, blended over a distance of two thicknesses */
