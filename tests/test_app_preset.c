@@ -138,6 +138,7 @@ static void test_presets_print_the_authors_settings(void **state) {
         bool unet = !strcmp(a->model, "unet");
         assert_true(boolean(o, "ds3_bias") == unet); /* model/unet3d_mtm.py: bias=True */
         assert_string_equal(str(o, "last_init"), unet ? "authors" : "small");
+        assert_string_equal(str(o, "gcn_frame"), unet ? "grid" : "voxels"); /* gcn_displace_regression.py */
         cJSON_Delete(o);
     }
     /* without a preset: today's defaults (the closed template, our forms) */
@@ -148,6 +149,7 @@ static void test_presets_print_the_authors_settings(void **state) {
     assert_string_equal(str(o, "geo_form"), "union");
     assert_string_equal(str(o, "aug_dist"), "normal");
     assert_false(boolean(o, "ds3_bias"));
+    assert_string_equal(str(o, "gcn_frame"), "grid");
     cJSON_Delete(o);
 }
 
@@ -266,11 +268,12 @@ static void test_the_open_template_is_deformed(void **state) {
     hg_ctx *c = OK_PTR(hg_ctx_new((size_t)1 << 28, (size_t)1 << 28));
     arena *a = OK_PTR(arena_new("image", (size_t)1 << 20));
     tensor *img = OK_PTR(tensor_zeros(a, HG_F32, HG_SHAPE(1, 1, 32, 32, 32)));
-    for (int model = 0; model < 2; model++)
+    for (int model = 0; model < 3; model++) /* unet, gcn, gcn in the voxels frame */
         for (int open = 0; open < 2; open++) {
             valve_config cfg;
             valve_config_defaults(&cfg);
             strcpy(cfg.model, model ? "gcn" : "unet");
+            if (model == 2) strcpy(cfg.gcn_frame, "voxels");
             strcpy(cfg.reg, "arap");
             strcpy(cfg.template, open ? "open" : "closed");
             cfg.image_size = 32;

@@ -23,6 +23,7 @@ static const field fields[] = {
     F(reg, F_STR, 0, 0, "regularizer: bending (unet baseline), geo (gcn baseline), arap, warap"),
     F(template, F_STR, 0, 0, "template deformed and plain ARAP's rest shape: closed or open (the authors')"),
     F(bending_form, F_STR, 0, 0, "bending energy: central (mean of squared 2nd differences) or sobel (the authors')"),
+    F(gcn_frame, F_STR, 0, 0, "GCN positions in / displacements out: grid ([-1, 1]) or voxels (the authors')"),
     F(geo_form, F_STR, 0, 0, "geo terms: union (PyTorch3D's on the union surface) or authors (edge correspondence, per-component means)"),
     F(lambda, F_DOUBLE, 0, 1e6, "weight of the bending / arap / warap term"),
     F(w_edge, F_DOUBLE, 0, 1e6, "geo baseline: edge-length weight"),
@@ -63,6 +64,7 @@ void valve_config_defaults(valve_config *c) {
     strcpy(c->template, "closed");
     strcpy(c->bending_form, "central");
     strcpy(c->geo_form, "union");
+    strcpy(c->gcn_frame, "grid");
     strcpy(c->last_init, "small");
     strcpy(c->aug_dist, "normal");
     c->lambda = 5;              /* paper, section 3.2 */
@@ -160,6 +162,7 @@ int valve_config_check(const valve_config *c) {
     if (check_word("template", c->template, "closed", "open") ||
         check_word("bending_form", c->bending_form, "central", "sobel") ||
         check_word("geo_form", c->geo_form, "union", "authors") ||
+        check_word("gcn_frame", c->gcn_frame, "grid", "voxels") ||
         check_word("last_init", c->last_init, "small", "authors") ||
         check_word("aug_dist", c->aug_dist, "normal", "uniform"))
         return -1;
@@ -221,6 +224,7 @@ int valve_config_preset(valve_config *c, const char *name) {
     c->aug_sigma = 12;                     /* bspline_deform_sigma */
     set_word(c->aug_dist, "uniform");    /* data_transforms.py: cp uniform(+-max_cp_shift) */
     c->aug_mm = 12.6;                      /* max_cp_shift 0.4 grid units = 0.4 * 31.5 voxels at 64^3 */
+    if (!strcmp(p->model, "gcn")) set_word(c->gcn_frame, "voxels"); /* model/gcn_displace_regression.py */
     if (!strcmp(p->model, "unet")) {       /* model/unet3d_mtm.py (the GCN head does not use the field) */
         c->ds3_bias = true;
         set_word(c->last_init, "authors");

@@ -11,6 +11,8 @@ typedef struct valve_config {
     char reg[16];            /* "bending" | "geo" | "arap" | "warap" */
     char template[16];       /* the template deformed (and plain ARAP's rest shape): "closed" | "open" */
     char bending_form[16];   /* "central" (Rueckert, mean) | "sobel" (the authors' Sobel norm) */
+    char gcn_frame[16];      /* GCN node positions in and displacements out: "grid" ([-1, 1]) |
+                              * "voxels" (the authors') */
     char geo_form[16];       /* geo terms: "union" (PyTorch3D's on the union surface, edge length
                               * target 0) | "authors" (edge correspondence over the hex edges,
                               * per-component means: model.c geo_authors) */

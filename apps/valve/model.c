@@ -234,6 +234,14 @@ int valve_model_forward(hg_ctx *c, const valve_model *m, tensor *image, hg_rng *
     tensor *disp;
     if (m->gcn_head) {
         tensor *pos = hg_reshape(c, valve_model_x0_norm(m), HG_SHAPE(t->n_nodes, 3));
+        if (!strcmp(m->cfg.gcn_frame, "voxels")) {
+            /* the authors' (gcn_displace_regression.py): the node positions enter in voxels
+             * ([0, S-1]; features still sampled at them) and the output is in voxels */
+            tensor *x = hg_gcn_node_inputs(c, &m->gcn.cfg, pos, 3, u.feat);
+            x = x ? hg_concat(c, 2, (tensor *[]){valve_model_x0_vox(m), hg_slice(c, x, 1, 3, x->shape[1])}, 1) : NULL;
+            out->X = hg_add(c, valve_model_x0_vox(m), hg_gcn_forward(c, &m->gcn, t->graph, x));
+            return out->X ? 0 : -1;
+        }
         disp = hg_gcn_displacement(c, &m->gcn, t->graph, pos, &u);
     } else {
         tensor *cp = hg_bspline_control_points(c, &m->bspline, u.field);
