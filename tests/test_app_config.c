@@ -5,12 +5,33 @@
 static void test_json_round_trip(void **state) {
     valve_config a, b;
     valve_config_defaults(&a);
+    /* words are stored zero-padded (as the parser and the presets write them), so that
+     * configurations compare with memcmp whatever order their words were written in */
+    memset(a.model, 0, sizeof a.model);
+    memset(a.reg, 0, sizeof a.reg);
     strcpy(a.model, "gcn");
     strcpy(a.reg, "geo");
     a.seed = 18446744073709551557ull; /* needs all 64 bits */
     a.lambda = 0.125;
     char *json = OK_PTR(valve_config_to_json(&a));
     valve_config_defaults(&b);
+    OK_INT(valve_config_from_json(&b, json, "test"));
+    free(json);
+    assert_memory_equal(&a, &b, sizeof a);
+}
+
+/* A word written over a longer one leaves no tail: the same settings reached through a
+ * preset and a flag, or read from JSON, are the same bytes. */
+static void test_words_zero_padded(void **state) {
+    valve_config a, b;
+    OK_INT(valve_config_preset(&a, "unet-bending")); /* reg "bending" */
+    char *argv[] = {"train", "--reg", "geo", "--model", "gcn"};
+    int i = 1;
+    assert_int_equal(valve_config_flag(&a, 5, argv, &i), 1);
+    i = 3;
+    assert_int_equal(valve_config_flag(&a, 5, argv, &i), 1);
+    char *json = OK_PTR(valve_config_to_json(&a));
+    valve_config_defaults(&b); /* reg "warap" */
     OK_INT(valve_config_from_json(&b, json, "test"));
     free(json);
     assert_memory_equal(&a, &b, sizeof a);
@@ -100,6 +121,7 @@ static void test_lr_schedule(void **state) {
 int main(void) {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_json_round_trip),
+        cmocka_unit_test(test_words_zero_padded),
         cmocka_unit_test(test_flags),
         cmocka_unit_test(test_impossible_combinations),
         cmocka_unit_test(test_lr_schedule),
