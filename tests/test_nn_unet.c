@@ -256,6 +256,72 @@ static void test_inference_path(void **state) {
     hg_params_free(f.p);
 }
 
+/* cfg.ds3_bias adds "ds3_1x1_conv3d.bias" after the weights (the authors' unet3d_mtm.py): it
+ * shifts the field by exactly b per channel (ds3 is upsampled by nearest neighbours), its
+ * gradient is the sum of the seed per channel, the inference path agrees bit for bit;
+ * cfg.zero_last starts l4 and ds2 at 0 and ds3 (weight and bias) at torch's default. */
+static void test_ds3_bias_and_authors_init(void **state) {
+    hg_unet_config cfg = HG_UNET_PAPER;
+    cfg.base = 2;
+    cfg.ds3_bias = true;
+    cfg.zero_last = true;
+    hg_params *p = OK_PTR(hg_params_new(HG_F32, 1 << 20));
+    hg_rng r;
+    hg_rng_seed(&r, 9);
+    hg_unet m;
+    OK_INT(hg_unet_init(&m, p, "unet.", cfg, &r));
+    assert_int_equal(p->n, HG_UNET_N_WEIGHTS + 1);
+    assert_string_equal(p->items[HG_UNET_N_WEIGHTS].name, "unet.ds3_1x1_conv3d.bias");
+    assert_int_equal(hg_params_count(p), hg_unet_param_count(cfg));
+    hg_unet_config nob = cfg;
+    nob.ds3_bias = false;
+    assert_int_equal(hg_unet_param_count(cfg), hg_unet_param_count(nob) + 3);
+    for (int64_t k = 0; k < m.w[HG_UNET_L4]->numel; k++) assert_true(tensor_get(m.w[HG_UNET_L4], k) == 0);
+    for (int64_t k = 0; k < m.w[HG_UNET_DS2]->numel; k++) assert_true(tensor_get(m.w[HG_UNET_DS2], k) == 0);
+    double bound = 1 / sqrt(8.0), mx = 0; /* fan_in 4B = 8 */
+    for (int64_t k = 0; k < m.w[HG_UNET_DS3]->numel; k++) mx = fmax(mx, fabs(tensor_get(m.w[HG_UNET_DS3], k)));
+    assert_true(mx > 0.05 && mx <= bound);
+    for (int k = 0; k < 3; k++) assert_true(fabs(tensor_get(m.ds3_bias, k)) <= bound && tensor_get(m.ds3_bias, k) != 0);
+    hg_unet b;
+    OK_INT(hg_unet_bind(&b, p, "unet.", cfg));
+    assert_ptr_equal(b.ds3_bias, m.ds3_bias);
+    hg_params_free(p);
+
+    /* the fixture's weights with and without a bias */
+    fixture_model f = load_fixture_model();
+    cfg.zero_last = false;
+    p = OK_PTR(hg_params_new(HG_F32, 1 << 20));
+    OK_INT(hg_unet_init(&m, p, NULL, cfg, NULL));
+    hg_checkpoint ck = {.params = p, .legacy_name = hg_unet_legacy_name};
+    OK_INT(hg_checkpoint_load(FIXTURES "unet_b2.safetensors", &ck, HG_CKPT_ALLOW_MISSING, NULL));
+    const double bias[3] = {0.125, -0.25, 0.5};
+    for (int k = 0; k < 3; k++) tensor_set(m.ds3_bias, k, bias[k]);
+    hg_ctx *c = OK_PTR(hg_ctx_new(0, 0)), *inf = OK_PTR(hg_ctx_new(0, 0));
+    c->training = false;
+    tensor *x = load_npy(c->step, FIXTURES "unet_x.npy", HG_F32);
+    hg_unet_out o0, o1, oi;
+    OK_INT(hg_unet_forward(c, &f.m, x, NULL, &o0));
+    OK_INT(hg_unet_forward(c, &m, x, NULL, &o1));
+    int64_t per = o1.field->numel / 3;
+    for (int64_t k = 0; k < o1.field->numel; k++) {
+        double d = tensor_get(o1.field, k) - tensor_get(o0.field, k) - bias[k / per];
+        if (fabs(d) > 1e-5) fail_msg("field element %lld: bias shift off by %g", (long long)k, d);
+    }
+    tensor *G = seed_like(c->step, o1.field);
+    OK_INT(hg_backward_with(c, o1.field, G));
+    for (int ch = 0; ch < 3; ch++) {
+        double want = 0;
+        for (int64_t k = 0; k < per; k++) want += tensor_get(G, ch * per + k);
+        assert_near(tensor_get(m.ds3_bias->grad, ch), want, 1e-3 * fabs(want) + 1e-3);
+    }
+    OK_INT(hg_unet_infer(inf, &m, OK_PTR(tensor_copy(inf->step, x)), false, &oi));
+    assert_memory_equal(oi.field->data, o1.field->data, (size_t)o1.field->numel * 4);
+    hg_ctx_free(c);
+    hg_ctx_free(inf);
+    hg_params_free(p);
+    hg_params_free(f.p);
+}
+
 static void test_dropout_training_mode(void **state) {
     fixture_model f = load_fixture_model();
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
@@ -379,6 +445,7 @@ int main(void) {
         cmocka_unit_test(test_torch_parity_float64),
         cmocka_unit_test(test_torch_parity_float32),
         cmocka_unit_test(test_inference_path),
+        cmocka_unit_test(test_ds3_bias_and_authors_init),
         cmocka_unit_test(test_dropout_training_mode),
         cmocka_unit_test(test_gradcheck_float64_dropout),
         cmocka_unit_test(test_gradcheck_float64_bottom_levels),
