@@ -2,7 +2,7 @@
  * flat store (tensor/params.h).
  *
  * Parameter names are the PyTorch state_dict names of the equivalent torch module, optionally
- * under a dotted prefix ("unet." + "c1_1.weight"), so checkpoints map 1:1 to torch; freezing
+ * under a dotted prefix ("unet." + "conv3d_c1_1.weight"), so checkpoints map 1:1 to torch; freezing
  * by prefix is hg_params_freeze() of tensor/params.h. */
 #ifndef HG_MODULE_H
 #define HG_MODULE_H
