@@ -147,12 +147,12 @@ static void test_bad_input(void **state) {
 }
 
 /* log.csv row `row` (0 = first after the header): fields 3.. as numbers (loss, chamfer, reg,
- * 4 components, alpha_closed, validity, seconds) */
+ * 4 components, alpha_closed, alpha_mixed, validity, seconds) */
 static int log_row(const char *run, int row, double *v, int nv) {
     char path[600];
     snprintf(path, sizeof path, "%s/log.csv", run);
     char *txt = OK_PTR(valve_read_text(path)), *line = txt;
-    assert_non_null(strstr(txt, ",alpha_closed,validity,seconds\n"));
+    assert_non_null(strstr(txt, ",alpha_closed,alpha_mixed,validity,seconds\n"));
     for (int r = 0; r <= row; r++) line = strchr(line, '\n') + 1;
     char *f = line;
     for (int c = 0; c < 3; c++) f = strchr(f, ',') + 1;
@@ -176,9 +176,9 @@ static void test_validity_weight_in_training(void **state) {
                         "--points-leaflet", "150", "--max-steps", "3", "--validity-weight", "0.5", "--quiet"};
     assert_int_equal(call(cmd_train, 25, tr), 0);
     for (int r = 0; r < 3; r++) {
-        double v[11];
-        assert_int_equal(log_row(run, r, v, 11), 10);
-        double loss = v[0], chamfer = v[1], reg = v[2], validity = v[8];
+        double v[12];
+        assert_int_equal(log_row(run, r, v, 12), 11);
+        double loss = v[0], chamfer = v[1], reg = v[2], validity = v[9];
         assert_true(validity > 2 && validity < 100);     /* near the template: about 3 - theta = 2.5 */
         assert_near(loss, chamfer + 5 * reg + 0.5 * validity, 1e-6 * loss);
     }
@@ -192,9 +192,9 @@ static void test_validity_weight_in_training(void **state) {
     assert_int_equal(call(cmd_train, 7, bad), CLI_USAGE);
     /* the default: the column is 0 and the loss is chamfer + lambda reg */
     snprintf(run, sizeof run, "%s/run", root);
-    double v[11];
-    assert_int_equal(log_row(run, 0, v, 11), 10);
-    assert_true(v[8] == 0);
+    double v[12];
+    assert_int_equal(log_row(run, 0, v, 12), 11);
+    assert_true(v[9] == 0);
     assert_near(v[0], v[1] + 5 * v[2], 1e-6 * v[0]);   /* lambda 5 times the geo terms */
 }
 

@@ -8,7 +8,18 @@
 
 #define FIXTURES "tests/fixtures/nn_unet/"
 
+/* The authors' Net (dcvm/models/unet3d_mtm_only_displacements.py): its state_dict names. */
 static const char *const torch_names[HG_UNET_N_WEIGHTS] = {
+    "conv3d_c1_1.weight", "conv3d_c1_2.weight", "lrelu_conv_c1.1.weight", "conv3d_c2.weight",
+    "norm_lrelu_conv_c2.2.weight", "conv3d_c3.weight", "norm_lrelu_conv_c3.2.weight", "conv3d_c4.weight",
+    "norm_lrelu_conv_c4.2.weight", "conv3d_c5.weight", "norm_lrelu_conv_c5.2.weight",
+    "norm_lrelu_upscale_conv_norm_lrelu_l0.3.weight", "conv3d_l0.weight", "conv_norm_lrelu_l1.0.weight",
+    "conv3d_l1.weight", "norm_lrelu_upscale_conv_norm_lrelu_l1.3.weight", "conv_norm_lrelu_l2.0.weight",
+    "conv3d_l2.weight", "norm_lrelu_upscale_conv_norm_lrelu_l2.3.weight", "conv_norm_lrelu_l3.0.weight",
+    "conv3d_l3.weight", "norm_lrelu_upscale_conv_norm_lrelu_l3.3.weight", "conv_norm_lrelu_l4.0.weight",
+    "conv3d_l4.weight", "ds2_1x1_conv3d.weight", "ds3_1x1_conv3d.weight"};
+/* The names this project gave them before (checkpoints written then still load). */
+static const char *const legacy_names[HG_UNET_N_WEIGHTS] = {
     "c1_1.weight", "c1_2.weight", "lc1.1.weight", "c2.weight", "n2.2.weight", "c3.weight",
     "n3.2.weight", "c4.weight", "n4.2.weight", "c5.weight", "n5.2.weight", "l0u.3.weight",
     "l0.weight", "l1c.0.weight", "l1.weight", "l1u.3.weight", "l2c.0.weight", "l2.weight",
@@ -49,15 +60,16 @@ static void test_param_names_count_and_init(void **state) {
             fail_msg("%s: std %g, expected %g", torch_names[i], sd, want);
     }
     /* Helpers by prefix; a prefixed copy binds back. */
-    assert_int_equal(hg_params_count_prefix(p, "l4"), 32 * 32 * 27 + 3 * 32);
-    assert_int_equal(hg_params_n_prefix(p, "n"), 4);
-    assert_int_equal(hg_params_freeze(p, "c", true), 6);
+    assert_int_equal(hg_params_count_prefix(p, "conv3d_l4"), 3 * 32);
+    assert_int_equal(hg_params_n_prefix(p, "norm_lrelu_"), 8);
+    assert_int_equal(hg_params_n_prefix(p, "n"), 8);
+    assert_int_equal(hg_params_freeze(p, "conv3d_c", true), 6);
     char *listing = NULL;
     size_t listing_len = 0;
     FILE *mem = open_memstream(&listing, &listing_len);
-    hg_params_print(p, "n", mem);
+    hg_params_print(p, "norm_lrelu_conv_", mem);
     fclose(mem);
-    assert_non_null(strstr(listing, "n2.2.weight"));
+    assert_non_null(strstr(listing, "norm_lrelu_conv_c2.2.weight"));
     assert_non_null(strstr(listing, "(32, 32, 3, 3, 3)"));
     assert_null(strstr(listing, "c1_1"));
     assert_non_null(strstr(listing, "4 parameters, 2350080 elements (0 frozen), float32"));
@@ -65,7 +77,7 @@ static void test_param_names_count_and_init(void **state) {
     mem = open_memstream(&listing, &listing_len);
     hg_params_print(p, NULL, mem);
     fclose(mem);
-    char *line = strstr(listing, "c1_1.weight");
+    char *line = strstr(listing, "conv3d_c1_1.weight");
     assert_non_null(line);
     *strchr(line, '\n') = 0;
     assert_non_null(strstr(line, "(16, 1, 3, 3, 3)"));
@@ -77,14 +89,14 @@ static void test_param_names_count_and_init(void **state) {
     hg_unet_config small = cfg;
     small.base = 2;
     OK_INT(hg_unet_init(&m, q, "unet.", small, NULL));
-    assert_string_equal(q->items[4].name, "unet.n2.2.weight");
+    assert_string_equal(q->items[4].name, "unet.norm_lrelu_conv_c2.2.weight");
     assert_int_equal(hg_params_count(q), hg_unet_param_count(small));
     hg_unet b;
     OK_INT(hg_unet_bind(&b, q, "unet.", small));
     assert_ptr_equal(b.w[HG_UNET_L3U], m.w[HG_UNET_L3U]);
     small.base = 3;
     assert_int_equal(hg_unet_bind(&b, q, "unet.", small), -1);
-    assert_non_null(strstr(hg_error(), "unet.c1_1.weight has shape (2, 1, 3, 3, 3)"));
+    assert_non_null(strstr(hg_error(), "unet.conv3d_c1_1.weight has shape (2, 1, 3, 3, 3)"));
     hg_params_free(q);
     hg_params_free(p);
 }
@@ -122,7 +134,8 @@ static fixture_model load_fixture_model_as(hg_dtype dt) {
     cfg.base = 2;
     f.p = OK_PTR(hg_params_new(dt, 1 << 20));
     OK_INT(hg_unet_init(&f.m, f.p, NULL, cfg, NULL));
-    hg_checkpoint ck = {.params = f.p};
+    /* the fixture was written with the older names: they load through the legacy map */
+    hg_checkpoint ck = {.params = f.p, .legacy_name = hg_unet_legacy_name};
     OK_INT(hg_checkpoint_load(FIXTURES "unet_b2.safetensors", &ck, HG_CKPT_CAST, NULL));
     return f;
 }
@@ -171,7 +184,7 @@ static void torch_parity(hg_dtype dt) {
         const char *name = i < HG_UNET_N_WEIGHTS ? torch_names[i] : "input";
         tensor *want, *got;
         if (i < HG_UNET_N_WEIGHTS) {
-            const hg_st_tensor *t = OK_PTR(hg_st_find(g, name));
+            const hg_st_tensor *t = OK_PTR(hg_st_find(g, legacy_names[i])); /* the fixture's names */
             want = OK_PTR(tensor_new(c->step, dt, t->ndim, t->shape));
             OK_INT(hg_st_copy_to(g, t, want->data, f64 ? HG_ST_F64 : HG_ST_F32));
             got = f.m.w[i]->grad;
@@ -184,7 +197,7 @@ static void torch_parity(hg_dtype dt) {
             continue;
         }
         char key[128];
-        snprintf(key, sizeof key, "torch_float32_l2_err.%s", name);
+        snprintf(key, sizeof key, "torch_float32_l2_err.%s", i < HG_UNET_N_WEIGHTS ? legacy_names[i] : name);
         errs[i] = rel_l2(got, want);
         torch_errs[i] = strtod(OK_PTR(hg_st_meta_get(g, key)), NULL);
         worst = fmax(worst, errs[i]);
@@ -240,6 +253,72 @@ static void test_inference_path(void **state) {
     assert_memory_equal(b.field->data, a.field->data, (size_t)a.field->numel * 4);
     hg_ctx_free(train);
     hg_ctx_free(inf);
+    hg_params_free(f.p);
+}
+
+/* cfg.ds3_bias adds "ds3_1x1_conv3d.bias" after the weights (the authors' unet3d_mtm.py): it
+ * shifts the field by exactly b per channel (ds3 is upsampled by nearest neighbours), its
+ * gradient is the sum of the seed per channel, the inference path agrees bit for bit;
+ * cfg.zero_last starts l4 and ds2 at 0 and ds3 (weight and bias) at torch's default. */
+static void test_ds3_bias_and_authors_init(void **state) {
+    hg_unet_config cfg = HG_UNET_PAPER;
+    cfg.base = 2;
+    cfg.ds3_bias = true;
+    cfg.zero_last = true;
+    hg_params *p = OK_PTR(hg_params_new(HG_F32, 1 << 20));
+    hg_rng r;
+    hg_rng_seed(&r, 9);
+    hg_unet m;
+    OK_INT(hg_unet_init(&m, p, "unet.", cfg, &r));
+    assert_int_equal(p->n, HG_UNET_N_WEIGHTS + 1);
+    assert_string_equal(p->items[HG_UNET_N_WEIGHTS].name, "unet.ds3_1x1_conv3d.bias");
+    assert_int_equal(hg_params_count(p), hg_unet_param_count(cfg));
+    hg_unet_config nob = cfg;
+    nob.ds3_bias = false;
+    assert_int_equal(hg_unet_param_count(cfg), hg_unet_param_count(nob) + 3);
+    for (int64_t k = 0; k < m.w[HG_UNET_L4]->numel; k++) assert_true(tensor_get(m.w[HG_UNET_L4], k) == 0);
+    for (int64_t k = 0; k < m.w[HG_UNET_DS2]->numel; k++) assert_true(tensor_get(m.w[HG_UNET_DS2], k) == 0);
+    double bound = 1 / sqrt(8.0), mx = 0; /* fan_in 4B = 8 */
+    for (int64_t k = 0; k < m.w[HG_UNET_DS3]->numel; k++) mx = fmax(mx, fabs(tensor_get(m.w[HG_UNET_DS3], k)));
+    assert_true(mx > 0.05 && mx <= bound);
+    for (int k = 0; k < 3; k++) assert_true(fabs(tensor_get(m.ds3_bias, k)) <= bound && tensor_get(m.ds3_bias, k) != 0);
+    hg_unet b;
+    OK_INT(hg_unet_bind(&b, p, "unet.", cfg));
+    assert_ptr_equal(b.ds3_bias, m.ds3_bias);
+    hg_params_free(p);
+
+    /* the fixture's weights with and without a bias */
+    fixture_model f = load_fixture_model();
+    cfg.zero_last = false;
+    p = OK_PTR(hg_params_new(HG_F32, 1 << 20));
+    OK_INT(hg_unet_init(&m, p, NULL, cfg, NULL));
+    hg_checkpoint ck = {.params = p, .legacy_name = hg_unet_legacy_name};
+    OK_INT(hg_checkpoint_load(FIXTURES "unet_b2.safetensors", &ck, HG_CKPT_ALLOW_MISSING, NULL));
+    const double bias[3] = {0.125, -0.25, 0.5};
+    for (int k = 0; k < 3; k++) tensor_set(m.ds3_bias, k, bias[k]);
+    hg_ctx *c = OK_PTR(hg_ctx_new(0, 0)), *inf = OK_PTR(hg_ctx_new(0, 0));
+    c->training = false;
+    tensor *x = load_npy(c->step, FIXTURES "unet_x.npy", HG_F32);
+    hg_unet_out o0, o1, oi;
+    OK_INT(hg_unet_forward(c, &f.m, x, NULL, &o0));
+    OK_INT(hg_unet_forward(c, &m, x, NULL, &o1));
+    int64_t per = o1.field->numel / 3;
+    for (int64_t k = 0; k < o1.field->numel; k++) {
+        double d = tensor_get(o1.field, k) - tensor_get(o0.field, k) - bias[k / per];
+        if (fabs(d) > 1e-5) fail_msg("field element %lld: bias shift off by %g", (long long)k, d);
+    }
+    tensor *G = seed_like(c->step, o1.field);
+    OK_INT(hg_backward_with(c, o1.field, G));
+    for (int ch = 0; ch < 3; ch++) {
+        double want = 0;
+        for (int64_t k = 0; k < per; k++) want += tensor_get(G, ch * per + k);
+        assert_near(tensor_get(m.ds3_bias->grad, ch), want, 1e-3 * fabs(want) + 1e-3);
+    }
+    OK_INT(hg_unet_infer(inf, &m, OK_PTR(tensor_copy(inf->step, x)), false, &oi));
+    assert_memory_equal(oi.field->data, o1.field->data, (size_t)o1.field->numel * 4);
+    hg_ctx_free(c);
+    hg_ctx_free(inf);
+    hg_params_free(p);
     hg_params_free(f.p);
 }
 
@@ -366,6 +445,7 @@ int main(void) {
         cmocka_unit_test(test_torch_parity_float64),
         cmocka_unit_test(test_torch_parity_float32),
         cmocka_unit_test(test_inference_path),
+        cmocka_unit_test(test_ds3_bias_and_authors_init),
         cmocka_unit_test(test_dropout_training_mode),
         cmocka_unit_test(test_gradcheck_float64_dropout),
         cmocka_unit_test(test_gradcheck_float64_bottom_levels),
