@@ -41,12 +41,19 @@ ifeq ($(MPI),1)
   B       := $(B)-mpi
   CFLAGS  += -DVALVE_MPI
 endif
-LDLIBS  = -lopenblas -lniftiio -lznz -lz -lpng -lcjson -lm
+# mesh/dicom.cc is C++ (GDCM's API): compiled with the C flags but C++17, linked with -lstdc++.
+CXX    ?= g++
+ifeq ($(FUZZ),1)
+  CXX := clang++
+endif
+CXXFLAGS = $(filter-out -std=c11,$(CFLAGS)) -std=c++17 -I/usr/include/gdcm-3.0
+GDCM_LIBS = -lgdcmMSFF -lgdcmDSED -lgdcmCommon
+LDLIBS  = -lopenblas -lniftiio -lznz -lz -lpng -lcjson $(GDCM_LIBS) -lstdc++ -lm
 LDFLAGS = -fopenmp $(LDSAN)
 
 LAYERS := tensor nn losses mesh
-src_of  = $(wildcard $(1)/*.c)
-obj_of  = $(patsubst %.c,$(B)/obj/%.o,$(call src_of,$(1)))
+src_of  = $(wildcard $(1)/*.c $(1)/*.cc)
+obj_of  = $(patsubst %,$(B)/obj/%.o,$(basename $(call src_of,$(1))))
 
 lib_tensor := $(B)/libhg_tensor.a
 lib_nn     := $(B)/libhg_nn.a
@@ -86,6 +93,9 @@ all: $(lib_tensor) $(lib_nn) $(lib_losses) $(lib_mesh) $(if $(APP_SRC),$(VALVE_B
 $(B)/obj/%.o: %.c
 	@mkdir -p $(dir $@)
 	$(CC) $(CFLAGS) -c $< -o $@
+$(B)/obj/%.o: %.cc
+	@mkdir -p $(dir $@)
+	$(CXX) $(CXXFLAGS) -c $< -o $@
 # losses/: sqrt without errno, so that the batched 3x3 SVD loops vectorize.
 $(B)/obj/losses/%.o: CFLAGS += -fno-math-errno
 
