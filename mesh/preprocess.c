@@ -123,15 +123,15 @@ int prep_alignment(const double lm[3][3], const prep_opts *o, double scanner_to_
     return 0;
 }
 
-/* Trilinear interpolation of the windowed input at continuous voxel coordinates; 0 outside
- * the outer voxel centres. Windowing each corner before interpolating = window, then resample. */
-static double sample_windowed(const volume *v, const double ijk[3], double lo, double inv) {
+/* Trilinear interpolation at continuous voxel coordinates; 0 outside the outer voxel centres
+ * (*inside = 0 then, else 1). */
+static double sample_trilinear(const volume *v, const double ijk[3], int *inside) {
     const int64_t n[3] = {v->nx, v->ny, v->nz};
     int64_t i0[3];
     double f[3];
     for (int d = 0; d < 3; d++) {
         double x = ijk[d];
-        if (!(x >= -1e-9 && x <= (double)(n[d] - 1) + 1e-9)) return 0;
+        if (!(x >= -1e-9 && x <= (double)(n[d] - 1) + 1e-9)) { *inside = 0; return 0; }
         x = x < 0 ? 0 : (x > (double)(n[d] - 1) ? (double)(n[d] - 1) : x);
         double fl = floor(x);
         i0[d] = (int64_t)fl;
@@ -148,11 +148,90 @@ static double sample_windowed(const volume *v, const double ijk[3], double lo, d
         for (int d = 0; d < 3; d++) w *= o[d] ? f[d] : 1 - f[d];
         if (w == 0) continue;
         int64_t ii = i0[0] + o[0], jj = i0[1] + o[1], kk = i0[2] + o[2];
-        double x = (v->data[(kk * v->ny + jj) * v->nx + ii] - lo) * inv;
-        x = x > 0 ? (x < 1 ? x : 1) : 0; /* NaN -> 0 */
-        acc += w * x;
+        acc += w * v->data[(kk * v->ny + jj) * v->nx + ii];
     }
+    *inside = 1;
     return acc;
+}
+
+volume *prep_resample(const volume *in, const int64_t size[3], const double voxel_to_world[4][4],
+                      double window_lo, double window_hi, int antialias, double *inside_fraction) {
+    if (!in || !in->data || in->nx <= 0 || in->ny <= 0 || in->nz <= 0) {
+        hg_fail("prep_resample: empty input volume");
+        return NULL;
+    }
+    if (!(window_hi > window_lo)) {
+        hg_fail("prep_resample: window [%g, %g] is empty", window_lo, window_hi);
+        return NULL;
+    }
+    double in_inv[4][4], v2in[4][4];
+    if (affine4_invert(in->affine, in_inv)) { hg_fail("prep_resample: the input's affine is singular"); return NULL; }
+    volume *out = volume_new(size[0], size[1], size[2]);
+    if (!out) return NULL;
+    memcpy(out->affine, voxel_to_world, sizeof out->affine);
+    /* output voxel -> world -> input voxel, one affine; the output's voxel size (its
+     * smallest axis) sets the prefilter */
+    affine4_mul(in_inv, voxel_to_world, v2in);
+    double spacing = INFINITY;
+    for (int d = 0; d < 3; d++)
+        spacing = fmin(spacing, sqrt(voxel_to_world[0][d] * voxel_to_world[0][d] + voxel_to_world[1][d] * voxel_to_world[1][d] +
+                                     voxel_to_world[2][d] * voxel_to_world[2][d]));
+    /* The input region the output samples: the bounding box of its corners in input voxels,
+     * plus the prefilter's reach, windowed into a small copy (a CT may hold 10^8 voxels, the
+     * cube needs a few million at most). */
+    double sigma_vox[3] = {0, 0, 0};
+    int64_t in_n[3] = {in->nx, in->ny, in->nz}, i0[3], i1[3];
+    int64_t n_inside = 0;
+    int empty = 0;
+    for (int d = 0; d < 3; d++) {
+        double s_in = sqrt(in->affine[0][d] * in->affine[0][d] + in->affine[1][d] * in->affine[1][d] +
+                           in->affine[2][d] * in->affine[2][d]);
+        if (antialias && s_in < spacing) sigma_vox[d] = sqrt(spacing * spacing - s_in * s_in) / 2.3548 / s_in;
+        int64_t margin = (int64_t)ceil(4 * sigma_vox[d]) + 2;
+        double lo_c = INFINITY, hi_c = -INFINITY;
+        for (int c = 0; c < 8; c++) {
+            double ijk[3] = {(c & 1) ? (double)(size[0] - 1) : 0, (c & 2) ? (double)(size[1] - 1) : 0,
+                             (c & 4) ? (double)(size[2] - 1) : 0}, q[3];
+            affine4_apply(v2in, ijk, q);
+            lo_c = fmin(lo_c, q[d]);
+            hi_c = fmax(hi_c, q[d]);
+        }
+        double a = floor(lo_c) - (double)margin, b = ceil(hi_c) + (double)margin;
+        i0[d] = (int64_t)fmax(0, a);
+        i1[d] = (int64_t)fmin((double)(in_n[d] - 1), b);
+        if (i0[d] > i1[d]) empty = 1;
+    }
+    if (empty) goto done; /* the output misses the input: all zeros */
+    {
+        volume *sub = volume_new(i1[0] - i0[0] + 1, i1[1] - i0[1] + 1, i1[2] - i0[2] + 1);
+        if (!sub) { volume_free(out); return NULL; }
+        const double lo = window_lo, inv = 1.0 / (window_hi - window_lo);
+        /* sub (nz', ny', nx'), windowed */
+        #pragma omp parallel for collapse(2) schedule(static)
+        for (int64_t k = 0; k < sub->nz; k++)
+            for (int64_t j = 0; j < sub->ny; j++)
+                for (int64_t i = 0; i < sub->nx; i++) {
+                    double x = (in->data[((k + i0[2]) * in->ny + (j + i0[1])) * in->nx + (i + i0[0])] - lo) * inv;
+                    sub->data[(k * sub->ny + j) * sub->nx + i] = (float)(x > 0 ? (x < 1 ? x : 1) : 0); /* NaN -> 0 */
+                }
+        if (volume_gaussian_blur_voxels(sub, sigma_vox)) { volume_free(sub); volume_free(out); return NULL; }
+        /* out (size[2], size[1], size[0]) */
+        #pragma omp parallel for collapse(2) schedule(static) reduction(+ : n_inside)
+        for (int64_t k = 0; k < size[2]; k++)
+            for (int64_t j = 0; j < size[1]; j++)
+                for (int64_t i = 0; i < size[0]; i++) {
+                    double ijk[3] = {(double)i, (double)j, (double)k}, src[3];
+                    int inside;
+                    affine4_apply(v2in, ijk, src);
+                    for (int d = 0; d < 3; d++) src[d] -= (double)i0[d];
+                    out->data[(k * size[1] + j) * size[0] + i] = (float)sample_trilinear(sub, src, &inside);
+                    n_inside += inside;
+                }
+        volume_free(sub);
+    }
+done:
+    if (inside_fraction) *inside_fraction = (double)n_inside / (double)(size[0] * size[1] * size[2]);
+    return out;
 }
 
 volume *prep_ct(const volume *in, const double lm[3][3], const prep_opts *o,
@@ -174,69 +253,18 @@ volume *prep_ct(const volume *in, const double lm[3][3], const prep_opts *o,
     if (prep_alignment(lm, o, s2a)) return NULL;
     if (affine4_invert(s2a, a2s)) { hg_fail("prep_ct: singular landmark frame"); return NULL; }
     if (affine4_invert(in->affine, in_inv)) { hg_fail("prep_ct: the input's affine is singular"); return NULL; }
-    volume *out = volume_new(o->size, o->size, o->size);
+    /* the cube in the aligned frame, then in the scanner */
+    double v2a[4][4] = {{0}}, v2s[4][4];
+    for (int d = 0; d < 3; d++) {
+        v2a[d][d] = o->spacing;
+        v2a[d][3] = o->cube_center[d] - o->spacing * (o->size - 1) / 2.0;
+    }
+    v2a[3][3] = 1;
+    affine4_mul(a2s, v2a, v2s);
+    const int64_t n[3] = {o->size, o->size, o->size};
+    volume *out = prep_resample(in, n, v2s, o->window_lo, o->window_hi, o->antialias, NULL);
     if (!out) return NULL;
-    memset(out->affine, 0, sizeof out->affine);
-    for (int d = 0; d < 3; d++) {
-        out->affine[d][d] = o->spacing;
-        out->affine[d][3] = o->cube_center[d] - o->spacing * (o->size - 1) / 2.0;
-    }
-    out->affine[3][3] = 1;
-    /* output voxel -> aligned -> scanner -> input voxel, one affine */
-    double v2s[4][4], v2in[4][4];
-    affine4_mul(a2s, out->affine, v2s);
-    affine4_mul(in_inv, v2s, v2in);
-    const int64_t n = o->size;
-    /* The input region the cube samples: the bounding box of its corners in input voxels,
-     * plus the prefilter's reach, windowed into a small copy (a CT may hold 10^8 voxels, the
-     * cube needs a few million at most). */
-    double sigma_vox[3] = {0, 0, 0};
-    int64_t in_n[3] = {in->nx, in->ny, in->nz}, i0[3], i1[3];
-    int empty = 0;
-    for (int d = 0; d < 3; d++) {
-        double s_in = sqrt(in->affine[0][d] * in->affine[0][d] + in->affine[1][d] * in->affine[1][d] +
-                           in->affine[2][d] * in->affine[2][d]);
-        if (o->antialias && s_in < o->spacing) sigma_vox[d] = sqrt(o->spacing * o->spacing - s_in * s_in) / 2.3548 / s_in;
-        int64_t margin = (int64_t)ceil(4 * sigma_vox[d]) + 2;
-        double lo_c = INFINITY, hi_c = -INFINITY;
-        for (int c = 0; c < 8; c++) {
-            double ijk[3] = {(c & 1) ? (double)(n - 1) : 0, (c & 2) ? (double)(n - 1) : 0, (c & 4) ? (double)(n - 1) : 0}, q[3];
-            affine4_apply(v2in, ijk, q);
-            lo_c = fmin(lo_c, q[d]);
-            hi_c = fmax(hi_c, q[d]);
-        }
-        double a = floor(lo_c) - (double)margin, b = ceil(hi_c) + (double)margin;
-        i0[d] = (int64_t)fmax(0, a);
-        i1[d] = (int64_t)fmin((double)(in_n[d] - 1), b);
-        if (i0[d] > i1[d]) empty = 1;
-    }
-    if (empty) goto done; /* the cube misses the scan: all zeros */
-    {
-        volume *sub = volume_new(i1[0] - i0[0] + 1, i1[1] - i0[1] + 1, i1[2] - i0[2] + 1);
-        if (!sub) { volume_free(out); return NULL; }
-        const double lo = o->window_lo, inv = 1.0 / (o->window_hi - o->window_lo);
-        /* sub (nz', ny', nx'), windowed */
-        #pragma omp parallel for collapse(2) schedule(static)
-        for (int64_t k = 0; k < sub->nz; k++)
-            for (int64_t j = 0; j < sub->ny; j++)
-                for (int64_t i = 0; i < sub->nx; i++) {
-                    double x = (in->data[((k + i0[2]) * in->ny + (j + i0[1])) * in->nx + (i + i0[0])] - lo) * inv;
-                    sub->data[(k * sub->ny + j) * sub->nx + i] = (float)(x > 0 ? (x < 1 ? x : 1) : 0); /* NaN -> 0 */
-                }
-        if (volume_gaussian_blur_voxels(sub, sigma_vox)) { volume_free(sub); volume_free(out); return NULL; }
-        /* out (n, n, n) */
-        #pragma omp parallel for collapse(2) schedule(static)
-        for (int64_t k = 0; k < n; k++)
-            for (int64_t j = 0; j < n; j++)
-                for (int64_t i = 0; i < n; i++) {
-                    double ijk[3] = {(double)i, (double)j, (double)k}, src[3];
-                    affine4_apply(v2in, ijk, src);
-                    for (int d = 0; d < 3; d++) src[d] -= (double)i0[d];
-                    out->data[(k * n + j) * n + i] = (float)sample_windowed(sub, src, 0.0, 1.0);
-                }
-        volume_free(sub);
-    }
-done:
+    memcpy(out->affine, v2a, sizeof v2a);
     if (voxel_to_scanner) memcpy(voxel_to_scanner, v2s, sizeof v2s);
     if (aligned_to_scanner) memcpy(aligned_to_scanner, a2s, sizeof a2s);
     return out;

@@ -53,6 +53,15 @@ int prep_alignment(const double lm[3][3], const prep_opts *o, double scanner_to_
 volume *prep_ct(const volume *in, const double lm[3][3], const prep_opts *o,
                 double voxel_to_scanner[4][4], double aligned_to_scanner[4][4]);
 
+/* The resampling under prep_ct, for any output grid: `in` windowed (lo -> 0, hi -> 1,
+ * clamped; a window of [0, 1] leaves a windowed image as it is), prefiltered as prep_ct does
+ * (antialias; the output's voxel size = its affine's smallest column norm) and sampled
+ * trilinearly at the voxels of a size[0] x size[1] x size[2] grid whose voxel_to_world maps
+ * into in's world. Voxels outside in's outer voxel centres get 0; *inside_fraction (may be
+ * NULL) gets the fraction of output voxels inside. The output's affine = voxel_to_world. */
+volume *prep_resample(const volume *in, const int64_t size[3], const double voxel_to_world[4][4],
+                      double window_lo, double window_hi, int antialias, double *inside_fraction);
+
 /* Small 4x4 helpers (row-major, affine: last row 0 0 0 1). */
 void affine4_mul(const double A[4][4], const double B[4][4], double C[4][4]); /* C = A B */
 int affine4_invert(const double A[4][4], double B[4][4]);                  /* -1: singular */

@@ -7,6 +7,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include "cli.h"
+#include "mesh/dicom.h"
 #include "mesh/mesh.h"
 #include "mesh/preprocess.h"
 #include "mesh/volume.h"
@@ -15,14 +16,19 @@
 
 static void prep_help(FILE *f) {
     fprintf(f,
-            "usage: valve prep IN.nii[.gz] --landmarks L.json --out OUT.nii[.gz]\n"
+            "usage: valve prep IN --landmarks L.json --out OUT.nii[.gz]\n"
             "                  [--window LO,HI] [--size V] [--names A,B,C] [--no-antialias]\n"
+            "IN: a NIfTI file (.nii, .nii.gz), a DICOM CT series folder (one series; slices\n"
+            "ordered by position; gaps, mixed series and gantry tilt refused) or one DICOM file.\n"
             "Windows the HU to [LO,HI] -> [0,1] (default -100,700), resamples to 1 mm (trilinear,\n"
             "through the input's affine), aligns rigidly by three landmarks onto the default\n"
             "valve template's (their centroid, plane normal and first direction), crops V^3\n"
-            "(default 64) centred on the template. Writes OUT and OUT's stem + .transform.json:\n"
-            "voxel_to_scanner / aligned_to_scanner 4x4 matrices (row-major) that map output\n"
-            "voxels / output world mm back to the scanner, and their inverses.\n"
+            "(default 64) centred on the template. OUT's affine (sform and qform, code scanner)\n"
+            "maps its voxels to the input's world (scanner RAS mm), so meshes predicted on it\n"
+            "lie on the input scan. Also writes OUT's stem + .transform.json: voxel_to_scanner\n"
+            "(= OUT's affine), voxel_to_aligned (the voxels in the template's frame, which\n"
+            "valve predict checks against the model's), aligned_to_scanner, and inverses\n"
+            "(4x4, row-major).\n"
             "  L.json: {\"landmarks\": {NAME: {\"xyz\": [x,y,z]} | [x,y,z], ...}} (as written by\n"
             "          valve phantoms), {\"points\": [[x,y,z] x3]}, or a bare array of 3 points;\n"
             "          scanner mm\n"
@@ -134,7 +140,7 @@ int cmd_prep(int argc, char **argv) {
             return cli_usage(cmd, "unexpected argument %s", a);
         }
     }
-    if (!in_path) return cli_usage(cmd, "an input image IN.nii[.gz] is required");
+    if (!in_path) return cli_usage(cmd, "an input image (IN.nii[.gz] or a DICOM folder/file) is required");
     if (!lm_path) return cli_usage(cmd, "--landmarks L.json is required");
     if (!out_path) return cli_usage(cmd, "--out OUT.nii[.gz] is required");
 
@@ -159,7 +165,7 @@ int cmd_prep(int argc, char **argv) {
 
     double lm[3][3];
     if (read_landmarks(lm_path, names, lm)) return cli_fail(cmd, "%s", hg_error());
-    volume *in = volume_read_nifti(in_path);
+    volume *in = volume_is_dicom(in_path) ? volume_read_dicom(in_path) : volume_read_nifti(in_path);
     if (!in) return cli_fail(cmd, "%s", hg_error());
     double v2s[4][4], a2s[4][4], s2a[4][4], s2v[4][4];
     volume *out = prep_ct(in, lm, &o, v2s, a2s);
@@ -167,6 +173,11 @@ int cmd_prep(int argc, char **argv) {
     if (!out) return cli_fail(cmd, "%s: %s", in_path, hg_error());
     affine4_invert(a2s, s2a);
     affine4_invert(v2s, s2v);
+    /* the image is written in the scanner's frame; its voxels in the aligned (template)
+     * frame go to the transform file */
+    double v2a[4][4];
+    memcpy(v2a, out->affine, sizeof v2a);
+    memcpy(out->affine, v2s, sizeof v2s);
     if (volume_write_nifti(out, out_path)) {
         volume_free(out);
         return cli_fail(cmd, "%s", hg_error());
@@ -176,7 +187,9 @@ int cmd_prep(int argc, char **argv) {
     cJSON_AddStringToObject(root, "input", in_path);
     cJSON_AddStringToObject(root, "landmarks_file", lm_path);
     cJSON_AddStringToObject(root, "convention", "row-major 4x4; [x y z 1]^T column vectors; mm; voxel = (i, j, k) of the output");
+    cJSON_AddStringToObject(root, "image_frame", "scanner: the image's affine is voxel_to_scanner");
     cJSON_AddItemToObject(root, "voxel_to_scanner", json_mat4(v2s));
+    cJSON_AddItemToObject(root, "voxel_to_aligned", json_mat4(v2a));
     cJSON_AddItemToObject(root, "aligned_to_scanner", json_mat4(a2s));
     cJSON_AddItemToObject(root, "scanner_to_aligned", json_mat4(s2a));
     cJSON_AddItemToObject(root, "scanner_to_voxel", json_mat4(s2v));
