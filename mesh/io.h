@@ -34,7 +34,11 @@ int mesh_write_inp(const mesh *m, const char *path, const mesh_inp_opts *opts);
  * append more keywords before committing the file (the FEA deck). 0 or -1. */
 int mesh_write_inp_stream(FILE *f, const mesh *m, const char *path, const mesh_inp_opts *opts);
 
-/* ---- VTK ---- */
+/* ---- VTK ----
+ * Written files state their coordinate system as 3D Slicer reads it (vtkMRMLModelStorageNode):
+ * RAS (the world of NIfTI images, hence of every mesh here), as "SPACE=RAS" in a .vtk's header
+ * line and as a field-data string array SPACE = "RAS" in a .vtu. Untagged files Slicer takes
+ * as LPS. */
 typedef struct mesh_array {
     const char *name;
     int ncomp;              /* components per tuple (1 scalar, 3 vector) */

@@ -148,6 +148,9 @@ int mesh_write_vtu(const mesh *m, const char *path, const mesh_vtk_opts *opts) {
     FILE *f = o.f;
     fprintf(f, "<?xml version=\"1.0\"?>\n<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" "
                "byte_order=\"LittleEndian\" header_type=\"UInt64\">\n  <UnstructuredGrid>\n"
+               /* the coordinate system, as 3D Slicer reads it: a string "RAS" ('R' 'A' 'S' NUL) */
+               "    <FieldData>\n      <Array type=\"String\" Name=\"SPACE\" NumberOfTuples=\"1\" format=\"ascii\">\n"
+               "        82 65 83 0\n      </Array>\n    </FieldData>\n"
                "    <Piece NumberOfPoints=\"%lld\" NumberOfCells=\"%lld\">\n",
             (long long)m->n_nodes, (long long)nc);
     if (opts && opts->n_point) {
@@ -196,7 +199,7 @@ int mesh_write_vtk(const mesh *m, const char *path, const mesh_vtk_opts *opts) {
     FILE *f = o.f;
     bool poly = m->type != MESH_HEX8 && m->type != MESH_TET4;
     bool points = m->type == MESH_POINTS;
-    fprintf(f, "# vtk DataFile Version 4.2\nhexgrad %s mesh\nASCII\nDATASET %s\nPOINTS %lld double\n",
+    fprintf(f, "# vtk DataFile Version 4.2\nhexgrad %s mesh SPACE=RAS\nASCII\nDATASET %s\nPOINTS %lld double\n",
             mesh_elem_type_name(m->type), poly ? "POLYDATA" : "UNSTRUCTURED_GRID", (long long)m->n_nodes);
     for (int64_t i = 0; i < m->n_nodes; i++)
         fprintf(f, "%.17g %.17g %.17g\n", m->nodes[3 * i], m->nodes[3 * i + 1], m->nodes[3 * i + 2]);

@@ -2,6 +2,7 @@
  * quality) and a PNG preview per image. */
 #include "apps/valve/cli.h"
 #include "apps/valve/eval.h"
+#include "apps/valve/image_frame.h"
 #include "apps/valve/preview.h"
 #include "apps/valve/run.h"
 #include "mesh/io.h"
@@ -17,7 +18,11 @@ static const char *usage =
     "  DIR/NAME.vtu   the same with per-element scaled_jacobian, skew and component\n"
     "  DIR/NAME.png   three orthogonal slices with the mesh's cross-sections (one colour per\n"
     "                 component: wall yellow, leaflets red, green, blue)\n"
-    "and prints the time the model took per image.\n";
+    "and prints the time the model took per image.\n"
+    "Each image is first compared with the checkpoint's voxel frame (size, spacing,\n"
+    "orientation; through IMAGE's .transform.json from valve prep if there is one) and used\n"
+    "as is, resampled into it, or refused (e.g. intensities outside [0, 1]: raw HU); the\n"
+    "decision is printed. Meshes are in the image's world (scanner mm for a prepped scan).\n";
 
 /* Write mesh + quality files for one prediction; name: output path without extension. */
 int valve_write_prediction(const mesh *m, const volume *image, const char *name, bool preview) {
@@ -80,7 +85,9 @@ int cmd_predict(int argc, char **argv) {
     int status = c ? CLI_OK : CLI_FAIL;
     for (int i = first_image; i < argc && status == CLI_OK; i++) {
         if (argv[i][0] == '-') { if (strcmp(argv[i], "--no-preview")) i++; continue; }
-        volume *img = volume_read_nifti(argv[i]);
+        char decision[9000];
+        volume *img = valve_image_for_model(&run, argv[i], decision, sizeof decision);
+        if (img) printf("%s\n", decision);
         double secs = 0;
         mesh *m = img ? valve_run_predict(&run, c, img, argv[i], &secs) : NULL;
         char name[4096], base[4300];

@@ -12,6 +12,7 @@
 #include "mesh/preprocess.h"
 #include "mesh/volume.h"
 #include "template.h"
+#include "util.h"
 #include "tensor/error.h"
 
 static void prep_help(FILE *f) {
@@ -92,15 +93,6 @@ static cJSON *json_mat4(const double A[4][4]) {
         cJSON_AddItemToArray(rows, row);
     }
     return rows;
-}
-
-/* OUT.nii.gz -> OUT.transform.json */
-static void transform_path(const char *out, char *buf, size_t n) {
-    size_t len = strlen(out);
-    size_t stem = len;
-    if (len > 7 && !strcmp(out + len - 7, ".nii.gz")) stem = len - 7;
-    else if (len > 4 && !strcmp(out + len - 4, ".nii")) stem = len - 4;
-    snprintf(buf, n, "%.*s.transform.json", (int)stem, out);
 }
 
 int cmd_prep(int argc, char **argv) {
@@ -216,7 +208,7 @@ int cmd_prep(int argc, char **argv) {
     char *txt = cJSON_Print(root);
     cJSON_Delete(root);
     char path[4200];
-    transform_path(out_path, path, sizeof path);
+    valve_transform_path(out_path, path, sizeof path);
     if (!txt) return cli_fail(cmd, "%s: out of memory", path);
     int bad = hg_write_text_atomic(path, txt);
     free(txt);

@@ -47,3 +47,10 @@ static uint64_t mix(uint64_t z) {
 uint64_t valve_seed(uint64_t seed, uint64_t stream, uint64_t index) {
     return mix(mix(mix(seed + 0x9e3779b97f4a7c15ull) ^ (stream * 0xd1b54a32d192ed03ull)) + index);
 }
+
+void valve_transform_path(const char *image, char *buf, size_t n) {
+    size_t len = strlen(image), stem = len;
+    if (len > 7 && !strcmp(image + len - 7, ".nii.gz")) stem = len - 7;
+    else if (len > 4 && !strcmp(image + len - 4, ".nii")) stem = len - 4;
+    snprintf(buf, n, "%.*s.transform.json", (int)stem, image);
+}

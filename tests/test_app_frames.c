@@ -1,0 +1,330 @@
+/* Image frames from scan to mesh (issue 19): a DICOM series through valve prep equals its NIfTI
+ * twin; the prepped image is in scanner mm and the template's landmarks land on the scan's
+ * anatomy through it; valve predict writes meshes on the scan (scanner mm, SPACE=RAS); and
+ * predict brings a mis-framed image (flipped axis, 2 mm voxels) into the checkpoint's frame or
+ * refuses it (raw HU). A tiny 32^3 checkpoint (one training step) is made in the setup.
+ * Fixtures: tests/fixtures/dicom_series.py (pydicom + nibabel). */
+#include "testutil.h"
+#include <cjson/cJSON.h>
+#include <sys/stat.h>
+#include <unistd.h>
+#include "apps/valve/cli.h"
+#include "apps/valve/eval.h"
+#include "apps/valve/image_frame.h"
+#include "apps/valve/run.h"
+#include "apps/valve/template.h"
+#include "apps/valve/train.h"
+#include "apps/valve/util.h"
+#include "mesh/io.h"
+#include "mesh/preprocess.h"
+#include "mesh/render.h"
+#include "test_app_tiny.h"
+
+#define FIX "tests/fixtures/dicom/"
+
+static char root[256], data[300], ckpt[400];
+
+static int call(int (*fn)(int, char **), int argc, const char **argv) { return fn(argc, (char **)argv); }
+
+static int setup(void **state) {
+    snprintf(root, sizeof root, "/tmp/hg_test_frames_%d", (int)getpid());
+    snprintf(data, sizeof data, "%s/data", root);
+    const char *ph[] = {"phantoms", "--out", data, "--n", "3", "--split", "1,1,1", "--size", "32",
+                        "--supersample", "1", "--label-cell", "0.5", "--seed", "3"};
+    if (call(cmd_phantoms, 15, ph)) return -1;
+    valve_config cfg;
+    tiny_config(&cfg, "unet", "warap");
+    cfg.max_steps = 1;
+    char run[320];
+    snprintf(run, sizeof run, "%s/run", root);
+    snprintf(ckpt, sizeof ckpt, "%s/last.safetensors", run);
+    return valve_train(&cfg, data, run, false, true);
+}
+
+static int teardown(void **state) {
+    char cmd[400];
+    snprintf(cmd, sizeof cmd, "rm -rf %s", root);
+    return system(cmd);
+}
+
+static void read_mat(const cJSON *root_, const char *key, double A[4][4]) {
+    const cJSON *rows = cJSON_GetObjectItemCaseSensitive(root_, key);
+    if (!rows) fail_msg("transform file lacks %s", key);
+    for (int r = 0; r < 4; r++)
+        for (int c = 0; c < 4; c++) A[r][c] = cJSON_GetArrayItem(cJSON_GetArrayItem(rows, r), c)->valuedouble;
+}
+
+static cJSON *read_json(const char *path) {
+    char *txt = OK_PTR(valve_read_text(path));
+    cJSON *j = OK_PTR(cJSON_Parse(txt));
+    free(txt);
+    return j;
+}
+
+/* valve prep IN --landmarks LM --out OUT --size 32 (the tiny checkpoint's frame) */
+static void prep(const char *in, const char *lm, const char *out) {
+    const char *a[] = {"prep", in, "--landmarks", lm, "--out", out, "--size", "32"};
+    assert_int_equal(call(cmd_prep, 8, a), CLI_OK);
+}
+
+static void assert_same_prep(const char *a, const char *b) {
+    volume *va = OK_PTR(volume_read_nifti(a)), *vb = OK_PTR(volume_read_nifti(b));
+    assert_int_equal(va->nx * va->ny * va->nz, vb->nx * vb->ny * vb->nz);
+    for (int r = 0; r < 4; r++)
+        for (int c = 0; c < 4; c++) assert_near(va->affine[r][c], vb->affine[r][c], 1e-4);
+    double worst = 0;
+    for (int64_t t = 0; t < va->nx * va->ny * va->nz; t++) worst = fmax(worst, fabs(va->data[t] - vb->data[t]));
+    if (worst > 1e-4) fail_msg("%s and %s differ by %g", a, b, worst);
+    volume_free(va);
+    volume_free(vb);
+}
+
+static void test_prep_dicom_equals_nifti(void **state) {
+    char o1[400], o2[400], lm[400];
+    /* the oblique series with its landmarks (three balls) */
+    snprintf(o1, sizeof o1, "%s/ob_dcm.nii.gz", root);
+    snprintf(o2, sizeof o2, "%s/ob_nii.nii.gz", root);
+    prep(FIX "oblique", FIX "oblique_landmarks.json", o1);
+    prep(FIX "oblique.nii.gz", FIX "oblique_landmarks.json", o2);
+    assert_same_prep(o1, o2);
+    /* the shuffled axial series, landmarks around its centre (RAS: the volume spans x in
+     * [-16.5, 17.6], y in [-16.9, 20.3], z in [-101.25, -66.75]) */
+    snprintf(lm, sizeof lm, "%s/axial_lm.json", root);
+    FILE *f = OK_PTR(fopen(lm, "w"));
+    fputs("{\"points\": [[12.0, 1.5, -80.0], [-8.0, 12.0, -84.0], [-6.0, -9.0, -88.0]]}\n", f);
+    fclose(f);
+    snprintf(o1, sizeof o1, "%s/ax_dcm.nii.gz", root);
+    snprintf(o2, sizeof o2, "%s/ax_nii.nii.gz", root);
+    prep(FIX "shuffled", lm, o1);
+    prep(FIX "axial.nii.gz", lm, o2);
+    assert_same_prep(o1, o2);
+    /* a refused series: prep fails with the reader's line, writes nothing */
+    snprintf(o1, sizeof o1, "%s/gap.nii.gz", root);
+    const char *a[] = {"prep", FIX "gap", "--landmarks", lm, "--out", o1};
+    assert_int_equal(call(cmd_prep, 6, a), CLI_FAIL);
+    assert_int_not_equal(access(o1, F_OK), 0);
+}
+
+/* the template's commissure nodes, in the model world (aligned frame) */
+static void template_commissures(double c[3][3]) {
+    valve_template_params p;
+    valve_template_defaults(&p);
+    mesh *t = OK_PTR(valve_template_build(&p, 0));
+    const char *names[3] = {"commissure1", "commissure2", "commissure3"};
+    for (int k = 0; k < 3; k++) {
+        const mesh_set *s = OK_PTR(mesh_find_nset(t, names[k]));
+        memcpy(c[k], t->nodes + 3 * s->ids[0], sizeof(double[3]));
+    }
+    mesh_free(t);
+}
+
+static void test_prepped_oblique_scan_is_in_scanner_mm(void **state) {
+    char out[400], tj[400];
+    snprintf(out, sizeof out, "%s/ob.nii.gz", root);
+    snprintf(tj, sizeof tj, "%s/ob.transform.json", root);
+    prep(FIX "oblique", FIX "oblique_landmarks.json", out);
+    volume *img = OK_PTR(volume_read_nifti(out));
+    cJSON *t = read_json(tj), *l = read_json(FIX "oblique_landmarks.json");
+    double v2s[4][4], v2a[4][4], a2v[4][4];
+    read_mat(t, "voxel_to_scanner", v2s);
+    read_mat(t, "voxel_to_aligned", v2a);
+    /* the image's affine is voxel -> scanner (oblique), not the aligned frame */
+    for (int r = 0; r < 4; r++)
+        for (int c = 0; c < 4; c++) assert_near(img->affine[r][c], v2s[r][c], 1e-5);
+    assert_true(fabs(img->affine[0][1]) > 0.05 && fabs(img->affine[2][0]) > 0.05);
+    /* the template's commissures, through the image's voxels, land on the balls (scanner
+     * RAS mm), where both the prepped image and the original scan are bright */
+    double c[3][3];
+    template_commissures(c);
+    OK_INT(affine4_invert(v2a, a2v));
+    volume *scan = OK_PTR(volume_read_nifti(FIX "oblique.nii.gz"));
+    const cJSON *pts = cJSON_GetObjectItemCaseSensitive(l, "points");
+    for (int k = 0; k < 3; k++) {
+        double vox[3], world[3];
+        affine4_apply(a2v, c[k], vox);
+        volume_voxel_to_world(img, vox, world);
+        for (int d = 0; d < 3; d++)
+            assert_near(world[d], cJSON_GetArrayItem(cJSON_GetArrayItem(pts, k), d)->valuedouble, 1e-4);
+        double in_prep = volume_sample_world(img, world, -1), in_scan = volume_sample_world(scan, world, -1);
+        if (!(in_prep > 0.9) || !(in_scan > 1000))
+            fail_msg("commissure %d at (%g %g %g): prepped %g, scan %g HU: not on the ball", k, world[0], world[1],
+                     world[2], in_prep, in_scan);
+    }
+    volume_free(scan);
+    volume_free(img);
+    cJSON_Delete(t);
+    cJSON_Delete(l);
+}
+
+static mesh *predict_path(valve_run *run, hg_ctx *c, const char *path, char *decision, size_t n) {
+    volume *img = valve_image_for_model(run, path, decision, n);
+    if (!img) fail_msg("%s", hg_error());
+    mesh *m = OK_PTR(valve_run_predict(run, c, img, path, NULL));
+    volume_free(img);
+    return m;
+}
+
+static void assert_same_nodes(const mesh *a, const mesh *b, const double map[4][4], double tol) {
+    assert_int_equal(a->n_nodes, b->n_nodes);
+    double worst = 0;
+    for (int64_t i = 0; i < a->n_nodes; i++) {
+        double q[3];
+        if (map) affine4_apply(map, b->nodes + 3 * i, q);
+        else memcpy(q, b->nodes + 3 * i, sizeof q);
+        for (int d = 0; d < 3; d++) worst = fmax(worst, fabs(a->nodes[3 * i + d] - q[d]));
+    }
+    if (worst > tol) fail_msg("nodes differ by %g mm", worst);
+}
+
+static void test_predict_on_prepped_scan_lands_in_scanner_mm(void **state) {
+    char out[400], tj[400], aligned[400], pred[400], vtu[500], dec[9000];
+    snprintf(out, sizeof out, "%s/ob.nii.gz", root);
+    snprintf(tj, sizeof tj, "%s/ob.transform.json", root);
+    snprintf(aligned, sizeof aligned, "%s/ob_aligned.nii.gz", root);
+    prep(FIX "oblique", FIX "oblique_landmarks.json", out);
+    cJSON *t = read_json(tj);
+    double v2a[4][4], a2s[4][4];
+    read_mat(t, "voxel_to_aligned", v2a);
+    read_mat(t, "aligned_to_scanner", a2s);
+    cJSON_Delete(t);
+    /* the same voxels in the model's world, no transform file: predict uses them as is */
+    volume *img = OK_PTR(volume_read_nifti(out));
+    memcpy(img->affine, v2a, sizeof v2a);
+    OK_INT(volume_write_nifti(img, aligned));
+    volume_free(img);
+    valve_run run;
+    OK_INT(valve_run_load(&run, ckpt));
+    hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
+    mesh *ms = predict_path(&run, c, out, dec, sizeof dec);
+    assert_non_null(strstr(dec, "used as is"));
+    assert_non_null(strstr(dec, "ob.transform.json"));
+    mesh *ma = predict_path(&run, c, aligned, dec, sizeof dec);
+    assert_non_null(strstr(dec, "used as is"));
+    /* the prepped scan's mesh = the model-frame mesh carried to the scanner */
+    assert_same_nodes(ms, ma, a2s, 1e-4);
+    /* valve predict writes that mesh, tagged RAS for Slicer */
+    snprintf(pred, sizeof pred, "%s/pred", root);
+    const char *pr[] = {"predict", "--checkpoint", ckpt, "--out", pred, "--no-preview", out};
+    assert_int_equal(call(cmd_predict, 7, pr), CLI_OK);
+    snprintf(vtu, sizeof vtu, "%s/ob.vtu", pred);
+    mesh *back = OK_PTR(mesh_read_vtu(vtu));
+    assert_same_nodes(back, ms, NULL, 1e-9);
+    char *txt = OK_PTR(valve_read_text(vtu));
+    assert_non_null(strstr(txt, "<Array type=\"String\" Name=\"SPACE\" NumberOfTuples=\"1\" format=\"ascii\">\n        82 65 83 0\n"));
+    free(txt);
+    mesh_free(back);
+    mesh_free(ms);
+    mesh_free(ma);
+    hg_ctx_free(c);
+    valve_run_free(&run);
+}
+
+static void test_misframed_images(void **state) {
+    char img[400], path[400], dec[9000];
+    snprintf(img, sizeof img, "%s/case_0000/image.nii.gz", data);
+    volume *v = OK_PTR(volume_read_nifti(img));
+    const int64_t S = v->nx;
+    valve_run run;
+    OK_INT(valve_run_load(&run, ckpt));
+    hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
+    mesh *direct = predict_path(&run, c, img, dec, sizeof dec);
+    assert_non_null(strstr(dec, "used as is"));
+
+    /* flipped x axis, same world: resampled back exactly, the same mesh */
+    volume *f = OK_PTR(volume_clone(v));
+    for (int64_t k = 0; k < S; k++)
+        for (int64_t j = 0; j < S; j++)
+            for (int64_t i = 0; i < S; i++) *volume_at(f, i, j, k) = *volume_at(v, S - 1 - i, j, k);
+    for (int r = 0; r < 3; r++) {
+        f->affine[r][3] += f->affine[r][0] * (double)(S - 1);
+        f->affine[r][0] = -f->affine[r][0];
+    }
+    snprintf(path, sizeof path, "%s/flipped.nii.gz", root);
+    OK_INT(volume_write_nifti(f, path));
+    volume *back = valve_image_for_model(&run, path, dec, sizeof dec);
+    if (!back) fail_msg("%s", hg_error());
+    assert_non_null(strstr(dec, "axes -x +y +z"));
+    assert_non_null(strstr(dec, "resampled into it"));
+    for (int64_t t = 0; t < S * S * S; t++) assert_near(back->data[t], v->data[t], 1e-5);
+    for (int r = 0; r < 4; r++)
+        for (int k = 0; k < 4; k++) assert_near(back->affine[r][k], v->affine[r][k], 1e-9);
+    volume_free(back);
+    mesh *mf = predict_path(&run, c, path, dec, sizeof dec);
+    assert_same_nodes(mf, direct, NULL, 1e-4);
+    mesh_free(mf);
+    volume_free(f);
+
+    /* 2 mm voxels over twice the field of view, same centre: resampled to 1 mm, a mesh of the
+     * right size (meshed as is, its nodes would spread twice as far) */
+    volume *coarse = OK_PTR(volume_new(S, S, S));
+    double centre[3], mid[3] = {(S - 1) / 2.0, (S - 1) / 2.0, (S - 1) / 2.0};
+    volume_voxel_to_world(v, mid, centre);
+    for (int d = 0; d < 3; d++) {
+        coarse->affine[d][d] = 2;
+        coarse->affine[d][3] = centre[d] - 2 * mid[d];
+    }
+    for (int64_t k = 0; k < S; k++)
+        for (int64_t j = 0; j < S; j++)
+            for (int64_t i = 0; i < S; i++) {
+                double ijk[3] = {(double)i, (double)j, (double)k}, x[3];
+                volume_voxel_to_world(coarse, ijk, x);
+                *volume_at(coarse, i, j, k) = (float)volume_sample_world(v, x, 0);
+            }
+    snprintf(path, sizeof path, "%s/coarse.nii.gz", root);
+    OK_INT(volume_write_nifti(coarse, path));
+    mesh *mc = predict_path(&run, c, path, dec, sizeof dec);
+    assert_non_null(strstr(dec, "2 x 2 x 2 mm"));
+    assert_non_null(strstr(dec, "resampled into it"));
+    double ext_d[3], ext_c[3];
+    for (int d = 0; d < 3; d++) {
+        double lo = INFINITY, hi = -INFINITY, lo2 = INFINITY, hi2 = -INFINITY;
+        for (int64_t i = 0; i < direct->n_nodes; i++) {
+            lo = fmin(lo, direct->nodes[3 * i + d]), hi = fmax(hi, direct->nodes[3 * i + d]);
+            lo2 = fmin(lo2, mc->nodes[3 * i + d]), hi2 = fmax(hi2, mc->nodes[3 * i + d]);
+        }
+        ext_d[d] = hi - lo, ext_c[d] = hi2 - lo2;
+        if (fabs(ext_c[d] - ext_d[d]) > 0.1 * ext_d[d])
+            fail_msg("axis %d: the 2 mm image's mesh spans %g mm, the 1 mm image's %g mm", d, ext_c[d], ext_d[d]);
+    }
+    mesh_free(mc);
+    /* the same 2 mm voxels but only a corner of the model's field of view: refused */
+    for (int d = 0; d < 3; d++) coarse->affine[d][3] += 40;
+    snprintf(path, sizeof path, "%s/offside.nii.gz", root);
+    OK_INT(volume_write_nifti(coarse, path));
+    assert_null(valve_image_for_model(&run, path, dec, sizeof dec));
+    assert_non_null(strstr(hg_error(), "offside.nii.gz: refused"));
+    assert_non_null(strstr(hg_error(), "fall inside the image"));
+    volume_free(coarse);
+
+    /* raw HU: refused in one line, by valve predict too (nothing written for it) */
+    volume *hu = OK_PTR(volume_clone(v));
+    for (int64_t t = 0; t < S * S * S; t++) hu->data[t] = hu->data[t] * 800 - 100;
+    snprintf(path, sizeof path, "%s/raw_hu.nii.gz", root);
+    OK_INT(volume_write_nifti(hu, path));
+    volume_free(hu);
+    assert_null(valve_image_for_model(&run, path, dec, sizeof dec));
+    assert_non_null(strstr(hg_error(), "raw_hu.nii.gz: refused: intensities span [-100, "));
+    assert_non_null(strstr(hg_error(), "raw HU?"));
+    assert_null(strchr(hg_error(), '\n'));
+    char pred[400], inp[500];
+    snprintf(pred, sizeof pred, "%s/pred_hu", root);
+    const char *pr[] = {"predict", "--checkpoint", ckpt, "--out", pred, "--no-preview", path};
+    assert_int_equal(call(cmd_predict, 7, pr), CLI_FAIL);
+    snprintf(inp, sizeof inp, "%s/raw_hu.inp", pred);
+    assert_int_not_equal(access(inp, F_OK), 0);
+
+    mesh_free(direct);
+    volume_free(v);
+    hg_ctx_free(c);
+    valve_run_free(&run);
+}
+
+int main(void) {
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_prep_dicom_equals_nifti),
+        cmocka_unit_test(test_prepped_oblique_scan_is_in_scanner_mm),
+        cmocka_unit_test(test_predict_on_prepped_scan_lands_in_scanner_mm),
+        cmocka_unit_test(test_misframed_images),
+    };
+    return cmocka_run_group_tests(tests, setup, teardown);
+}
