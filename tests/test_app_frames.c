@@ -3,7 +3,9 @@
  * anatomy through it; valve predict writes meshes on the scan (scanner mm, SPACE=RAS); and
  * predict brings a mis-framed image (flipped axis, 2 mm voxels) into the checkpoint's frame or
  * refuses it (raw HU). A tiny 32^3 checkpoint (one training step) is made in the setup.
- * Fixtures: tests/fixtures/dicom_series.py (pydicom + nibabel). */
+ * Fixtures: tests/fixtures/dicom_series.py (pydicom + nibabel). With HG_FRAMES_KEEP=1 the
+ * outputs stay in /tmp/hg_test_frames_PID for the VTK + nibabel cross-check
+ * tests/fixtures/frames_check.py. */
 #include "testutil.h"
 #include <cjson/cJSON.h>
 #include <sys/stat.h>
@@ -41,7 +43,9 @@ static int setup(void **state) {
     return valve_train(&cfg, data, run, false, true);
 }
 
+/* HG_FRAMES_KEEP=1 keeps the folder (printed) for tests/fixtures/frames_check.py */
 static int teardown(void **state) {
+    if (getenv("HG_FRAMES_KEEP")) { printf("kept %s\n", root); return 0; }
     char cmd[400];
     snprintf(cmd, sizeof cmd, "rm -rf %s", root);
     return system(cmd);
