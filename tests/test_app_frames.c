@@ -11,6 +11,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 #include "apps/valve/cli.h"
+#include "apps/valve/dataset.h"
 #include "apps/valve/eval.h"
 #include "apps/valve/image_frame.h"
 #include "apps/valve/run.h"
@@ -323,12 +324,128 @@ static void test_misframed_images(void **state) {
     valve_run_free(&run);
 }
 
+
+static cJSON *json_mat(const double A[4][4]) {
+    cJSON *rows = cJSON_CreateArray();
+    for (int r = 0; r < 4; r++) {
+        cJSON *row = cJSON_CreateArray();
+        for (int c = 0; c < 4; c++) cJSON_AddItemToArray(row, cJSON_CreateNumber(A[r][c]));
+        cJSON_AddItemToArray(rows, row);
+    }
+    return rows;
+}
+
+static void write_json(const char *path, cJSON *j) {
+    char *txt = OK_PTR(cJSON_Print(j));
+    FILE *f = OK_PTR(fopen(path, "w"));
+    fputs(txt, f);
+    fclose(f);
+    free(txt);
+}
+
+/* A phantom case carried rigidly into a "scanner" frame, with the transform file valve prep
+ * would write, loads as the original case: image in the model frame, meshes and landmarks
+ * carried back. */
+static void test_prepped_case_loads_in_model_frame(void **state) {
+    char src[400], dst[400], p[500], q[500];
+    snprintf(src, sizeof src, "%s/case_0001", data);
+    snprintf(dst, sizeof dst, "%s/scan_case", root);
+    assert_int_equal(mkdir(dst, 0755), 0);
+    /* T: rotation of 0.7 rad about (1, 2, 2)/3, then a shift */
+    double T[4][4] = {{0}}, ax[3] = {1.0 / 3, 2.0 / 3, 2.0 / 3}, th = 0.7, t[3] = {112.5, -60.25, 31};
+    for (int r = 0; r < 3; r++) {
+        for (int c = 0; c < 3; c++) {
+            double K = (r == c) ? 0 : ((r + 1) % 3 == c ? -ax[3 - r - c] : ax[3 - r - c]);
+            T[r][c] = (r == c) * cos(th) + (1 - cos(th)) * ax[r] * ax[c] + sin(th) * K;
+        }
+        T[r][3] = t[r];
+    }
+    T[3][3] = 1;
+    snprintf(p, sizeof p, "%s/image.nii.gz", src);
+    volume *v = OK_PTR(volume_read_nifti(p));
+    double F[4][4], TF[4][4];
+    memcpy(F, v->affine, sizeof F);
+    affine4_mul(T, F, TF);
+    memcpy(v->affine, TF, sizeof TF);
+    snprintf(q, sizeof q, "%s/image.nii.gz", dst);
+    OK_INT(volume_write_nifti(v, q));
+    volume_free(v);
+    cJSON *tj = cJSON_CreateObject();
+    cJSON_AddItemToObject(tj, "voxel_to_scanner", json_mat(TF));
+    cJSON_AddItemToObject(tj, "voxel_to_aligned", json_mat(F));
+    snprintf(q, sizeof q, "%s/image.transform.json", dst);
+    write_json(q, tj);
+    cJSON_Delete(tj);
+    for (int k = 0; k < VALVE_N_COMP; k++) {
+        snprintf(p, sizeof p, "%s/gt_%s.vtk", src, valve_components[k]);
+        mesh *m = OK_PTR(mesh_read(p));
+        for (int64_t i = 0; i < m->n_nodes; i++) affine4_apply(T, m->nodes + 3 * i, m->nodes + 3 * i);
+        snprintf(q, sizeof q, "%s/gt_%s.vtk", dst, valve_components[k]);
+        OK_INT(mesh_write(m, q, NULL));
+        mesh_free(m);
+    }
+    snprintf(p, sizeof p, "%s/landmarks.json", src);
+    cJSON *lj = read_json(p), *l = cJSON_GetObjectItemCaseSensitive(lj, "landmarks"), *e;
+    cJSON_ArrayForEach(e, l) {
+        cJSON *xyz = cJSON_IsObject(e) ? cJSON_GetObjectItemCaseSensitive(e, "xyz") : e;
+        double x[3];
+        for (int d = 0; d < 3; d++) x[d] = cJSON_GetArrayItem(xyz, d)->valuedouble;
+        affine4_apply(T, x, x);
+        for (int d = 0; d < 3; d++) cJSON_SetNumberValue(cJSON_GetArrayItem(xyz, d), x[d]);
+    }
+    snprintf(q, sizeof q, "%s/landmarks.json", dst);
+    write_json(q, lj);
+    cJSON_Delete(lj);
+
+    valve_case a, b;
+    char ia[500], ib[500], ga[500], gb[500], la[500], lb[500];
+    snprintf(ia, sizeof ia, "%s/image.nii.gz", src);
+    snprintf(ib, sizeof ib, "%s/image.nii.gz", dst);
+    snprintf(ga, sizeof ga, "%s/gt_%%s.vtk", src);
+    snprintf(gb, sizeof gb, "%s/gt_%%s.vtk", dst);
+    snprintf(la, sizeof la, "%s/landmarks.json", src);
+    snprintf(lb, sizeof lb, "%s/landmarks.json", dst);
+    OK_INT(valve_case_load(&a, "a", ia, ga, la));
+    OK_INT(valve_case_load(&b, "b", ib, gb, lb));
+    for (int r = 0; r < 4; r++)
+        for (int c = 0; c < 4; c++) {
+            assert_near(b.image->affine[r][c], a.image->affine[r][c], 1e-6);
+            assert_near(b.world_to_voxel[r][c], a.world_to_voxel[r][c], 1e-6);
+        }
+    /* (1e-4 mm: NIfTI stores the scanner affine in float32) */
+    for (int k = 0; k < VALVE_N_COMP; k++) {
+        assert_int_equal(a.gt[k]->n_nodes, b.gt[k]->n_nodes);
+        for (int64_t i = 0; i < 3 * a.gt[k]->n_nodes; i++) assert_near(b.gt[k]->nodes[i], a.gt[k]->nodes[i], 1e-4);
+    }
+    for (int k = 0; k < VALVE_N_LANDMARKS; k++)
+        for (int d = 0; d < 3; d++) assert_near(b.landmarks[k][d], a.landmarks[k][d], 1e-4);
+    valve_case_free(&b);
+    /* a transform file of another image is not applied */
+    tj = cJSON_CreateObject();
+    cJSON_AddItemToObject(tj, "voxel_to_scanner", json_mat(F));
+    cJSON_AddItemToObject(tj, "voxel_to_aligned", json_mat(F));
+    snprintf(q, sizeof q, "%s/image.transform.json", dst);
+    write_json(q, tj);
+    cJSON_Delete(tj);
+    OK_INT(valve_case_load(&b, "b", ib, NULL, NULL));
+    assert_near(b.image->affine[0][3], TF[0][3], 1e-6);
+    valve_case_free(&b);
+    /* a broken one is an error naming it */
+    FILE *f = OK_PTR(fopen(q, "w"));
+    fputs("{\"voxel_to_scanner\": 3}", f);
+    fclose(f);
+    assert_int_equal(valve_case_load(&b, "b", ib, NULL, NULL), -1);
+    assert_non_null(strstr(hg_error(), "image.transform.json: not a valve prep transform file"));
+    valve_case_free(&a);
+}
+
 int main(void) {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_prep_dicom_equals_nifti),
         cmocka_unit_test(test_prepped_oblique_scan_is_in_scanner_mm),
         cmocka_unit_test(test_predict_on_prepped_scan_lands_in_scanner_mm),
         cmocka_unit_test(test_misframed_images),
+        cmocka_unit_test(test_prepped_case_loads_in_model_frame),
     };
     return cmocka_run_group_tests(tests, setup, teardown);
 }

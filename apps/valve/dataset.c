@@ -1,4 +1,5 @@
 #include "apps/valve/dataset.h"
+#include "apps/valve/image_frame.h"
 #include "apps/valve/util.h"
 #include "mesh/io.h"
 #include "mesh/preprocess.h"
@@ -55,6 +56,20 @@ int valve_case_load(valve_case *c, const char *name, const char *image, const ch
     snprintf(c->name, sizeof c->name, "%s", name);
     c->image = volume_read_nifti(image);
     if (!c->image) return -1;
+    /* A prepped scan (valve prep's transform file beside it): its files are in scanner mm;
+     * the case is carried into the aligned frame, the model's world (docs/frames.md). */
+    double v2a[4][4], s2v[4][4], scanner_to_model[4][4];
+    char note[4400];
+    int prepped = valve_image_model_frame(image, c->image, v2a, note, sizeof note);
+    if (prepped < 0) { valve_case_free(c); return -1; }
+    if (prepped) {
+        if (affine4_invert(c->image->affine, s2v)) {
+            valve_case_free(c);
+            return hg_fail("%s: the voxel-to-world affine is singular", image);
+        }
+        affine4_mul(v2a, s2v, scanner_to_model);
+        memcpy(c->image->affine, v2a, sizeof v2a);
+    }
     if (affine4_invert(c->image->affine, c->world_to_voxel)) {
         valve_case_free(c);
         return hg_fail("%s: the voxel-to-world affine is singular", image);
@@ -74,10 +89,13 @@ int valve_case_load(valve_case *c, const char *name, const char *image, const ch
                 valve_case_free(c);
                 return hg_fail("%s: the ground truth has no points", path);
             }
+            for (int64_t i = 0; prepped && i < c->gt[k]->n_nodes; i++)
+                affine4_apply(scanner_to_model, c->gt[k]->nodes + 3 * i, c->gt[k]->nodes + 3 * i);
         }
     }
     if (landmarks) {
         if (valve_read_landmarks(landmarks, c->landmarks)) { valve_case_free(c); return -1; }
+        for (int k = 0; prepped && k < VALVE_N_LANDMARKS; k++) affine4_apply(scanner_to_model, c->landmarks[k], c->landmarks[k]);
         c->has_landmarks = true;
     }
     return 0;

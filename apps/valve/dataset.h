@@ -34,7 +34,11 @@ typedef struct valve_dataset {
  * be size^3 (size > 0; 0 = any). Messages name the file at fault. 0 or -1. */
 int valve_dataset_load(valve_dataset *d, const char *dir, const char *split, int size);
 /* One case from explicit files (predict/eval on real data): gt_fmt has one %s for the
- * component name (NULL: no ground truth); landmarks may be NULL. */
+ * component name (NULL: no ground truth); landmarks may be NULL. A prepped scan (valve prep's
+ * transform file beside the image, its voxel_to_scanner = the image's affine) has its image,
+ * meshes and landmarks in scanner mm: the case is carried into the aligned frame (image
+ * affine = voxel_to_aligned, meshes and landmarks by voxel_to_aligned * affine^-1), the
+ * model's world, so that prepped scans train and evaluate like phantoms. */
 int valve_case_load(valve_case *c, const char *name, const char *image, const char *gt_fmt,
                     const char *landmarks);
 void valve_case_free(valve_case *c);

@@ -31,9 +31,7 @@ static double max_abs_diff(const double A[4][4], const double B[4][4], int col0,
     return m;
 }
 
-/* The image's voxels in the model world: from its transform file if that belongs to it, else
- * its affine. note gets what was used. 0, or -1 on a transform file that cannot be read. */
-static int voxel_to_model(const char *path, const volume *img, double M[4][4], char *note, size_t n) {
+int valve_image_model_frame(const char *path, const volume *img, double M[4][4], char *note, size_t n) {
     memcpy(M, img->affine, sizeof(double[4][4]));
     char tp[4200];
     valve_transform_path(path, tp, sizeof tp);
@@ -51,9 +49,11 @@ static int voxel_to_model(const char *path, const volume *img, double M[4][4], c
         snprintf(note, n, "its own affine (%s belongs to another image: its voxel_to_scanner differs)", tp);
         return 0;
     }
+    double Vinv[4][4];
+    if (affine4_invert(V, Vinv)) return hg_fail("%s: voxel_to_aligned is singular", tp);
     memcpy(M, V, sizeof V);
     snprintf(note, n, "voxel_to_aligned of %s", tp);
-    return 0;
+    return 1;
 }
 
 /* "32x32x32, 2 x 2 x 2 mm, axes -x +y +z" */
@@ -102,7 +102,7 @@ volume *valve_image_for_model(const valve_run *r, const char *path, char *decisi
     const int64_t S = r->cfg.image_size;
     double M[4][4], Minv[4][4], model_to_image[4][4], out_affine[4][4];
     char source[4400], was[160], want[160];
-    if (voxel_to_model(path, img, M, source, sizeof source) ||
+    if (valve_image_model_frame(path, img, M, source, sizeof source) < 0 ||
         (affine4_invert(M, Minv) && hg_fail("%s: singular voxel frame", path))) {
         volume_free(img);
         return NULL;

@@ -23,6 +23,13 @@
 #define VALVE_IMAGE_FRAME_H
 #include <stddef.h>
 #include "apps/valve/run.h"
+#include "mesh/volume.h"
+
+/* IMAGE's voxels in the model world (as above): voxel_to_aligned of its transform file when
+ * that belongs to it (returns 1: the image is in scanner mm), else its affine (0); note (n
+ * bytes) says which. -1 (hg_error) on a transform file that cannot be read or has no
+ * voxel_to_scanner / voxel_to_aligned. */
+int valve_image_model_frame(const char *path, const volume *img, double voxel_to_model[4][4], char *note, size_t n);
 
 /* Reads IMAGE (NIfTI) and returns it on the model's voxel grid (cfg.image_size^3, the
  * checkpoint's voxels), its affine = voxel -> the image's world (where meshes are written).
