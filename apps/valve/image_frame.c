@@ -115,14 +115,15 @@ volume *valve_image_for_model(const valve_run *r, const char *path, char *decisi
     double stats_mean = sum / (double)nv;
     if (img->nx == S && img->ny == S && img->nz == S && max_abs_diff(M, F, 0, 2) <= 1e-4 * voxel &&
         max_abs_diff(M, F, 3, 3) <= 1e-3) {
-        memcpy(img->affine, out_affine, sizeof out_affine);
+        /* its voxels are the model's: its own affine places them in its world */
         snprintf(decision, n, "%s: frame as the checkpoint's (%s; through %s); intensities [%.3g, %.3g], mean %.3g: used as is",
                  path, want, source, lo, hi, stats_mean);
         return img;
     }
-    /* resample into the checkpoint's frame: model voxel -> model world (F) -> image voxel
-     * (M^-1) -> the image's world (its affine), where prep_resample samples */
-    memcpy(img->affine, M, sizeof M); /* sample in the model world */
+    /* resample into the checkpoint's frame in the model world: prep_resample samples through
+     * the input's affine, set to M, so model voxel -> model world (F) -> image voxel (M^-1);
+     * the result's affine then places the model's voxels in the image's world */
+    memcpy(img->affine, M, sizeof M);
     const int64_t size[3] = {S, S, S};
     double inside = 0;
     volume *out = prep_resample(img, size, F, 0.0, 1.0, 1, &inside);
