@@ -41,14 +41,14 @@ ifeq ($(MPI),1)
   B       := $(B)-mpi
   CFLAGS  += -DVALVE_MPI
 endif
-# mesh/dicom.cc is C++ (GDCM's API): compiled with the C flags but C++17, linked with -lstdc++.
+# mesh/dicom.cc is C++ (DCMTK's API): compiled with the C flags but C++17, linked with -lstdc++.
 CXX    ?= g++
 ifeq ($(FUZZ),1)
   CXX := clang++
 endif
-CXXFLAGS = $(filter-out -std=c11,$(CFLAGS)) -std=c++17 -I/usr/include/gdcm-3.0
-GDCM_LIBS = -lgdcmMSFF -lgdcmDSED -lgdcmCommon
-LDLIBS  = -lopenblas -lniftiio -lznz -lz -lpng -lcjson $(GDCM_LIBS) -lstdc++ -lm
+CXXFLAGS = $(filter-out -std=c11,$(CFLAGS)) -std=c++17
+DCMTK_LIBS = -ldcmjpls -ldcmjpeg -ldcmimage -ldcmimgle -ldcmdata -loflog -lofstd
+LDLIBS  = -lopenblas -lniftiio -lznz -lz -lpng -lcjson $(DCMTK_LIBS) -lstdc++ -lm
 LDFLAGS = -fopenmp $(LDSAN)
 
 LAYERS := tensor nn losses mesh

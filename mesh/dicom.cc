@@ -1,19 +1,23 @@
-// DICOM series -> volume through GDCM (C++, behind the C interface of mesh/dicom.h).
-// GDCM decodes each file (every transfer syntax Debian's build supports: raw, JPEG, JPEG-LS,
-// JPEG 2000, RLE) and gives its geometry; the series checks and the ordering are ours.
+// DICOM series -> volume through DCMTK (C++, behind the C interface of mesh/dicom.h).
+// DCMTK parses each file and decodes its pixel data (raw, and with the codecs registered
+// below: JPEG baseline/extended/lossless, JPEG-LS, RLE); the geometry, the series checks and
+// the ordering are ours.
 #include "mesh/dicom.h"
 
-#include <gdcmDirectory.h>
-#include <gdcmImageReader.h>
-#include <gdcmStringFilter.h>
-#include <gdcmSystem.h>
-#include <gdcmTrace.h>
+#include <dcmtk/config/osconfig.h>
+#include <dcmtk/dcmdata/dcrledrg.h>
+#include <dcmtk/dcmdata/dctk.h>
+#include <dcmtk/dcmjpeg/djdecode.h>
+#include <dcmtk/dcmjpls/djdecode.h>
+#include <dcmtk/oflog/oflog.h>
 
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <filesystem>
+#include <mutex>
 #include <string>
 #include <vector>
 
@@ -28,91 +32,121 @@ struct slice {
     std::string series;
     std::vector<float> values;  // rows x columns, row-major (column index fastest)
     unsigned rows = 0, cols = 0;
-    double ipp[3] = {0, 0, 0}, iop[6] = {0, 0, 0, 0, 0, 0}, spacing[3] = {1, 1, 1};
+    double ipp[3] = {0, 0, 0}, iop[6] = {0, 0, 0, 0, 0, 0};
+    double spacing[2] = {1, 1}; // [0] between columns (along r), [1] between rows (along c)
     double pos = 0;             // ipp . n
     std::string tilt;           // GantryDetectorTilt as written ("" if absent)
     double thickness = 0;       // SliceThickness (0 if absent): dz of a one-slice volume
 };
 
-std::string trimmed(std::string s) {
-    while (!s.empty() && (s.back() == ' ' || s.back() == '\0')) s.pop_back();
-    return s;
+// Codecs are registered once per process (DCMTK keeps them in a global list) and
+// deregistered at exit (else the list's entries leak); DCMTK's log (warnings on stderr) is
+// silenced: our messages say what went wrong, in one line.
+void dcmtk_init() {
+    static std::once_flag once;
+    std::call_once(once, [] {
+        OFLog::configure(OFLogger::OFF_LOG_LEVEL);
+        DJDecoderRegistration::registerCodecs();
+        DJLSDecoderRegistration::registerCodecs();
+        DcmRLEDecoderRegistration::registerCodecs();
+        std::atexit([] {
+            DJDecoderRegistration::cleanup();
+            DJLSDecoderRegistration::cleanup();
+            DcmRLEDecoderRegistration::cleanup();
+        });
+    });
 }
 
-// Stored values -> slope * v + intercept, for the scalar types CT uses.
-template <class T>
-void rescale(const char *buf, size_t n, double slope, double inter, std::vector<float> &out) {
-    out.resize(n);
-    for (size_t t = 0; t < n; t++) {
-        T v;
-        std::memcpy(&v, buf + t * sizeof(T), sizeof(T));
-        out[t] = (float)(slope * (double)v + inter);
+// n numbers of a multi-valued element (DS); -1 (hg_fail) if absent or not finite.
+int get_numbers(DcmDataset *ds, const DcmTagKey &tag, const char *name, int n, double *out, const std::string &path) {
+    for (int k = 0; k < n; k++) {
+        Float64 v = 0;
+        if (ds->findAndGetFloat64(tag, v, (unsigned long)k).bad())
+            return hg_fail("%s: no %s (value %d of %d): not a CT slice with its geometry", path.c_str(), name, k + 1, n);
+        if (!std::isfinite(v)) return hg_fail("%s: %s is not finite", path.c_str(), name);
+        out[k] = v;
     }
+    return 0;
+}
+
+std::string get_string(DcmDataset *ds, const DcmTagKey &tag) {
+    OFString s;
+    if (ds->findAndGetOFString(tag, s).bad()) return "";
+    return std::string(s.c_str());
 }
 
 // One file -> slice; 0 or -1 (hg_fail naming the file).
 int read_slice(const std::string &path, slice &s) {
-    gdcm::ImageReader r;
-    r.SetFileName(path.c_str());
-    if (!r.Read()) return hg_fail("%s: not a DICOM image (GDCM cannot read it)", path.c_str());
-    const gdcm::Image &img = r.GetImage();
-    const gdcm::PixelFormat &pf = img.GetPixelFormat();
-    if (pf.GetSamplesPerPixel() != 1)
-        return hg_fail("%s: %u samples per pixel (colour): a CT slice has one", path.c_str(), pf.GetSamplesPerPixel());
-    if (img.GetNumberOfDimensions() == 3 && img.GetDimension(2) > 1)
-        return hg_fail("%s: a multi-frame image (%u frames): give a series of single-frame files",
-                       path.c_str(), img.GetDimension(2));
+    DcmFileFormat ff;
+    OFCondition st = ff.loadFile(path.c_str());
+    if (st.bad()) return hg_fail("%s: not a readable DICOM file (%s)", path.c_str(), st.text());
+    DcmDataset *ds = ff.getDataset();
     s.path = path;
-    s.cols = img.GetDimension(0);
-    s.rows = img.GetDimension(1);
-    if (s.cols == 0 || s.rows == 0) return hg_fail("%s: empty image", path.c_str());
-    for (int d = 0; d < 3; d++) s.ipp[d] = img.GetOrigin(d), s.spacing[d] = img.GetSpacing(d);
-    for (int d = 0; d < 6; d++) s.iop[d] = img.GetDirectionCosines(d);
-    for (double v : s.ipp)
-        if (!std::isfinite(v)) return hg_fail("%s: ImagePositionPatient is not finite", path.c_str());
+    Uint16 rows = 0, cols = 0, spp = 1, alloc = 0, stored = 0, pixrep = 0;
+    if (ds->findAndGetUint16(DCM_Rows, rows).bad() || ds->findAndGetUint16(DCM_Columns, cols).bad() ||
+        !ds->tagExists(DCM_PixelData))
+        return hg_fail("%s: not a DICOM image (no Rows, Columns or PixelData)", path.c_str());
+    ds->findAndGetUint16(DCM_SamplesPerPixel, spp);
+    ds->findAndGetUint16(DCM_BitsAllocated, alloc);
+    if (ds->findAndGetUint16(DCM_BitsStored, stored).bad()) stored = alloc;
+    ds->findAndGetUint16(DCM_PixelRepresentation, pixrep);
+    Sint32 frames = 1;
+    ds->findAndGetSint32(DCM_NumberOfFrames, frames);
+    if (spp != 1) return hg_fail("%s: %u samples per pixel (colour): a CT slice has one", path.c_str(), spp);
+    if (frames > 1)
+        return hg_fail("%s: a multi-frame image (%d frames): give a series of single-frame files", path.c_str(), (int)frames);
+    if (rows == 0 || cols == 0) return hg_fail("%s: empty image", path.c_str());
+    if (!(alloc == 8 || alloc == 16) || stored == 0 || stored > alloc)
+        return hg_fail("%s: %u bits allocated, %u stored: CT slices have 8 or 16", path.c_str(), alloc, stored);
+    s.rows = rows, s.cols = cols;
+    double ps[2];
+    if (get_numbers(ds, DCM_ImagePositionPatient, "ImagePositionPatient", 3, s.ipp, path) ||
+        get_numbers(ds, DCM_ImageOrientationPatient, "ImageOrientationPatient", 6, s.iop, path) ||
+        get_numbers(ds, DCM_PixelSpacing, "PixelSpacing", 2, ps, path))
+        return -1;
+    s.spacing[0] = ps[1], s.spacing[1] = ps[0];
     const double *r_ = s.iop, *c_ = s.iop + 3;
     double rr = r_[0] * r_[0] + r_[1] * r_[1] + r_[2] * r_[2], cc = c_[0] * c_[0] + c_[1] * c_[1] + c_[2] * c_[2];
     double rc = r_[0] * c_[0] + r_[1] * c_[1] + r_[2] * c_[2];
     if (!(std::fabs(rr - 1) < 1e-3 && std::fabs(cc - 1) < 1e-3 && std::fabs(rc) < 1e-3))
         return hg_fail("%s: ImageOrientationPatient (%g %g %g %g %g %g) is not two orthonormal directions",
                        path.c_str(), r_[0], r_[1], r_[2], c_[0], c_[1], c_[2]);
-    if (!(s.spacing[0] > 0 && s.spacing[1] > 0 && std::isfinite(s.spacing[0]) && std::isfinite(s.spacing[1])))
-        return hg_fail("%s: pixel spacing %g x %g mm", path.c_str(), s.spacing[1], s.spacing[0]);
-    double slope = img.GetSlope(), inter = img.GetIntercept();
+    if (!(s.spacing[0] > 0 && s.spacing[1] > 0))
+        return hg_fail("%s: PixelSpacing %g x %g mm", path.c_str(), ps[0], ps[1]);
+    Float64 slope = 1, inter = 0;
+    ds->findAndGetFloat64(DCM_RescaleSlope, slope);
+    ds->findAndGetFloat64(DCM_RescaleIntercept, inter);
     if (!std::isfinite(slope) || !std::isfinite(inter) || slope == 0)
         return hg_fail("%s: rescale slope %g, intercept %g", path.c_str(), slope, inter);
-    std::vector<char> buf(img.GetBufferLength());
-    if (buf.empty() || !img.GetBuffer(buf.data())) return hg_fail("%s: cannot decode the pixel data", path.c_str());
-    size_t n = (size_t)s.rows * s.cols;
-    size_t bytes = 0;
-    switch (pf.GetScalarType()) {
-        case gdcm::PixelFormat::UINT8: bytes = 1; break;
-        case gdcm::PixelFormat::INT8: bytes = 1; break;
-        case gdcm::PixelFormat::UINT16: bytes = 2; break;
-        case gdcm::PixelFormat::INT16: bytes = 2; break;
-        case gdcm::PixelFormat::UINT32: bytes = 4; break;
-        case gdcm::PixelFormat::INT32: bytes = 4; break;
-        case gdcm::PixelFormat::FLOAT32: bytes = 4; break;
-        case gdcm::PixelFormat::FLOAT64: bytes = 8; break;
-        default: return hg_fail("%s: pixel type %s is not supported", path.c_str(), pf.GetScalarTypeAsString());
+    // compressed pixel data decoded in place (the registered codecs), then read raw
+    DcmXfer xfer(ds->getOriginalXfer());
+    if (ds->chooseRepresentation(EXS_LittleEndianExplicit, nullptr).bad() || !ds->canWriteXfer(EXS_LittleEndianExplicit))
+        return hg_fail("%s: cannot decode its pixel data (transfer syntax %s)", path.c_str(), xfer.getXferName());
+    const size_t n = (size_t)rows * cols;
+    s.values.resize(n);
+    // stored bits -> integer: mask to BitsStored, sign-extend when PixelRepresentation = 1
+    const uint32_t mask = stored >= 32 ? 0xffffffffu : ((1u << stored) - 1);
+    auto value = [&](uint32_t raw) {
+        raw &= mask;
+        double v = (pixrep && (raw >> (stored - 1)) & 1) ? (double)raw - (double)(1ull << stored) : (double)raw;
+        return (float)(slope * v + inter);
+    };
+    unsigned long count = 0;
+    if (alloc == 8) {
+        const Uint8 *p = nullptr;
+        if (ds->findAndGetUint8Array(DCM_PixelData, p, &count).bad() || !p || count < n)
+            return hg_fail("%s: pixel data shorter than %u x %u", path.c_str(), rows, cols);
+        for (size_t t = 0; t < n; t++) s.values[t] = value(p[t]);
+    } else {
+        const Uint16 *p = nullptr;
+        if (ds->findAndGetUint16Array(DCM_PixelData, p, &count).bad() || !p || count < n)
+            return hg_fail("%s: pixel data shorter than %u x %u", path.c_str(), rows, cols);
+        for (size_t t = 0; t < n; t++) s.values[t] = value(p[t]);
     }
-    if (buf.size() < n * bytes) return hg_fail("%s: pixel data shorter than %u x %u", path.c_str(), s.rows, s.cols);
-    switch (pf.GetScalarType()) {
-        case gdcm::PixelFormat::UINT8: rescale<uint8_t>(buf.data(), n, slope, inter, s.values); break;
-        case gdcm::PixelFormat::INT8: rescale<int8_t>(buf.data(), n, slope, inter, s.values); break;
-        case gdcm::PixelFormat::UINT16: rescale<uint16_t>(buf.data(), n, slope, inter, s.values); break;
-        case gdcm::PixelFormat::INT16: rescale<int16_t>(buf.data(), n, slope, inter, s.values); break;
-        case gdcm::PixelFormat::UINT32: rescale<uint32_t>(buf.data(), n, slope, inter, s.values); break;
-        case gdcm::PixelFormat::INT32: rescale<int32_t>(buf.data(), n, slope, inter, s.values); break;
-        case gdcm::PixelFormat::FLOAT32: rescale<float>(buf.data(), n, slope, inter, s.values); break;
-        default: rescale<double>(buf.data(), n, slope, inter, s.values); break;
-    }
-    gdcm::StringFilter sf;
-    sf.SetFile(r.GetFile());
-    s.series = trimmed(sf.ToString(gdcm::Tag(0x0020, 0x000e)));
-    s.tilt = trimmed(sf.ToString(gdcm::Tag(0x0018, 0x1120)));
-    std::string th = trimmed(sf.ToString(gdcm::Tag(0x0018, 0x0050)));
-    s.thickness = th.empty() ? 0 : std::strtod(th.c_str(), nullptr);
+    s.series = get_string(ds, DCM_SeriesInstanceUID);
+    s.tilt = get_string(ds, DCM_GantryDetectorTilt);
+    Float64 th = 0;
+    if (ds->findAndGetFloat64(DCM_SliceThickness, th).good() && std::isfinite(th)) s.thickness = th;
     return 0;
 }
 
@@ -124,13 +158,13 @@ void cross(const double a[3], const double b[3], double c[3]) {
 
 // The files of a series folder, in name order (only for deterministic messages).
 int list_folder(const char *dir, std::vector<std::string> &files) {
-    gdcm::Directory d;
-    d.Load(dir, false);
-    for (const std::string &f : d.GetFilenames()) {
-        std::string base = f.substr(f.find_last_of('/') + 1);
-        if (base.empty() || base[0] == '.' || base == "DICOMDIR") continue;
-        files.push_back(f);
+    std::error_code ec;
+    for (const auto &e : std::filesystem::directory_iterator(dir, ec)) {
+        std::string base = e.path().filename().string();
+        if (base.empty() || base[0] == '.' || base == "DICOMDIR" || e.is_directory(ec)) continue;
+        files.push_back(e.path().string());
     }
+    if (ec) return hg_fail("%s: cannot list the folder: %s", dir, ec.message().c_str());
     std::sort(files.begin(), files.end());
     if (files.empty()) return hg_fail("%s: no DICOM files in the folder", dir);
     return 0;
@@ -190,8 +224,7 @@ volume *assemble(const char *where, std::vector<slice> &sl) {
     if (!v) return hg_fail("%s: %s", where, hg_error()), nullptr;
     size_t plane = (size_t)a.rows * a.cols;
     for (size_t k = 0; k < sl.size(); k++) std::memcpy(v->data + k * plane, sl[k].values.data(), plane * sizeof(float));
-    // LPS voxel -> patient, then x and y negated (RAS). GDCM's spacing: [0] between columns
-    // (along r), [1] between rows (along c).
+    // LPS voxel -> patient, then x and y negated (RAS)
     const double sign[3] = {-1, -1, 1};
     for (int d = 0; d < 3; d++) {
         v->affine[d][0] = sign[d] * a.iop[d] * a.spacing[0];
@@ -206,7 +239,8 @@ volume *assemble(const char *where, std::vector<slice> &sl) {
 
 extern "C" int volume_is_dicom(const char *path) {
     if (!path) return 0;
-    if (gdcm::System::FileIsDirectory(path)) return 1;
+    std::error_code ec;
+    if (std::filesystem::is_directory(path, ec)) return 1;
     FILE *f = std::fopen(path, "rb");
     if (!f) return 0;
     char head[132];
@@ -217,16 +251,14 @@ extern "C" int volume_is_dicom(const char *path) {
 
 extern "C" volume *volume_read_dicom(const char *path) {
     if (!path) return hg_fail("volume_read_dicom: no path"), nullptr;
-    // GDCM's own warnings and errors would print beside our one-line message
-    gdcm::Trace::SetWarning(false);
-    gdcm::Trace::SetError(false);
-    gdcm::Trace::SetDebug(false);
     try {
+        dcmtk_init();
         std::vector<std::string> files;
-        if (gdcm::System::FileIsDirectory(path)) {
+        std::error_code ec;
+        if (std::filesystem::is_directory(path, ec)) {
             if (list_folder(path, files)) return nullptr;
         } else {
-            if (!gdcm::System::FileExists(path)) return hg_fail("%s: no such file or folder", path), nullptr;
+            if (!std::filesystem::exists(path, ec)) return hg_fail("%s: no such file or folder", path), nullptr;
             files.push_back(path);
         }
         std::vector<slice> sl(files.size());

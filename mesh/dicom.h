@@ -1,4 +1,4 @@
-/* DICOM images (CT series) through GDCM, into a volume with its voxel-to-world affine.
+/* DICOM images (CT series) through DCMTK, into a volume with its voxel-to-world affine.
  *
  * World = RAS mm, as NIfTI (and dcm2niix) write it: DICOM's patient coordinates (LPS) with x
  * and y negated. Voxel (i, j, k) = (column, row, slice): i along ImageOrientationPatient's
@@ -11,8 +11,9 @@
  * A folder holds one series, one single-frame file per slice (files whose names start with
  * '.' and DICOMDIR are skipped; subfolders are not read). Slices are ordered by their position
  * along n (ImagePositionPatient . n), not by file name or InstanceNumber; dz is the distance
- * between neighbours. Refused with one line naming a file: a file GDCM cannot read as an
- * image, colour or multi-frame images, a second SeriesInstanceUID, another orientation (any
+ * between neighbours. Refused with one line naming a file: a file DCMTK cannot parse (e.g.
+ * truncated) or an image without its geometry (ImagePositionPatient, ImageOrientationPatient,
+ * PixelSpacing) or pixel data, pixel data it cannot decode, colour or multi-frame images, a second SeriesInstanceUID, another orientation (any
  * cosine off by > 1e-4), size or pixel spacing, two slices at one position, non-uniform
  * spacing (a gap: a neighbour distance off the smallest by more than 1 % + 0.01 mm), and a
  * sheared stack (the step between slices leaving n by more than 1 % + 0.01 mm, as from a

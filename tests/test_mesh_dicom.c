@@ -1,7 +1,8 @@
-/* DICOM series through GDCM (mesh/dicom.cc): the series written by pydicom
+/* DICOM series through DCMTK (mesh/dicom.cc): the series written by pydicom
  * (tests/fixtures/dicom_series.py) read to the same volume and affine as the NIfTI files that
  * script wrote with nibabel from the same array (position order, not name order; per-slice
- * rescale; oblique orientation; LPS -> RAS), and the refusals name the offending file. */
+ * rescale; oblique orientation; LPS -> RAS), and the refusals name the offending file; a slice
+ * cut short at any length is refused (GDCM, tried first, aborted on such files). */
 #include "testutil.h"
 #include <sys/stat.h>
 #include <unistd.h>
@@ -110,7 +111,7 @@ static void test_refusals(void **state) {
     refused(FIX "tilt", "tilt/IM0001.dcm", "gantry tilt");
     refused(FIX "tilt", "tilt/IM0001.dcm", "GantryDetectorTilt 12");
     refused("/nonexistent/dir", "/nonexistent/dir", "no such file");
-    refused(FIX "oblique_landmarks.json", "oblique_landmarks.json", "not a DICOM image");
+    refused(FIX "oblique_landmarks.json", "oblique_landmarks.json", "not a readable DICOM file");
     /* an empty folder; a folder with a stray text file */
     char dir[128], f[200];
     snprintf(dir, sizeof dir, "/tmp/hg_test_dicom_%d", (int)getpid());
@@ -120,7 +121,30 @@ static void test_refusals(void **state) {
     FILE *fp = fopen(f, "w");
     fputs("not an image\n", fp);
     fclose(fp);
-    refused(dir, "notes.txt", "not a DICOM image");
+    refused(dir, "notes.txt", "not a readable DICOM file");
+    unlink(f);
+    /* a slice cut short anywhere: refused (the whole file reads) */
+    FILE *in = OK_PTR(fopen(FIX "axial/IM0001.dcm", "rb"));
+    unsigned char buf[8192];
+    size_t size = fread(buf, 1, sizeof buf, in);
+    fclose(in);
+    assert_true(size > 3000 && size < sizeof buf);
+    snprintf(f, sizeof f, "%s/cut.dcm", dir);
+    for (size_t len = 0; len <= size; len += len < 200 ? 1 : 7) {
+        size_t l = len > size ? size : len;
+        fp = OK_PTR(fopen(f, "wb"));
+        fwrite(buf, 1, l, fp);
+        fclose(fp);
+        hg_clear_error();
+        volume *v = volume_read_dicom(f);
+        if (l < size && v) fail_msg("%s cut to %zu of %zu bytes was read", f, l, size);
+        if (!v && !strstr(hg_error(), "cut.dcm")) fail_msg("cut to %zu: \"%s\"", l, hg_error());
+        volume_free(v);
+    }
+    fp = OK_PTR(fopen(f, "wb"));
+    fwrite(buf, 1, size, fp);
+    fclose(fp);
+    volume_free(OK_PTR(volume_read_dicom(f)));
     unlink(f);
     rmdir(dir);
 }
