@@ -3,6 +3,7 @@
 #include "apps/valve/cli.h"
 #include "apps/valve/eval.h"
 #include "apps/valve/fe_ready.h"
+#include "apps/valve/image_frame.h"
 #include "apps/valve/preview.h"
 #include "apps/valve/run.h"
 #include "mesh/io.h"
@@ -28,7 +29,12 @@ static const char *usage =
     "max node shift (mm) and the time. If some element cannot be made valid the best mesh is\n"
     "still written, the elements left are named, and the exit status is 1.\n"
     "  --min-quality Q   the scaled Jacobian every element must reach, in (0, 1) (default 0.2)\n"
-    "  --raw             write the network's mesh untouched\n";
+    "  --raw             write the network's mesh untouched\n"
+    "\n"
+    "Each image is first compared with the checkpoint's voxel frame (size, spacing,\n"
+    "orientation; through IMAGE's .transform.json from valve prep if there is one) and used\n"
+    "as is, resampled into it, or refused (e.g. intensities outside [0, 1]: raw HU); the\n"
+    "decision is printed. Meshes are in the image's world (scanner mm for a prepped scan).\n";
 
 /* Write mesh + quality files for one prediction; name: output path without extension. */
 int valve_write_prediction(const mesh *m, const volume *image, const char *name, bool preview) {
@@ -99,7 +105,9 @@ int cmd_predict(int argc, char **argv) {
     int status = c ? CLI_OK : CLI_FAIL;
     for (int i = first_image; i < argc && status == CLI_OK; i++) {
         if (argv[i][0] == '-') { if (strcmp(argv[i], "--no-preview") && strcmp(argv[i], "--raw")) i++; continue; }
-        volume *img = volume_read_nifti(argv[i]);
+        char decision[9000];
+        volume *img = valve_image_for_model(&run, argv[i], decision, sizeof decision);
+        if (img) printf("%s\n", decision);
         double secs = 0;
         mesh *m = img ? valve_run_predict(&run, c, img, argv[i], &secs) : NULL;
         char name[4096], base[4300];

@@ -7,22 +7,29 @@
 #include <stdlib.h>
 #include <string.h>
 #include "cli.h"
+#include "mesh/dicom.h"
 #include "mesh/mesh.h"
 #include "mesh/preprocess.h"
 #include "mesh/volume.h"
 #include "template.h"
+#include "util.h"
 #include "tensor/error.h"
 
 static void prep_help(FILE *f) {
     fprintf(f,
-            "usage: valve prep IN.nii[.gz] --landmarks L.json --out OUT.nii[.gz]\n"
+            "usage: valve prep IN --landmarks L.json --out OUT.nii[.gz]\n"
             "                  [--window LO,HI] [--size V] [--names A,B,C] [--no-antialias]\n"
+            "IN: a NIfTI file (.nii, .nii.gz), a DICOM CT series folder (one series; slices\n"
+            "ordered by position; gaps, mixed series and gantry tilt refused) or one DICOM file.\n"
             "Windows the HU to [LO,HI] -> [0,1] (default -100,700), resamples to 1 mm (trilinear,\n"
             "through the input's affine), aligns rigidly by three landmarks onto the default\n"
             "valve template's (their centroid, plane normal and first direction), crops V^3\n"
-            "(default 64) centred on the template. Writes OUT and OUT's stem + .transform.json:\n"
-            "voxel_to_scanner / aligned_to_scanner 4x4 matrices (row-major) that map output\n"
-            "voxels / output world mm back to the scanner, and their inverses.\n"
+            "(default 64) centred on the template. OUT's affine (sform and qform, code scanner)\n"
+            "maps its voxels to the input's world (scanner RAS mm), so meshes predicted on it\n"
+            "lie on the input scan. Also writes OUT's stem + .transform.json: voxel_to_scanner\n"
+            "(= OUT's affine), voxel_to_aligned (the voxels in the template's frame, which\n"
+            "valve predict checks against the model's), aligned_to_scanner, and inverses\n"
+            "(4x4, row-major).\n"
             "  L.json: {\"landmarks\": {NAME: {\"xyz\": [x,y,z]} | [x,y,z], ...}} (as written by\n"
             "          valve phantoms), {\"points\": [[x,y,z] x3]}, or a bare array of 3 points;\n"
             "          scanner mm\n"
@@ -88,15 +95,6 @@ static cJSON *json_mat4(const double A[4][4]) {
     return rows;
 }
 
-/* OUT.nii.gz -> OUT.transform.json */
-static void transform_path(const char *out, char *buf, size_t n) {
-    size_t len = strlen(out);
-    size_t stem = len;
-    if (len > 7 && !strcmp(out + len - 7, ".nii.gz")) stem = len - 7;
-    else if (len > 4 && !strcmp(out + len - 4, ".nii")) stem = len - 4;
-    snprintf(buf, n, "%.*s.transform.json", (int)stem, out);
-}
-
 int cmd_prep(int argc, char **argv) {
     const char *cmd = "prep", *in_path = NULL, *lm_path = NULL, *out_path = NULL;
     prep_opts o = prep_default_opts();
@@ -134,7 +132,7 @@ int cmd_prep(int argc, char **argv) {
             return cli_usage(cmd, "unexpected argument %s", a);
         }
     }
-    if (!in_path) return cli_usage(cmd, "an input image IN.nii[.gz] is required");
+    if (!in_path) return cli_usage(cmd, "an input image (IN.nii[.gz] or a DICOM folder/file) is required");
     if (!lm_path) return cli_usage(cmd, "--landmarks L.json is required");
     if (!out_path) return cli_usage(cmd, "--out OUT.nii[.gz] is required");
 
@@ -159,7 +157,7 @@ int cmd_prep(int argc, char **argv) {
 
     double lm[3][3];
     if (read_landmarks(lm_path, names, lm)) return cli_fail(cmd, "%s", hg_error());
-    volume *in = volume_read_nifti(in_path);
+    volume *in = volume_is_dicom(in_path) ? volume_read_dicom(in_path) : volume_read_nifti(in_path);
     if (!in) return cli_fail(cmd, "%s", hg_error());
     double v2s[4][4], a2s[4][4], s2a[4][4], s2v[4][4];
     volume *out = prep_ct(in, lm, &o, v2s, a2s);
@@ -167,6 +165,11 @@ int cmd_prep(int argc, char **argv) {
     if (!out) return cli_fail(cmd, "%s: %s", in_path, hg_error());
     affine4_invert(a2s, s2a);
     affine4_invert(v2s, s2v);
+    /* the image is written in the scanner's frame; its voxels in the aligned (template)
+     * frame go to the transform file */
+    double v2a[4][4];
+    memcpy(v2a, out->affine, sizeof v2a);
+    memcpy(out->affine, v2s, sizeof v2s);
     if (volume_write_nifti(out, out_path)) {
         volume_free(out);
         return cli_fail(cmd, "%s", hg_error());
@@ -176,7 +179,9 @@ int cmd_prep(int argc, char **argv) {
     cJSON_AddStringToObject(root, "input", in_path);
     cJSON_AddStringToObject(root, "landmarks_file", lm_path);
     cJSON_AddStringToObject(root, "convention", "row-major 4x4; [x y z 1]^T column vectors; mm; voxel = (i, j, k) of the output");
+    cJSON_AddStringToObject(root, "image_frame", "scanner: the image's affine is voxel_to_scanner");
     cJSON_AddItemToObject(root, "voxel_to_scanner", json_mat4(v2s));
+    cJSON_AddItemToObject(root, "voxel_to_aligned", json_mat4(v2a));
     cJSON_AddItemToObject(root, "aligned_to_scanner", json_mat4(a2s));
     cJSON_AddItemToObject(root, "scanner_to_aligned", json_mat4(s2a));
     cJSON_AddItemToObject(root, "scanner_to_voxel", json_mat4(s2v));
@@ -203,7 +208,7 @@ int cmd_prep(int argc, char **argv) {
     char *txt = cJSON_Print(root);
     cJSON_Delete(root);
     char path[4200];
-    transform_path(out_path, path, sizeof path);
+    valve_transform_path(out_path, path, sizeof path);
     if (!txt) return cli_fail(cmd, "%s: out of memory", path);
     int bad = hg_write_text_atomic(path, txt);
     free(txt);
