@@ -14,7 +14,11 @@
 CC      ?= cc
 SAN     ?= 0
 OPT     ?= -O3
+# -Wformat=2 -Werror=format-nonliteral -Werror=format-security: a format string is a literal
+# (or a printf-like function's own format parameter), so no file name, case name or label from
+# a user ever reaches a format argument (issue 20); the build fails otherwise.
 CFLAGS_COMMON = -std=c11 -D_GNU_SOURCE -Wall -Wextra -Wno-unused-parameter -fopenmp -g \
+                -Wformat=2 -Werror=format-nonliteral -Werror=format-security \
                 -I. -Itensor -I/usr/include/nifti -MMD -MP
 ifeq ($(FUZZ),1)
   # libFuzzer harnesses (tests/fuzz/): every object instrumented for coverage + ASan/UBSan.

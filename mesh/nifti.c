@@ -6,6 +6,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <zlib.h>
 #include <sys/stat.h>
 #include "tensor/atomic_file.h"
 #include "mesh/volume.h"
@@ -198,41 +199,43 @@ done:
     return v;
 }
 
-/* Temporary name beside path keeping its extension: dir/X.nii.gz -> dir/X.tmp.nii.gz. */
-static char *tmp_name(const char *path, const char **ext_out) {
-    size_t n = strlen(path);
-    const char *ext = NULL;
-    if (n > 7 && !strcmp(path + n - 7, ".nii.gz")) ext = ".nii.gz";
-    else if (n > 4 && !strcmp(path + n - 4, ".nii")) ext = ".nii";
-    if (!ext) return NULL;
-    size_t stem = n - strlen(ext);
-    char *t = malloc(n + 8);
-    if (!t) return NULL;
-    memcpy(t, path, stem);
-    sprintf(t + stem, ".tmp%s", ext);
-    *ext_out = ext;
-    return t;
+/* The file's bytes, gzip'ed (zlib, gzip wrapper) into a malloc'd buffer; NULL when out of memory. */
+static unsigned char *gzip_bytes(const unsigned char *const *parts, const size_t *sizes, int n_parts, size_t *out_n) {
+    z_stream z;
+    memset(&z, 0, sizeof z);
+    if (deflateInit2(&z, 6, Z_DEFLATED, 15 + 16, 8, Z_DEFAULT_STRATEGY) != Z_OK) return NULL;
+    size_t total = 0;
+    for (int k = 0; k < n_parts; k++) total += sizes[k];
+    size_t cap = deflateBound(&z, (uLong)total) + 64;
+    unsigned char *out = malloc(cap);
+    int rc = out ? Z_OK : Z_MEM_ERROR;
+    z.next_out = out;
+    z.avail_out = (uInt)cap;
+    for (int k = 0; k < n_parts && rc == Z_OK; k++) {
+        z.next_in = (Bytef *)parts[k];
+        z.avail_in = (uInt)sizes[k];
+        rc = deflate(&z, k == n_parts - 1 ? Z_FINISH : Z_NO_FLUSH);
+        if (k == n_parts - 1) rc = rc == Z_STREAM_END ? Z_OK : Z_BUF_ERROR;
+    }
+    *out_n = z.total_out;
+    deflateEnd(&z);
+    if (rc != Z_OK) { free(out); return NULL; }
+    return out;
 }
 
 int volume_write_nifti(const volume *v, const char *path) {
     if (!v || !path) return hg_fail("volume_write_nifti: NULL volume or path");
-    const char *ext = NULL;
-    char *tmp = tmp_name(path, &ext);
-    if (!tmp) return hg_fail("%s: a NIfTI file name must end in .nii or .nii.gz", path);
+    size_t plen = strlen(path);
+    bool gz = plen > 7 && !strcmp(path + plen - 7, ".nii.gz");
+    if (!gz && !(plen > 4 && !strcmp(path + plen - 4, ".nii")))
+        return hg_fail("%s: a NIfTI file name must end in .nii or .nii.gz", path);
     for (int r = 0; r < 4; r++)
         for (int c = 0; c < 4; c++)
-            if (!isfinite(v->affine[r][c])) {
-                free(tmp);
-                return hg_fail("%s: non-finite affine, not written", path);
-            }
+            if (!isfinite(v->affine[r][c])) return hg_fail("%s: non-finite affine, not written", path);
     nifti_set_debug_level(0);
     int dims[8] = {3, (int)v->nx, (int)v->ny, (int)v->nz, 1, 1, 1, 1};
-    nifti_image *nim = nifti_make_new_nim(dims, DT_FLOAT32, 1);
-    if (!nim) {
-        free(tmp);
-        return hg_fail("%s: libniftiio could not create an image", path);
-    }
-    memcpy(nim->data, v->data, (size_t)(v->nx * v->ny * v->nz) * sizeof(float));
+    nifti_image *nim = nifti_make_new_nim(dims, DT_FLOAT32, 0);
+    if (!nim) return hg_fail("%s: libniftiio could not create an image", path);
     mat44 A;
     for (int r = 0; r < 4; r++)
         for (int c = 0; c < 4; c++) A.m[r][c] = (float)v->affine[r][c];
@@ -254,33 +257,30 @@ int volume_write_nifti(const volume *v, const char *path) {
     nim->xyz_units = NIFTI_UNITS_MM;
     nim->scl_slope = 1, nim->scl_inter = 0;
     nim->nifti_type = NIFTI_FTYPE_NIFTI1_1;
-    free(nim->fname);
-    free(nim->iname);
-    nim->fname = strdup(tmp);
-    nim->iname = strdup(tmp);
     nim->iname_offset = 352;
-    /* libniftiio prints to stderr and returns nothing when it cannot open the file: try first. */
-    FILE *probe = fopen(tmp, "wb");
-    if (!probe) {
-        int e = errno;
-        nifti_image_free(nim);
-        free(tmp);
-        return hg_fail("%s: cannot write: %s", path, strerror(e));
-    }
-    fclose(probe);
-    remove(tmp);
-    nifti_image_write(nim);
+    /* libniftiio makes the header; the bytes go through the one output mechanism (an exclusive
+     * temporary, every write error seen, fsync, rename), not through its own file I/O, which
+     * follows links and reports no write error (a full disk left a truncated .nii.gz). */
+    struct nifti_1_header hdr = nifti_convert_nim2nhdr(nim);
     nifti_image_free(nim);
-    /* nifti_image_write reports nothing: check the file is there with the full data. */
-    struct stat st;
-    size_t need = 352 + (size_t)(v->nx * v->ny * v->nz) * 4;
-    int ok = stat(tmp, &st) == 0 && (strcmp(ext, ".nii") || (size_t)st.st_size == need) && st.st_size > 0;
+    hdr.vox_offset = 352;
+    memcpy(hdr.magic, "n+1", 4);
+    static const unsigned char no_extension[4] = {0, 0, 0, 0};
+    const unsigned char *parts[3] = {(const unsigned char *)&hdr, no_extension, (const unsigned char *)v->data};
+    size_t sizes[3] = {sizeof hdr, 4, (size_t)(v->nx * v->ny * v->nz) * sizeof(float)};
+    unsigned char *packed = NULL;
+    size_t packed_n = 0;
+    if (gz && !(packed = gzip_bytes(parts, sizes, 3, &packed_n))) return hg_fail("%s: out of memory", path);
+    hg_afile out;
+    if (!hg_afile_open(&out, path, "wb")) { free(packed); return -1; }
+    bool ok = gz ? fwrite(packed, 1, packed_n, out.f) == packed_n
+                 : fwrite(parts[0], 1, sizes[0], out.f) == sizes[0] && fwrite(parts[1], 1, sizes[1], out.f) == sizes[1] &&
+                       fwrite(parts[2], 1, sizes[2], out.f) == sizes[2];
+    int e = errno;
+    free(packed);
     if (!ok) {
-        remove(tmp);
-        free(tmp);
-        return hg_fail("%s: libniftiio failed to write the file (directory missing or disk full?)", path);
+        hg_afile_abort(&out);
+        return hg_fail("%s: write failed (disk full?): %s", path, strerror(e ? e : EIO));
     }
-    int rc = hg_commit_tmp(tmp, path);
-    free(tmp);
-    return rc;
+    return hg_afile_commit(&out);
 }

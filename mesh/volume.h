@@ -29,9 +29,10 @@ volume *volume_clone(const volume *v);
  * the file on a missing file, wrong dims, unsupported type or non-finite affine. */
 volume *volume_read_nifti(const char *path);
 /* Writes float32 with sform = v->affine and the qform nearest to it (exact unless the affine
- * has shear), codes 1 = scanner; gzipped when path ends in .nii.gz. Written to a temporary
- * name beside path (X.tmp.nii[.gz], the extension tells libniftiio the format) and renamed,
- * so a failure leaves nothing partial. 0 or -1. */
+ * has shear), codes 1 = scanner; gzipped when path ends in .nii.gz (libniftiio makes the
+ * header, zlib the gzip stream in memory). Written through tensor/atomic_file.h ("<path>.tmp",
+ * created exclusively, every write error seen, fsync, rename), so a failure or a full disk
+ * leaves nothing partial. 0 or -1. */
 int volume_write_nifti(const volume *v, const char *path);
 
 #endif

@@ -85,7 +85,7 @@ static void test_write_read_round_trip(void **state) {
     assert_int_equal(volume_write_nifti(v, p), -1);
     assert_error_has("non-finite", NULL);
     assert_false(file_exists(p));
-    assert_false(file_exists(tmp_path("nan.tmp.nii")));
+    assert_false(file_exists(tmp_path("nan.nii.tmp")));
     volume_free(v);
 }
 

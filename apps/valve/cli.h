@@ -43,15 +43,47 @@ static inline bool cli_is_help(const char *arg) {
     return !strcmp(arg, "--help") || !strcmp(arg, "-h");
 }
 
+/* Text for one line of a message: control characters (a newline or escape in a file name)
+ * are shown escaped (\n, \t, \xHH), so a message is always one line whatever the paths. */
+static inline void cli_put_escaped(FILE *f, const char *s) {
+    for (; *s; s++) {
+        unsigned char c = (unsigned char)*s;
+        if (c == '\n') fputs("\\n", f);
+        else if (c == '\t') fputs("\\t", f);
+        else if (c == '\r') fputs("\\r", f);
+        else if (c < 0x20 || c == 0x7f) fprintf(f, "\\x%02x", c);
+        else fputc(c, f);
+    }
+}
+
+/* "PREFIX" + the formatted message (escaped) + "TAIL" + newline on stderr. */
+static inline void cli_vline(const char *prefix, const char *tail, const char *fmt, va_list ap)
+    __attribute__((format(printf, 3, 0)));
+static inline void cli_vline(const char *prefix, const char *tail, const char *fmt, va_list ap) {
+    char small[1024], *msg = small;
+    va_list ap2;
+    va_copy(ap2, ap);
+    int n = vsnprintf(small, sizeof small, fmt, ap);
+    if (n >= (int)sizeof small && (msg = malloc((size_t)n + 1))) vsnprintf(msg, (size_t)n + 1, fmt, ap2);
+    else if (n >= (int)sizeof small) msg = small; /* out of memory: the message cut short */
+    va_end(ap2);
+    fputs(prefix, stderr);
+    cli_put_escaped(stderr, n < 0 ? fmt : msg);
+    fputs(tail, stderr);
+    fputc('\n', stderr);
+    if (msg != small) free(msg);
+}
+
 /* "valve CMD: message" on stderr; returns CLI_USAGE (for `return cli_usage(...)`). */
 static inline int cli_usage(const char *cmd, const char *fmt, ...)
     __attribute__((format(printf, 2, 3)));
 static inline int cli_usage(const char *cmd, const char *fmt, ...) {
+    char prefix[80], tail[80];
+    snprintf(prefix, sizeof prefix, "valve %s: ", cmd);
+    snprintf(tail, sizeof tail, " (see valve %s --help)", cmd);
     va_list ap;
     va_start(ap, fmt);
-    fprintf(stderr, "valve %s: ", cmd);
-    vfprintf(stderr, fmt, ap);
-    fprintf(stderr, " (see valve %s --help)\n", cmd);
+    cli_vline(prefix, tail, fmt, ap);
     va_end(ap);
     return CLI_USAGE;
 }
@@ -60,11 +92,11 @@ static inline int cli_usage(const char *cmd, const char *fmt, ...) {
 static inline int cli_fail(const char *cmd, const char *fmt, ...)
     __attribute__((format(printf, 2, 3)));
 static inline int cli_fail(const char *cmd, const char *fmt, ...) {
+    char prefix[80];
+    snprintf(prefix, sizeof prefix, "valve %s: ", cmd);
     va_list ap;
     va_start(ap, fmt);
-    fprintf(stderr, "valve %s: ", cmd);
-    vfprintf(stderr, fmt, ap);
-    fputc('\n', stderr);
+    cli_vline(prefix, "", fmt, ap);
     va_end(ap);
     return CLI_FAIL;
 }

@@ -140,7 +140,6 @@ int cmd_eval(int argc, char **argv) {
     if (!data) return cli_usage(cmd, "--data DIR is required");
     if (!out) return cli_usage(cmd, "--out DIR is required");
     if (!n_models) return cli_usage(cmd, "no --model given");
-    if (cli_mkdirs(out)) return cli_fail(cmd, "%s: cannot create: %s", out, strerror(errno));
 
     int status = CLI_FAIL;
     valve_dataset ds = {0};
@@ -149,6 +148,7 @@ int cmd_eval(int argc, char **argv) {
     hg_ctx *c = hg_ctx_new(0, 0);
     FILE *csv = NULL;
     hg_afile csv_file;
+    valve_outputs outs = {0};
     char csv_path[4200], md_path[4200];
     snprintf(csv_path, sizeof csv_path, "%s/per_case.csv", out);
     snprintf(md_path, sizeof md_path, "%s/report.md", out);
@@ -199,26 +199,34 @@ int cmd_eval(int argc, char **argv) {
         valve_run_free(&run);
         valve_templates_free(&ref);
     }
+    /* per_case.csv and report.md: one set, renamed into place together (util.h) */
+    if (valve_outputs_begin(&outs, out)) { cli_fail(cmd, "%s", hg_error()); goto done; }
     csv = hg_afile_open(&csv_file, csv_path, "w");
     if (!csv) { cli_fail(cmd, "%s", hg_error()); goto done; }
     fprintf(csv, "model,case,component,cd_mm,hd_mm,one_minus_jac,skew,inverted\n");
     for (int m = 0; m < n_models; m++)
-        for (int i = 0; i < ds.n; i++) {
-            for (int k = 0; k < VALVE_N_COMP; k++)
-                fprintf(csv, "%s,%s,%s,%.6f,%.6f,%.6f,%.6f,%lld\n", labels[m], ds.cases[i].name, valve_components[k],
-                        cm[m][i].cd[k], cm[m][i].hd[k], cm[m][i].one_minus_jac[k], cm[m][i].skew[k],
-                        (long long)cm[m][i].inverted[k]);
-            fprintf(csv, "%s,%s,landmarks,%.6f,,,,\n", labels[m], ds.cases[i].name, per_case(&cm[m][i], M_CORR));
-        }
+        for (int i = 0; i < ds.n; i++) /* labels and case names are quoted when they need it */
+            for (int k = 0; k <= VALVE_N_COMP; k++) {
+                valve_csv_field(csv, labels[m]);
+                fputc(',', csv);
+                valve_csv_field(csv, ds.cases[i].name);
+                if (k == VALVE_N_COMP)
+                    fprintf(csv, ",landmarks,%.6f,,,,\n", per_case(&cm[m][i], M_CORR));
+                else
+                    fprintf(csv, ",%s,%.6f,%.6f,%.6f,%.6f,%lld\n", valve_components[k], cm[m][i].cd[k], cm[m][i].hd[k],
+                            cm[m][i].one_minus_jac[k], cm[m][i].skew[k], (long long)cm[m][i].inverted[k]);
+            }
     csv = NULL;
     if (hg_afile_commit(&csv_file)) { cli_fail(cmd, "%s", hg_error()); goto done; }
     char *md = valve_eval_report((const char *const *)labels, n_models, (const valve_case_metrics *const *)cm, ds.n);
     if (!md || hg_write_text_atomic(md_path, md)) { free(md); cli_fail(cmd, "%s", hg_error()); goto done; }
+    if (valve_outputs_end(&outs, true)) { free(md); cli_fail(cmd, "%s", hg_error()); goto done; }
     fputs(md, stdout);
     free(md);
     status = CLI_OK;
 done:
     if (csv) hg_afile_abort(&csv_file);
+    valve_outputs_end(&outs, false);
     for (int m = 0; m < n_models; m++) { free(cm[m]); free(labels[m]); free(paths[m]); }
     hg_ctx_free(c);
     valve_dataset_free(&ds);

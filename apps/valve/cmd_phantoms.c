@@ -1,6 +1,9 @@
 /* valve phantoms: a synthetic data set of CT phantoms with exact ground truth. */
 #include "tensor/atomic_file.h"
 #include <cjson/cJSON.h>
+#include <dirent.h>
+#include <errno.h>
+#include <sys/stat.h>
 #include <math.h>
 #include <omp.h>
 #include <stdint.h>
@@ -8,6 +11,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#include <unistd.h>
 #include "cli.h"
 #include "phantom.h"
 #include "tensor/error.h"
@@ -28,7 +32,8 @@ static void phantoms_help(FILE *f) {
             "  --supersample K  sub-samples per voxel axis for partial volume (default 3)\n"
             "  --label-cell MM  resolution of the template-space tissue model (default 0.2)\n"
             "  --noise HU     noise std (default 20)   --deform MM  B-spline amplitude (default 3)\n"
-            "Cases are generated in parallel (OpenMP); each case directory appears atomically.\n");
+            "Cases are generated in parallel (OpenMP) into a temporary folder beside DIR, which\n"
+            "becomes DIR when all are written: the data set appears whole or not at all.\n");
 }
 
 static int parse_split(const char *s, int split[3]) {
@@ -48,6 +53,39 @@ static int parse_split(const char *s, int split[3]) {
 
 static const char *split_name(int i, const int split[3]) {
     return i < split[0] ? "train" : (i < split[0] + split[1] ? "val" : "test");
+}
+
+static bool is_empty_dir(const char *dir) {
+    DIR *d = opendir(dir);
+    if (!d) return false;
+    struct dirent *e;
+    bool empty = true;
+    while (empty && (e = readdir(d))) empty = !strcmp(e->d_name, ".") || !strcmp(e->d_name, "..");
+    closedir(d);
+    return empty;
+}
+
+/* Move the data set written in stage to out. A new (or empty) out: one rename, the set appears
+ * whole. An existing folder: its manifest.json goes first (so that no old manifest ever lists
+ * a mix of old and new cases), then each case replaces its namesake (the old one is moved into
+ * stage, removed with it), and the new manifest comes last. 0 or -1. */
+static int install_data_set(const char *stage, const char *out, int n) {
+    struct stat st;
+    if (stat(out, &st) != 0 || is_empty_dir(out)) return hg_tmpdir_commit(stage, out);
+    char a[4300], b[4300], old[4300];
+    snprintf(b, sizeof b, "%s/manifest.json", out);
+    if (unlink(b) != 0 && errno != ENOENT) return hg_fail("%s: cannot replace: %s", b, strerror(errno));
+    for (int i = 0; i < n; i++) {
+        snprintf(a, sizeof a, "%s/case_%04d", stage, i);
+        snprintf(b, sizeof b, "%s/case_%04d", out, i);
+        snprintf(old, sizeof old, "%s/case_%04d.old", stage, i);
+        if (lstat(b, &st) == 0 && rename(b, old) != 0) return hg_fail("%s: cannot replace: %s", b, strerror(errno));
+        if (rename(a, b) != 0) return hg_fail("%s: cannot move into place: %s", b, strerror(errno));
+    }
+    snprintf(a, sizeof a, "%s/manifest.json", stage);
+    snprintf(b, sizeof b, "%s/manifest.json", out);
+    if (rename(a, b) != 0) return hg_fail("%s: cannot move into place: %s", b, strerror(errno));
+    return 0;
 }
 
 int cmd_phantoms(int argc, char **argv) {
@@ -108,10 +146,20 @@ int cmd_phantoms(int argc, char **argv) {
     if (split[0] + split[1] + split[2] != n)
         return cli_usage(cmd, "--split %d,%d,%d sums to %d, not --n %d", split[0], split[1], split[2],
                          split[0] + split[1] + split[2], n);
-    if (cli_mkdirs(out) != 0) return cli_fail(cmd, "%s: cannot create directory: %s", out, strerror(errno));
-
+    /* The data set is written into a temporary folder beside DIR, then moved into place as a
+     * whole (install_data_set): a failed or killed run leaves no partial data set. */
+    char parent[4096], stage[4200];
+    snprintf(parent, sizeof parent, "%s", out);
+    char *slash = strrchr(parent, '/');
+    if (slash && slash > parent) {
+        *slash = 0;
+        if (cli_mkdirs(parent) != 0) return cli_fail(cmd, "%s: cannot create directory: %s", parent, strerror(errno));
+    }
+    struct stat st_out;
+    if (stat(out, &st_out) == 0 && !S_ISDIR(st_out.st_mode)) return cli_fail(cmd, "%s: exists and is not a folder", out);
+    if (hg_tmpdir_create(out, stage, sizeof stage)) return cli_fail(cmd, "%s", hg_error());
     double *openings = calloc((size_t)n, sizeof(double));
-    if (!openings) return cli_fail(cmd, "out of memory");
+    if (!openings) { hg_tmpdir_abort(stage); return cli_fail(cmd, "out of memory"); }
     char first_error[1024] = "";
     int failed = 0;
     double t0 = omp_get_wtime();
@@ -124,7 +172,7 @@ int cmd_phantoms(int argc, char **argv) {
         if (stop) continue;
         phantom_case pc;
         char dir[4096];
-        snprintf(dir, sizeof dir, "%s/case_%04d", out, i);
+        snprintf(dir, sizeof dir, "%s/case_%04d", stage, i);
         int bad = phantom_generate(&cfg, phantom_case_seed(seed, i), &pc);
         if (!bad) {
             openings[i] = pc.opening;
@@ -143,6 +191,7 @@ int cmd_phantoms(int argc, char **argv) {
     double secs = omp_get_wtime() - t0;
     if (failed) {
         free(openings);
+        hg_tmpdir_abort(stage);
         return cli_fail(cmd, "%s", first_error);
     }
     /* manifest */
@@ -182,11 +231,12 @@ int cmd_phantoms(int argc, char **argv) {
     char *txt = cJSON_Print(root);
     cJSON_Delete(root);
     free(openings);
-    char path[4200];
-    snprintf(path, sizeof path, "%s/manifest.json", out);
-    if (!txt) return cli_fail(cmd, "%s: out of memory", path);
-    int bad = hg_write_text_atomic(path, txt);
+    char path[4300];
+    snprintf(path, sizeof path, "%s/manifest.json", stage);
+    int bad = txt ? hg_write_text_atomic(path, txt) : hg_fail("%s: out of memory", path);
     free(txt);
+    if (!bad) bad = install_data_set(stage, out, n);
+    hg_tmpdir_abort(stage); /* (what is left of it) */
     if (bad) return cli_fail(cmd, "%s", hg_error());
     fprintf(stderr, "valve phantoms: %d cases in %s (%.2f s, %.3f s/case on %d threads)\n", n, out, secs, secs / n,
             omp_get_max_threads());

@@ -4,6 +4,7 @@
 #include "apps/valve/eval.h"
 #include "apps/valve/preview.h"
 #include "apps/valve/run.h"
+#include "apps/valve/util.h"
 #include "mesh/io.h"
 #include "mesh/quality.h"
 #include "mesh/topology.h"
@@ -73,11 +74,18 @@ int cmd_predict(int argc, char **argv) {
     if (!ckpt) return cli_usage(cmd, "--checkpoint CKPT is required");
     if (!out) return cli_usage(cmd, "--out DIR is required");
     if (!first_image) return cli_usage(cmd, "no image given");
-    if (cli_mkdirs(out)) return cli_fail(cmd, "%s: cannot create: %s", out, strerror(errno));
     valve_run run;
     if (valve_run_load(&run, ckpt)) return cli_fail(cmd, "%s", hg_error());
+    /* all the images' files are one set: written, then renamed into place together (util.h) */
+    valve_outputs outs;
     hg_ctx *c = hg_ctx_new(0, 0);
-    int status = c ? CLI_OK : CLI_FAIL;
+    int status = c ? CLI_OK : cli_fail(cmd, "%s", hg_error());
+    if (status == CLI_OK && valve_outputs_begin(&outs, out)) {
+        status = cli_fail(cmd, "%s", hg_error());
+        hg_ctx_free(c);
+        valve_run_free(&run);
+        return status;
+    }
     for (int i = first_image; i < argc && status == CLI_OK; i++) {
         if (argv[i][0] == '-') { if (strcmp(argv[i], "--no-preview")) i++; continue; }
         volume *img = volume_read_nifti(argv[i]);
@@ -91,6 +99,7 @@ int cmd_predict(int argc, char **argv) {
         mesh_free(m);
         volume_free(img);
     }
+    if (c && valve_outputs_end(&outs, status == CLI_OK)) status = cli_fail(cmd, "%s", hg_error());
     hg_ctx_free(c);
     valve_run_free(&run);
     return status;

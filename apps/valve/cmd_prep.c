@@ -11,6 +11,7 @@
 #include "mesh/preprocess.h"
 #include "mesh/volume.h"
 #include "template.h"
+#include "util.h"
 #include "tensor/error.h"
 
 static void prep_help(FILE *f) {
@@ -167,7 +168,10 @@ int cmd_prep(int argc, char **argv) {
     if (!out) return cli_fail(cmd, "%s: %s", in_path, hg_error());
     affine4_invert(a2s, s2a);
     affine4_invert(v2s, s2v);
-    if (volume_write_nifti(out, out_path)) {
+    /* the image and its transform JSON: one set, renamed into place together (util.h) */
+    valve_outputs outs;
+    if (valve_outputs_begin(&outs, NULL) || volume_write_nifti(out, out_path)) {
+        valve_outputs_end(&outs, false);
         volume_free(out);
         return cli_fail(cmd, "%s", hg_error());
     }
@@ -204,9 +208,8 @@ int cmd_prep(int argc, char **argv) {
     cJSON_Delete(root);
     char path[4200];
     transform_path(out_path, path, sizeof path);
-    if (!txt) return cli_fail(cmd, "%s: out of memory", path);
-    int bad = hg_write_text_atomic(path, txt);
+    int bad = txt ? hg_write_text_atomic(path, txt) : hg_fail("%s: out of memory", path);
     free(txt);
-    if (bad) return cli_fail(cmd, "%s", hg_error());
+    if (valve_outputs_end(&outs, !bad) || bad) return cli_fail(cmd, "%s", hg_error());
     return CLI_OK;
 }

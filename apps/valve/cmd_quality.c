@@ -4,6 +4,8 @@
 #include <stdlib.h>
 #include <string.h>
 #include "apps/valve/cli.h"
+#include "apps/valve/util.h"
+#include "tensor/atomic_file.h"
 #include "mesh/io.h"
 #include "mesh/quality.h"
 #include "tensor/error.h"
@@ -54,30 +56,23 @@ static int write_csv(const char *path, const mesh *m, const double *sj, const do
             if (e >= 0 && e < m->n_elems) comp[e] = s;
         }
     }
-    char tmp[4200];
-    if (snprintf(tmp, sizeof tmp, "%s.tmp", path) >= (int)sizeof tmp) {
-        free(comp);
-        return cli_fail(NAME, "%s: path too long", path);
-    }
-    FILE *f = fopen(tmp, "w");
+    hg_afile out;
+    FILE *f = hg_afile_open(&out, path, "w");
     if (!f) {
         free(comp);
-        return cli_fail(NAME, "%s: cannot write: %s", path, strerror(errno));
+        return cli_fail(NAME, "%s", hg_error());
     }
     fprintf(f, "element,component,scaled_jacobian,skew\n");
     for (int64_t e = 0; e < m->n_elems; e++) {
         long long id = m->elem_ids ? (long long)m->elem_ids[e] : (long long)e + 1;
-        fprintf(f, "%lld,%s,%.9g,", id, comp[e] >= 0 ? m->elsets[comp[e]].name : "", sj[e]);
+        fprintf(f, "%lld,", id);
+        valve_csv_field(f, comp[e] >= 0 ? m->elsets[comp[e]].name : "");
+        fprintf(f, ",%.9g,", sj[e]);
         if (skew) fprintf(f, "%.9g\n", skew[e]);
         else fprintf(f, "\n");
     }
     free(comp);
-    int bad = ferror(f);
-    if (fclose(f) || bad || rename(tmp, path)) {
-        remove(tmp);
-        return cli_fail(NAME, "%s: write failed: %s", path, strerror(errno));
-    }
-    return CLI_OK;
+    return hg_afile_commit(&out) ? cli_fail(NAME, "%s", hg_error()) : CLI_OK;
 }
 
 int cmd_quality(int argc, char **argv) {

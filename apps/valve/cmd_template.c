@@ -3,6 +3,7 @@
 #include <string.h>
 #include "apps/valve/cli.h"
 #include "apps/valve/template.h"
+#include "apps/valve/util.h"
 #include "mesh/io.h"
 #include "tensor/error.h"
 
@@ -105,15 +106,18 @@ int cmd_template(int argc, char **argv) {
     if (!out) return cli_usage(NAME, "--out DIR is required");
     if (state && opening >= 0) return cli_usage(NAME, "--state and --opening exclude each other");
     if (valve_template_check(&p)) return cli_usage(NAME, "--param: %s", hg_error());
-    if (cli_mkdirs(out)) return cli_fail(NAME, "%s: cannot create directory: %s", out, strerror(errno));
+    valve_outputs outs; /* every file of the command, renamed into place together (util.h) */
+    if (valve_outputs_begin(&outs, out)) return cli_fail(NAME, "%s", hg_error());
+    int rc = CLI_OK;
     if (opening >= 0) {
         char stem[64];
         snprintf(stem, sizeof stem, "template_opening_%.3g", opening);
-        return write_state(&p, opening, out, stem, &fmt);
+        rc = write_state(&p, opening, out, stem, &fmt);
+    } else {
+        if (!state) state = "both";
+        if (strcmp(state, "open")) rc = write_state(&p, 0.0, out, "template_closed", &fmt);
+        if (rc == CLI_OK && strcmp(state, "closed")) rc = write_state(&p, 1.0, out, "template_open", &fmt);
     }
-    if (!state) state = "both";
-    int rc = CLI_OK;
-    if (strcmp(state, "open")) rc = write_state(&p, 0.0, out, "template_closed", &fmt);
-    if (rc == CLI_OK && strcmp(state, "closed")) rc = write_state(&p, 1.0, out, "template_open", &fmt);
+    if (valve_outputs_end(&outs, rc == CLI_OK) && rc == CLI_OK) rc = cli_fail(NAME, "%s", hg_error());
     return rc;
 }

@@ -32,6 +32,7 @@
 #include "apps/valve/dist.h"
 #include "apps/valve/model.h"
 #include "apps/valve/run.h"
+#include "apps/valve/rundir.h"
 #include "apps/valve/train.h"
 #include "apps/valve/util.h"
 #include "tensor/atomic_file.h"
@@ -62,12 +63,12 @@ static const char *usage =
 /* "valve train: message", naming the rank in a job of several. Returns CLI_FAIL. */
 static int train_fail(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
 static int train_fail(const char *fmt, ...) {
+    char prefix[64];
+    if (valve_dist_size() > 1) snprintf(prefix, sizeof prefix, "valve train (rank %d of %d): ", valve_dist_rank(), valve_dist_size());
+    else snprintf(prefix, sizeof prefix, "valve train: ");
     va_list ap;
     va_start(ap, fmt);
-    if (valve_dist_size() > 1) fprintf(stderr, "valve train (rank %d of %d): ", valve_dist_rank(), valve_dist_size());
-    else fprintf(stderr, "valve train: ");
-    vfprintf(stderr, fmt, ap);
-    fputc('\n', stderr);
+    cli_vline(prefix, "", fmt, ap);
     va_end(ap);
     return CLI_FAIL;
 }
@@ -88,23 +89,44 @@ static int agree(int local_rc) {
 
 /* FNV-1a over the parameters: equal on all ranks while they are in lockstep. */
 static int64_t params_hash(const hg_params *p) {
-    const unsigned char *b = p->data;
-    size_t n = (size_t)p->numel * hg_dtype_size(p->dtype);
-    uint64_t h = 1469598103934665603ull;
-    for (size_t i = 0; i < n; i++) h = (h ^ b[i]) * 1099511628211ull;
-    return (int64_t)(h >> 1);
+    return (int64_t)(valve_fnv1a64(p->data, (size_t)p->numel * hg_dtype_size(p->dtype)) >> 1);
+}
+
+/* The data set a run trains on, as its checkpoints record it: the folder (absolute) and the
+ * hash of its manifest.json (rundir.h). */
+typedef struct run_data { char dir[4096], manifest[32]; } run_data;
+
+/* The settings a resumed run may change (see usage), copied from `from` into a, so that what is
+ * left to compare is what must not change. */
+static void keep_changeable(valve_config *a, const valve_config *from) {
+    a->epochs = from->epochs;
+    a->max_steps = from->max_steps;
+    a->checkpoint_every = from->checkpoint_every;
+    a->threads = from->threads;
+    a->lr_drop_step = from->lr_drop_step;     /* checked against the steps taken: valve_train */
+    a->lr_drop_factor = from->lr_drop_factor;
+}
+
+/* Whole-string integer in [lo, hi] from checkpoint metadata; false when it is not one. */
+static bool meta_int(const char *s, int64_t lo, int64_t hi, int64_t *out) {
+    char *end;
+    errno = 0;
+    long long v = s ? strtoll(s, &end, 10) : 0;
+    if (!s || end == s || *end || errno == ERANGE || v < lo || v > hi) return false;
+    *out = v;
+    return true;
 }
 
 static int save_checkpoint(const char *path, const valve_model *m, hg_adam *adam, const char *config_json,
-                           const train_state *st) {
+                           const train_state *st, const run_data *rd) {
     char step[32], best[40], best_step[32], frame[16 * 26];
     snprintf(step, sizeof step, "%lld", (long long)st->step);
     snprintf(best, sizeof best, "%.17g", st->best_val);
     snprintf(best_step, sizeof best_step, "%lld", (long long)st->best_step);
     valve_format_affine(m->tpl->voxel_to_world, frame, sizeof frame);
     hg_st_meta meta[] = {{"step", step}, {"best_val", best}, {"best_step", best_step}, {"model", m->cfg.model},
-                         {"voxel_to_world", frame}};
-    hg_checkpoint ck = {.params = m->params, .adam = adam, .config = config_json, .meta = meta, .n_meta = 5};
+                         {"voxel_to_world", frame}, {"data", rd->dir}, {"data_manifest", rd->manifest}};
+    hg_checkpoint ck = {.params = m->params, .adam = adam, .config = config_json, .meta = meta, .n_meta = 7};
     return hg_checkpoint_save(path, &ck);
 }
 
@@ -144,6 +166,7 @@ static int truncate_log(const char *path, int64_t step) {
     char *txt = valve_read_text(path);
     if (!txt) return -1;
     char *out = malloc(strlen(txt) + 1), *o = out;
+    if (!out) { free(txt); return hg_fail("%s: out of memory", path); }
     bool header = true;
     for (char *line = txt, *next; *line; line = next) {
         next = strchr(line, '\n');
@@ -245,10 +268,12 @@ int valve_train_keep(const valve_config *cfg_in, const char *data, const char *o
     int status = CLI_FAIL;
     train_state st = {.step = 0, .best_val = INFINITY, .best_step = -1};
 
-    /* Phase 1, every rank: data, templates, model, optimizer. */
+    valve_runlock lock = {.fd = -1};
+    run_data rd = {0};
+    /* Phase 1, every rank: data, templates, model, optimizer (the run folder is not touched
+     * before they are all fine). */
     int bad = 0;
-    if (root && cli_mkdirs(out)) bad = train_fail("%s: cannot create the run folder: %s", out, strerror(errno));
-    if (!bad && valve_dataset_load(&train, data, "train", cfg.image_size)) bad = train_fail("%s", hg_error());
+    if (valve_dataset_load(&train, data, "train", cfg.image_size)) bad = train_fail("%s", hg_error());
     if (!bad && valve_dataset_load(&val, data, "val", cfg.image_size)) {
         if (!strstr(hg_error(), "no case in split")) bad = train_fail("%s", hg_error());
         else if (root)
@@ -285,31 +310,61 @@ int valve_train_keep(const valve_config *cfg_in, const char *data, const char *o
     if (accumulate) acc = malloc((size_t)P->numel * hg_dtype_size(P->dtype));
     if (agree(!order || !names || (accumulate && !acc) ? train_fail("out of memory") : 0)) goto done;
 
-    /* Phase 2, rank 0: the run folder (resume from its checkpoint). Then every rank starts from
-     * rank 0's weights and optimizer state. */
+    /* Phase 2, rank 0: the run folder, locked for the run's life (rundir.h); a fresh run does
+     * not start over another one; a resumed one continues from its checkpoint if that agrees
+     * with config.json and with the data set. Then every rank starts from rank 0's weights and
+     * optimizer state. */
     bad = 0;
-    if (root && resume) {
+    if (root) {
+        if (valve_runlock_take(&lock, out) || valve_manifest_hash(data, rd.manifest)) bad = train_fail("%s", hg_error());
+        else if (!realpath(data, rd.dir)) bad = train_fail("%s: %s", data, strerror(errno));
+        const char *own[] = {"last.safetensors", "best.safetensors", "config.json", "log.csv", "val.csv"};
+        struct stat sb;
+        for (int k = 0; k < 5 && !bad && !resume; k++) {
+            char p[4200];
+            snprintf(p, sizeof p, "%s/%s", out, own[k]);
+            if (lstat(p, &sb) == 0)
+                bad = train_fail("%s holds a run already (%s): continue it with --resume, or choose another --out",
+                                 out, own[k]);
+        }
+    }
+    if (root && resume && !bad) {
         hg_checkpoint ck = {.params = P, .adam = adam};
         hg_st_file *f = NULL;
-        const char *s = NULL, *b = NULL, *bs = NULL;
-        if (hg_checkpoint_load(last_path, &ck, HG_CKPT_STRICT, NULL)) {
+        char *ck_config = NULL;
+        if (hg_checkpoint_load(last_path, &ck, HG_CKPT_STRICT, &ck_config) || !(f = hg_st_read(last_path))) {
             bad = train_fail("%s", hg_error());
         } else {
-            f = hg_st_read(last_path);
-            s = f ? hg_st_meta_get(f, "step") : NULL;
-            b = f ? hg_st_meta_get(f, "best_val") : NULL;
-            bs = f ? hg_st_meta_get(f, "best_step") : NULL;
-            if (!s || !b || !bs) bad = train_fail("%s: not a valve training checkpoint (no step metadata)", last_path);
-            else {
-                st.step = strtoll(s, NULL, 10);
-                st.best_val = strtod(b, NULL);
-                st.best_step = strtoll(bs, NULL, 10);
-            }
-            hg_st_free(f);
+            const char *b = hg_st_meta_get(f, "best_val"), *m = hg_st_meta_get(f, "data_manifest");
+            char *end = NULL;
+            st.best_val = b ? strtod(b, &end) : NAN;
+            if (!meta_int(hg_st_meta_get(f, "step"), 0, INT64_MAX / 2, &st.step) ||
+                !meta_int(hg_st_meta_get(f, "best_step"), -1, st.step, &st.best_step) || end == b || *end ||
+                isnan(st.best_val))
+                bad = train_fail("%s: not a valve training checkpoint (step, best_step or best_val missing or not a "
+                                 "number in range)", last_path);
+            else if (m && strcmp(m, rd.manifest))
+                bad = train_fail("%s/manifest.json is %s, %s was trained on %s (%s): --resume continues a run on its "
+                                 "own data set", data, rd.manifest, last_path,
+                                 hg_st_meta_get(f, "data") ? hg_st_meta_get(f, "data") : "another data set", m);
         }
-        valve_config stored;
+        hg_st_free(f);
+        valve_config stored, trained;
         valve_config_defaults(&stored);
+        valve_config_defaults(&trained);
         if (!bad && valve_config_load(&stored, config_path)) bad = train_fail("%s", hg_error());
+        if (!bad && (!ck_config || valve_config_from_json(&trained, ck_config, last_path)))
+            bad = train_fail("%s", ck_config ? hg_error() : "no config in the checkpoint");
+        if (!bad) {
+            char key[64], va[256], vb[256];
+            keep_changeable(&trained, &stored);
+            int d = valve_config_diff(&stored, &trained, key, sizeof key, va, vb, sizeof va);
+            if (d < 0) bad = train_fail("out of memory");
+            else if (d)
+                bad = train_fail("%s does not belong to %s: %s is %s there, %s in the checkpoint (config.json of "
+                                 "another run?)", config_path, last_path, key, va, vb);
+        }
+        free(ck_config);
         if (!bad && !valve_config_same_lr(&stored, &cfg, st.step))
             bad = train_fail("%s has taken %lld steps with its learning-rate schedule (lr %g, lr_drop_step %lld, "
                              "lr_drop_factor %g): a resumed run may change it only from step %lld on", out,
@@ -323,15 +378,13 @@ int valve_train_keep(const valve_config *cfg_in, const char *data, const char *o
     if (!bad && !config_json) bad = train_fail("%s", hg_error());
     if (root && !bad) {
         if (hg_write_text_atomic(config_path, config_json)) bad = train_fail("%s", hg_error());
-        if (!bad && !(log = fopen(log_path, resume ? "a" : "w")))
-            bad = train_fail("%s: cannot write: %s", log_path, strerror(errno));
+        if (!bad && !(log = hg_open_log(log_path, !resume))) bad = train_fail("%s", hg_error());
         if (!bad && !resume)
             fprintf(log, "step,epoch,case,loss,chamfer,reg,chamfer_wall,chamfer_leaflet1,chamfer_leaflet2,"
                          "chamfer_leaflet3,alpha_closed,seconds\n");
         if (!bad && val.n) {
             bool fresh = access(val_path, F_OK) != 0 || !resume;
-            if (!(vlog = fopen(val_path, fresh ? "w" : "a")))
-                bad = train_fail("%s: cannot write: %s", val_path, strerror(errno));
+            if (!(vlog = hg_open_log(val_path, fresh))) bad = train_fail("%s", hg_error());
             else if (fresh)
                 fprintf(vlog, "step,epoch,val_chamfer,best\n");
         }
@@ -449,7 +502,7 @@ int valve_train_keep(const valve_config *cfg_in, const char *data, const char *o
             if (better) {
                 st.best_val = v;
                 st.best_step = st.step;
-                if (root && save_checkpoint(best_path, &model, NULL, config_json, &st)) bad = train_fail("%s", hg_error());
+                if (root && save_checkpoint(best_path, &model, NULL, config_json, &st, &rd)) bad = train_fail("%s", hg_error());
             }
             if (agree(bad)) goto done;
             if (vlog) {
@@ -471,7 +524,7 @@ int valve_train_keep(const valve_config *cfg_in, const char *data, const char *o
                     goto done;
                 }
             }
-            bad = root && save_checkpoint(last_path, &model, adam, config_json, &st) ? train_fail("%s", hg_error()) : 0;
+            bad = root && save_checkpoint(last_path, &model, adam, config_json, &st, &rd) ? train_fail("%s", hg_error()) : 0;
             if (agree(bad)) goto done;
         }
     }
@@ -490,6 +543,7 @@ int valve_train_keep(const valve_config *cfg_in, const char *data, const char *o
         }
     }
 done:
+    valve_runlock_release(&lock, status != CLI_OK);
     if (log) fclose(log);
     if (vlog) fclose(vlog);
     free(acc);
@@ -511,26 +565,37 @@ static int train_command(int argc, char **argv) {
     valve_config_defaults(&cfg);
     const char *data = NULL, *out = NULL, *config = NULL;
     bool resume = false, quiet = false;
-    for (int i = 1; i < argc; i++) /* the config file first: flags override it */
-        if (!strcmp(argv[i], "--config") && i + 1 < argc) config = argv[i + 1];
-    for (int i = 1; i < argc; i++) {
-        if (!strcmp(argv[i], "--out") || !strcmp(argv[i], "--data")) {
+    for (int i = 1; i < argc; i++) { /* the files first: flags override them */
+        if (cli_is_help(argv[i])) break;
+        if (!strcmp(argv[i], "--out") || !strcmp(argv[i], "--data") || !strcmp(argv[i], "--config")) {
             const char *v = cli_value(cmd, argc, argv, &i);
             if (!v) return CLI_USAGE;
-            if (!strcmp(argv[i - 1], "--out")) out = v; else data = v;
+            const char *o = argv[i - 1];
+            if (!strcmp(o, "--out")) out = v; else if (!strcmp(o, "--data")) data = v; else config = v;
         } else if (!strcmp(argv[i], "--resume")) {
             resume = true;
         }
     }
-    if (resume) {
+    char run_config[4200] = "";
+    if (resume) { /* the run's settings; --config and flags may only repeat them (checked below) */
         if (!out) return cli_usage(cmd, "--resume needs --out RUN");
-        char p[4200];
-        snprintf(p, sizeof p, "%s/config.json", out);
-        if (valve_config_load(&cfg, p)) return cli_fail(cmd, "%s", hg_error());
-    } else if (config && valve_config_load(&cfg, config)) {
-        return cli_fail(cmd, "%s", hg_error());
+        snprintf(run_config, sizeof run_config, "%s/config.json", out);
+        if (valve_config_load(&cfg, run_config)) return cli_fail(cmd, "%s", hg_error());
     }
     valve_config stored = cfg;
+    if (config && valve_config_load(&cfg, config)) return cli_fail(cmd, "%s", hg_error());
+    char data_of_run[4096];
+    if (resume && !data) { /* the data set the run was trained on, as its checkpoint names it */
+        char p[4200];
+        snprintf(p, sizeof p, "%s/last.safetensors", out);
+        hg_st_file *f = hg_st_read(p);
+        if (!f) return cli_fail(cmd, "%s", hg_error());
+        const char *d = hg_st_meta_get(f, "data");
+        if (d) snprintf(data_of_run, sizeof data_of_run, "%s", d);
+        hg_st_free(f);
+        if (!d) return cli_usage(cmd, "--data DIR is required: %s does not name its data set", p);
+        data = data_of_run;
+    }
     for (int i = 1; i < argc; i++) {
         if (cli_is_help(argv[i])) {
             fputs(usage, stdout);
@@ -551,16 +616,15 @@ static int train_command(int argc, char **argv) {
     if (valve_config_check(&cfg)) return cli_usage(cmd, "%s", hg_error());
     if (resume) { /* only the length of the run and the machine's settings may change */
         valve_config a = cfg;
-        a.epochs = stored.epochs;
-        a.max_steps = stored.max_steps;
-        a.checkpoint_every = stored.checkpoint_every;
-        a.threads = stored.threads;
-        a.lr_drop_step = stored.lr_drop_step;     /* checked against the steps taken: valve_train */
-        a.lr_drop_factor = stored.lr_drop_factor;
-        if (memcmp(&a, &stored, sizeof a))
-            return cli_usage(cmd, "--resume continues %s with its own settings: only epochs, max_steps, "
-                                  "checkpoint_every, threads and (for the steps to come) lr_drop_step and "
-                                  "lr_drop_factor may change", out);
+        keep_changeable(&a, &stored);
+        char key[64], va[256], vb[256];
+        int d = valve_config_diff(&stored, &a, key, sizeof key, va, vb, sizeof va);
+        if (d < 0) return cli_fail(cmd, "out of memory");
+        if (d || memcmp(&a, &stored, sizeof a))
+            return cli_usage(cmd, "--resume continues %s with its own settings: %s is %s in %s, %s %s; only epochs, "
+                                  "max_steps, checkpoint_every, threads and (for the steps to come) lr_drop_step and "
+                                  "lr_drop_factor may change", out, d ? key : "a setting", d ? va : "?", run_config,
+                             d ? vb : "?", config ? "in --config and the flags" : "given");
     }
     return valve_train(&cfg, data, out, resume, quiet);
 }

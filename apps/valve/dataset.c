@@ -49,7 +49,7 @@ void valve_case_free(valve_case *c) {
     memset(c, 0, sizeof *c);
 }
 
-int valve_case_load(valve_case *c, const char *name, const char *image, const char *gt_fmt,
+int valve_case_load(valve_case *c, const char *name, const char *image, const char *gt_dir,
                     const char *landmarks) {
     memset(c, 0, sizeof *c);
     snprintf(c->name, sizeof c->name, "%s", name);
@@ -64,10 +64,13 @@ int valve_case_load(valve_case *c, const char *name, const char *image, const ch
             valve_case_free(c);
             return hg_fail("%s: voxel %lld is not finite (%g)", image, (long long)i, (double)c->image->data[i]);
         }
-    if (gt_fmt) {
+    if (gt_dir) {
         for (int k = 0; k < VALVE_N_COMP; k++) {
             char path[4200];
-            snprintf(path, sizeof path, gt_fmt, valve_components[k]);
+            if ((size_t)snprintf(path, sizeof path, "%s/gt_%s.vtk", gt_dir, valve_components[k]) >= sizeof path) {
+                valve_case_free(c);
+                return hg_fail("%s: path too long", gt_dir);
+            }
             c->gt[k] = mesh_read(path);
             if (!c->gt[k]) { valve_case_free(c); return -1; }
             if (c->gt[k]->n_nodes == 0) {
@@ -115,13 +118,12 @@ int valve_dataset_load(valve_dataset *d, const char *dir, const char *split, int
             break;
         }
         if (strcmp(split, "all") && strcmp(split, sp->valuestring)) continue;
-        char cdir[4096], img[4200], gt[4200], lm[4200];
+        char cdir[4096], img[4200], lm[4200];
         if ((size_t)snprintf(cdir, sizeof cdir, "%s/%s", dir, nm->valuestring) >= sizeof cdir) { rc = hg_fail("%s: path too long", path); break; }
         snprintf(img, sizeof img, "%s/image.nii.gz", cdir);
-        snprintf(gt, sizeof gt, "%s/gt_%%s.vtk", cdir);
         snprintf(lm, sizeof lm, "%s/landmarks.json", cdir);
         valve_case *c = &d->cases[d->n];
-        if (valve_case_load(c, nm->valuestring, img, gt, access(lm, R_OK) == 0 ? lm : NULL)) { rc = -1; break; }
+        if (valve_case_load(c, nm->valuestring, img, cdir, access(lm, R_OK) == 0 ? lm : NULL)) { rc = -1; break; }
         snprintf(c->dir, sizeof c->dir, "%s", cdir);
         d->n++;
         if (size > 0 && (c->image->nx != size || c->image->ny != size || c->image->nz != size)) {

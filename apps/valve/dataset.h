@@ -33,9 +33,9 @@ typedef struct valve_dataset {
 /* Load the cases of one split ("train", "val", "test", or "all") of DIR. The images must all
  * be size^3 (size > 0; 0 = any). Messages name the file at fault. 0 or -1. */
 int valve_dataset_load(valve_dataset *d, const char *dir, const char *split, int size);
-/* One case from explicit files (predict/eval on real data): gt_fmt has one %s for the
- * component name (NULL: no ground truth); landmarks may be NULL. */
-int valve_case_load(valve_case *c, const char *name, const char *image, const char *gt_fmt,
+/* One case from explicit files (predict/eval on real data): the ground truth is
+ * gt_dir/gt_<component>.vtk (gt_dir NULL: none); landmarks may be NULL. */
+int valve_case_load(valve_case *c, const char *name, const char *image, const char *gt_dir,
                     const char *landmarks);
 void valve_case_free(valve_case *c);
 void valve_dataset_free(valve_dataset *d);

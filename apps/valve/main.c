@@ -6,6 +6,8 @@
 #include "apps/valve/cli.h"
 #include "apps/valve/eval.h"
 #include "apps/valve/train.h"
+#include "tensor/atomic_file.h"
+#include "tensor/error.h"
 
 /* Commands whose files are not written yet answer "not built" instead of breaking the link. */
 #if defined(__has_include)
@@ -66,6 +68,8 @@ static void prefer_passive_openmp(char **argv) {
 
 int main(int argc, char **argv) {
     prefer_passive_openmp(argv);
+    /* SIGTERM / SIGINT / SIGHUP remove the temporaries of unfinished outputs (atomic_file.h) */
+    if (hg_cleanup_on_signals()) fprintf(stderr, "valve: warning: %s\n", hg_error());
     if (argc < 2) {
         usage(stderr);
         return CLI_USAGE;
@@ -76,6 +80,8 @@ int main(int argc, char **argv) {
     }
     for (int i = 0; i < n_commands; i++)
         if (!strcmp(argv[1], commands[i].name)) return commands[i].run(argc - 1, argv + 1);
-    fprintf(stderr, "valve: unknown command '%s' (see valve --help)\n", argv[1]);
+    fputs("valve: unknown command '", stderr);
+    cli_put_escaped(stderr, argv[1]);
+    fputs("' (see valve --help)\n", stderr);
     return CLI_USAGE;
 }

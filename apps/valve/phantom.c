@@ -14,6 +14,7 @@
 #include "mesh/preprocess.h"
 #include "mesh/render.h"
 #include "mesh/topology.h"
+#include "tensor/atomic_file.h"
 #include "tensor/error.h"
 #include "tensor/rng.h"
 
@@ -461,37 +462,24 @@ static char *landmarks_json(const phantom_case *pc) {
     return s;
 }
 
+/* text + a newline, atomically */
 static int write_text(const char *path, const char *text) {
     if (!text) return hg_fail("%s: nothing to write (out of memory)", path);
-    FILE *f = fopen(path, "w");
-    if (!f) return hg_fail("%s: cannot write: %s", path, strerror(errno));
     size_t n = strlen(text);
-    int bad = fwrite(text, 1, n, f) != n;
-    bad |= fputc('\n', f) == EOF;
-    bad |= fclose(f) != 0;
-    return bad ? hg_fail("%s: write failed", path) : 0;
-}
-
-/* Remove a case directory holding only phantom files (and their temporaries). */
-static int remove_case_dir(const char *dir) {
-    DIR *d = opendir(dir);
-    if (!d) return errno == ENOENT ? 0 : -1;
-    struct dirent *e;
-    char path[4096];
-    while ((e = readdir(d))) {
-        if (!strcmp(e->d_name, ".") || !strcmp(e->d_name, "..")) continue;
-        snprintf(path, sizeof path, "%s/%s", dir, e->d_name);
-        unlink(path);
-    }
-    closedir(d);
-    return rmdir(dir);
+    char *line = malloc(n + 2);
+    if (!line) return hg_fail("%s: out of memory", path);
+    memcpy(line, text, n);
+    memcpy(line + n, "\n", 2);
+    int rc = hg_write_text_atomic(path, line);
+    free(line);
+    return rc;
 }
 
 int phantom_save(const phantom_case *pc, const char *dir) {
     if (!pc || !pc->gt || !pc->image) return hg_fail("phantom_save: empty case");
     char tmp[4096], path[4200], old[4200];
     if (snprintf(tmp, sizeof tmp, "%s.tmp", dir) >= (int)sizeof tmp) return hg_fail("%s: path too long", dir);
-    remove_case_dir(tmp);
+    hg_remove_tree(tmp);
     if (mkdir(tmp, 0777) != 0) return hg_fail("%s: cannot create: %s", tmp, strerror(errno));
     snprintf(path, sizeof path, "%s/image.nii.gz", tmp);
     if (volume_write_nifti(pc->image, path)) goto fail;
@@ -524,16 +512,16 @@ int phantom_save(const phantom_case *pc, const char *dir) {
     if (bad) goto fail;
     /* replace an older case of the same name: move it aside, move the new one in */
     snprintf(old, sizeof old, "%s.old", dir);
-    remove_case_dir(old);
+    hg_remove_tree(old);
     struct stat st;
     int had_old = stat(dir, &st) == 0;
     if (had_old && rename(dir, old) != 0) { hg_fail("%s: cannot replace: %s", dir, strerror(errno)); goto fail; }
     if (rename(tmp, dir) != 0) { hg_fail("%s: cannot rename into place: %s", dir, strerror(errno)); goto fail; }
-    if (had_old) remove_case_dir(old);
+    if (had_old) hg_remove_tree(old);
     return 0;
 fail:;
     char msg[512];
     snprintf(msg, sizeof msg, "%s", hg_error());
-    remove_case_dir(tmp);
+    hg_remove_tree(tmp);
     return hg_fail("%s", msg);
 }

@@ -1,4 +1,6 @@
 #include "apps/valve/util.h"
+#include "apps/valve/cli.h"
+#include "tensor/atomic_file.h"
 #include "tensor/error.h"
 #include <errno.h>
 #include <fcntl.h>
@@ -46,4 +48,71 @@ static uint64_t mix(uint64_t z) {
 
 uint64_t valve_seed(uint64_t seed, uint64_t stream, uint64_t index) {
     return mix(mix(mix(seed + 0x9e3779b97f4a7c15ull) ^ (stream * 0xd1b54a32d192ed03ull)) + index);
+}
+
+void valve_csv_field(FILE *f, const char *s) {
+    size_t n = strlen(s);
+    if (!strpbrk(s, ",\"\r\n") && !(n && (s[0] == ' ' || s[n - 1] == ' '))) {
+        fputs(s, f);
+        return;
+    }
+    fputc('"', f);
+    for (; *s; s++) {
+        if (*s == '"') fputc('"', f);
+        fputc(*s, f);
+    }
+    fputc('"', f);
+}
+
+uint64_t valve_fnv1a64(const void *bytes, size_t n) {
+    const unsigned char *b = bytes;
+    uint64_t h = 1469598103934665603ull;
+    for (size_t i = 0; i < n; i++) h = (h ^ b[i]) * 1099511628211ull;
+    return h;
+}
+
+int valve_outputs_begin(valve_outputs *o, const char *dir) {
+    memset(o, 0, sizeof *o);
+    if (dir) {
+        size_t n = strlen(dir);
+        if (n == 0 || n >= sizeof o->dir) return hg_fail("%s: path too long", dir);
+        memcpy(o->dir, dir, n + 1);
+        /* the first level that does not exist yet: end(false) removes it and those below */
+        struct stat st;
+        for (size_t k = 1; k <= n && !o->created; k++)
+            if (o->dir[k] == '/' || o->dir[k] == 0) {
+                char c = o->dir[k];
+                o->dir[k] = 0;
+                if (stat(o->dir, &st) != 0) o->created = k;
+                o->dir[k] = c;
+            }
+        if (cli_mkdirs(dir)) {
+            int e = errno;
+            valve_outputs_end(o, false);
+            return hg_fail("%s: cannot create: %s", dir, strerror(e));
+        }
+    }
+    if (hg_outset_begin()) return -1;
+    o->open = true;
+    return 0;
+}
+
+int valve_outputs_end(valve_outputs *o, bool ok) {
+    int rc = 0;
+    if (o->open) {
+        if (ok) rc = hg_outset_commit();
+        else hg_outset_abort();
+        o->open = false;
+    }
+    if ((!ok || rc) && o->created) /* the folders begin made, deepest first, if left empty */
+        for (size_t k = strlen(o->dir); k >= o->created; k--)
+            if (o->dir[k] == '/' || o->dir[k] == 0) {
+                char c = o->dir[k];
+                o->dir[k] = 0;
+                bool gone = rmdir(o->dir) == 0;
+                o->dir[k] = c;
+                if (!gone) break;
+            }
+    o->created = 0;
+    return rc;
 }

@@ -2,7 +2,10 @@
  * tensor/atomic_file.h). */
 #ifndef VALVE_UTIL_H
 #define VALVE_UTIL_H
+#include <stdbool.h>
+#include <stddef.h>
 #include <stdint.h>
+#include <stdio.h>
 
 /* Whole file as a NUL-terminated string (malloc'd), NULL + hg_error. */
 char *valve_read_text(const char *path);
@@ -10,5 +13,20 @@ double valve_now(void);                     /* seconds, monotonic */
 /* A seed for stream `stream` at position `index` of a run with master seed `seed`
  * (splitmix-style mixing: independent streams, reproducible at any index). */
 uint64_t valve_seed(uint64_t seed, uint64_t stream, uint64_t index);
+
+/* A command's outputs as one set (tensor/atomic_file.h): begin creates the output folder dir
+ * when missing (NULL: none to create; the command writes beside its inputs' paths) and opens an
+ * output set; end with ok commits it (every file renamed into place at once), without ok
+ * removes every temporary and the folders begin created, so a failed command leaves nothing.
+ * end returns 0 or -1 (hg_error). */
+typedef struct valve_outputs { char dir[4096]; size_t created; bool open; } valve_outputs;
+int valve_outputs_begin(valve_outputs *o, const char *dir);
+int valve_outputs_end(valve_outputs *o, bool ok);
+
+/* FNV-1a, 64 bits, over n bytes (a fingerprint, not a cryptographic hash). */
+uint64_t valve_fnv1a64(const void *bytes, size_t n);
+/* One CSV field (RFC 4180): as it is, or in double quotes (quotes doubled) when it holds a
+ * comma, a quote, a line break or begins or ends with a space. */
+void valve_csv_field(FILE *f, const char *s);
 
 #endif
