@@ -1,7 +1,8 @@
 /* The bad-input corpus (tests/bad_inputs/cases.txt: broken files and bad command lines, one
  * a line) run through bin/valve (bin/valve-san in the sanitizer build). For each: exit status
  * nonzero, exactly one line on stderr naming the file or option at fault and the problem, no
- * file left under the output path, no *.tmp anywhere in the work folder, no sanitizer report.
+ * file left under the output path (nor the output folder itself), no *.tmp anywhere in the
+ * work folder, no sanitizer report.
  * Every case is run (all failures are listed), then the test fails if any did. */
 #include "testutil.h"
 #include <ctype.h>
@@ -151,6 +152,7 @@ static const char *check_case(int idx, char *what, char *problem, char *args) {
     else if (!contains_ci(err, what_x)) snprintf(why, sizeof why, "message does not name '%s'", what_x);
     else if (!contains_ci(err, problem)) snprintf(why, sizeof why, "message does not say '%s'", problem);
     else if (find_file(outdir, false, found, sizeof found)) snprintf(why, sizeof why, "left %s behind", found);
+    else if (access(outdir, F_OK) == 0) snprintf(why, sizeof why, "left the output folder %s behind", outdir);
     else if (find_file(root, true, found, sizeof found) || find_file(BAD, true, found, sizeof found))
         snprintf(why, sizeof why, "left %s behind", found);
     if (why[0]) {

@@ -101,9 +101,11 @@ static inline int cli_fail(const char *cmd, const char *fmt, ...) {
     return CLI_FAIL;
 }
 
-/* The value of option argv[*i] (advancing *i), or NULL after a usage message. */
+/* The value of option argv[*i] (advancing *i), or NULL after a usage message. A value is not
+ * empty and does not begin with "--" (that is the next option: the value is missing; a file
+ * of such a name is given as ./--name). */
 static inline const char *cli_value(const char *cmd, int argc, char **argv, int *i) {
-    if (*i + 1 >= argc || argv[*i + 1][0] == '\0') {
+    if (*i + 1 >= argc || argv[*i + 1][0] == '\0' || !strncmp(argv[*i + 1], "--", 2)) {
         cli_usage(cmd, "option %s needs a value", argv[*i]);
         return NULL;
     }

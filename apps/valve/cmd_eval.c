@@ -149,6 +149,7 @@ int cmd_eval(int argc, char **argv) {
     FILE *csv = NULL;
     hg_afile csv_file;
     valve_outputs outs = {0};
+    double model_secs[MAX_MODELS] = {0};
     char csv_path[4200], md_path[4200];
     snprintf(csv_path, sizeof csv_path, "%s/per_case.csv", out);
     snprintf(md_path, sizeof md_path, "%s/report.md", out);
@@ -195,7 +196,7 @@ int cmd_eval(int argc, char **argv) {
                 goto done;
             }
         }
-        fprintf(stderr, "valve eval: %s: %d cases (%.3f s per image)\n", labels[m], ds.n, ds.n ? secs / ds.n : 0);
+        model_secs[m] = secs; /* reported once all went well: a failure is one line */
         valve_run_free(&run);
         valve_templates_free(&ref);
     }
@@ -221,6 +222,8 @@ int cmd_eval(int argc, char **argv) {
     char *md = valve_eval_report((const char *const *)labels, n_models, (const valve_case_metrics *const *)cm, ds.n);
     if (!md || hg_write_text_atomic(md_path, md)) { free(md); cli_fail(cmd, "%s", hg_error()); goto done; }
     if (valve_outputs_end(&outs, true)) { free(md); cli_fail(cmd, "%s", hg_error()); goto done; }
+    for (int m = 0; m < n_models; m++)
+        fprintf(stderr, "valve eval: %s: %d cases (%.3f s per image)\n", labels[m], ds.n, ds.n ? model_secs[m] / ds.n : 0);
     fputs(md, stdout);
     free(md);
     status = CLI_OK;

@@ -64,3 +64,9 @@ for c in ["wall", "leaflet1", "leaflet2", "leaflet3"]:
 # a NaN voxel (libniftiio alone would read it as 0)
 v2 = vol.copy(); v2[1, 2, 3] = np.nan
 nii("nan_voxel.nii", v2)
+# printf conversions in names (issue 20): the data folder "data_percent%n%s" holds a case
+# "c%n%n%n%n" with a valid 4^3 image and no ground truth; its message must name the paths as
+# they are (a name used as a format crashed in snprintf)
+os.makedirs("data_percent%n%s/c%n%n%n%n", exist_ok=True)
+json.dump({"cases": [{"name": "c%n%n%n%n", "split": "train"}]}, open("data_percent%n%s/manifest.json", "w"))
+nib.save(nib.Nifti1Image(vol, np.eye(4)), "data_percent%n%s/c%n%n%n%n/image.nii.gz")
