@@ -17,7 +17,7 @@
  * A list of entries that only grows (an entry is reused, never freed), so that the signal
  * handler can walk it at any moment without a lock: it reads `state` first and acts only on
  * live entries, whose names are written before their state is published. */
-enum { T_FREE, T_WRITING, T_PENDING, T_DIR };
+enum { T_FREE, T_WRITING, T_PENDING, T_DIR, T_NEW_DIR };
 typedef struct hg_tmp_entry {
     struct hg_tmp_entry *_Atomic next;
     _Atomic int state;
@@ -92,6 +92,7 @@ static void remove_all_temporaries(void) {
         int s = atomic_load(&e->state);
         if (s == T_WRITING || s == T_PENDING) unlink(e->tmp);
         else if (s == T_DIR) remove_tree_at(AT_FDCWD, e->tmp, 0);
+        else if (s == T_NEW_DIR) rmdir(e->tmp); /* (after the files in it: newer entries come first) */
     }
 }
 
@@ -342,8 +343,23 @@ int hg_tmpdir_create(const char *target, char *out, size_t n) {
 }
 
 static void tmpdir_release(const char *tmpdir) {
-    for (hg_tmp_entry *e = atomic_load(&registry); e; e = atomic_load(&e->next))
-        if (atomic_load(&e->state) == T_DIR && !strcmp(e->tmp, tmpdir)) registry_release(e);
+    for (hg_tmp_entry *e = atomic_load(&registry); e; e = atomic_load(&e->next)) {
+        int s = atomic_load(&e->state);
+        if ((s == T_DIR || s == T_NEW_DIR) && !strcmp(e->tmp, tmpdir)) registry_release(e);
+    }
+}
+
+int hg_new_dir_register(const char *dir) {
+    pthread_mutex_lock(&registry_lock);
+    hg_tmp_entry *e = registry_add(dir, dir, T_NEW_DIR);
+    pthread_mutex_unlock(&registry_lock);
+    return e ? 0 : -1;
+}
+
+void hg_new_dir_forget(const char *dir) {
+    pthread_mutex_lock(&registry_lock);
+    tmpdir_release(dir);
+    pthread_mutex_unlock(&registry_lock);
 }
 
 int hg_tmpdir_commit(const char *tmpdir, const char *target) {

@@ -14,8 +14,8 @@
  * outputs belong together (a mesh, its .vtu and its preview) thus leaves all of them or none.
  *
  * Signals: hg_cleanup_on_signals() makes SIGTERM, SIGINT and SIGHUP remove every temporary of
- * the process (files being written, files of an open set, temporary folders), then end the
- * process by the same signal. */
+ * the process (files being written, files of an open set, temporary folders, output folders
+ * just created and still empty), then end the process by the same signal. */
 #ifndef HG_ATOMIC_FILE_H
 #define HG_ATOMIC_FILE_H
 #include <stdbool.h>
@@ -57,6 +57,10 @@ int hg_tmpdir_create(const char *target, char *out, size_t n);
  * the folder is left for the caller to abort. */
 int hg_tmpdir_commit(const char *tmpdir, const char *target);
 void hg_tmpdir_abort(const char *tmpdir);
+/* A folder a command has just created for its outputs: on a signal it is removed if empty
+ * (after the temporaries in it). forget: it stays (the command ended). 0 or -1. */
+int hg_new_dir_register(const char *dir);
+void hg_new_dir_forget(const char *dir);
 /* Remove path and, if it is a folder, everything below it (links are removed, not followed). */
 void hg_remove_tree(const char *path);
 

@@ -357,6 +357,17 @@ static void test_special_files(void **state) {
         assert_int_equal(before.st_ino, after.st_ino);
     }
     assert_untouched_target(target, "precious\n");
+    /* prep whose transform JSON cannot be written (a folder of that name) leaves no image */
+    char pdir[500], pimg[600], pjson[600], img[600], lm[600];
+    path_of(img, sizeof img, data, "case_0000/image.nii.gz");
+    path_of(lm, sizeof lm, data, "case_0000/landmarks.json");
+    path_of(pdir, sizeof pdir, dir, "prep");
+    assert_int_equal(mkdir(pdir, 0755), 0);
+    path_of(pimg, sizeof pimg, pdir, "o.nii.gz");
+    path_of(pjson, sizeof pjson, pdir, "o.transform.json");
+    assert_int_equal(mkdir(pjson, 0755), 0);
+    assert_one_line(VALVE("prep", img, "--landmarks", lm, "--out", pimg), 1, "not a regular file");
+    assert_false(exists(pimg));
     /* a link planted at an output's temporary name is not followed */
     char tdir[500], tmpname[600];
     path_of(tdir, sizeof tdir, dir, "tpl_planted");
@@ -501,9 +512,7 @@ static void test_sigterm(void **state) {
     path_of(ck, sizeof ck, run_dir, "last.safetensors");
     path_of(out, sizeof out, root, "term_predict");
     terminate_while_writing((const char *const[]){"predict", "--checkpoint", ck, "--out", out, img, NULL}, out);
-    bool tmp = false;
-    int entries = count_tree(out, &tmp);
-    if (tmp || entries > 1) fail_msg("SIGTERM of predict left %d entries in %s", entries - 1, out);
+    if (exists(out)) fail_msg("SIGTERM of predict left %s", out); /* (it made the folder: none of it stays) */
     path_of(out, sizeof out, root, "term_phantoms");
     terminate_while_writing((const char *const[]){"phantoms", "--out", out, "--n", "2", "--split", "1,1,0", "--size", "32",
                                                   "--supersample", "1", "--label-cell", "0.5", NULL},

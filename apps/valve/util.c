@@ -91,6 +91,13 @@ int valve_outputs_begin(valve_outputs *o, const char *dir) {
             valve_outputs_end(o, false);
             return hg_fail("%s: cannot create: %s", dir, strerror(e));
         }
+        for (size_t k = o->created; o->created && k <= n; k++) /* a signal removes them too */
+            if (o->dir[k] == '/' || o->dir[k] == 0) {
+                char c = o->dir[k];
+                o->dir[k] = 0;
+                hg_new_dir_register(o->dir);
+                o->dir[k] = c;
+            }
     }
     if (hg_outset_begin()) return -1;
     o->open = true;
@@ -104,15 +111,15 @@ int valve_outputs_end(valve_outputs *o, bool ok) {
         else hg_outset_abort();
         o->open = false;
     }
-    if ((!ok || rc) && o->created) /* the folders begin made, deepest first, if left empty */
-        for (size_t k = strlen(o->dir); k >= o->created; k--)
-            if (o->dir[k] == '/' || o->dir[k] == 0) {
-                char c = o->dir[k];
-                o->dir[k] = 0;
-                bool gone = rmdir(o->dir) == 0;
-                o->dir[k] = c;
-                if (!gone) break;
-            }
+    bool remove = !ok || rc; /* the folders begin made, deepest first, if left empty */
+    for (size_t k = strlen(o->dir); o->created && k >= o->created; k--)
+        if (o->dir[k] == '/' || o->dir[k] == 0) {
+            char c = o->dir[k];
+            o->dir[k] = 0;
+            hg_new_dir_forget(o->dir);
+            if (remove && rmdir(o->dir) != 0) remove = false;
+            o->dir[k] = c;
+        }
     o->created = 0;
     return rc;
 }
