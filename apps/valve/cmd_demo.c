@@ -73,6 +73,9 @@ int cmd_demo(int argc, char **argv) {
     snprintf(ncases, sizeof ncases, "%d", cases);
     snprintf(seed, sizeof seed, "%llu", (unsigned long long)cfg.seed);
 
+    struct stat st_run; /* a training never starts over another one (cmd_train.c): say so first */
+    if (stat(runp, &st_run) == 0)
+        return cli_fail(cmd, "%s holds an earlier demo (%s): choose another --out, or remove it", out, runp);
     char *ph[] = {"phantoms", "--out", data, "--n", ncases, "--split", split, "--seed", seed};
     if (run("synthetic CT phantoms", cmd_phantoms, 9, ph)) return CLI_FAIL;
     double t1 = valve_now();

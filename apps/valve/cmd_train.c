@@ -50,13 +50,17 @@ static const char *usage =
     "\n"
     "Train a model on the cases of DIR (a `valve phantoms` folder or any folder with the same\n"
     "manifest.json layout), validating on its val split after every epoch.\n"
-    "  --data DIR      data set (manifest.json with train/val splits)\n"
-    "  --out RUN       run folder: config.json, last/best.safetensors, log.csv, val.csv\n"
+    "  --data DIR      data set (manifest.json with train/val splits); with --resume the\n"
+    "                  default is the run's own, and another one is refused\n"
+    "  --out RUN       run folder: config.json, last/best.safetensors, log.csv, val.csv;\n"
+    "                  locked while the run lasts (RUN/lock); a new run does not start over\n"
+    "                  a folder holding a checkpoint (continue it with --resume)\n"
     "  --config FILE   settings from a JSON file (flags given after it override them)\n"
-    "  --resume        continue RUN from last.safetensors, bit-exactly; only epochs,\n"
-    "                  max_steps, checkpoint_every and threads may change (and the number\n"
-    "                  of MPI processes, up to global_batch), and lr_drop_step and\n"
-    "                  lr_drop_factor for the steps not yet taken\n"
+    "  --resume        continue RUN from last.safetensors, bit-exactly, if it agrees with\n"
+    "                  RUN/config.json and the data set; only epochs, max_steps,\n"
+    "                  checkpoint_every and threads may change (and the number of MPI\n"
+    "                  processes, up to global_batch), and lr_drop_step and lr_drop_factor\n"
+    "                  for the steps not yet taken\n"
     "  --quiet         no progress line\n"
     "settings:\n";
 
@@ -318,9 +322,10 @@ int valve_train_keep(const valve_config *cfg_in, const char *data, const char *o
     if (root) {
         if (valve_runlock_take(&lock, out) || valve_manifest_hash(data, rd.manifest)) bad = train_fail("%s", hg_error());
         else if (!realpath(data, rd.dir)) bad = train_fail("%s: %s", data, strerror(errno));
-        const char *own[] = {"last.safetensors", "best.safetensors", "config.json", "log.csv", "val.csv"};
+        /* (a folder whose run never reached a checkpoint holds no weights to mix up: it is reused) */
+        const char *own[] = {"last.safetensors", "best.safetensors"};
         struct stat sb;
-        for (int k = 0; k < 5 && !bad && !resume; k++) {
+        for (int k = 0; k < 2 && !bad && !resume; k++) {
             char p[4200];
             snprintf(p, sizeof p, "%s/%s", out, own[k]);
             if (lstat(p, &sb) == 0)
