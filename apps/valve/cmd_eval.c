@@ -154,7 +154,6 @@ int cmd_eval(int argc, char **argv) {
     if (!data) return cli_usage(cmd, "--data DIR is required");
     if (!out) return cli_usage(cmd, "--out DIR is required");
     if (!n_models) return cli_usage(cmd, "no --model given");
-    if (cli_mkdirs(out)) return cli_fail(cmd, "%s: cannot create: %s", out, strerror(errno));
 
     int status = CLI_FAIL;
     valve_dataset ds = {0};
@@ -170,6 +169,8 @@ int cmd_eval(int argc, char **argv) {
     hg_ctx *c = hg_ctx_new(0, 0);
     FILE *csv = NULL;
     hg_afile csv_file;
+    valve_outputs outs = {0};
+    double model_secs[MAX_MODELS] = {0};
     char csv_path[4200], md_path[4200];
     snprintf(csv_path, sizeof csv_path, "%s/per_case.csv", out);
     snprintf(md_path, sizeof md_path, "%s/report.md", out);
@@ -234,7 +235,7 @@ int cmd_eval(int argc, char **argv) {
                 goto done;
             }
         }
-        fprintf(stderr, "valve eval: %s: %d cases (%.3f s per image)\n", labels[m], ds.n, ds.n ? secs / ds.n : 0);
+        model_secs[m] = secs; /* reported once all went well: a failure is one line */
         valve_run_free(&run);
         valve_templates_free(&ref);
     }
@@ -249,17 +250,24 @@ int cmd_eval(int argc, char **argv) {
         row_labels[n_rows] = labels[m];
         row_cm[n_rows++] = cm[m];
     }
+    /* per_case.csv, fe_ready.csv and report.md: one set, renamed into place together (util.h) */
+    if (valve_outputs_begin(&outs, out)) { cli_fail(cmd, "%s", hg_error()); goto done; }
     csv = hg_afile_open(&csv_file, csv_path, "w");
     if (!csv) { cli_fail(cmd, "%s", hg_error()); goto done; }
     fprintf(csv, "model,case,component,cd_mm,hd_mm,one_minus_jac,skew,inverted\n");
     for (int r = 0; r < n_rows; r++)
-        for (int i = 0; i < ds.n; i++) {
-            const valve_case_metrics *q = &row_cm[r][i];
-            for (int k = 0; k < VALVE_N_COMP; k++)
-                fprintf(csv, "%s,%s,%s,%.6f,%.6f,%.6f,%.6f,%lld\n", row_labels[r], ds.cases[i].name, valve_components[k],
-                        q->cd[k], q->hd[k], q->one_minus_jac[k], q->skew[k], (long long)q->inverted[k]);
-            fprintf(csv, "%s,%s,landmarks,%.6f,,,,\n", row_labels[r], ds.cases[i].name, per_case(q, M_CORR));
-        }
+        for (int i = 0; i < ds.n; i++) /* labels and case names are quoted when they need it */
+            for (int k = 0; k <= VALVE_N_COMP; k++) {
+                const valve_case_metrics *q = &row_cm[r][i];
+                valve_csv_field(csv, row_labels[r]);
+                fputc(',', csv);
+                valve_csv_field(csv, ds.cases[i].name);
+                if (k == VALVE_N_COMP)
+                    fprintf(csv, ",landmarks,%.6f,,,,\n", per_case(q, M_CORR));
+                else
+                    fprintf(csv, ",%s,%.6f,%.6f,%.6f,%.6f,%lld\n", valve_components[k], q->cd[k], q->hd[k],
+                            q->one_minus_jac[k], q->skew[k], (long long)q->inverted[k]);
+            }
     csv = NULL;
     if (hg_afile_commit(&csv_file)) { cli_fail(cmd, "%s", hg_error()); goto done; }
     if (valve_eval_write_fe_csv(fe_path, (const char *const *)labels, n_models, (const valve_fe_case *const *)fe,
@@ -275,11 +283,15 @@ int cmd_eval(int argc, char **argv) {
     free(md);
     free(fe_md);
     if (!all || hg_write_text_atomic(md_path, all)) { free(all); cli_fail(cmd, "%s", hg_error()); goto done; }
+    if (valve_outputs_end(&outs, true)) { free(all); cli_fail(cmd, "%s", hg_error()); goto done; }
+    for (int m = 0; m < n_models; m++)
+        fprintf(stderr, "valve eval: %s: %d cases (%.3f s per image)\n", labels[m], ds.n, ds.n ? model_secs[m] / ds.n : 0);
     fputs(all, stdout);
     free(all);
     status = CLI_OK;
 done:
     if (csv) hg_afile_abort(&csv_file);
+    valve_outputs_end(&outs, false);
     for (int m = 0; m < n_models; m++) {
         free(cm[m]); free(labels[m]); free(paths[m]);
         free(cm_raw[m]); free(fe[m]); free(cd_raw[m]); free(cd_written[m]); free(raw_labels[m]);

@@ -170,7 +170,10 @@ int cmd_prep(int argc, char **argv) {
     double v2a[4][4];
     memcpy(v2a, out->affine, sizeof v2a);
     memcpy(out->affine, v2s, sizeof v2s);
-    if (volume_write_nifti(out, out_path)) {
+    /* the image and its transform JSON: one set, renamed into place together (util.h) */
+    valve_outputs outs;
+    if (valve_outputs_begin(&outs, NULL) || volume_write_nifti(out, out_path)) {
+        valve_outputs_end(&outs, false);
         volume_free(out);
         return cli_fail(cmd, "%s", hg_error());
     }
@@ -209,9 +212,8 @@ int cmd_prep(int argc, char **argv) {
     cJSON_Delete(root);
     char path[4200];
     valve_transform_path(out_path, path, sizeof path);
-    if (!txt) return cli_fail(cmd, "%s: out of memory", path);
-    int bad = hg_write_text_atomic(path, txt);
+    int bad = txt ? hg_write_text_atomic(path, txt) : hg_fail("%s: out of memory", path);
     free(txt);
-    if (bad) return cli_fail(cmd, "%s", hg_error());
+    if (valve_outputs_end(&outs, !bad) || bad) return cli_fail(cmd, "%s", hg_error());
     return CLI_OK;
 }
