@@ -312,7 +312,9 @@ int hg_outset_commit(void) {
     int rc = 0;
     size_t i = 0;
     atomic_store(&committing, 1);
-    if (!atomic_load(&dying)) /* a signal now waits until the whole set is in place */
+    /* every target is checked before the first rename, so that a refusal renames nothing */
+    for (size_t k = 0; k < n_pending && rc == 0; k++) rc = hg_check_replaceable(pending[k]->path);
+    if (rc == 0 && !atomic_load(&dying)) /* a signal now waits until the whole set is in place */
         for (; i < n_pending && rc == 0; i++) rc = rename_into_place(pending[i]->tmp, pending[i]->path);
     for (size_t k = 0; k < i && rc == 0; k++)
         if (k == 0 || strcmp(pending[k]->path, pending[k - 1]->path)) sync_dir_of(pending[k]->path);

@@ -44,8 +44,10 @@ int hg_check_replaceable(const char *path);
  * following a link, created when missing, emptied first when `truncate`. NULL + hg_error. */
 FILE *hg_open_log(const char *path, bool truncate);
 
-/* Output sets (see above). begin: -1 if one is open already. commit: 0, or -1 when a rename
- * failed (those not yet renamed are removed). Both end the set. */
+/* Output sets (see above). begin: -1 if one is open already. commit: every target is checked
+ * first (none renamed if one is refused), then all are renamed; 0, or -1 when a rename failed
+ * all the same (rename(2) within a folder: practically never; those not yet renamed are then
+ * removed, those renamed stay). Both end the set. */
 int hg_outset_begin(void);
 int hg_outset_commit(void);
 void hg_outset_abort(void);
