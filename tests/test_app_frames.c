@@ -401,8 +401,8 @@ static void test_prepped_case_loads_in_model_frame(void **state) {
     char ia[500], ib[500], ga[500], gb[500], la[500], lb[500];
     snprintf(ia, sizeof ia, "%s/image.nii.gz", src);
     snprintf(ib, sizeof ib, "%s/image.nii.gz", dst);
-    snprintf(ga, sizeof ga, "%s/gt_%%s.vtk", src);
-    snprintf(gb, sizeof gb, "%s/gt_%%s.vtk", dst);
+    snprintf(ga, sizeof ga, "%s", src);
+    snprintf(gb, sizeof gb, "%s", dst);
     snprintf(la, sizeof la, "%s/landmarks.json", src);
     snprintf(lb, sizeof lb, "%s/landmarks.json", dst);
     OK_INT(valve_case_load(&a, "a", ia, ga, la));
