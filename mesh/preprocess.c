@@ -197,7 +197,7 @@ volume *prep_ct(const volume *in, const double lm[3][3], const prep_opts *o,
         double s_in = sqrt(in->affine[0][d] * in->affine[0][d] + in->affine[1][d] * in->affine[1][d] +
                            in->affine[2][d] * in->affine[2][d]);
         if (o->antialias && s_in < o->spacing) sigma_vox[d] = sqrt(o->spacing * o->spacing - s_in * s_in) / 2.3548 / s_in;
-        int64_t margin = (int64_t)ceil(4 * sigma_vox[d]) + 2;
+        double margin = ceil(4 * sigma_vox[d]) + 2; /* in double: a tiny voxel makes it huge */
         double lo_c = INFINITY, hi_c = -INFINITY;
         for (int c = 0; c < 8; c++) {
             double ijk[3] = {(c & 1) ? (double)(n - 1) : 0, (c & 2) ? (double)(n - 1) : 0, (c & 4) ? (double)(n - 1) : 0}, q[3];
@@ -205,10 +205,11 @@ volume *prep_ct(const volume *in, const double lm[3][3], const prep_opts *o,
             lo_c = fmin(lo_c, q[d]);
             hi_c = fmax(hi_c, q[d]);
         }
-        double a = floor(lo_c) - (double)margin, b = ceil(hi_c) + (double)margin;
+        /* clamped to the input in double before the casts (any double may come out of v2in) */
+        double a = floor(lo_c) - margin, b = ceil(hi_c) + margin, top = (double)(in_n[d] - 1);
+        if (!(a <= top && b >= 0)) { empty = 1; continue; } /* misses the input (or NaN) */
         i0[d] = (int64_t)fmax(0, a);
-        i1[d] = (int64_t)fmin((double)(in_n[d] - 1), b);
-        if (i0[d] > i1[d]) empty = 1;
+        i1[d] = (int64_t)fmin(top, b);
     }
     if (empty) goto done; /* the cube misses the scan: all zeros */
     {

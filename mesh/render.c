@@ -425,9 +425,8 @@ int volume_gaussian_blur_voxels(volume *v, const double sigma_vox[3]) {
     float *tmp = NULL;
     for (int axis = 0; axis < 3; axis++) {
         double s = sigma_vox[axis];
-        int r = (int)ceil(4 * s);
+        int r = 4 * s > 256 ? 256 : (int)ceil(4 * s); /* capped before the cast */
         if (s == 0 || r < 1) continue;
-        if (r > 256) r = 256;
         if (!tmp && !(tmp = malloc(sizeof(float) * (size_t)nvox))) return hg_fail("volume_gaussian_blur: out of memory");
         double *wbuf = malloc(sizeof(double) * (size_t)(2 * r + 1)), *w = wbuf + r, sum = 0;
         if (!wbuf) { free(tmp); return hg_fail("volume_gaussian_blur: out of memory"); }

@@ -22,11 +22,16 @@ void volume_voxel_to_world(const volume *v, const double ijk[3], double xyz[3]);
 int volume_world_to_voxel(const volume *v, const double xyz[3], double ijk[3]); /* -1: singular */
 volume *volume_clone(const volume *v);
 
-/* NIfTI-1 .nii / .nii.gz through libniftiio. The affine is the sform when sform_code > 0,
- * else the qform (qform_code > 0), else the voxel sizes (pixdim) on the diagonal. Any
- * datatype is read (ints, float32/64) and converted to float with scl_slope / scl_inter
- * applied (slope 0 = none). 3D only; 4D with nt = 1 is accepted. NULL + hg_error() naming
- * the file on a missing file, wrong dims, unsupported type or non-finite affine. */
+/* NIfTI-1 .nii / .nii.gz (single file, magic "n+1"), read through zlib, the header
+ * interpreted by libniftiio. The affine is the sform when sform_code > 0, else the qform
+ * (qform_code > 0), else the voxel sizes (pixdim) on the diagonal. Any datatype is read
+ * (ints, float32/64) and converted to float with scl_slope / scl_inter applied (slope 0 or
+ * NaN = none). 3D only; 4D with nt = 1 is accepted. NULL + hg_error() naming the file on a
+ * missing file, a bad header (dims, datatype, vox_offset), more than 2^28 voxels, a short
+ * file, a zlib error (corrupt stream, bad CRC or length), a gzip stream going on more than
+ * 16 MiB past the data, a voxel that is not finite or does not fit float32 once scaled, an
+ * infinite scl_slope / scl_inter, a non-finite or singular affine, or a voxel size outside
+ * [1e-4, 1e4]. */
 volume *volume_read_nifti(const char *path);
 /* Writes float32 with sform = v->affine and the qform nearest to it (exact unless the affine
  * has shear), codes 1 = scanner; gzipped when path ends in .nii.gz. Written to a temporary

@@ -249,6 +249,29 @@ static void test_pipeline_places_landmarks(void **state) {
 }
 
 /* Congruent triples: aligning a rigidly moved copy onto the original undoes the motion. */
+/* Absurd voxel sizes reach prep_ct only from code (the NIfTI reader refuses them), but must
+ * not overflow there: 1e-30 mm voxels (a huge prefilter, input coordinates near 1e31) and
+ * 1e30 mm ones give an all-zero cube or an error, no undefined behaviour (the sanitizer build
+ * runs this). */
+static void test_absurd_voxel_sizes(void **state) {
+    const double lm[3][3] = {{10, 0, 0}, {-5, 8.66, 0}, {-5, -8.66, 0}};
+    const double sizes[] = {1e-30, 1e30, 1e-300};
+    for (int t = 0; t < 3; t++) {
+        volume *in = OK_PTR(volume_new(4, 4, 4));
+        for (int64_t i = 0; i < 64; i++) in->data[i] = 500;
+        in->affine[0][0] = sizes[t];
+        in->affine[0][3] = -100; /* the cube lies on the far positive side of voxel 0 */
+        prep_opts o = prep_default_opts();
+        o.size = 8;
+        volume *out = prep_ct(in, lm, &o, NULL, NULL);
+        if (out) {
+            for (int64_t i = 0; i < 8 * 8 * 8; i++) assert_true(isfinite(out->data[i]));
+            volume_free(out);
+        }
+        volume_free(in);
+    }
+}
+
 static void test_reference_alignment(void **state) {
     const double ref[3][3] = {{12, 1, 20}, {-5, 10, 21}, {-6, -9, 19}};
     double R[3][3], t[3] = {14, -7, 30}, lm[3][3];
@@ -286,6 +309,7 @@ int main(void) {
         cmocka_unit_test(test_pipeline_places_landmarks),
         cmocka_unit_test(test_reference_alignment),
         cmocka_unit_test(test_antialias),
+        cmocka_unit_test(test_absurd_voxel_sizes),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

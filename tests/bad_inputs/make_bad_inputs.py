@@ -64,3 +64,62 @@ for c in ["wall", "leaflet1", "leaflet2", "leaflet3"]:
 # a NaN voxel (libniftiio alone would read it as 0)
 v2 = vol.copy(); v2[1, 2, 3] = np.nan
 nii("nan_voxel.nii", v2)
+
+# -- issue 20: corrupt gzip streams, bombs, values beyond float32, absurd voxel sizes
+import zlib
+def gz(name, raw, edit=None):
+    z = bytearray(gzip.compress(bytes(raw), mtime=0))
+    if edit: edit(z)
+    open(name, "wb").write(bytes(z))
+def nii_bytes(data, affine=np.eye(4), edit=None):
+    img = nib.Nifti1Image(data, affine)
+    raw = bytearray(img.header.binaryblock) + b"\0" * 4 + data.tobytes(order="F")
+    raw[108:112] = struct.pack("<f", 352.0)
+    if edit: edit(raw)
+    return raw
+ok = nii_bytes(vol)
+def flip_crc(z): z[-8] ^= 0x01                                      # the gzip trailer's CRC32
+gz("gz_bad_crc.nii.gz", ok, edit=flip_crc)
+def flip_isize(z): z[-1] ^= 0x01                                    # the trailer's length
+gz("gz_bad_length.nii.gz", ok, edit=flip_isize)
+def flip_data(z): z[40] ^= 0xff                                     # inside the deflate stream
+gz("gz_corrupt_deflate.nii.gz", ok, edit=flip_data)
+open("gz_truncated.nii.gz", "wb").write(gzip.compress(bytes(ok), mtime=0)[:-30])
+# a header of 1024^3 uint8 voxels (1 GiB) over a stream of zeros: refused by its header
+def dims_1024(r):
+    r[40:48] = struct.pack("<hhhh", 3, 1024, 1024, 1024); r[70:74] = struct.pack("<hh", 2, 8)
+big = nii_bytes(vol, edit=dims_1024)[:352] + b"\0" * (16 << 20)
+gz("gz_bomb_dims.nii.gz", big)
+# a valid 4^3 image whose gzip stream goes on with 64 MiB of zeros
+gz("gz_bomb_trailing.nii.gz", ok + b"\0" * (64 << 20))
+# float64 voxel 1e300: beyond float32
+v64 = vol.astype(np.float64); v64[2, 1, 0] = 1e300
+open("f64_beyond_float32.nii", "wb").write(bytes(nii_bytes(v64)))
+# int16 with scl_slope 1e38: 1e38 x 7 overflows float32
+i16 = (np.arange(64).reshape(4, 4, 4) % 9).astype(np.int16)
+def slope(val, inter=0.0):
+    return lambda r: r.__setitem__(slice(112, 120), struct.pack("<ff", val, inter))
+open("int16_huge_slope.nii", "wb").write(bytes(nii_bytes(i16, edit=slope(1e38))))
+open("int16_inf_slope.nii", "wb").write(bytes(nii_bytes(i16, edit=slope(float("inf")))))
+open("int16_inf_inter.nii", "wb").write(bytes(nii_bytes(i16, edit=slope(1.0, float("-inf")))))
+# voxel sizes 1e-30: in pixdim (no sform, no qform), in the sform, in the qform
+def pixdim_tiny(r):
+    r[76:92] = struct.pack("<ffff", 1, 1e-30, 1, 1)
+    r[252:256] = struct.pack("<hh", 0, 0)                            # qform_code, sform_code
+open("voxel_tiny_pixdim.nii", "wb").write(bytes(nii_bytes(vol, edit=pixdim_tiny)))
+tiny = np.diag([1e-30, 1, 1, 1])
+def sform_only(r): r[252:254] = struct.pack("<h", 0)
+open("voxel_tiny_sform.nii", "wb").write(bytes(nii_bytes(vol, affine=tiny, edit=sform_only)))
+def qform_only(r):
+    r[252:256] = struct.pack("<hh", 1, 0); r[80:84] = struct.pack("<f", 1e-30)  # qform 1, sform 0
+open("voxel_tiny_qform.nii", "wb").write(bytes(nii_bytes(vol, edit=qform_only)))
+open("voxel_huge_sform.nii.gz", "wb").write(gzip.compress(bytes(nii_bytes(vol, affine=np.diag([1, 1e9, 1, 1]), edit=sform_only)), mtime=0))
+# vox_offset NaN, and 2^40 (libniftiio casts it to int unchecked)
+open("vox_offset_nan.nii", "wb").write(bytes(nii_bytes(vol, edit=lambda r: r.__setitem__(slice(108, 112), struct.pack("<f", float("nan"))))))
+open("vox_offset_huge.nii", "wb").write(bytes(nii_bytes(vol, edit=lambda r: r.__setitem__(slice(108, 112), struct.pack("<f", 2.0 ** 40)))))
+# 32767^3 float64 (2^48 bytes: 64-bit sizes) in a gzip stream of the header alone
+def dims_max(r):
+    r[40:48] = struct.pack("<hhhh", 3, 32767, 32767, 32767); r[70:74] = struct.pack("<hh", 64, 64)
+gz("gz_huge_dims.nii.gz", nii_bytes(vol, edit=dims_max)[:352])
+# an ANALYZE / .hdr+.img header (magic "ni1")
+open("magic_pair.nii", "wb").write(bytes(nii_bytes(vol, edit=lambda r: r.__setitem__(slice(344, 348), b"ni1\0"))))
