@@ -14,6 +14,7 @@
 #include "mesh/io.h"
 #include "mesh/topology.h"
 #include "tensor/error.h"
+#include "tensor/text.h"
 
 /* ---- growable arrays ---- */
 
@@ -37,27 +38,18 @@ typedef struct reader {
     char *buf;        /* whole file, lines NUL-terminated in place */
     char **lines;
     int64_t n_lines, at;
+    int64_t size;     /* bytes: the bound of every count (see members_fit) */
 } reader;
 
+/* The whole file, refused when it holds binary bytes (a NUL would silently end a line). */
 static int read_lines(reader *r, const char *path) {
     memset(r, 0, sizeof *r);
     r->path = path;
-    FILE *f = fopen(path, "rb");
-    if (!f) return hg_fail("%s: cannot open: %s", path, strerror(errno));
-    struct stat st; /* a directory opens, and "sizes" to LONG_MAX */
-    if (fstat(fileno(f), &st) || !S_ISREG(st.st_mode)) { fclose(f); return hg_fail("%s: not a regular file", path); }
-    if (fseek(f, 0, SEEK_END) != 0) { fclose(f); return hg_fail("%s: cannot seek", path); }
-    long size = ftell(f);
-    rewind(f);
-    if (size < 0) { fclose(f); return hg_fail("%s: cannot size", path); }
-    r->buf = malloc((size_t)size + 1);
-    if (!r->buf) { fclose(f); return hg_fail("%s: out of memory", path); }
-    size_t got = fread(r->buf, 1, (size_t)size, f);
-    fclose(f);
-    if (got != (size_t)size) return hg_fail("%s: read error", path);
-    r->buf[size] = 0;
+    size_t size;
+    if (!(r->buf = hg_read_text(path, (size_t)1 << 40, &size))) return -1;
+    r->size = (int64_t)size;
     int64_t cap = 1;
-    for (long i = 0; i < size; i++) cap += r->buf[i] == '\n';
+    for (size_t i = 0; i < size; i++) cap += r->buf[i] == '\n';
     r->lines = malloc((size_t)cap * sizeof *r->lines);
     if (!r->lines) return hg_fail("%s: out of memory", path);
     char *p = r->buf;
@@ -220,7 +212,17 @@ typedef struct deck {
     char elem_name[16];
     raw_set *sets; int n_sets;
     raw_surface *surfs; int n_surfs;
+    int64_t members;        /* set and surface members so far (GENERATE ranges expanded) */
 } deck;
+
+/* Every member of a set or surface is a node or element the file defines, each taking bytes
+ * of it: so the members of all sets, however written (GENERATE ranges, sets of sets), are at
+ * most the file's size in bytes. Checked before anything is allocated for them. */
+static bool members_fit(deck *d, int64_t more, int64_t size) {
+    if (more > size - d->members) return false;
+    d->members += more;
+    return true;
+}
 
 static raw_set *get_set(deck *d, const char *name, bool is_elset) {
     for (int i = 0; i < d->n_sets; i++)
@@ -407,8 +409,12 @@ static int read_set(reader *r, deck *d, const keyword *k, bool is_elset, int64_t
                 (n == 3 && parse_i64(tok[2], &step)) || step <= 0 || b < a || a <= 0)
                 return hg_fail("%s:%lld: GENERATE needs 'first, last[, step]' with 0 < first <= "
                                "last and step > 0", r->path, (long long)lineno(r));
-            if ((b - a) / step > 100000000)
-                return hg_fail("%s:%lld: GENERATE range too large", r->path, (long long)lineno(r));
+            int64_t count = (b - a) / step + 1;
+            if (!members_fit(d, count, r->size))
+                return hg_fail("%s:%lld: GENERATE %lld, %lld, %lld makes %lld set members: more than the "
+                               "file's %lld bytes can define (sets hold at most that many in all)", r->path,
+                               (long long)lineno(r), (long long)a, (long long)b, (long long)step,
+                               (long long)count, (long long)r->size);
             for (int64_t id = a; id <= b; id += step)
                 if (push(&s->ids, id) || push(&s->lines, lineno(r))) return -1;
             continue;
@@ -424,6 +430,9 @@ static int read_set(reader *r, deck *d, const keyword *k, bool is_elset, int64_t
                 if (ref < 0) return -1;
                 id = -(int64_t)(1 + ref);
             }
+            if (!members_fit(d, 1, r->size))
+                return hg_fail("%s:%lld: more set members than the file's %lld bytes can define", r->path,
+                               (long long)lineno(r), (long long)r->size);
             if (push(&s->ids, id) || push(&s->lines, lineno(r))) return -1;
         }
     }
@@ -549,7 +558,9 @@ static mesh *assemble(const reader *r, deck *d) {
             }
             m->elems[e * npe + k] = v;
         }
-    /* Sets in file order; a name inside a set refers to a set already resolved. */
+    /* Sets in file order; a name inside a set refers to a set already resolved. Sets of sets
+     * multiply: the members resolved are bounded by the file's size as the raw ones were. */
+    d->members = 0;
     for (int s = 0; s < d->n_sets; s++) {
         raw_set *rs = &d->sets[s];
         i64vec out = {0};
@@ -561,6 +572,13 @@ static mesh *assemble(const reader *r, deck *d) {
                  * *NSET, NSET=n, ELSET=e says. */
                 const mesh_set *src = rs->is_elset ? mesh_find_elset(m, ref) : mesh_find_nset(m, ref);
                 const mesh_set *src_el = rs->is_elset || src ? NULL : mesh_find_elset(m, ref);
+                if (src && !members_fit(d, src->n, r->size)) {
+                    hg_fail("%s:%lld: *%s %s: with set '%s' the sets hold more members than the file's %lld "
+                            "bytes can define", path, (long long)rs->lines.v[i], rs->is_elset ? "ELSET" : "NSET",
+                            rs->name, ref, (long long)r->size);
+                    free(out.v);
+                    goto fail;
+                }
                 if (src) {
                     for (int64_t j = 0; j < src->n; j++)
                         if (push(&out, src->ids[j])) { free(out.v); goto fail; }
@@ -568,6 +586,14 @@ static mesh *assemble(const reader *r, deck *d) {
                     int64_t cnt;
                     int64_t *nodes = mesh_elset_nodes(m, src_el, &cnt);
                     if (!nodes) { free(out.v); goto fail; }
+                    if (!members_fit(d, cnt, r->size)) {
+                        hg_fail("%s:%lld: *NSET %s: with the nodes of '%s' the sets hold more members than the "
+                                "file's %lld bytes can define", path, (long long)rs->lines.v[i], rs->name, ref,
+                                (long long)r->size);
+                        free(nodes);
+                        free(out.v);
+                        goto fail;
+                    }
                     for (int64_t j = 0; j < cnt; j++)
                         if (push(&out, nodes[j])) { free(nodes); free(out.v); goto fail; }
                     free(nodes);
@@ -580,6 +606,7 @@ static mesh *assemble(const reader *r, deck *d) {
                 continue;
             }
             int64_t v = rs->is_elset ? lookup(el, ne, id) : lookup(nl, nn, id);
+            d->members++; /* counted when read */
             if (v < 0) {
                 hg_fail("%s:%lld: *%s %s lists undefined %s %lld", path, (long long)rs->lines.v[i],
                         rs->is_elset ? "ELSET" : "NSET", rs->name, rs->is_elset ? "element" : "node",
@@ -611,6 +638,12 @@ static mesh *assemble(const reader *r, deck *d) {
                 if (!src) {
                     hg_fail("%s:%lld: *SURFACE %s refers to undefined element set '%s'", path,
                             (long long)rs->lines.v[i], rs->name, rs->refs[-id - 1]);
+                    goto surf_fail;
+                }
+                if (!members_fit(d, src->n, r->size)) {
+                    hg_fail("%s:%lld: *SURFACE %s: with set '%s' the sets and surfaces hold more members than "
+                            "the file's %lld bytes can define", path, (long long)rs->lines.v[i], rs->name,
+                            rs->refs[-id - 1], (long long)r->size);
                     goto surf_fail;
                 }
                 for (int64_t j = 0; j < src->n; j++)

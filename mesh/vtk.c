@@ -12,6 +12,7 @@
 #include <strings.h>
 #include "mesh/io.h"
 #include "tensor/error.h"
+#include "tensor/text.h"
 
 /* VTK cell type codes. */
 enum { VTK_VERTEX = 1, VTK_POLY_VERTEX = 2, VTK_LINE = 3, VTK_POLY_LINE = 4, VTK_TRIANGLE = 5,
@@ -340,26 +341,8 @@ static mesh *cells_to_mesh(const char *path, double *xyz, int64_t n_points, cons
     return m;
 }
 
-static char *slurp(const char *path, size_t *size) {
-    FILE *f = fopen(path, "rb");
-    if (!f) { hg_fail("%s: cannot open: %s", path, strerror(errno)); return NULL; }
-    struct stat st; /* a directory opens, and "sizes" to LONG_MAX */
-    if (fstat(fileno(f), &st) || !S_ISREG(st.st_mode)) { fclose(f); hg_fail("%s: not a regular file", path); return NULL; }
-    fseek(f, 0, SEEK_END);
-    long n = ftell(f);
-    rewind(f);
-    char *b = n >= 0 ? malloc((size_t)n + 1) : NULL;
-    if (!b || fread(b, 1, (size_t)n, f) != (size_t)n) {
-        free(b);
-        fclose(f);
-        hg_fail("%s: cannot read", path);
-        return NULL;
-    }
-    fclose(f);
-    b[n] = 0;
-    *size = (size_t)n;
-    return b;
-}
+/* The whole file (tensor/text.h: regular files only). */
+static char *slurp(const char *path, size_t *size) { return hg_read_file(path, (size_t)1 << 40, size); }
 
 /* ==== legacy .vtk reader ==== */
 
@@ -367,6 +350,7 @@ typedef struct legacy {
     const char *path;
     const char *buf, *p, *end;
     bool binary;
+    const char *garbage;   /* a binary byte met where a word was expected (BINARY files) */
 } legacy;
 
 static int64_t legacy_line(const legacy *L) {
@@ -375,12 +359,18 @@ static int64_t legacy_line(const legacy *L) {
     return n;
 }
 
-/* Next whitespace-separated word into w (NUL-terminated); 0 or -1 at EOF. */
+/* Next whitespace-separated word into w (NUL-terminated); 0, or -1 at EOF and at a binary
+ * byte (then L->garbage says where: the reader's message names it). */
 static int word(legacy *L, char *w, size_t cap) {
     while (L->p < L->end && isspace((unsigned char)*L->p)) L->p++;
     if (L->p >= L->end) return -1;
     size_t n = 0;
     while (L->p < L->end && !isspace((unsigned char)*L->p)) {
+        if (hg_find_binary(L->p, 1)) {
+            if (!L->garbage) L->garbage = L->p;
+            L->p = L->end;
+            return -1;
+        }
         if (n + 1 < cap) w[n++] = *L->p;
         L->p++;
     }
@@ -581,7 +571,7 @@ mesh *mesh_read_vtk(const char *path) {
     size_t size;
     char *buf = slurp(path, &size);
     if (!buf) return NULL;
-    legacy L = {path, buf, buf, buf + size, false};
+    legacy L = {path, buf, buf, buf + size, false, NULL};
     mesh *m = NULL;
     double *xyz = NULL;
     int64_t n_points = -1;
@@ -600,6 +590,9 @@ mesh *mesh_read_vtk(const char *path) {
     if (word(&L, w, sizeof w)) { hg_fail("%s:3: missing ASCII/BINARY line", path); goto done; }
     if (!strcasecmp(w, "BINARY")) L.binary = true;
     else if (strcasecmp(w, "ASCII")) { hg_fail("%s:3: expected ASCII or BINARY, got '%s'", path, w); goto done; }
+    /* ASCII: every byte is text (a NUL would end a number early); BINARY: the words are
+     * checked as they are read. The title line is text in both. */
+    if (hg_check_text(path, buf, L.binary ? (size_t)(L.p - buf) : size)) goto done;
     if (word(&L, w, sizeof w) || strcasecmp(w, "DATASET")) { hg_fail("%s:%lld: expected DATASET", path, (long long)legacy_line(&L)); goto done; }
     char ds[64];
     if (word(&L, ds, sizeof ds)) { hg_fail("%s:%lld: DATASET without a type", path, (long long)legacy_line(&L)); goto done; }
@@ -655,6 +648,7 @@ mesh *mesh_read_vtk(const char *path) {
             goto done;
         }
     }
+    if (L.garbage) goto done; /* the loop stopped at binary bytes, not at the end */
     if (n_points < 0) { hg_fail("%s: no POINTS section", path); goto done; }
     if (ugrid) {
         if (c.n && n_ctypes != c.n) {
@@ -665,6 +659,7 @@ mesh *mesh_read_vtk(const char *path) {
     }
     m = cells_to_mesh(path, xyz, n_points, &c);
 done:
+    if (!m && L.garbage) hg_fail_binary(path, buf, L.garbage); /* the real cause */
     free(buf);
     free(xyz);
     free(ctypes);
@@ -934,6 +929,19 @@ mesh *mesh_read_vtu(const char *path) {
     mesh *m = NULL;
     double *xyz = NULL;
     cells c = {0};
+    /* Text throughout (XML allows no control characters but tab, LF, CR), but for raw
+     * appended data: binary bytes are refused before the '_' of <AppendedData encoding="raw">. */
+    const char *bin = hg_find_binary(buf, size);
+    if (bin) {
+        const char *ad = memmem(buf, (size_t)(bin - buf), "<AppendedData", 13), *gt = NULL;
+        char enc[32] = "";
+        if (ad && (gt = memchr(ad, '>', (size_t)(bin - ad)))) attr(ad, "encoding", enc, sizeof enc);
+        const char *u = gt && !strcmp(enc, "raw") ? memchr(gt, '_', (size_t)(bin - gt)) : NULL;
+        if (!u) {
+            hg_fail_binary(path, buf, bin);
+            goto done;
+        }
+    }
     const char *vf = strstr(buf, "<VTKFile");
     char v[64];
     if (!vf) { hg_fail("%s: not a VTK XML file (no <VTKFile>)", path); goto done; }

@@ -53,7 +53,10 @@ int64_t hg_line_of(const char *s, const char *at) {
 
 int hg_check_text(const char *what, const char *s, size_t n) {
     const char *b = hg_find_binary(s, n);
-    if (!b) return 0;
+    return b ? hg_fail_binary(what, s, b) : 0;
+}
+
+int hg_fail_binary(const char *what, const char *s, const char *b) {
     const char *bol = b;
     while (bol > s && bol[-1] != '\n') bol--;
     return hg_fail("%s:%lld: binary byte 0x%02x (column %lld): not a text file", what,

@@ -18,6 +18,8 @@ char *hg_read_file(const char *path, size_t max_bytes, size_t *size);
 const char *hg_find_binary(const char *s, size_t n);
 /* 0, or -1 with "<what>:<line>: binary byte 0x.. (column c): not a text file". */
 int hg_check_text(const char *what, const char *s, size_t n);
+/* That message for the byte at `at` of the text starting at s; returns -1. */
+int hg_fail_binary(const char *what, const char *s, const char *at);
 /* 1-based line of position `at` in the text starting at s. */
 int64_t hg_line_of(const char *s, const char *at);
 /* hg_read_file + hg_check_text. */

@@ -12,6 +12,7 @@
 #include "mesh/volume.h"
 #include "template.h"
 #include "tensor/error.h"
+#include "tensor/text.h"
 
 static void prep_help(FILE *f) {
     fprintf(f,
@@ -44,20 +45,8 @@ static int read_point(const cJSON *v, double p[3]) {
 
 /* Three landmarks from a JSON file; 0 or -1 (hg_error naming the file and the problem). */
 static int read_landmarks(const char *path, char names[3][64], double lm[3][3]) {
-    FILE *f = fopen(path, "rb");
-    if (!f) return hg_fail("%s: cannot open: %s", path, strerror(errno));
-    fseek(f, 0, SEEK_END);
-    long n = ftell(f);
-    fseek(f, 0, SEEK_SET);
-    if (n < 0 || n > (64 << 20)) { fclose(f); return hg_fail("%s: not a landmarks file (size)", path); }
-    char *txt = malloc((size_t)n + 1);
-    if (!txt) { fclose(f); return hg_fail("%s: out of memory", path); }
-    size_t got = fread(txt, 1, (size_t)n, f);
-    fclose(f);
-    txt[got] = '\0';
-    cJSON *root = cJSON_Parse(txt);
-    free(txt);
-    if (!root) return hg_fail("%s: not valid JSON", path);
+    cJSON *root = hg_json_read(path, 64 << 20); /* binary bytes, duplicate keys refused */
+    if (!root) return -1;
     int rc = 0;
     const cJSON *arr = cJSON_IsArray(root) ? root : cJSON_GetObjectItemCaseSensitive(root, "points");
     const cJSON *named = cJSON_GetObjectItemCaseSensitive(root, "landmarks");
@@ -159,6 +148,8 @@ int cmd_prep(int argc, char **argv) {
 
     double lm[3][3];
     if (read_landmarks(lm_path, names, lm)) return cli_fail(cmd, "%s", hg_error());
+    double s2a_check[4][4]; /* collinear landmarks are the landmarks file's fault */
+    if (prep_alignment(lm, &o, s2a_check)) return cli_fail(cmd, "%s: %s", lm_path, hg_error());
     volume *in = volume_read_nifti(in_path);
     if (!in) return cli_fail(cmd, "%s", hg_error());
     double v2s[4][4], a2s[4][4], s2a[4][4], s2v[4][4];

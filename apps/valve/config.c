@@ -1,5 +1,6 @@
 #include "apps/valve/config.h"
 #include "tensor/error.h"
+#include "tensor/text.h"
 #include <cjson/cJSON.h>
 #include <errno.h>
 #include <math.h>
@@ -191,9 +192,11 @@ char *valve_config_to_json(const valve_config *c) {
     return s;
 }
 
-int valve_config_from_json(valve_config *c, const char *json, const char *what) {
-    cJSON *o = cJSON_Parse(json);
-    if (!o || !cJSON_IsObject(o)) { cJSON_Delete(o); return hg_fail("%s: not a JSON object", what); }
+/* n bytes of JSON text (a file may hold a NUL: strlen would cut it short). */
+static int config_from_json_n(valve_config *c, const char *json, size_t n, const char *what) {
+    cJSON *o = hg_json_parse(what, json, n); /* binary bytes, duplicate keys refused */
+    if (!o) return -1;
+    if (!cJSON_IsObject(o)) { cJSON_Delete(o); return hg_fail("%s: not a JSON object", what); }
     int rc = 0;
     for (cJSON *it = o->child; it && !rc; it = it->next) {
         const field *f = NULL;
@@ -217,20 +220,15 @@ int valve_config_from_json(valve_config *c, const char *json, const char *what) 
     return rc;
 }
 
+int valve_config_from_json(valve_config *c, const char *json, const char *what) {
+    return config_from_json_n(c, json, strlen(json), what);
+}
+
 int valve_config_load(valve_config *c, const char *path) {
-    FILE *f = fopen(path, "rb");
-    if (!f) return hg_fail("%s: cannot open: %s", path, strerror(errno));
-    struct stat st;
-    if (fstat(fileno(f), &st) || !S_ISREG(st.st_mode)) { fclose(f); return hg_fail("%s: not a regular file", path); }
-    fseek(f, 0, SEEK_END);
-    long n = ftell(f);
-    fseek(f, 0, SEEK_SET);
-    if (n < 0 || n > (1 << 20)) { fclose(f); return hg_fail("%s: not a config file (size)", path); }
-    char *s = malloc((size_t)n + 1);
-    size_t got = fread(s, 1, (size_t)n, f);
-    fclose(f);
-    s[got] = 0;
-    int rc = valve_config_from_json(c, s, path);
+    size_t n;
+    char *s = hg_read_file(path, 1 << 20, &n);
+    if (!s) return -1;
+    int rc = config_from_json_n(c, s, n, path);
     free(s);
     return rc;
 }

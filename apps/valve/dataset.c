@@ -3,6 +3,7 @@
 #include "mesh/io.h"
 #include "mesh/preprocess.h"
 #include "tensor/error.h"
+#include "tensor/text.h"
 #include <cjson/cJSON.h>
 #include <errno.h>
 #include <math.h>
@@ -16,11 +17,8 @@ const char *const valve_landmarks[VALVE_N_LANDMARKS] = {"commissure1", "commissu
                                                          "hinge1", "hinge2", "hinge3"};
 
 int valve_read_landmarks(const char *path, double lm[VALVE_N_LANDMARKS][3]) {
-    char *txt = valve_read_text(path);
-    if (!txt) return -1;
-    cJSON *root = cJSON_Parse(txt);
-    free(txt);
-    if (!root) return hg_fail("%s: not valid JSON", path);
+    cJSON *root = hg_json_read(path, 64 << 20); /* binary bytes, duplicate keys refused */
+    if (!root) return -1;
     cJSON *l = cJSON_GetObjectItemCaseSensitive(root, "landmarks");
     if (!cJSON_IsObject(l)) { cJSON_Delete(root); return hg_fail("%s: no \"landmarks\" object", path); }
     for (int k = 0; k < VALVE_N_LANDMARKS; k++) {
@@ -94,11 +92,8 @@ int valve_dataset_load(valve_dataset *d, const char *dir, const char *split, int
     snprintf(d->root, sizeof d->root, "%s", dir);
     char path[4200];
     snprintf(path, sizeof path, "%s/manifest.json", dir);
-    char *txt = valve_read_text(path);
-    if (!txt) return -1;
-    cJSON *root = cJSON_Parse(txt);
-    free(txt);
-    if (!root) return hg_fail("%s: not valid JSON", path);
+    cJSON *root = hg_json_read(path, 256 << 20);
+    if (!root) return -1;
     cJSON *cases = cJSON_GetObjectItemCaseSensitive(root, "cases");
     if (!cJSON_IsArray(cases)) { cJSON_Delete(root); return hg_fail("%s: no \"cases\" array", path); }
     int n = cJSON_GetArraySize(cases);

@@ -1,5 +1,6 @@
 #include "apps/valve/util.h"
 #include "tensor/error.h"
+#include "tensor/text.h"
 #include <errno.h>
 #include <fcntl.h>
 #include <stdio.h>
@@ -9,28 +10,7 @@
 #include <time.h>
 #include <unistd.h>
 
-char *valve_read_text(const char *path) {
-    FILE *f = fopen(path, "rb");
-    if (!f) { hg_fail("%s: cannot open: %s", path, strerror(errno)); return NULL; }
-    struct stat st;
-    if (fstat(fileno(f), &st) || !S_ISREG(st.st_mode) || fseek(f, 0, SEEK_END) || ftell(f) < 0) {
-        fclose(f);
-        hg_fail("%s: not a regular file", path);
-        return NULL;
-    }
-    long n = ftell(f);
-    rewind(f);
-    char *s = malloc((size_t)n + 1);
-    if (!s || fread(s, 1, (size_t)n, f) != (size_t)n) {
-        free(s);
-        fclose(f);
-        hg_fail("%s: cannot read", path);
-        return NULL;
-    }
-    fclose(f);
-    s[n] = 0;
-    return s;
-}
+char *valve_read_text(const char *path) { return hg_read_file(path, (size_t)1 << 32, NULL); }
 
 double valve_now(void) {
     struct timespec t;

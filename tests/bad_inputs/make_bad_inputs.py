@@ -123,3 +123,51 @@ def dims_max(r):
 gz("gz_huge_dims.nii.gz", nii_bytes(vol, edit=dims_max)[:352])
 # an ANALYZE / .hdr+.img header (magic "ni1")
 open("magic_pair.nii", "wb").write(bytes(nii_bytes(vol, edit=lambda r: r.__setitem__(slice(344, 348), b"ni1\0"))))
+
+# -- issue 20: binary bytes in an .inp, set members beyond what the file can define
+deck = ("*NODE\n" + "".join(f"{i + 1}, {i % 2}.0, {i // 2 % 2}.0, {i // 4}.0\n" for i in range(12)) +
+        "*ELEMENT, TYPE=C3D8, ELSET=EALL\n1, 1, 2, 4, 3, 5, 6, 8, 7\n2, 5, 6, 8, 7, 9, 10, 12, 11\n")
+open("inp_nul.inp", "wb").write(deck.replace("\n2, 5", "\n\0" + "2, 5").encode())    # NUL before element 2
+open("inp_control_byte.inp", "wb").write(("*HEADING\nmesh \x1b[31m red\n" + deck).encode())
+open("inp_generate_bomb.inp", "w").write(deck + "*ELSET, ELSET=BIG, GENERATE\n1, 100000000\n")
+open("inp_generate_bomb3.inp", "w").write(deck + "".join(f"*ELSET, ELSET=B{k}, GENERATE\n1, 100000000\n" for k in range(3)))
+# each range alone is small, together they make more members than the file has bytes
+open("inp_generate_many.inp", "w").write(deck + "".join(f"*ELSET, ELSET=G{k}, GENERATE\n1, 300\n" for k in range(4)))
+# sets of sets: each level lists the previous one 60 times (60^5 members from a small file)
+sets = "*ELSET, ELSET=L0\n1, 2\n" + "".join(f"*ELSET, ELSET=L{k + 1}\n" + ", ".join([f"L{k}"] * 60) + "\n" for k in range(5))
+open("inp_set_of_sets.inp", "w").write(deck + sets)
+surf = "*SURFACE, NAME=S, TYPE=ELEMENT\n" + "EALL, S1\n" * 400
+open("inp_surface_bomb.inp", "w").write(deck + "*ELSET, ELSET=E2\n" + ", ".join(["EALL"] * 60) + "\n" + surf.replace("EALL", "E2"))
+
+# -- issue 20: binary bytes in VTK text
+tri = ("# vtk DataFile Version 3.0\ntri\nASCII\nDATASET POLYDATA\nPOINTS 3 float\n0 0 0 1 0 0 0 1 0\n"
+       "POLYGONS 1 4\n3 0 1 2\n")
+open("vtk_nul.vtk", "wb").write(tri.replace("1 0 0 0 1 0", "1.5\0 0 0 0 1 0").encode())   # "1.5\0" read as 1.5
+open("vtk_nul_title.vtk", "wb").write(tri.replace("\ntri\n", "\ntr\0i\n").encode())
+# BINARY: big-endian floats, then a keyword made of control bytes
+pts = struct.pack(">9f", 0, 0, 0, 1, 0, 0, 0, 1, 0)
+open("vtk_binary_garbage.vtk", "wb").write(b"# vtk DataFile Version 3.0\ntri\nBINARY\nDATASET POLYDATA\nPOINTS 3 float\n" +
+                                           pts + b"\n\x01\x02\x03 1 4\n")
+vtu = ('<?xml version="1.0"?>\n<VTKFile type="UnstructuredGrid" version="0.1" byte_order="LittleEndian">\n'
+       ' <UnstructuredGrid>\n  <Piece NumberOfPoints="3" NumberOfCells="1">\n'
+       '   <Points><DataArray type="Float64" NumberOfComponents="3" format="ascii">0 0 0 1 0 0 0 1 0</DataArray></Points>\n'
+       '   <Cells><DataArray type="Int64" Name="connectivity" format="ascii">0 1 2</DataArray>\n'
+       '    <DataArray type="Int64" Name="offsets" format="ascii">3</DataArray>\n'
+       '    <DataArray type="UInt8" Name="types" format="ascii">5</DataArray></Cells>\n'
+       '  </Piece>\n </UnstructuredGrid>\n</VTKFile>\n')
+open("vtu_nul.vtu", "wb").write(vtu.replace("0 1 2</DataArray>", "0 1 2\0</DataArray>").encode())
+open("vtu_control_byte.vtu", "wb").write(vtu.replace('version="0.1"', 'version="0.1\x07"').encode())
+
+# -- issue 20: JSON with binary bytes, duplicate keys, collinear landmarks
+lm = '{"landmarks": {"commissure1": [10, 0, 0], "commissure2": [-5, 8.66, 0], "commissure3": [-5, -8.66, 0]}}'
+open("landmarks_nul.json", "wb").write((lm + "\0 trailing garbage").encode())
+open("landmarks_duplicate.json", "w").write(lm.replace('"commissure2"', '"commissure1": [1, 2, 3], "commissure2"'))
+open("landmarks_collinear.json", "w").write('{"landmarks": {"commissure1": [0, 0, 0], "commissure2": [1, 1, 1], "commissure3": [2, 2, 2]}}')
+open("landmarks_control_byte.json", "w").write(lm.replace("commissure3", "commissure\x033"))
+open("config_nul.json", "wb").write(b'{"epochs": 2}\0{"lr": -1}')
+open("config_duplicate.json", "w").write('{"lr": 0.001,\n "lr": 0.1}')
+open("config_trailing.json", "w").write('{"lr": 0.001}\n{"epochs": 3}\n')
+os.makedirs("data_duplicate_manifest", exist_ok=True)
+open("data_duplicate_manifest/manifest.json", "w").write('{"cases": [], "cases": [{"name": "c0", "split": "train"}]}')
+os.makedirs("data_nul_manifest", exist_ok=True)
+open("data_nul_manifest/manifest.json", "wb").write(b'{"cases": [\0]}')
