@@ -1,7 +1,11 @@
 /* safetensors reader/writer and training checkpoints (see checkpoint.h for the format). */
 #include "checkpoint.h"
 #include "tensor/atomic_file.h"
+#include "tensor/text.h"
+#include <float.h>
+#include <zlib.h>
 #include <cjson/cJSON.h>
+#include <ctype.h>
 #include <errno.h>
 #include <fcntl.h>
 #include <inttypes.h>
@@ -115,6 +119,50 @@ static int parse_entry(const char *path, const cJSON *e, uint64_t data_size, hg_
     return 0;
 }
 
+/* CRC-32 (zlib's) of n bytes, in pieces zlib's uInt can take. */
+static uint32_t crc_of(const void *p, size_t n) {
+    uLong c = crc32(0L, Z_NULL, 0);
+    for (const unsigned char *q = p; n;) {
+        uInt k = n > (1u << 30) ? 1u << 30 : (uInt)n;
+        c = crc32(c, q, k);
+        q += k, n -= k;
+    }
+    return (uint32_t)c;
+}
+
+/* "crc32.<name>" metadata: each tensor's checksum, all or none (files written before the
+ * checksums, or by other programs, have none and load unverified: f->checksummed false). */
+static int verify_checksums(hg_st_file *f) {
+    int n_crc = 0;
+    for (int i = 0; i < f->n_meta; i++) {
+        const char *k = f->meta[i].key, *v = f->meta[i].value;
+        if (strncmp(k, HG_ST_CRC_PREFIX, strlen(HG_ST_CRC_PREFIX))) continue;
+        const hg_st_tensor *t = hg_st_find(f, k + strlen(HG_ST_CRC_PREFIX));
+        if (!t) return hg_fail("%s: metadata %s names no tensor of the file", f->path, k);
+        char *end;
+        errno = 0;
+        unsigned long long want = strtoull(v, &end, 16);
+        if (strlen(v) != 8 || *end || errno || want > 0xffffffffull)
+            return hg_fail("%s: metadata %s \"%.20s\" is not 8 hex digits", f->path, k, v);
+        uint32_t got = crc_of(t->data, (size_t)(t->end - t->begin));
+        if (got != (uint32_t)want)
+            return hg_fail("%s: tensor %s fails its checksum (crc32 %08llx stored, %08x computed): the file is corrupt",
+                           f->path, t->name, want, got);
+        n_crc++;
+    }
+    if (n_crc && n_crc != f->n_tensors) {
+        for (int i = 0; i < f->n_tensors; i++) {
+            char key[600];
+            snprintf(key, sizeof key, HG_ST_CRC_PREFIX "%s", f->tensors[i].name);
+            if (!hg_st_meta_get(f, key))
+                return hg_fail("%s: tensor %s has no checksum (metadata %s) while %d others have one", f->path,
+                               f->tensors[i].name, key, n_crc);
+        }
+    }
+    f->checksummed = n_crc > 0;
+    return 0;
+}
+
 static int parse(hg_st_file *f) {
     const char *path = f->path;
     if (f->size < 8)
@@ -124,16 +172,17 @@ static int parse(hg_st_file *f) {
     if (n > MAX_HEADER) return hg_fail("%s: header length %" PRIu64 " is implausible (not a safetensors file?)", path, n);
     if (n > f->size - 8)
         return hg_fail("%s: header length %" PRIu64 " exceeds the file's %zu bytes (truncated file?)", path, n, f->size);
-    const char *text = (const char *)f->bytes + 8, *end = NULL;
-    cJSON *h = cJSON_ParseWithLengthOpts(text, (size_t)n, &end, 0);
-    if (!h) return hg_fail("%s: header is not JSON (error near byte %td)", path, (end ? end : cJSON_GetErrorPtr()) - text);
+    const char *text = (const char *)f->bytes + 8;
+    size_t json_n = (size_t)n; /* the padding: spaces (ours, the reference's) or NULs */
+    while (json_n && (text[json_n - 1] == ' ' || text[json_n - 1] == 0)) json_n--;
+    /* strict: no binary bytes, nothing after the object, no key twice in any object (the
+     * header's names, __metadata__, a tensor's fields: Python's json would take the last) */
+    char what[4200];
+    snprintf(what, sizeof what, "%s: header", path);
+    cJSON *h = hg_json_parse(what, text, json_n);
+    if (!h) return -1;
     int rc = -1;
     if (!cJSON_IsObject(h)) { hg_fail("%s: header is not a JSON object", path); goto done; }
-    for (const char *p = end; p < text + n; p++)
-        if (*p != ' ' && *p != '\t' && *p != '\n' && *p != '\r' && *p != 0) {
-            hg_fail("%s: header has bytes after its JSON object", path);
-            goto done;
-        }
     int count = cJSON_GetArraySize(h);
     f->tensors = calloc((size_t)count + 1, sizeof *f->tensors);
     f->meta = NULL;
@@ -143,8 +192,6 @@ static int parse(hg_st_file *f) {
     uint64_t data_size = f->size - 8 - n;
     const unsigned char *data = f->bytes + 8 + n;
     for (const cJSON *e = h->child; e; e = e->next) {
-        for (const cJSON *o = h->child; o != e; o = o->next)
-            if (!strcmp(o->string, e->string)) { hg_fail("%s: header names %s twice", path, e->string); goto done; }
         if (!strcmp(e->string, "__metadata__")) {
             if (!cJSON_IsObject(e)) { hg_fail("%s: __metadata__ is not an object", path); goto done; }
             int m = cJSON_GetArraySize(e);
@@ -184,6 +231,7 @@ static int parse(hg_st_file *f) {
         hg_fail("%s: data section has %" PRIu64 " bytes but its tensors cover %" PRIu64, path, data_size, at);
         goto done;
     }
+    if (verify_checksums(f)) goto done;
     rc = 0;
 done:
     cJSON_Delete(h);
@@ -304,18 +352,23 @@ int hg_st_add(hg_st_writer *w, const char *name, hg_st_dtype dt, int ndim, const
     st_entry *e = &w->t[w->n];
     *e = (st_entry){.name = strdup(name), .dtype = dt, .ndim = ndim, .data = data};
     if (!e->name) return hg_fail("safetensors writer: out of memory");
-    size_t numel = 1;
+    uint64_t numel = 1;
     for (int i = 0; i < ndim; i++) {
         if (shape[i] < 0) { free(e->name); return hg_fail("safetensors writer: %s: negative size", name); }
         e->shape[i] = shape[i];
-        numel *= (size_t)shape[i];
+        if (__builtin_mul_overflow(numel, (uint64_t)shape[i], &numel) || numel > (uint64_t)MAX_EXACT) {
+            free(e->name);
+            return hg_fail("safetensors writer: %s: shape too large", name);
+        }
     }
-    e->bytes = numel * hg_st_dtype_size(dt);
+    e->bytes = (size_t)(numel * hg_st_dtype_size(dt));
     w->n++;
     return 0;
 }
 
 int hg_st_add_meta(hg_st_writer *w, const char *key, const char *value) {
+    if (!strncmp(key, HG_ST_CRC_PREFIX, strlen(HG_ST_CRC_PREFIX)))
+        return hg_fail("safetensors writer: metadata key %s is reserved for the checksums", key);
     for (int i = 0; i < w->n_meta; i++)
         if (!strcmp(w->keys[i], key)) return hg_fail("safetensors writer: metadata key %s added twice", key);
     if (w->n_meta == w->cap_meta) {
@@ -340,10 +393,17 @@ int hg_st_add_meta(hg_st_writer *w, const char *key, const char *value) {
 static char *build_header(const hg_st_writer *w, size_t *len) {
     cJSON *h = cJSON_CreateObject();
     bool ok = h != NULL;
-    if (ok && w->n_meta) {
+    if (ok && (w->n_meta || w->n)) {
         cJSON *m = cJSON_AddObjectToObject(h, "__metadata__");
         ok = m != NULL;
         for (int i = 0; ok && i < w->n_meta; i++) ok = cJSON_AddStringToObject(m, w->keys[i], w->values[i]) != NULL;
+        /* each tensor's CRC-32, verified by hg_st_read (Python: zlib.crc32 of its bytes) */
+        for (int i = 0; ok && i < w->n; i++) {
+            char key[600], crc[12];
+            snprintf(key, sizeof key, HG_ST_CRC_PREFIX "%s", w->t[i].name);
+            snprintf(crc, sizeof crc, "%08x", w->t[i].bytes ? crc_of(w->t[i].data, w->t[i].bytes) : 0u);
+            ok = cJSON_AddStringToObject(m, key, crc) != NULL;
+        }
     }
     uint64_t at = 0;
     for (int i = 0; ok && i < w->n; i++) {
@@ -505,6 +565,62 @@ done:
     return rc;
 }
 
+/* Every element of t finite, and within float32's range when it is loaded as F32 (a float64
+ * 1e300 would become Inf); >= 0 when t holds Adam's second moments (their square root is taken). */
+static int check_values(const hg_st_file *f, const hg_st_tensor *t, hg_st_dtype as, bool non_negative) {
+    if (t->dtype == HG_ST_I64) return 0;
+    const unsigned char *src = t->data;
+    for (int64_t i = 0; i < t->numel; i++) {
+        double v;
+        if (t->dtype == HG_ST_F32) {
+            float x;
+            memcpy(&x, src + 4 * i, 4);
+            v = x;
+        } else {
+            memcpy(&v, src + 8 * i, 8);
+        }
+        if (!isfinite(v)) return hg_fail("%s: tensor %s: element %lld is %g", f->path, t->name, (long long)i, v);
+        if (as == HG_ST_F32 && fabs(v) > FLT_MAX)
+            return hg_fail("%s: tensor %s: element %lld is %g, beyond the float32 range of the model", f->path,
+                           t->name, (long long)i, v);
+        if (non_negative && v < 0)
+            return hg_fail("%s: tensor %s: element %lld is %g; second moments are >= 0", f->path, t->name,
+                           (long long)i, v);
+    }
+    return 0;
+}
+
+int hg_st_meta_i64(const hg_st_file *f, const char *key, int64_t lo, int64_t hi, int64_t *out) {
+    const char *s = hg_st_meta_get(f, key);
+    if (!s) return hg_fail("%s: no metadata %s", f->path, key);
+    char *end;
+    errno = 0;
+    long long v = strtoll(s, &end, 10);
+    if (end == s || *end || (errno && errno != ERANGE) || s[0] == ' ' || s[0] == '+')
+        return hg_fail("%s: metadata %s \"%.40s\" is not an integer", f->path, key, s);
+    if (errno == ERANGE)
+        return hg_fail("%s: metadata %s %.40s is out of range [%lld, %lld]", f->path, key, s, (long long)lo,
+                       (long long)hi);
+    if (v < lo || v > hi)
+        return hg_fail("%s: metadata %s %lld is out of range [%lld, %lld]", f->path, key, v, (long long)lo,
+                       (long long)hi);
+    *out = v;
+    return 0;
+}
+
+int hg_st_meta_f64(const hg_st_file *f, const char *key, double lo, double hi, double *out) {
+    const char *s = hg_st_meta_get(f, key);
+    if (!s) return hg_fail("%s: no metadata %s", f->path, key);
+    char *end;
+    double v = strtod(s, &end);
+    if (end == s || *end || isspace((unsigned char)s[0]) || isnan(v))
+        return hg_fail("%s: metadata %s \"%.40s\" is not a number", f->path, key, s);
+    if (!(v >= lo && v <= hi))
+        return hg_fail("%s: metadata %s %g is out of range [%g, %g]", f->path, key, v, lo, hi);
+    *out = v;
+    return 0;
+}
+
 /* The list of what differs between a file and a model, kept to the message buffer's size. */
 typedef struct problems {
     char text[760];
@@ -586,13 +702,11 @@ int hg_checkpoint_load(const char *path, hg_checkpoint *ck, unsigned flags, char
         if (is_state && !o) continue; /* optimizer state not asked for */
         if (!hg_params_find(p, is_state ? nm + 7 : nm)) problem(&pr, "unexpected %s", nm);
     }
-    long long step = 0;
+    int64_t step = 0;
     if (o) {
         const char *s = hg_st_meta_get(f, "adam.step");
-        char *end = NULL;
         if (!s) problem(&pr, "no optimizer state (metadata adam.step)");
-        else if ((step = strtoll(s, &end, 10)) < 0 || end == s || *end)
-            problem(&pr, "adam.step \"%.40s\" is not a step count", s);
+        else if (hg_st_meta_i64(f, "adam.step", 0, HG_ST_MAX_COUNT, &step)) goto done;
     }
     hg_rng rng_state = {{0}};
     if (ck->rng) {
@@ -605,8 +719,14 @@ int hg_checkpoint_load(const char *path, hg_checkpoint *ck, unsigned flags, char
                 pr.text, pr.shown < pr.n ? "; ..." : "");
         goto done;
     }
-    /* Everything fits: copy. */
+    /* Everything fits; the values must be usable (a NaN weight would otherwise surface
+     * steps later, naming no file): finite in the model's dtype, second moments >= 0. */
     hg_st_dtype as = hg_st_from_dtype(p->dtype);
+    for (int i = 0; i < p->n; i++)
+        if ((vals[i] && check_values(f, vals[i], as, false)) || (ms[i] && check_values(f, ms[i], as, false)) ||
+            (vs[i] && check_values(f, vs[i], as, true)))
+            goto done;
+    /* Copy. */
     size_t es = hg_dtype_size(p->dtype);
     for (int i = 0; i < p->n; i++) {
         const hg_param *it = &p->items[i];

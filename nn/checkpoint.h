@@ -65,12 +65,25 @@ typedef struct hg_st_file {
     hg_st_meta *meta;
     int n_meta;
     char *strings;         /* names, keys and values (owned) */
+    bool checksummed;      /* every tensor had its "crc32.<name>" and matched it */
 } hg_st_file;
+
+/* Integrity: hg_st_write stores each tensor's CRC-32 (zlib's, of its bytes as stored) as
+ * metadata "crc32.<name>" = 8 lowercase hex digits; hg_st_read verifies every one (a flipped
+ * bit in the data is an error naming the tensor) and wants one for every tensor once any is
+ * there. A file without them (written before, or by another program) loads unverified. */
+#define HG_ST_CRC_PREFIX "crc32."
 
 hg_st_file *hg_st_read(const char *path);       /* NULL + hg_error naming the file */
 void hg_st_free(hg_st_file *f);
 const hg_st_tensor *hg_st_find(const hg_st_file *f, const char *name);
 const char *hg_st_meta_get(const hg_st_file *f, const char *key); /* NULL if absent */
+/* A metadata value as a decimal integer in [lo, hi] / a number in [lo, hi] (no NaN, no
+ * blanks, the whole string): 0, or -1 with a message naming the file, key and value. */
+int hg_st_meta_i64(const hg_st_file *f, const char *key, int64_t lo, int64_t hi, int64_t *out);
+int hg_st_meta_f64(const hg_st_file *f, const char *key, double lo, double hi, double *out);
+/* The largest step count a checkpoint may hold (2^53: exact as a double, far from overflow). */
+#define HG_ST_MAX_COUNT ((int64_t)1 << 53)
 /* Copy a tensor's data into dst (numel elements of `as`), converting F32<->F64 when
  * `as` differs from the stored dtype; I64 data is only copied to I64. Returns 0 or -1. */
 int hg_st_copy_to(const hg_st_file *f, const hg_st_tensor *t, void *dst, hg_st_dtype as);

@@ -78,6 +78,8 @@ int hg_adam_step(hg_adam *o) {
         return hg_fail("adam: invalid settings lr %g betas (%g, %g) eps %g weight_decay %g", o->lr,
                        o->beta1, o->beta2, o->eps, o->weight_decay);
     if (state_matches("adam", p, o->numel) || grads_finite("adam", p)) return -1;
+    if (o->step < 0 || o->step >= ((int64_t)1 << 53)) /* a corrupt count: no overflow, no NaN */
+        return hg_fail("adam: step count %lld out of range [0, 2^53)", (long long)o->step);
     o->step++;
     double t = (double)o->step;
     double step_size = o->lr / (1 - pow(o->beta1, t));

@@ -2,6 +2,7 @@
  * mismatch messages; strict rejection of truncated and corrupt files; atomic writes; a file
  * written by Python (tests/fixtures/nn_unet.py) loads into the U-Net's store. */
 #include "testutil.h"
+#include <zlib.h>
 #include "nn/checkpoint.h"
 #include "nn/unet.h"
 #include <signal.h>
@@ -268,7 +269,7 @@ static void test_corrupt_files_rejected(void **state) {
     free(longer);
 
     write_raw(p, "{\"a\": {\"dtype\": \"F32\", \"shape\": [2], \"data_offsets\": [0, 8]", 8);
-    expect_rejected(p, "not JSON");
+    expect_rejected(p, "not valid JSON");
     write_raw(p, "[1, 2]", 0);
     expect_rejected(p, "not a JSON object");
     write_raw(p, "{\"a\":{\"dtype\":\"F32\",\"shape\":[2],\"data_offsets\":[0,8]},"
@@ -294,7 +295,7 @@ static void test_corrupt_files_rejected(void **state) {
                  "\"a\":{\"dtype\":\"F32\",\"shape\":[1],\"data_offsets\":[4,8]}}", 8);
     expect_rejected(p, "twice");
     write_raw(p, "{} x", 0);
-    expect_rejected(p, "after its JSON");
+    expect_rejected(p, "text after the JSON value");
     expect_rejected(tmp_path("does-not-exist.safetensors"), "cannot open");
 
     /* An empty but valid file is fine; a checkpoint load of a corrupt file says why. */
@@ -410,6 +411,185 @@ static void test_stale_optimizer_refused(void **state) {
     free_model(&m);
 }
 
+/* Rewrite checkpoint src as dst through the writer (so the checksums are right): metadata
+ * `key` set to `value` (when key is given), element 0 of tensor `poison` set to `val` (when
+ * poison is given). */
+static void rewrite(const char *src, const char *dst, const char *key, const char *value, const char *poison,
+                    double val) {
+    hg_st_file *f = OK_PTR(hg_st_read(src));
+    hg_st_writer *w = OK_PTR(hg_st_writer_new());
+    void *copy = NULL;
+    for (int i = 0; i < f->n_tensors; i++) {
+        const hg_st_tensor *t = &f->tensors[i];
+        const void *data = t->data;
+        if (poison && !strcmp(t->name, poison)) {
+            copy = malloc((size_t)(t->end - t->begin));
+            memcpy(copy, t->data, (size_t)(t->end - t->begin));
+            if (t->dtype == HG_ST_F32) ((float *)copy)[0] = (float)val;
+            else ((double *)copy)[0] = val;
+            data = copy;
+        }
+        OK_INT(hg_st_add(w, t->name, t->dtype, t->ndim, t->shape, data));
+    }
+    for (int i = 0; i < f->n_meta; i++)
+        if (strncmp(f->meta[i].key, HG_ST_CRC_PREFIX, 6) && (!key || strcmp(f->meta[i].key, key)))
+            OK_INT(hg_st_add_meta(w, f->meta[i].key, f->meta[i].value));
+    if (key) OK_INT(hg_st_add_meta(w, key, value));
+    OK_INT(hg_st_write(w, dst));
+    hg_st_writer_free(w);
+    free(copy);
+    hg_st_free(f);
+}
+
+/* Loading p into m must fail naming the file and `what`, leaving m's values as they were. */
+static void expect_load_refused(const char *p, model *m, unsigned flags, const char *what) {
+    size_t bytes = (size_t)m->p->numel * hg_dtype_size(m->p->dtype);
+    void *before = malloc(bytes);
+    memcpy(before, m->p->data, bytes);
+    int64_t step = m->adam->step;
+    hg_checkpoint ck = {.params = m->p, .adam = m->adam};
+    hg_clear_error();
+    if (!hg_checkpoint_load(p, &ck, flags, NULL)) fail_msg("%s loaded, expected an error about \"%s\"", p, what);
+    if (!strstr(hg_error(), p) || !strstr(hg_error(), what)) fail_msg("message \"%s\" lacks \"%s\"", hg_error(), what);
+    assert_memory_equal(m->p->data, before, bytes);
+    assert_int_equal(m->adam->step, step);
+    free(before);
+}
+
+/* Every tensor's CRC-32 is stored and verified: a flipped bit anywhere in the data is an
+ * error naming the tensor; files without checksums (older ones, other programs') still load;
+ * checksums for some tensors only, for no tensor, or malformed ones are refused. */
+static void test_checksums(void **state) {
+    model a = make_model(HG_F32, 3, false, false);
+    train_a_bit(&a, 4);
+    const char *p = tmp_path("crc.safetensors");
+    hg_checkpoint ck = {.params = a.p, .adam = a.adam};
+    OK_INT(hg_checkpoint_save(p, &ck));
+    hg_st_file *f = OK_PTR(hg_st_read(p));
+    assert_true(f->checksummed);
+    const hg_st_tensor *bias = OK_PTR(hg_st_find(f, "head.bias"));
+    size_t bias_at = (size_t)((const unsigned char *)bias->data - f->bytes), n = f->size;
+    assert_non_null(hg_st_meta_get(f, "crc32.adam.v.head.bias"));
+    hg_st_free(f);
+    size_t len;
+    unsigned char *raw = slurp(p, &len);
+    assert_int_equal(len, n);
+    char bad[300];
+    snprintf(bad, sizeof bad, "%s/flipped.safetensors", dir);
+    for (size_t at = bias_at; at < bias_at + 8; at += 5) { /* one bit, in two places */
+        raw[at] ^= 0x10;
+        spit(bad, raw, len);
+        raw[at] ^= 0x10;
+        expect_rejected(bad, "tensor head.bias fails its checksum");
+        model b = make_model(HG_F32, 9, false, false);
+        expect_load_refused(bad, &b, HG_CKPT_STRICT, "checksum");
+        free_model(&b);
+    }
+    free(raw);
+    /* the writer keeps the prefix for itself */
+    hg_st_writer *w = OK_PTR(hg_st_writer_new());
+    assert_int_equal(hg_st_add_meta(w, "crc32.x", "00000000"), -1);
+    hg_st_writer_free(w);
+    /* no checksums: loads, unverified */
+    write_raw(bad, "{\"a\":{\"dtype\":\"F32\",\"shape\":[1],\"data_offsets\":[0,4]}}", 4);
+    f = OK_PTR(hg_st_read(bad));
+    assert_false(f->checksummed);
+    hg_st_free(f);
+    /* 0x11111111 as bytes: crc32 = zlib.crc32(b"\x11" * 4) */
+    char hdr[400];
+    unsigned crc = (unsigned)crc32(0, (const unsigned char *)"\x11\x11\x11\x11", 4);
+    snprintf(hdr, sizeof hdr, "{\"__metadata__\":{\"crc32.a\":\"%08x\"},\"a\":{\"dtype\":\"F32\",\"shape\":[1],"
+             "\"data_offsets\":[0,4]}}", crc);
+    write_raw(bad, hdr, 4);
+    f = OK_PTR(hg_st_read(bad));
+    assert_true(f->checksummed);
+    hg_st_free(f);
+    snprintf(hdr, sizeof hdr, "{\"__metadata__\":{\"crc32.a\":\"%08x\"},\"a\":{\"dtype\":\"F32\",\"shape\":[1],"
+             "\"data_offsets\":[0,4]},\"b\":{\"dtype\":\"F32\",\"shape\":[1],\"data_offsets\":[4,8]}}", crc);
+    write_raw(bad, hdr, 8);
+    expect_rejected(bad, "tensor b has no checksum");
+    write_raw(bad, "{\"__metadata__\":{\"crc32.zz\":\"00000000\"},\"a\":{\"dtype\":\"F32\",\"shape\":[1],"
+                   "\"data_offsets\":[0,4]}}", 4);
+    expect_rejected(bad, "crc32.zz names no tensor");
+    write_raw(bad, "{\"__metadata__\":{\"crc32.a\":\"12345\"},\"a\":{\"dtype\":\"F32\",\"shape\":[1],"
+                   "\"data_offsets\":[0,4]}}", 4);
+    expect_rejected(bad, "not 8 hex digits");
+    /* duplicate keys: in __metadata__, in a tensor's entry */
+    write_raw(bad, "{\"__metadata__\":{\"step\":\"1\",\"step\":\"2\"}}", 0);
+    expect_rejected(bad, "\"step\" appears twice");
+    write_raw(bad, "{\"a\":{\"dtype\":\"F32\",\"dtype\":\"F64\",\"shape\":[1],\"data_offsets\":[0,4]}}", 4);
+    expect_rejected(bad, "\"dtype\" appears twice");
+    free_model(&a);
+}
+
+/* Values a model cannot use are refused at load, naming the file and the tensor: NaN/Inf
+ * weights, a float64 value beyond float32 loaded into a float32 model, a negative second
+ * moment; and step counts that are not integers in [0, 2^53]. */
+static void test_bad_values_refused(void **state) {
+    model a = make_model(HG_F32, 5, false, false);
+    train_a_bit(&a, 6);
+    const char *p = tmp_path("vals.safetensors");
+    hg_checkpoint ck = {.params = a.p, .adam = a.adam};
+    OK_INT(hg_checkpoint_save(p, &ck));
+    char bad[300];
+    snprintf(bad, sizeof bad, "%s/vals_bad.safetensors", dir);
+    model b = make_model(HG_F32, 8, false, false);
+    rewrite(p, bad, NULL, NULL, "head.bias", NAN);
+    expect_load_refused(bad, &b, HG_CKPT_STRICT, "tensor head.bias: element 0 is nan");
+    rewrite(p, bad, NULL, NULL, "enc.conv.weight", -INFINITY);
+    expect_load_refused(bad, &b, HG_CKPT_STRICT, "enc.conv.weight: element 0 is -inf");
+    rewrite(p, bad, NULL, NULL, "adam.m.head.weight", NAN);
+    expect_load_refused(bad, &b, HG_CKPT_STRICT, "adam.m.head.weight");
+    rewrite(p, bad, NULL, NULL, "adam.v.head.weight", -1e-3);
+    expect_load_refused(bad, &b, HG_CKPT_STRICT, "second moments are >= 0");
+    const char *steps[][2] = {{"99999999999999999999", "out of range"}, {"-5", "out of range"},
+                              {"abc", "not an integer"}, {"12x", "not an integer"}, {"", "not an integer"},
+                              {"9007199254740993", "out of range"}};
+    for (int k = 0; k < 6; k++) {
+        rewrite(p, bad, "adam.step", steps[k][0], NULL, 0);
+        expect_load_refused(bad, &b, HG_CKPT_STRICT, steps[k][1]);
+        assert_non_null(strstr(hg_error(), "adam.step"));
+    }
+    rewrite(p, bad, "adam.step", "9007199254740992", NULL, 0); /* 2^53: the largest accepted */
+    hg_checkpoint ckb = {.params = b.p, .adam = b.adam};
+    OK_INT(hg_checkpoint_load(bad, &ckb, HG_CKPT_STRICT, NULL));
+    assert_true(b.adam->step == (int64_t)1 << 53);
+    for (int i = 0; i < b.p->n; i++) tensor_fill(b.p->items[i].value->grad, 0.5);
+    assert_int_equal(hg_adam_step(b.adam), -1); /* no overflow, no NaN: a message */
+    free_model(&b);
+    /* float64 1e300 into a float32 model */
+    model d = make_model(HG_F64, 5, false, false);
+    const char *p64 = tmp_path("vals64.safetensors");
+    hg_checkpoint ckd = {.params = d.p, .adam = d.adam};
+    OK_INT(hg_checkpoint_save(p64, &ckd));
+    rewrite(p64, bad, NULL, NULL, "head.weight", 1e300);
+    model e = make_model(HG_F32, 8, false, false);
+    expect_load_refused(bad, &e, HG_CKPT_CAST, "beyond the float32 range");
+    free_model(&e);
+    free_model(&d);
+    /* the metadata readers */
+    rewrite(p, bad, "step", " 5", NULL, 0);
+    hg_st_file *f = OK_PTR(hg_st_read(bad));
+    int64_t v;
+    double x;
+    assert_int_equal(hg_st_meta_i64(f, "step", 0, 10, &v), -1);
+    assert_int_equal(hg_st_meta_i64(f, "nope", 0, 10, &v), -1);
+    assert_non_null(strstr(hg_error(), "no metadata nope"));
+    hg_st_free(f);
+    rewrite(p, bad, "best_val", "nan", NULL, 0);
+    f = OK_PTR(hg_st_read(bad));
+    assert_int_equal(hg_st_meta_f64(f, "best_val", 0, INFINITY, &x), -1);
+    hg_st_free(f);
+    rewrite(p, bad, "best_val", "inf", NULL, 0);
+    f = OK_PTR(hg_st_read(bad));
+    OK_INT(hg_st_meta_f64(f, "best_val", 0, INFINITY, &x));
+    assert_true(isinf(x));
+    assert_int_equal(hg_st_meta_f64(f, "best_val", 0, 1, &x), -1);
+    assert_non_null(strstr(hg_error(), "out of range"));
+    hg_st_free(f);
+    free_model(&a);
+}
+
 static void test_rng_text(void **state) {
     hg_rng r, s;
     hg_rng_seed(&r, 123);
@@ -445,6 +625,8 @@ int main(void) {
         cmocka_unit_test(test_python_written_file_loads_into_unet),
         cmocka_unit_test(test_stale_optimizer_refused),
         cmocka_unit_test(test_rng_text),
+        cmocka_unit_test(test_checksums),
+        cmocka_unit_test(test_bad_values_refused),
     };
     if (getenv("HG_TEST_FILTER")) cmocka_set_test_filter(getenv("HG_TEST_FILTER"));
     return cmocka_run_group_tests_name("nn_checkpoint", tests, setup, teardown);

@@ -300,11 +300,13 @@ int valve_train_keep(const valve_config *cfg_in, const char *data, const char *o
             b = f ? hg_st_meta_get(f, "best_val") : NULL;
             bs = f ? hg_st_meta_get(f, "best_step") : NULL;
             if (!s || !b || !bs) bad = train_fail("%s: not a valve training checkpoint (no step metadata)", last_path);
-            else {
-                st.step = strtoll(s, NULL, 10);
-                st.best_val = strtod(b, NULL);
-                st.best_step = strtoll(bs, NULL, 10);
-            }
+            else if (hg_st_meta_i64(f, "step", 0, HG_ST_MAX_COUNT, &st.step) ||
+                     hg_st_meta_i64(f, "best_step", -1, st.step, &st.best_step) ||
+                     hg_st_meta_f64(f, "best_val", 0, INFINITY, &st.best_val))
+                bad = train_fail("%s", hg_error());
+            else if (st.step != adam->step)
+                bad = train_fail("%s: metadata step %lld but adam.step %lld: not one checkpoint", last_path,
+                                 (long long)st.step, (long long)adam->step);
             hg_st_free(f);
         }
         valve_config stored;
