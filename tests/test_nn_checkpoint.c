@@ -4,6 +4,7 @@
 #include "testutil.h"
 #include <zlib.h>
 #include "nn/checkpoint.h"
+#include "test_st_rewrite.h"
 #include "nn/unet.h"
 #include <signal.h>
 #include <sys/resource.h>
@@ -411,36 +412,6 @@ static void test_stale_optimizer_refused(void **state) {
     free_model(&m);
 }
 
-/* Rewrite checkpoint src as dst through the writer (so the checksums are right): metadata
- * `key` set to `value` (when key is given), element 0 of tensor `poison` set to `val` (when
- * poison is given). */
-static void rewrite(const char *src, const char *dst, const char *key, const char *value, const char *poison,
-                    double val) {
-    hg_st_file *f = OK_PTR(hg_st_read(src));
-    hg_st_writer *w = OK_PTR(hg_st_writer_new());
-    void *copy = NULL;
-    for (int i = 0; i < f->n_tensors; i++) {
-        const hg_st_tensor *t = &f->tensors[i];
-        const void *data = t->data;
-        if (poison && !strcmp(t->name, poison)) {
-            copy = malloc((size_t)(t->end - t->begin));
-            memcpy(copy, t->data, (size_t)(t->end - t->begin));
-            if (t->dtype == HG_ST_F32) ((float *)copy)[0] = (float)val;
-            else ((double *)copy)[0] = val;
-            data = copy;
-        }
-        OK_INT(hg_st_add(w, t->name, t->dtype, t->ndim, t->shape, data));
-    }
-    for (int i = 0; i < f->n_meta; i++)
-        if (strncmp(f->meta[i].key, HG_ST_CRC_PREFIX, 6) && (!key || strcmp(f->meta[i].key, key)))
-            OK_INT(hg_st_add_meta(w, f->meta[i].key, f->meta[i].value));
-    if (key) OK_INT(hg_st_add_meta(w, key, value));
-    OK_INT(hg_st_write(w, dst));
-    hg_st_writer_free(w);
-    free(copy);
-    hg_st_free(f);
-}
-
 /* Loading p into m must fail naming the file and `what`, leaving m's values as they were. */
 static void expect_load_refused(const char *p, model *m, unsigned flags, const char *what) {
     size_t bytes = (size_t)m->p->numel * hg_dtype_size(m->p->dtype);
@@ -534,23 +505,23 @@ static void test_bad_values_refused(void **state) {
     char bad[300];
     snprintf(bad, sizeof bad, "%s/vals_bad.safetensors", dir);
     model b = make_model(HG_F32, 8, false, false);
-    rewrite(p, bad, NULL, NULL, "head.bias", NAN);
+    st_rewrite(p, bad, NULL, NULL, "head.bias", NAN);
     expect_load_refused(bad, &b, HG_CKPT_STRICT, "tensor head.bias: element 0 is nan");
-    rewrite(p, bad, NULL, NULL, "enc.conv.weight", -INFINITY);
+    st_rewrite(p, bad, NULL, NULL, "enc.conv.weight", -INFINITY);
     expect_load_refused(bad, &b, HG_CKPT_STRICT, "enc.conv.weight: element 0 is -inf");
-    rewrite(p, bad, NULL, NULL, "adam.m.head.weight", NAN);
+    st_rewrite(p, bad, NULL, NULL, "adam.m.head.weight", NAN);
     expect_load_refused(bad, &b, HG_CKPT_STRICT, "adam.m.head.weight");
-    rewrite(p, bad, NULL, NULL, "adam.v.head.weight", -1e-3);
+    st_rewrite(p, bad, NULL, NULL, "adam.v.head.weight", -1e-3);
     expect_load_refused(bad, &b, HG_CKPT_STRICT, "second moments are >= 0");
     const char *steps[][2] = {{"99999999999999999999", "out of range"}, {"-5", "out of range"},
                               {"abc", "not an integer"}, {"12x", "not an integer"}, {"", "not an integer"},
                               {"9007199254740993", "out of range"}};
     for (int k = 0; k < 6; k++) {
-        rewrite(p, bad, "adam.step", steps[k][0], NULL, 0);
+        st_rewrite(p, bad, "adam.step", steps[k][0], NULL, 0);
         expect_load_refused(bad, &b, HG_CKPT_STRICT, steps[k][1]);
         assert_non_null(strstr(hg_error(), "adam.step"));
     }
-    rewrite(p, bad, "adam.step", "9007199254740992", NULL, 0); /* 2^53: the largest accepted */
+    st_rewrite(p, bad, "adam.step", "9007199254740992", NULL, 0); /* 2^53: the largest accepted */
     hg_checkpoint ckb = {.params = b.p, .adam = b.adam};
     OK_INT(hg_checkpoint_load(bad, &ckb, HG_CKPT_STRICT, NULL));
     assert_true(b.adam->step == (int64_t)1 << 53);
@@ -562,13 +533,13 @@ static void test_bad_values_refused(void **state) {
     const char *p64 = tmp_path("vals64.safetensors");
     hg_checkpoint ckd = {.params = d.p, .adam = d.adam};
     OK_INT(hg_checkpoint_save(p64, &ckd));
-    rewrite(p64, bad, NULL, NULL, "head.weight", 1e300);
+    st_rewrite(p64, bad, NULL, NULL, "head.weight", 1e300);
     model e = make_model(HG_F32, 8, false, false);
     expect_load_refused(bad, &e, HG_CKPT_CAST, "beyond the float32 range");
     free_model(&e);
     free_model(&d);
     /* the metadata readers */
-    rewrite(p, bad, "step", " 5", NULL, 0);
+    st_rewrite(p, bad, "step", " 5", NULL, 0);
     hg_st_file *f = OK_PTR(hg_st_read(bad));
     int64_t v;
     double x;
@@ -576,11 +547,11 @@ static void test_bad_values_refused(void **state) {
     assert_int_equal(hg_st_meta_i64(f, "nope", 0, 10, &v), -1);
     assert_non_null(strstr(hg_error(), "no metadata nope"));
     hg_st_free(f);
-    rewrite(p, bad, "best_val", "nan", NULL, 0);
+    st_rewrite(p, bad, "best_val", "nan", NULL, 0);
     f = OK_PTR(hg_st_read(bad));
     assert_int_equal(hg_st_meta_f64(f, "best_val", 0, INFINITY, &x), -1);
     hg_st_free(f);
-    rewrite(p, bad, "best_val", "inf", NULL, 0);
+    st_rewrite(p, bad, "best_val", "inf", NULL, 0);
     f = OK_PTR(hg_st_read(bad));
     OK_INT(hg_st_meta_f64(f, "best_val", 0, INFINITY, &x));
     assert_true(isinf(x));

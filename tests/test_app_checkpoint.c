@@ -1,0 +1,184 @@
+/* Checkpoints that bin/valve must refuse, naming the file, with one stderr line and exit 1:
+ * numeric metadata that is not a count (`step` "abc", "-5", 20 digits; `best_step` beyond
+ * `step`; `best_val` NaN; `step` disagreeing with `adam.step`; `adam.step` 99999999999999999999),
+ * a NaN weight, a flipped bit (the CRC-32 of the tensor), a key twice in __metadata__; through
+ * `train --resume` and `predict --checkpoint`. The run folder is a real tiny run (32^3, U-Net
+ * base 2, one step); after each refusal last.safetensors is as it was and no *.tmp is left. */
+#include "testutil.h"
+#include "nn/checkpoint.h"
+#include "test_st_rewrite.h"
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <fcntl.h>
+#include <unistd.h>
+
+static char root[256], data[300], run[300], valve[64];
+
+static int run_cmd(char *const *argv, const char *err_path) {
+    pid_t pid = fork();
+    assert_true(pid >= 0);
+    if (pid == 0) {
+        int fd = open(err_path, O_WRONLY | O_CREAT | O_TRUNC, 0644), nul = open("/dev/null", O_WRONLY);
+        if (fd >= 0) dup2(fd, 2);
+        if (nul >= 0) dup2(nul, 1);
+        alarm(300);
+        execvp(argv[0], argv);
+        _exit(127);
+    }
+    int st;
+    if (waitpid(pid, &st, 0) != pid) return -1;
+    return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+}
+
+static char *slurp_file(const char *p, size_t *n) {
+    FILE *f = fopen(p, "rb");
+    if (!f) return NULL;
+    fseek(f, 0, SEEK_END);
+    long len = ftell(f);
+    rewind(f);
+    char *s = malloc((size_t)len + 1);
+    *n = fread(s, 1, (size_t)len, f);
+    s[*n] = 0;
+    fclose(f);
+    return s;
+}
+
+/* A copy of the run folder with last.safetensors changed by `change` (st_rewrite's arguments,
+ * or flip: one bit of the data section). */
+typedef struct variant {
+    const char *key, *value;   /* metadata to set */
+    bool poison, flip, dup_meta;
+    const char *expect;        /* in the message */
+} variant;
+
+static void make_variant(const variant *v, const char *dir) {
+    char cmd[1400], last[600], src[400];
+    snprintf(cmd, sizeof cmd, "rm -rf '%s' && cp -r '%s' '%s'", dir, run, dir);
+    assert_int_equal(system(cmd), 0);
+    snprintf(src, sizeof src, "%s/last.safetensors", run);
+    snprintf(last, sizeof last, "%s/last.safetensors", dir);
+    hg_st_file *f = OK_PTR(hg_st_read(src));
+    const char *param = NULL;
+    for (int i = 0; i < f->n_tensors && !param; i++)
+        if (strncmp(f->tensors[i].name, "adam.", 5)) param = f->tensors[i].name;
+    char name[256];
+    snprintf(name, sizeof name, "%s", param);
+    size_t data_at = (size_t)((const unsigned char *)f->tensors[0].data - f->bytes);
+    hg_st_free(f);
+    if (v->key || v->poison) st_rewrite(src, last, v->key, v->value, v->poison ? name : NULL, NAN);
+    if (v->flip || v->dup_meta) {
+        size_t n = 0;
+        char *raw = slurp_file(src, &n);
+        if (v->flip) raw[data_at + 2] ^= 0x04;
+        if (v->dup_meta) { /* a second "format" key, first in __metadata__: header rebuilt */
+            uint64_t h;
+            memcpy(&h, raw, 8);
+            const char *key = "\"__metadata__\":{", *dup = "\"format\":\"x\",";
+            char *m = strstr(raw + 8, key);
+            assert_true(m && m < raw + 8 + h);
+            size_t at = (size_t)(m - raw) + strlen(key), k = strlen(dup);
+            char *out = malloc(n + k);
+            uint64_t h2 = h + k;
+            memcpy(out, &h2, 8);
+            memcpy(out + 8, raw + 8, at - 8);
+            memcpy(out + at, dup, k);
+            memcpy(out + at + k, raw + at, n - at);
+            free(raw);
+            raw = out;
+            n += k;
+        }
+        FILE *o = fopen(last, "wb");
+        fwrite(raw, 1, n, o);
+        fclose(o);
+        free(raw);
+    }
+}
+
+static void check_refusal(const char *what, char **argv, const char *dir, const char *file, const char *expect) {
+    char err[400];
+    snprintf(err, sizeof err, "%s/stderr", root);
+    size_t n0 = 0, n1 = 0;
+    char last[400];
+    snprintf(last, sizeof last, "%s/last.safetensors", dir);
+    char *before = slurp_file(last, &n0);
+    int rc = run_cmd(argv, err);
+    size_t ne;
+    char *msg = slurp_file(err, &ne);
+    int lines = 0;
+    for (char *p = msg; *p; p++) lines += *p == '\n';
+    char *after = slurp_file(last, &n1);
+    char cmd[600];
+    snprintf(cmd, sizeof cmd, "find '%s' -name '*.tmp' | grep -q .", dir);
+    bool tmp_left = system(cmd) == 0;
+    if (rc != 1 || lines != 1 || !strstr(msg, file) || !strstr(msg, expect) || n0 != n1 || memcmp(before, after, n0) ||
+        tmp_left || strstr(msg, "runtime error"))
+        fail_msg("%s: exit %d, %d lines, tmp left %d, expected \"%s\" naming %s; stderr: %s", what, rc, lines,
+                 tmp_left, expect, file, msg);
+    free(msg);
+    free(before);
+    free(after);
+}
+
+static void test_refused(void **state) {
+    const variant vs[] = {
+        {"step", "abc", .expect = "metadata step \"abc\" is not an integer"},
+        {"step", "-5", .expect = "metadata step -5 is out of range"},
+        {"step", "99999999999999999999", .expect = "out of range"},
+        {"step", "2", .expect = "adam.step"},
+        {"best_step", "7", .expect = "best_step 7 is out of range"},
+        {"best_val", "nan", .expect = "best_val \"nan\" is not a number"},
+        {"adam.step", "99999999999999999999", .expect = "adam.step 99999999999999999999 is out of range"},
+        {.poison = true, .expect = "element 0 is nan"},
+        {.flip = true, .expect = "fails its checksum"},
+        {.dup_meta = true, .expect = "\"format\" appears twice"},
+    };
+    char img[400];
+    snprintf(img, sizeof img, "%s/case_0000/image.nii.gz", data);
+    for (size_t k = 0; k < sizeof vs / sizeof vs[0]; k++) {
+        char dir[400], last[420], out[420];
+        snprintf(dir, sizeof dir, "%s/run_%zu", root, k);
+        snprintf(last, sizeof last, "%s/last.safetensors", dir);
+        snprintf(out, sizeof out, "%s/pred_%zu", root, k);
+        make_variant(&vs[k], dir);
+        char *train[] = {valve, "train", "--data", data, "--out", dir, "--resume", "--quiet", NULL};
+        check_refusal(vs[k].expect, train, dir, last, vs[k].expect);
+        /* predict reads the weights (not the training state) */
+        if (vs[k].poison || vs[k].flip || vs[k].dup_meta) {
+            char *pred[] = {valve, "predict", "--checkpoint", last, "--out", out, "--no-preview", img, NULL};
+            check_refusal(vs[k].expect, pred, dir, last, vs[k].expect);
+            struct stat st;
+            assert_true(stat(out, &st) != 0 || S_ISDIR(st.st_mode));
+        }
+    }
+}
+
+static int setup(void **state) {
+    const char *b = getenv("HG_BUILD_DIR");
+    snprintf(valve, sizeof valve, "%s", b && strstr(b, "san") ? "bin/valve-san" : "bin/valve");
+    struct stat st;
+    if (stat(valve, &st)) { fprintf(stderr, "%s is not built\n", valve); return -1; }
+    snprintf(root, sizeof root, "/tmp/hg_test_app_checkpoint_%d", (int)getpid());
+    snprintf(data, sizeof data, "%s/data", root);
+    snprintf(run, sizeof run, "%s/run", root);
+    if (mkdir(root, 0755)) return -1;
+    char err[400];
+    snprintf(err, sizeof err, "%s/setup.log", root);
+    char *ph[] = {valve, "phantoms", "--out", data, "--n", "2", "--split", "1,1,0", "--size", "32",
+                  "--supersample", "1", "--label-cell", "0.5", "--seed", "11", NULL};
+    char *tr[] = {valve, "train", "--data", data, "--out", run, "--image-size", "32", "--base-filters", "2",
+                  "--sigma", "4", "--squarings", "3", "--points-wall", "400", "--points-leaflet", "150",
+                  "--max-steps", "1", "--checkpoint-every", "1", "--threads", "1", "--quiet", NULL};
+    if (run_cmd(ph, err) || run_cmd(tr, err)) { fprintf(stderr, "setup failed: see %s\n", err); return -1; }
+    return 0;
+}
+
+static int teardown(void **state) {
+    char cmd[400];
+    snprintf(cmd, sizeof cmd, "rm -rf '%s'", root);
+    return system(cmd);
+}
+
+int main(void) {
+    const struct CMUnitTest tests[] = {cmocka_unit_test(test_refused)};
+    return cmocka_run_group_tests(tests, setup, teardown);
+}
