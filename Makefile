@@ -160,7 +160,7 @@ endif
 # make fuzz: build the harnesses with clang (-fsanitize=fuzzer,address,undefined) and run each
 # in turn for FUZZ_RUNS executions, seeded from its corpus tests/fuzz/<reader>/ (new inputs go to
 # build-fuzz/corpus/<reader>/, crashes to build-fuzz/crash-*); see tests/fuzz/README.md.
-FUZZ_READERS := inp vtk vtu nifti safetensors checkpoint config landmarks manifest
+FUZZ_READERS := inp vtk vtu nifti safetensors checkpoint config landmarks manifest cli
 FUZZ_RUNS ?= 1000000
 FUZZ_BIN = $(patsubst %,build-fuzz/fuzz/fuzz_%,$(FUZZ_READERS))
 .PHONY: fuzz fuzz-build

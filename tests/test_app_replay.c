@@ -14,6 +14,7 @@
 #include "tests/fuzz/fuzz_config.c"
 #include "tests/fuzz/fuzz_landmarks.c"
 #include "tests/fuzz/fuzz_manifest.c"
+#include "tests/fuzz/fuzz_cli.c"
 
 typedef int (*harness)(const uint8_t *, size_t);
 
@@ -69,14 +70,17 @@ REPLAY(checkpoint, 2)
 REPLAY(config, 2)
 REPLAY(landmarks, 1)
 REPLAY(manifest, 2)
+REPLAY(cli, 9)
 
 static int cleanup(void **state) {
-    /* the manifest harness's scratch case directory */
-    if (fuzz_dir[0]) {
-        char cmd[400];
-        snprintf(cmd, sizeof cmd, "rm -rf '%s'", fuzz_dir);
-        if (system(cmd)) return -1;
-    }
+    /* the manifest harness's scratch case directory, the command-line harness's folder */
+    const char *dirs[] = {fuzz_dir, fuzz_cli_dir};
+    for (int k = 0; k < 2; k++)
+        if (dirs[k][0]) {
+            char cmd[400];
+            snprintf(cmd, sizeof cmd, "rm -rf '%s'", dirs[k]);
+            if (system(cmd)) return -1;
+        }
     return 0;
 }
 
@@ -86,7 +90,7 @@ int main(void) {
         cmocka_unit_test(test_replay_vtu),        cmocka_unit_test(test_replay_nifti),
         cmocka_unit_test(test_replay_safetensors), cmocka_unit_test(test_replay_checkpoint),
         cmocka_unit_test(test_replay_config),     cmocka_unit_test(test_replay_landmarks),
-        cmocka_unit_test(test_replay_manifest),
+        cmocka_unit_test(test_replay_manifest),   cmocka_unit_test(test_replay_cli),
     };
     return cmocka_run_group_tests(tests, NULL, cleanup);
 }
