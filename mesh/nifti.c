@@ -46,8 +46,9 @@ static int supported_type(int dt) {
 #define NIFTI_MIN_VOXEL_SIZE 1e-4
 #define NIFTI_MAX_VOXEL_SIZE 1e4
 /* A .nii.gz may decompress to a little more than its header describes (padding); beyond
- * this much more it is refused unread (a gzip bomb would otherwise take minutes). */
-#define NIFTI_MAX_TRAILING ((int64_t)16 << 20)
+ * this much more it is refused unread (a gzip bomb would otherwise take minutes; a file
+ * written by nibabel or libniftiio has no byte beyond its voxels). */
+#define NIFTI_MAX_TRAILING ((int64_t)1 << 20)
 
 /* What the header says about the file's layout, checked in 64-bit arithmetic. */
 typedef struct nifti_layout {
@@ -142,7 +143,7 @@ static unsigned char *read_voxel_bytes(const char *path, gzFile g, const nifti_l
         left -= (int64_t)n;
     }
     /* Grown as the data comes, so a short file with a big header allocates what it holds. */
-    size_t want = (size_t)(L->need - L->offset), have = 0, cap = want < (16u << 20) ? want : 16u << 20;
+    size_t want = (size_t)(L->need - L->offset), have = 0, cap = want < (1u << 20) ? want : 1u << 20;
     unsigned char *buf = malloc(cap ? cap : 1);
     if (!buf) { hg_fail("%s: out of memory", path); return NULL; }
     while (have < want) {

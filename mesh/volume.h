@@ -29,7 +29,7 @@ volume *volume_clone(const volume *v);
  * NaN = none). 3D only; 4D with nt = 1 is accepted. NULL + hg_error() naming the file on a
  * missing file, a bad header (dims, datatype, vox_offset), more than 2^28 voxels, a short
  * file, a zlib error (corrupt stream, bad CRC or length), a gzip stream going on more than
- * 16 MiB past the data, a voxel that is not finite or does not fit float32 once scaled, an
+ * 1 MiB past the data, a voxel that is not finite or does not fit float32 once scaled, an
  * infinite scl_slope / scl_inter, a non-finite or singular affine, or a voxel size outside
  * [1e-4, 1e4]. */
 volume *volume_read_nifti(const char *path);

@@ -794,9 +794,14 @@ static int xml_array(xml *X, const char *tag, int64_t n, double *out, const char
     } else if (!strcmp(format, "appended")) {
         if (!X->appended || !attr(tag, "offset", offset, sizeof offset))
             return hg_fail("%s:%lld: %s: appended data without <AppendedData> or offset", X->path, (long long)line, what);
-        src = X->appended + atoll(offset), src_end = X->end;
+        char *e;
+        errno = 0;
+        long long off = strtoll(offset, &e, 10); /* checked before any pointer is formed */
+        if (e == offset || *e || errno || off < 0 || off > (long long)(X->end - X->appended))
+            return hg_fail("%s:%lld: %s: appended-data offset '%s' is not within the file", X->path, (long long)line,
+                           what, offset);
+        src = X->appended + off, src_end = X->end;
         b64 = X->appended_b64;
-        if (src > X->end) return hg_fail("%s:%lld: %s: offset beyond the file", X->path, (long long)line, what);
     } else {
         return hg_fail("%s:%lld: %s: unknown DataArray format '%s'", X->path, (long long)line, what, format);
     }
@@ -877,7 +882,7 @@ static int xml_cells(xml *X, const char *piece, const char *section, int64_t n, 
     if (!offs) return hg_fail("%s: out of memory", X->path);
     if (xml_array(X, ta, n, offs, "offsets")) { free(offs); return -1; }
     int64_t n_conn = as_index(offs[n - 1]);
-    if (n_conn < 0 || n_conn > 64 * (int64_t)(X->end - X->buf)) {
+    if (n_conn < 0 || n_conn > (int64_t)(X->end - X->buf)) { /* each value takes a byte at least */
         hg_fail("%s: implausible connectivity size %.17g in <%s>", X->path, offs[n - 1], section);
         free(offs);
         return -1;

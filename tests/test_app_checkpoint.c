@@ -3,7 +3,9 @@
  * `step`; `best_val` NaN; `step` disagreeing with `adam.step`; `adam.step` 99999999999999999999),
  * a NaN weight, a flipped bit (the CRC-32 of the tensor), a key twice in __metadata__; through
  * `train --resume` and `predict --checkpoint`. The run folder is a real tiny run (32^3, U-Net
- * base 2, one step); after each refusal last.safetensors is as it was and no *.tmp is left. */
+ * base 2, one step); after each refusal last.safetensors is as it was and no *.tmp is left.
+ * The sanitizer build runs two of the cases (adam.step overflowing, which UBSan caught in
+ * hg_adam_step; a flipped bit), the metadata parsers' other cases being the same code. */
 #include "testutil.h"
 #include "nn/checkpoint.h"
 #include "test_st_rewrite.h"
@@ -49,6 +51,8 @@ typedef struct variant {
     const char *key, *value;   /* metadata to set */
     bool poison, flip, dup_meta;
     const char *expect;        /* in the message */
+    bool san;                  /* also in the sanitizer build (each bin/valve-san run takes ~15 s
+                                * of CPU: loading the data set and the templates) */
 } variant;
 
 static void make_variant(const variant *v, const char *dir) {
@@ -127,14 +131,17 @@ static void test_refused(void **state) {
         {"step", "2", .expect = "adam.step"},
         {"best_step", "7", .expect = "best_step 7 is out of range"},
         {"best_val", "nan", .expect = "best_val \"nan\" is not a number"},
-        {"adam.step", "99999999999999999999", .expect = "adam.step 99999999999999999999 is out of range"},
+        {"adam.step", "99999999999999999999", .expect = "adam.step 99999999999999999999 is out of range", .san = true},
         {.poison = true, .expect = "element 0 is nan"},
-        {.flip = true, .expect = "fails its checksum"},
+        {.flip = true, .expect = "fails its checksum", .san = true},
         {.dup_meta = true, .expect = "\"format\" appears twice"},
     };
     char img[400];
     snprintf(img, sizeof img, "%s/case_0000/image.nii.gz", data);
+    const char *b = getenv("HG_BUILD_DIR");
+    bool san = b && strstr(b, "san");
     for (size_t k = 0; k < sizeof vs / sizeof vs[0]; k++) {
+        if (san && !vs[k].san) continue;
         char dir[400], last[420], out[420];
         snprintf(dir, sizeof dir, "%s/run_%zu", root, k);
         snprintf(last, sizeof last, "%s/last.safetensors", dir);
