@@ -4,7 +4,7 @@
  * a NaN weight, a flipped bit (the CRC-32 of the tensor), a key twice in __metadata__; through
  * `train --resume` and `predict --checkpoint`. The run folder is a real tiny run (32^3, U-Net
  * base 2, one step); after each refusal last.safetensors is as it was and no *.tmp is left.
- * The sanitizer build runs two of the cases (adam.step overflowing, which UBSan caught in
+ * The sanitizer build and valgrind run two of the cases (adam.step overflowing, which UBSan caught in
  * hg_adam_step; a flipped bit), the metadata parsers' other cases being the same code. */
 #include "testutil.h"
 #include "nn/checkpoint.h"
@@ -139,7 +139,8 @@ static void test_refused(void **state) {
     char img[400];
     snprintf(img, sizeof img, "%s/case_0000/image.nii.gz", data);
     const char *b = getenv("HG_BUILD_DIR");
-    bool san = b && strstr(b, "san");
+    const char *vg = getenv("VALGRIND");
+    bool san = (b && strstr(b, "san")) || (vg && !strcmp(vg, "1")); /* the slow builds: a subset */
     for (size_t k = 0; k < sizeof vs / sizeof vs[0]; k++) {
         if (san && !vs[k].san) continue;
         char dir[400], last[420], out[420];
