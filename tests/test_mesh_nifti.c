@@ -34,6 +34,13 @@ static void test_read_nibabel_int16_sform(void **state) {
     volume_free(v);
 }
 
+/* The same image written big-endian by nibabel: header fields and voxels byte-swapped. */
+static void test_read_big_endian(void **state) {
+    volume *v = OK_PTR(volume_read_nifti(FIX "nifti_int16_be.nii.gz"));
+    check_against(v, FIX "nifti_int16_values.npy", FIX "nifti_int16_affine.npy", 0, 1e-6);
+    volume_free(v);
+}
+
 static void test_read_qform_only_and_4d(void **state) {
     volume *v = OK_PTR(volume_read_nifti(FIX "nifti_qform.nii"));
     assert_int_equal(v->nx, 3);
@@ -119,6 +126,7 @@ static void test_bad_files(void **state) {
 int main(void) {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_read_nibabel_int16_sform),
+        cmocka_unit_test(test_read_big_endian),
         cmocka_unit_test(test_read_qform_only_and_4d),
         cmocka_unit_test(test_write_read_round_trip),
         cmocka_unit_test(test_bad_files),
