@@ -12,6 +12,7 @@
 #include <strings.h>
 #include "mesh/io.h"
 #include "tensor/error.h"
+#include "tensor/text.h"
 
 /* VTK cell type codes. */
 enum { VTK_VERTEX = 1, VTK_POLY_VERTEX = 2, VTK_LINE = 3, VTK_POLY_LINE = 4, VTK_TRIANGLE = 5,
@@ -343,26 +344,8 @@ static mesh *cells_to_mesh(const char *path, double *xyz, int64_t n_points, cons
     return m;
 }
 
-static char *slurp(const char *path, size_t *size) {
-    FILE *f = fopen(path, "rb");
-    if (!f) { hg_fail("%s: cannot open: %s", path, strerror(errno)); return NULL; }
-    struct stat st; /* a directory opens, and "sizes" to LONG_MAX */
-    if (fstat(fileno(f), &st) || !S_ISREG(st.st_mode)) { fclose(f); hg_fail("%s: not a regular file", path); return NULL; }
-    fseek(f, 0, SEEK_END);
-    long n = ftell(f);
-    rewind(f);
-    char *b = n >= 0 ? malloc((size_t)n + 1) : NULL;
-    if (!b || fread(b, 1, (size_t)n, f) != (size_t)n) {
-        free(b);
-        fclose(f);
-        hg_fail("%s: cannot read", path);
-        return NULL;
-    }
-    fclose(f);
-    b[n] = 0;
-    *size = (size_t)n;
-    return b;
-}
+/* The whole file (tensor/text.h: regular files only). */
+static char *slurp(const char *path, size_t *size) { return hg_read_file(path, (size_t)1 << 40, size); }
 
 /* ==== legacy .vtk reader ==== */
 
@@ -370,6 +353,7 @@ typedef struct legacy {
     const char *path;
     const char *buf, *p, *end;
     bool binary;
+    const char *garbage;   /* a binary byte met where a word was expected (BINARY files) */
 } legacy;
 
 static int64_t legacy_line(const legacy *L) {
@@ -378,12 +362,18 @@ static int64_t legacy_line(const legacy *L) {
     return n;
 }
 
-/* Next whitespace-separated word into w (NUL-terminated); 0 or -1 at EOF. */
+/* Next whitespace-separated word into w (NUL-terminated); 0, or -1 at EOF and at a binary
+ * byte (then L->garbage says where: the reader's message names it). */
 static int word(legacy *L, char *w, size_t cap) {
     while (L->p < L->end && isspace((unsigned char)*L->p)) L->p++;
     if (L->p >= L->end) return -1;
     size_t n = 0;
     while (L->p < L->end && !isspace((unsigned char)*L->p)) {
+        if (hg_find_binary(L->p, 1)) {
+            if (!L->garbage) L->garbage = L->p;
+            L->p = L->end;
+            return -1;
+        }
         if (n + 1 < cap) w[n++] = *L->p;
         L->p++;
     }
@@ -584,7 +574,7 @@ mesh *mesh_read_vtk(const char *path) {
     size_t size;
     char *buf = slurp(path, &size);
     if (!buf) return NULL;
-    legacy L = {path, buf, buf, buf + size, false};
+    legacy L = {path, buf, buf, buf + size, false, NULL};
     mesh *m = NULL;
     double *xyz = NULL;
     int64_t n_points = -1;
@@ -603,6 +593,9 @@ mesh *mesh_read_vtk(const char *path) {
     if (word(&L, w, sizeof w)) { hg_fail("%s:3: missing ASCII/BINARY line", path); goto done; }
     if (!strcasecmp(w, "BINARY")) L.binary = true;
     else if (strcasecmp(w, "ASCII")) { hg_fail("%s:3: expected ASCII or BINARY, got '%s'", path, w); goto done; }
+    /* ASCII: every byte is text (a NUL would end a number early); BINARY: the words are
+     * checked as they are read. The title line is text in both. */
+    if (hg_check_text(path, buf, L.binary ? (size_t)(L.p - buf) : size)) goto done;
     if (word(&L, w, sizeof w) || strcasecmp(w, "DATASET")) { hg_fail("%s:%lld: expected DATASET", path, (long long)legacy_line(&L)); goto done; }
     char ds[64];
     if (word(&L, ds, sizeof ds)) { hg_fail("%s:%lld: DATASET without a type", path, (long long)legacy_line(&L)); goto done; }
@@ -658,6 +651,7 @@ mesh *mesh_read_vtk(const char *path) {
             goto done;
         }
     }
+    if (L.garbage) goto done; /* the loop stopped at binary bytes, not at the end */
     if (n_points < 0) { hg_fail("%s: no POINTS section", path); goto done; }
     if (ugrid) {
         if (c.n && n_ctypes != c.n) {
@@ -668,6 +662,7 @@ mesh *mesh_read_vtk(const char *path) {
     }
     m = cells_to_mesh(path, xyz, n_points, &c);
 done:
+    if (!m && L.garbage) hg_fail_binary(path, buf, L.garbage); /* the real cause */
     free(buf);
     free(xyz);
     free(ctypes);
@@ -802,9 +797,14 @@ static int xml_array(xml *X, const char *tag, int64_t n, double *out, const char
     } else if (!strcmp(format, "appended")) {
         if (!X->appended || !attr(tag, "offset", offset, sizeof offset))
             return hg_fail("%s:%lld: %s: appended data without <AppendedData> or offset", X->path, (long long)line, what);
-        src = X->appended + atoll(offset), src_end = X->end;
+        char *e;
+        errno = 0;
+        long long off = strtoll(offset, &e, 10); /* checked before any pointer is formed */
+        if (e == offset || *e || errno || off < 0 || off > (long long)(X->end - X->appended))
+            return hg_fail("%s:%lld: %s: appended-data offset '%s' is not within the file", X->path, (long long)line,
+                           what, offset);
+        src = X->appended + off, src_end = X->end;
         b64 = X->appended_b64;
-        if (src > X->end) return hg_fail("%s:%lld: %s: offset beyond the file", X->path, (long long)line, what);
     } else {
         return hg_fail("%s:%lld: %s: unknown DataArray format '%s'", X->path, (long long)line, what, format);
     }
@@ -885,7 +885,7 @@ static int xml_cells(xml *X, const char *piece, const char *section, int64_t n, 
     if (!offs) return hg_fail("%s: out of memory", X->path);
     if (xml_array(X, ta, n, offs, "offsets")) { free(offs); return -1; }
     int64_t n_conn = as_index(offs[n - 1]);
-    if (n_conn < 0 || n_conn > 64 * (int64_t)(X->end - X->buf)) {
+    if (n_conn < 0 || n_conn > (int64_t)(X->end - X->buf)) { /* each value takes a byte at least */
         hg_fail("%s: implausible connectivity size %.17g in <%s>", X->path, offs[n - 1], section);
         free(offs);
         return -1;
@@ -937,6 +937,19 @@ mesh *mesh_read_vtu(const char *path) {
     mesh *m = NULL;
     double *xyz = NULL;
     cells c = {0};
+    /* Text throughout (XML allows no control characters but tab, LF, CR), but for raw
+     * appended data: binary bytes are refused before the '_' of <AppendedData encoding="raw">. */
+    const char *bin = hg_find_binary(buf, size);
+    if (bin) {
+        const char *ad = memmem(buf, (size_t)(bin - buf), "<AppendedData", 13), *gt = NULL;
+        char enc[32] = "";
+        if (ad && (gt = memchr(ad, '>', (size_t)(bin - ad)))) attr(ad, "encoding", enc, sizeof enc);
+        const char *u = gt && !strcmp(enc, "raw") ? memchr(gt, '_', (size_t)(bin - gt)) : NULL;
+        if (!u) {
+            hg_fail_binary(path, buf, bin);
+            goto done;
+        }
+    }
     const char *vf = strstr(buf, "<VTKFile");
     char v[64];
     if (!vf) { hg_fail("%s: not a VTK XML file (no <VTKFile>)", path); goto done; }

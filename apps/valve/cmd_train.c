@@ -346,14 +346,16 @@ int valve_train_keep(const valve_config *cfg_in, const char *data, const char *o
         if (hg_checkpoint_load(last_path, &ck, HG_CKPT_STRICT, &ck_config) || !(f = hg_st_read(last_path))) {
             bad = train_fail("%s", hg_error());
         } else {
-            const char *b = hg_st_meta_get(f, "best_val"), *m = hg_st_meta_get(f, "data_manifest");
-            char *end = NULL;
-            st.best_val = b ? strtod(b, &end) : NAN;
-            if (!meta_int(hg_st_meta_get(f, "step"), 0, INT64_MAX / 2, &st.step) ||
-                !meta_int(hg_st_meta_get(f, "best_step"), -1, st.step, &st.best_step) || end == b || *end ||
-                isnan(st.best_val))
-                bad = train_fail("%s: not a valve training checkpoint (step, best_step or best_val missing or not a "
-                                 "number in range)", last_path);
+            const char *m = hg_st_meta_get(f, "data_manifest");
+            if (!hg_st_meta_get(f, "step") || !hg_st_meta_get(f, "best_val") || !hg_st_meta_get(f, "best_step"))
+                bad = train_fail("%s: not a valve training checkpoint (no step metadata)", last_path);
+            else if (hg_st_meta_i64(f, "step", 0, HG_ST_MAX_COUNT, &st.step) ||
+                     hg_st_meta_i64(f, "best_step", -1, st.step, &st.best_step) ||
+                     hg_st_meta_f64(f, "best_val", 0, INFINITY, &st.best_val))
+                bad = train_fail("%s", hg_error());
+            else if (st.step != adam->step)
+                bad = train_fail("%s: metadata step %lld but adam.step %lld: not one checkpoint", last_path,
+                                 (long long)st.step, (long long)adam->step);
             else if (m && strcmp(m, rd.manifest))
                 bad = train_fail("%s/manifest.json is %s, %s was trained on %s (%s): --resume continues a run on its "
                                  "own data set", data, rd.manifest, last_path,
