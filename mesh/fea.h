@@ -175,7 +175,7 @@ double fea_von_mises(const double s[6]);
 double fea_percentile(const double *values, const int64_t *ids, int64_t n, double pct);
 
 /* The mesh with cell arrays (each n_elems values; NAN allowed) and an optional point array
- * "displacement" (n_nodes x 3, NULL: none) as a .vtu for ParaView (binary, elset labels). */
+ * "displacement" (n_nodes x 3, NULL: none) as a .vtu for ParaView (binary; the component array and its legend). */
 int fea_write_result_vtu(const mesh *m, const char *path, int n_cell, const char *const *names,
                          const double *const *cell_values, const double *displacement);
 

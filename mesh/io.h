@@ -47,8 +47,11 @@ typedef struct mesh_vtk_opts {
     const mesh_array *cell; /* per-element arrays, e.g. quality */
     int n_point;
     const mesh_array *point;
-    bool elset_labels;      /* add an Int32 cell array "elset": index in m->elsets of the
-                               first set containing each element, -1 none */
+    bool elset_labels;      /* add an Int32 cell array "component": index in m->elsets of
+                               the first set containing each element, -1 none; and its
+                               legend as dataset field data, one Int32 array per set named
+                               "component:NAME" holding that index (set names: printable
+                               ASCII without blanks, <>&"'%\) */
 } mesh_vtk_opts;
 
 /* XML UnstructuredGrid (.vtu). opts may be NULL (ASCII, no data). */
@@ -60,7 +63,9 @@ int mesh_write_vtk(const mesh *m, const char *path, const mesh_vtk_opts *opts);
 /* Legacy .vtk (ASCII or BINARY; POLYDATA with POLYGONS/VERTICES, or UNSTRUCTURED_GRID) and
  * XML .vtu / .vtp (ASCII or base64 binary, no compression: compressed files are rejected
  * with a message saying so). Surfaces mixing triangles and quads are triangulated; a file
- * with only points (or vertex cells) gives a MESH_POINTS mesh with no elements. */
+ * with only points (or vertex cells) gives a MESH_POINTS mesh with no elements. A volume
+ * mesh with a "component" cell array and its "component:NAME" legend (as written above)
+ * gets its element sets back, in the legend's order. */
 mesh *mesh_read_vtk(const char *path);
 mesh *mesh_read_vtu(const char *path);
 

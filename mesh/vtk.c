@@ -62,8 +62,13 @@ static int check_mesh(const mesh *m, const mesh_vtk_opts *opts, const char *path
     return 0;
 }
 
-/* Element labels for the "elset" array: index of the first elset holding each element. */
-static int32_t *elset_label_array(const mesh *m) {
+/* The "component" cell array and its legend. component[e] is the index in m->elsets of the
+ * first set holding element e (-1: none); the dataset's field data carries one Int32 array
+ * per set, named "component:NAME" and holding that index, so the file itself says which
+ * number is which component (ParaView lists them in its Information panel, meshio reads them
+ * as field_data, our readers rebuild the element sets from the two). Numeric arrays rather
+ * than one VTK String array of names: meshio 5 cannot read a file holding a String array. */
+static int32_t *component_array(const mesh *m) {
     int32_t *lab = malloc((size_t)(m->n_elems ? m->n_elems : 1) * sizeof *lab);
     if (!lab) { hg_fail("VTK writer: out of memory"); return NULL; }
     for (int64_t e = 0; e < m->n_elems; e++) lab[e] = -1;
@@ -71,6 +76,22 @@ static int32_t *elset_label_array(const mesh *m) {
         for (int64_t i = 0; i < m->elsets[s].n; i++)
             if (lab[m->elsets[s].ids[i]] < 0) lab[m->elsets[s].ids[i]] = s;
     return lab;
+}
+
+#define COMPONENT_PREFIX "component:"
+
+/* A set name as an array name: printable ASCII without blanks or XML/VTK-legacy specials
+ * (the legacy format separates words by blanks; VTK itself escapes them as %XX). */
+static int check_component_names(const mesh *m, const char *path) {
+    for (int s = 0; s < m->n_elsets; s++) {
+        const char *n = m->elsets[s].name;
+        if (!n || !*n || strlen(n) > 200) return hg_fail("%s: element set %d has no usable name", path, s);
+        for (const char *q = n; *q; q++)
+            if (*q <= ' ' || *q > '~' || strchr("<>&\"'%", *q))
+                return hg_fail("%s: element set name '%s' has a character VTK array names cannot "
+                               "carry ('%c')", path, n, *q);
+    }
+    return 0;
 }
 
 /* -- base64 -- */
@@ -126,16 +147,18 @@ int mesh_write_vtu(const mesh *m, const char *path, const mesh_vtk_opts *opts) {
     if (check_mesh(m, opts, path)) return -1;
     bool binary = opts && opts->binary;
     bool points = m->type == MESH_POINTS;
+    bool want_lab = opts && opts->elset_labels && !points;
+    if (want_lab && check_component_names(m, path)) return -1;
     int npe = points ? 1 : mesh_nodes_per_elem(m->type);
     int64_t nc = points ? m->n_nodes : m->n_elems;
     int64_t n_conn = nc * npe;
     int64_t *conn = malloc((size_t)(n_conn > 0 ? n_conn : 1) * sizeof *conn);
     int64_t *offs = malloc((size_t)(nc ? nc : 1) * sizeof *offs);
     uint8_t *types = malloc((size_t)(nc ? nc : 1));
-    int32_t *lab = opts && opts->elset_labels && !points ? elset_label_array(m) : NULL;
+    int32_t *lab = want_lab ? component_array(m) : NULL;
     out_file o = {0};
     int rc = -1;
-    if (!conn || !offs || !types || (opts && opts->elset_labels && !points && !lab)) {
+    if (!conn || !offs || !types || (want_lab && !lab)) {
         hg_fail("%s: out of memory", path);
         goto done;
     }
@@ -147,9 +170,15 @@ int mesh_write_vtu(const mesh *m, const char *path, const mesh_vtk_opts *opts) {
     if (out_open(&o, path)) goto done;
     FILE *f = o.f;
     fprintf(f, "<?xml version=\"1.0\"?>\n<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" "
-               "byte_order=\"LittleEndian\" header_type=\"UInt64\">\n  <UnstructuredGrid>\n"
-               "    <Piece NumberOfPoints=\"%lld\" NumberOfCells=\"%lld\">\n",
-            (long long)m->n_nodes, (long long)nc);
+               "byte_order=\"LittleEndian\" header_type=\"UInt64\">\n  <UnstructuredGrid>\n");
+    if (lab && m->n_elsets) { /* the legend of the component array */
+        fprintf(f, "    <FieldData>\n");
+        for (int s = 0; s < m->n_elsets; s++)
+            fprintf(f, "      <DataArray type=\"Int32\" Name=\"" COMPONENT_PREFIX "%s\" NumberOfTuples=\"1\" "
+                       "format=\"ascii\">%d</DataArray>\n", m->elsets[s].name, s);
+        fprintf(f, "    </FieldData>\n");
+    }
+    fprintf(f, "    <Piece NumberOfPoints=\"%lld\" NumberOfCells=\"%lld\">\n", (long long)m->n_nodes, (long long)nc);
     if (opts && opts->n_point) {
         fprintf(f, "      <PointData>\n");
         for (int a = 0; a < opts->n_point; a++)
@@ -162,7 +191,7 @@ int mesh_write_vtu(const mesh *m, const char *path, const mesh_vtk_opts *opts) {
         for (int a = 0; opts && a < opts->n_cell; a++)
             vtu_array(f, opts->cell[a].name, ARR_F64, opts->cell[a].ncomp, opts->cell[a].values,
                       m->n_elems * opts->cell[a].ncomp, binary);
-        if (lab) vtu_array(f, "elset", ARR_I32, 1, lab, m->n_elems, binary);
+        if (lab) vtu_array(f, "component", ARR_I32, 1, lab, m->n_elems, binary);
         fprintf(f, "      </CellData>\n");
     }
     fprintf(f, "      <Points>\n");
@@ -189,15 +218,22 @@ static void legacy_data(FILE *f, const char *name, int ncomp, const double *v, i
 
 int mesh_write_vtk(const mesh *m, const char *path, const mesh_vtk_opts *opts) {
     if (check_mesh(m, opts, path)) return -1;
-    int32_t *lab = opts && opts->elset_labels && m->type != MESH_POINTS ? elset_label_array(m) : NULL;
-    if (opts && opts->elset_labels && m->type != MESH_POINTS && !lab) return -1;
+    bool want_lab = opts && opts->elset_labels && m->type != MESH_POINTS;
+    if (want_lab && check_component_names(m, path)) return -1;
+    int32_t *lab = want_lab ? component_array(m) : NULL;
+    if (want_lab && !lab) return -1;
     out_file o;
     if (out_open(&o, path)) { free(lab); return -1; }
     FILE *f = o.f;
     bool poly = m->type != MESH_HEX8 && m->type != MESH_TET4;
     bool points = m->type == MESH_POINTS;
-    fprintf(f, "# vtk DataFile Version 4.2\nhexgrad %s mesh\nASCII\nDATASET %s\nPOINTS %lld double\n",
-            mesh_elem_type_name(m->type), poly ? "POLYDATA" : "UNSTRUCTURED_GRID", (long long)m->n_nodes);
+    fprintf(f, "# vtk DataFile Version 4.2\nhexgrad %s mesh\nASCII\nDATASET %s\n",
+            mesh_elem_type_name(m->type), poly ? "POLYDATA" : "UNSTRUCTURED_GRID");
+    if (lab && m->n_elsets) { /* the legend of the component array (dataset field data) */
+        fprintf(f, "FIELD FieldData %d\n", m->n_elsets);
+        for (int s = 0; s < m->n_elsets; s++) fprintf(f, COMPONENT_PREFIX "%s 1 1 int\n%d\n", m->elsets[s].name, s);
+    }
+    fprintf(f, "POINTS %lld double\n", (long long)m->n_nodes);
     for (int64_t i = 0; i < m->n_nodes; i++)
         fprintf(f, "%.17g %.17g %.17g\n", m->nodes[3 * i], m->nodes[3 * i + 1], m->nodes[3 * i + 2]);
     int npe = points ? 1 : mesh_nodes_per_elem(m->type);
@@ -218,7 +254,7 @@ int mesh_write_vtk(const mesh *m, const char *path, const mesh_vtk_opts *opts) {
         for (int a = 0; opts && a < opts->n_cell; a++)
             legacy_data(f, opts->cell[a].name, opts->cell[a].ncomp, opts->cell[a].values, m->n_elems);
         if (lab) {
-            fprintf(f, "SCALARS elset int 1\nLOOKUP_TABLE default\n");
+            fprintf(f, "SCALARS component int 1\nLOOKUP_TABLE default\n");
             for (int64_t e = 0; e < m->n_elems; e++) fprintf(f, "%d\n", lab[e]);
         }
     }
@@ -359,6 +395,63 @@ static char *slurp(const char *path, size_t *size) {
     b[n] = 0;
     *size = (size_t)n;
     return b;
+}
+
+/* ==== components: the "component" cell array + its "component:NAME" legend -> element sets ==== */
+
+typedef struct legend {
+    int n;
+    char **name;       /* set names (the array names without the prefix) */
+    int64_t *id;       /* the component index each stands for */
+} legend;
+
+static void legend_free(legend *g) {
+    for (int i = 0; i < g->n; i++) free(g->name[i]);
+    free(g->name);
+    free(g->id);
+}
+
+/* One legend entry from the field array `array` (named COMPONENT_PREFIX NAME) of value v. */
+static int legend_add(legend *g, const char *path, const char *array, double v) {
+    int64_t id = as_index(v);
+    if (id < 0 || id > INT32_MAX)
+        return hg_fail("%s: field data %s: %.17g is not a component index", path, array, v);
+    char **n2 = realloc(g->name, (size_t)(g->n + 1) * sizeof *n2);
+    if (n2) g->name = n2;
+    int64_t *i2 = n2 ? realloc(g->id, (size_t)(g->n + 1) * sizeof *i2) : NULL;
+    if (i2) g->id = i2;
+    char *name = i2 ? strdup(array + strlen(COMPONENT_PREFIX)) : NULL;
+    if (!name) return hg_fail("%s: out of memory", path);
+    g->name[g->n] = name;
+    g->id[g->n++] = id;
+    return 0;
+}
+
+/* Element sets from the component index of each cell (n_cells of them, comp[c] = -1: none).
+ * Only when the cells are the mesh's elements one to one (nothing dropped or split). */
+static int components_to_sets(mesh *m, const char *path, const legend *g, const double *comp, int64_t n_cells) {
+    if (!g->n || m->n_elems != n_cells) return 0;
+    for (int64_t c = 0; c < n_cells; c++) {
+        int64_t v = as_index(comp[c]);
+        int k = 0;
+        while (k < g->n && g->id[k] != v) k++;
+        if (comp[c] != -1 && k == g->n)
+            return hg_fail("%s: cell %lld has component %.17g, which no %sNAME field array names",
+                           path, (long long)c, comp[c], COMPONENT_PREFIX);
+    }
+    int64_t *ids = malloc((size_t)(n_cells ? n_cells : 1) * sizeof *ids);
+    if (!ids) return hg_fail("%s: out of memory", path);
+    for (int k = 0; k < g->n; k++) {
+        int64_t n = 0;
+        for (int64_t c = 0; c < n_cells; c++)
+            if (comp[c] == (double)g->id[k]) ids[n++] = c;
+        if (mesh_add_elset(m, g->name[k], ids, n)) {
+            free(ids);
+            return hg_fail("%s: component %s: %s", path, g->name[k], hg_error());
+        }
+    }
+    free(ids);
+    return 0;
 }
 
 /* ==== legacy .vtk reader ==== */
@@ -541,8 +634,10 @@ static int legacy_cells(legacy *L, cells *c, int fixed_type, bool v5, const char
     return 0;
 }
 
-/* Skip "FIELD name n" arrays: "name ncomp ntuples type" + data. */
-static int legacy_skip_field(legacy *L) {
+/* A "FIELD name n" block: n arrays "name ncomp ntuples type" + data. Arrays named
+ * COMPONENT_PREFIX NAME of one value go into the legend g (when given); the array named
+ * `want` of want_n single values into out (*found set); the others are skipped. */
+static int legacy_field(legacy *L, legend *g, const char *want, int64_t want_n, double *out, bool *found) {
     char w[256], t[64];
     int64_t na;
     if (word(L, w, sizeof w)) return hg_fail("%s:%lld: FIELD without a name", L->path, (long long)legacy_line(L));
@@ -555,10 +650,14 @@ static int legacy_skip_field(legacy *L) {
         if (nc && nt > (int64_t)(L->end - L->buf) / nc) /* each value takes a byte at least */
             return hg_fail("%s:%lld: FIELD array %s of %lld x %lld values exceeds the file size", L->path,
                            (long long)legacy_line(L), w, (long long)nc, (long long)nt);
-        double *tmp = malloc((size_t)(nc * nt + 1) * sizeof *tmp);
+        bool mine = want && !strcmp(w, want) && nc == 1 && nt == want_n;
+        double *tmp = mine ? out : malloc((size_t)(nc * nt + 1) * sizeof *tmp);
         if (!tmp) return hg_fail("%s: out of memory", L->path);
         int rc = legacy_values(L, t, nc * nt, tmp);
-        free(tmp);
+        if (!rc && g && nc * nt == 1 && !strncmp(w, COMPONENT_PREFIX, strlen(COMPONENT_PREFIX)))
+            rc = legend_add(g, L->path, w, tmp[0]);
+        if (mine) *found = !rc;
+        else free(tmp);
         if (rc) return -1;
         /* VTK 9 may follow with a METADATA block (handled by the caller's loop). */
     }
@@ -577,6 +676,51 @@ static void legacy_skip_metadata(legacy *L) {
     }
 }
 
+/* The cell array "component" (n_cells values into comp, *found set) among the attributes
+ * after the geometry, from the CELL_DATA or POINT_DATA keyword in kw on: SCALARS (with their
+ * LOOKUP_TABLE line), VECTORS, NORMALS, FIELD arrays and METADATA are read or skipped; the
+ * scan ends quietly at the end of the file or at any other keyword. */
+static int legacy_component(legacy *L, const char *kw, int64_t n_cells, double *comp, bool *found) {
+    char w[256], name[256], t[64], x[64];
+    snprintf(w, sizeof w, "%s", kw);
+    int64_t n = 0;
+    bool cell = false;
+    do {
+        if (!strcasecmp(w, "CELL_DATA") || !strcasecmp(w, "POINT_DATA")) {
+            cell = !strcasecmp(w, "CELL_DATA");
+            if (legacy_count(L, &n, w)) return -1;
+        } else if (!strcasecmp(w, "SCALARS") || !strcasecmp(w, "VECTORS") || !strcasecmp(w, "NORMALS")) {
+            bool scalars = !strcasecmp(w, "SCALARS");
+            int64_t nc = scalars ? 1 : 3;
+            if (word(L, name, sizeof name) || word(L, t, sizeof t))
+                return hg_fail("%s:%lld: %s without a name and a type", L->path, (long long)legacy_line(L), w);
+            if (scalars) {
+                if (word(L, x, sizeof x)) return hg_fail("%s:%lld: SCALARS %s without LOOKUP_TABLE", L->path, (long long)legacy_line(L), name);
+                if (strcasecmp(x, "LOOKUP_TABLE")) {
+                    nc = atoi(x);
+                    if (nc < 1 || nc > 4 || word(L, x, sizeof x) || strcasecmp(x, "LOOKUP_TABLE"))
+                        return hg_fail("%s:%lld: SCALARS %s: expected 1-4 components and LOOKUP_TABLE", L->path, (long long)legacy_line(L), name);
+                }
+                if (word(L, x, sizeof x)) return hg_fail("%s:%lld: LOOKUP_TABLE without a name", L->path, (long long)legacy_line(L));
+            }
+            bool mine = cell && scalars && nc == 1 && n == n_cells && !strcmp(name, "component");
+            double *v = mine ? comp : malloc((size_t)(n * nc + 1) * sizeof *v);
+            if (!v) return hg_fail("%s: out of memory", L->path);
+            int rc = legacy_values(L, t, n * nc, v);
+            if (!mine) free(v);
+            if (rc) return -1;
+            if (mine) *found = true;
+        } else if (!strcasecmp(w, "FIELD")) {
+            if (legacy_field(L, NULL, cell ? "component" : NULL, n_cells, comp, found)) return -1;
+        } else if (!strcasecmp(w, "METADATA")) {
+            legacy_skip_metadata(L);
+        } else {
+            break;
+        }
+    } while (!word(L, w, sizeof w));
+    return 0;
+}
+
 mesh *mesh_read_vtk(const char *path) {
     size_t size;
     char *buf = slurp(path, &size);
@@ -589,6 +733,8 @@ mesh *mesh_read_vtk(const char *path) {
     uint8_t *ctypes = NULL;
     int64_t n_ctypes = -1;
     int version_major = 0;
+    legend g = {0};
+    double *comp = NULL;
     if (strncmp(buf, "# vtk DataFile Version", 22)) {
         hg_fail("%s:1: not a legacy VTK file (no '# vtk DataFile Version' header)", path);
         goto done;
@@ -645,7 +791,7 @@ mesh *mesh_read_vtk(const char *path) {
                     : !strcasecmp(w, "LINES") ? VTK_LINE : VTK_TRIANGLE_STRIP;
             if (legacy_cells(&L, &c, t, v5, w)) goto done;
         } else if (!strcasecmp(w, "FIELD")) {
-            if (legacy_skip_field(&L)) goto done;
+            if (legacy_field(&L, &g, NULL, 0, NULL, NULL)) goto done;
         } else if (!strcasecmp(w, "METADATA")) {
             legacy_skip_metadata(&L);
         } else if (!strcasecmp(w, "POINT_DATA") || !strcasecmp(w, "CELL_DATA")) {
@@ -664,10 +810,23 @@ mesh *mesh_read_vtk(const char *path) {
         for (int64_t i = 0; i < c.n; i++) c.type[i] = ctypes[i];
     }
     m = cells_to_mesh(path, xyz, n_points, &c);
+    /* with a component legend, the component array among the attributes -> element sets */
+    if (m && g.n && L.p < L.end) {
+        bool found = false;
+        comp = malloc((size_t)(c.n + 1) * sizeof *comp);
+        if (!comp) hg_fail("%s: out of memory", path);
+        if (!comp || legacy_component(&L, w, c.n, comp, &found) ||
+            (found && components_to_sets(m, path, &g, comp, c.n))) {
+            mesh_free(m);
+            m = NULL;
+        }
+    }
 done:
     free(buf);
     free(xyz);
     free(ctypes);
+    free(comp);
+    legend_free(&g);
     cells_free(&c);
     return m;
 }
@@ -926,6 +1085,37 @@ done:
     return rc;
 }
 
+/* The component legend (dataset <FieldData> before the piece: DataArrays named
+ * COMPONENT_PREFIX NAME) and the piece's "component" cell array -> element sets of m. */
+static int xml_components(xml *X, const char *piece, mesh *m, int64_t n_cells) {
+    const char *fd = strstr(X->buf, "<FieldData");
+    if (!fd || fd > piece) return 0;
+    const char *fd_end = strstr(fd, "</FieldData>");
+    if (!fd_end || fd_end > piece) return hg_fail("%s:%lld: <FieldData> without its end", X->path, (long long)xml_line(X, fd));
+    legend g = {0};
+    double *comp = NULL;
+    int rc = -1;
+    for (const char *q = fd; (q = strstr(q, "<DataArray")) && q < fd_end; q += 10) {
+        char name[256];
+        double v;
+        if (!attr(q, "Name", name, sizeof name) || strncmp(name, COMPONENT_PREFIX, strlen(COMPONENT_PREFIX))) continue;
+        if (xml_array(X, q, 1, &v, name) || legend_add(&g, X->path, name, v)) goto done;
+    }
+    const char *cd = g.n ? strstr(piece, "<CellData") : NULL, *cd_end = cd ? strstr(cd, "</CellData>") : NULL;
+    const char *a = cd_end ? find_array(cd, cd_end, "component") : NULL;
+    char nc[16] = "1";
+    if (a) attr(a, "NumberOfComponents", nc, sizeof nc);
+    if (a && !strcmp(nc, "1")) {
+        if (!(comp = malloc((size_t)(n_cells + 1) * sizeof *comp))) { hg_fail("%s: out of memory", X->path); goto done; }
+        if (xml_array(X, a, n_cells, comp, "component") || components_to_sets(m, X->path, &g, comp, n_cells)) goto done;
+    }
+    rc = 0;
+done:
+    free(comp);
+    legend_free(&g);
+    return rc;
+}
+
 mesh *mesh_read_vtu(const char *path) {
     size_t size;
     char *buf = slurp(path, &size);
@@ -990,6 +1180,10 @@ mesh *mesh_read_vtu(const char *path) {
         goto done;
     }
     m = cells_to_mesh(path, xyz, np, &c);
+    if (m && ugrid && xml_components(&X, piece, m, c.n)) {
+        mesh_free(m);
+        m = NULL;
+    }
 done:
     free(buf);
     free(xyz);

@@ -237,6 +237,97 @@ static void test_writers_leave_nothing_partial(void **state) {
     mesh_free(m);
 }
 
+static char *read_all(const char *p) {
+    FILE *f = fopen(p, "rb");
+    assert_non_null(f);
+    static char buf[1 << 20];
+    size_t n = fread(buf, 1, sizeof buf - 1, f);
+    fclose(f);
+    buf[n] = 0;
+    return buf;
+}
+
+/* The "component" cell array and its "component:NAME" legend: in the file (as VTK and meshio
+ * see them: tests/fixtures/mesh_check_ours.py), and read back as the same element sets. */
+static void test_components_round_trip(void **state) {
+    mesh *h = OK_PTR(hex_grid(3, 2, 2)); /* 12 hexes */
+    int64_t w[] = {0, 1, 2, 7}, l1[] = {5, 6}, l2[] = {11, 3};
+    OK_INT(mesh_add_elset(h, "wall", w, 4));
+    OK_INT(mesh_add_elset(h, "leaflet1", l1, 2));
+    OK_INT(mesh_add_elset(h, "leaflet2", l2, 2));
+    double q[12];
+    for (int e = 0; e < 12; e++) q[e] = 0.5 + e;
+    mesh_array cell[] = {{"scaled_jacobian", 1, q}};
+    const char *names[] = {"comp.vtu", "comp_b64.vtu", "comp.vtk"};
+    for (int k = 0; k < 3; k++) {
+        mesh_vtk_opts o = {.binary = k == 1, .n_cell = 1, .cell = cell, .elset_labels = true};
+        const char *p = tmp_path(names[k]);
+        OK_INT(mesh_write(h, p, &o));
+        keep_copy(p, names[k]);
+        const char *text = read_all(p);
+        if (k < 2) {
+            assert_non_null(strstr(text, "<DataArray type=\"Int32\" Name=\"component\""));
+            assert_non_null(strstr(text, "Name=\"component:leaflet2\" NumberOfTuples=\"1\" format=\"ascii\">2<"));
+            assert_null(strstr(text, "\"elset\""));
+        } else {
+            assert_non_null(strstr(text, "FIELD FieldData 3\ncomponent:wall 1 1 int\n0\n"));
+            assert_non_null(strstr(text, "SCALARS component int 1\nLOOKUP_TABLE default\n0\n0\n0\n2\n"));
+        }
+        mesh *r = mesh_read(p);
+        if (!r) fail_msg("%s: %s", names[k], hg_error());
+        assert_same_geometry(h, r, 0);
+        assert_int_equal(r->n_elsets, 3);
+        for (int s = 0; s < 3; s++) {
+            assert_string_equal(r->elsets[s].name, h->elsets[s].name);
+            assert_int_equal(r->elsets[s].n, h->elsets[s].n);
+        }
+        /* read back in element order */
+        int64_t w_sorted[] = {0, 1, 2, 7}, l2_sorted[] = {3, 11};
+        assert_memory_equal(r->elsets[0].ids, w_sorted, sizeof w_sorted);
+        assert_memory_equal(r->elsets[2].ids, l2_sorted, sizeof l2_sorted);
+        mesh_free(r);
+        remove(p);
+    }
+    /* without the option: neither the array nor the legend, and no sets read back */
+    const char *p = tmp_path("nocomp.vtu");
+    OK_INT(mesh_write(h, p, &(mesh_vtk_opts){.n_cell = 1, .cell = cell}));
+    assert_null(strstr(read_all(p), "component"));
+    mesh *r = OK_PTR(mesh_read(p));
+    assert_int_equal(r->n_elsets, 0);
+    mesh_free(r);
+    remove(p);
+    /* a set name an array name cannot carry is refused, nothing written */
+    free(h->elsets[1].name);
+    h->elsets[1].name = strdup("leaflet 1");
+    p = tmp_path("badname.vtu");
+    hg_clear_error();
+    assert_int_equal(mesh_write(h, p, &(mesh_vtk_opts){.elset_labels = true}), -1);
+    assert_error_has("badname.vtu", "leaflet 1");
+    assert_false(file_exists(p));
+    mesh_free(h);
+}
+
+/* A component index without a legend entry, and a legend value that is not an index. */
+static void test_components_bad_legend(void **state) {
+    const char *head = "# vtk DataFile Version 4.2\nt\nASCII\nDATASET UNSTRUCTURED_GRID\n";
+    const char *geom = "POINTS 8 double\n0 0 0 1 0 0 1 1 0 0 1 0 0 0 1 1 0 1 1 1 1 0 1 1\n"
+                       "CELLS 1 9\n8 0 1 2 3 4 5 6 7\nCELL_TYPES 1\n12\n";
+    char buf[1024];
+    snprintf(buf, sizeof buf, "%sFIELD FieldData 1\ncomponent:wall 1 1 int\n0\n%sCELL_DATA 1\n"
+             "SCALARS q double\nLOOKUP_TABLE default\n0.5\nSCALARS component int 1\nLOOKUP_TABLE default\n3\n", head, geom);
+    expect_bad("nolegend.vtk", buf, "cell 0 has component 3", "component:NAME");
+    snprintf(buf, sizeof buf, "%sFIELD FieldData 1\ncomponent:wall 1 1 double\n0.5\n%s", head, geom);
+    expect_bad("legend.vtk", buf, "component:wall", "not a component index");
+    /* a legend with the cell array in a CELL_DATA FIELD (as VTK itself writes it) */
+    snprintf(buf, sizeof buf, "%sFIELD FieldData 1\ncomponent:wall 1 1 int\n0\n%sCELL_DATA 1\n"
+             "FIELD FieldData 1\ncomponent 1 1 int\n0\nMETADATA\nINFORMATION 0\n\n", head, geom);
+    mesh *m = OK_PTR(mesh_read(write_text("vtkfield.vtk", buf)));
+    assert_int_equal(m->n_elsets, 1);
+    assert_string_equal(m->elsets[0].name, "wall");
+    assert_int_equal(m->elsets[0].n, 1);
+    mesh_free(m);
+}
+
 int main(void) {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_round_trips),
@@ -245,6 +336,8 @@ int main(void) {
         cmocka_unit_test(test_bad_files),
         cmocka_unit_test(test_truncated_prefixes),
         cmocka_unit_test(test_writers_leave_nothing_partial),
+        cmocka_unit_test(test_components_round_trip),
+        cmocka_unit_test(test_components_bad_legend),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

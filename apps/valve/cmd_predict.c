@@ -23,7 +23,7 @@ static const char *usage =
 int valve_write_prediction(const mesh *m, const volume *image, const char *name, bool preview) {
     char path[4300];
     snprintf(path, sizeof path, "%s.inp", name);
-    mesh_inp_opts io = {.heading = "valve prediction (hexgrad)", .elem_name = "C3D8"};
+    mesh_inp_opts io = {.heading = "valve prediction (hexgrad)"}; /* the template's type (C3D8I) */
     if (mesh_write_inp(m, path, &io)) return -1;
     double *sj = malloc(sizeof(double) * (size_t)m->n_elems), *sk = malloc(sizeof(double) * (size_t)m->n_elems);
     int rc = -1;
