@@ -110,16 +110,18 @@ int cmd_demo(int argc, char **argv) {
              "evaluation %.0f s.\n\n"
              "| what | where |\n|---|---|\n"
              "| phantoms (%s split): image.nii.gz, gt_mesh.inp, gt_<component>.vtk, landmarks.json | data/ |\n"
-             "| training: config.json, best/last.safetensors, log.csv (every step), val.csv | run/ |\n"
+             "| training: config.json, best/last.safetensors, log.csv (every step), val.csv, curves.png | run/ |\n"
              "| test predictions: .inp (FEA deck mesh), .vtu (ParaView, per-element quality), .png | predictions/ |\n"
              "| evaluation: report.md, per_case.csv | eval/ |\n\n"
              "Look at them: ParaView or 3D Slicer open the .vtu meshes over the .nii.gz images; the\n"
              "PNG previews show three orthogonal slices with the mesh cross-sections (wall yellow,\n"
              "leaflets red, green, blue).\n\n"
+             "## Training curves\n\n![loss terms and validation Chamfer against steps](run/curves.png)\n\n"
+             "## A test prediction\n\n![three orthogonal slices with the mesh](predictions/case_%04d.png)\n\n"
              "## Evaluation (test split; `template` = the undeformed template)\n\n%s\n"
              "A demo this short trains far from convergence: see the README for the experiment.\n",
              cfg.model, cfg.reg, base, steps, cfg.image_size, cfg.image_size, cfg.image_size, t1 - t0, t2 - t1,
-             t3 - t2, split, report ? report : "(no report)\n");
+             t3 - t2, split, cases - n_test, report ? report : "(no report)\n");
     free(report);
     int rc = hg_write_text_atomic(summary_path, s);
     free(s);

@@ -26,9 +26,11 @@
  *   last.safetensors    parameters + Adam state + step, every checkpoint_every steps
  *   best.safetensors    parameters of the best validation Chamfer so far
  *   log.csv             one row per step: loss terms (batch means), case(s), seconds
- *   val.csv             one row per validation: epoch, step, mean Chamfer */
+ *   val.csv             one row per validation: epoch, step, mean Chamfer
+ *   curves.png          the two as a figure, redrawn after every epoch (curves.h) */
 #include "apps/valve/augment.h"
 #include "apps/valve/cli.h"
+#include "apps/valve/curves.h"
 #include "apps/valve/dist.h"
 #include "apps/valve/model.h"
 #include "apps/valve/run.h"
@@ -50,7 +52,8 @@ static const char *usage =
     "Train a model on the cases of DIR (a `valve phantoms` folder or any folder with the same\n"
     "manifest.json layout), validating on its val split after every epoch.\n"
     "  --data DIR      data set (manifest.json with train/val splits)\n"
-    "  --out RUN       run folder: config.json, last/best.safetensors, log.csv, val.csv\n"
+    "  --out RUN       run folder: config.json, last/best.safetensors, log.csv, val.csv,\n"
+    "                  curves.png (loss terms and validation Chamfer, redrawn every epoch)\n"
     "  --config FILE   settings from a JSON file (flags given after it override them)\n"
     "  --resume        continue RUN from last.safetensors, bit-exactly; only epochs,\n"
     "                  max_steps, checkpoint_every and threads may change (and the number\n"
@@ -456,6 +459,9 @@ int valve_train_keep(const valve_config *cfg_in, const char *data, const char *o
                 fprintf(vlog, "%lld,%lld,%.9g,%d\n", (long long)st.step, (long long)epoch + 1, v, better);
                 fflush(vlog);
             }
+            /* the figure of log.csv and val.csv so far; a failure to draw it stops nothing */
+            if (root && valve_write_curves(out, cfg.reg))
+                fprintf(stderr, "valve train: warning: curves.png not updated: %s\n", hg_error());
             if (!quiet && val.n)
                 fprintf(stderr, "%sepoch %lld: val chamfer %.4g%s\n", tty ? "\n" : "", (long long)epoch + 1, v,
                         better ? " (best)" : "");

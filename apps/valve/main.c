@@ -66,6 +66,10 @@ static void prefer_passive_openmp(char **argv) {
 
 int main(int argc, char **argv) {
     prefer_passive_openmp(argv);
+    /* stdout to a file or a pipe is block-buffered by default: its lines would land after the
+     * unbuffered stderr lines that follow them (progress lines after the error that ended the
+     * run). Line buffering keeps the two in the order they were written. */
+    setvbuf(stdout, NULL, _IOLBF, 0);
     if (argc < 2) {
         usage(stderr);
         return CLI_USAGE;

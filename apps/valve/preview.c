@@ -1,33 +1,32 @@
 #include "apps/valve/preview.h"
 #include "apps/valve/dataset.h"
+#include "mesh/canvas.h"
 #include "mesh/render.h"
-#include "tensor/atomic_file.h"
 #include "tensor/error.h"
-#include <png.h>
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 static const unsigned char colours[VALVE_N_COMP][3] = {{255, 220, 0}, {230, 40, 40}, {40, 200, 60}, {60, 110, 255}};
+static const unsigned char white[3] = {255, 255, 255}, black[3] = {0, 0, 0}, grey[3] = {70, 70, 70};
 
-static int write_png(const char *path, const unsigned char *rgb, int w, int h) {
-    hg_afile out;
-    if (!hg_afile_open(&out, path, "wb")) return -1;
-    png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, NULL, NULL, NULL);
-    png_infop info = png ? png_create_info_struct(png) : NULL;
-    if (!png || !info || setjmp(png_jmpbuf(png))) {
-        png_destroy_write_struct(&png, &info);
-        hg_afile_abort(&out);
-        return hg_fail("%s: libpng failed", path);
-    }
-    png_init_io(png, out.f);
-    png_set_IHDR(png, info, (png_uint_32)w, (png_uint_32)h, 8, PNG_COLOR_TYPE_RGB, PNG_INTERLACE_NONE,
-                 PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
-    png_write_info(png, info);
-    for (int y = 0; y < h; y++) png_write_row(png, (png_const_bytep)(rgb + (size_t)3 * w * y));
-    png_write_end(png, NULL);
-    png_destroy_write_struct(&png, &info);
-    return hg_afile_commit(&out);
+/* A scale bar of `mm` in the bottom-left corner of the panel at (x0, y0), px_per_mm along
+ * its width; left out when it does not fit. */
+static void scale_bar(canvas *c, int x0, int y0, int pw, int ph, double px_per_mm, double mm, int ts) {
+    int len = (int)lround(mm * px_per_mm), th = 2 * ts + 1, m = 4 * ts;
+    char label[32];
+    snprintf(label, sizeof label, "%g mm", mm);
+    int tw = canvas_text_width(label, ts);
+    if (len < 8 || len + 2 * m > pw || ph < 4 * m + CANVAS_TEXT_HEIGHT(ts)) return;
+    int bx = x0 + m, by = y0 + ph - m - th;
+    canvas_rect(c, bx - 1, by - 1, len + 2, th + 2, black); /* outlined: readable on any grey */
+    canvas_rect(c, bx, by, len, th, white);
+    int lx = bx + (len - tw) / 2, ly = by - ts - CANVAS_TEXT_HEIGHT(ts);
+    if (lx < x0 + 1) lx = x0 + 1;
+    for (int dy = -1; dy <= 1; dy++)
+        for (int dx = -1; dx <= 1; dx++) canvas_text(c, lx + dx, ly + dy, label, ts, black);
+    canvas_text(c, lx, ly, label, ts, white);
 }
 
 int valve_write_preview(const char *path, const volume *v, const mesh *m, int scale) {
@@ -35,18 +34,28 @@ int valve_write_preview(const char *path, const volume *v, const mesh *m, int sc
     int64_t dims[3] = {v->nx, v->ny, v->nz};
     /* panel p fixes axis `fixed[p]` at the middle; columns run along u[p], rows along w[p] */
     const int fixed[3] = {2, 1, 0}, u_ax[3] = {0, 0, 1}, w_ax[3] = {1, 2, 2};
-    int pw[3], ph[3], W = 0, H = 0;
+    static const char *plane[3] = {"axial", "coronal", "sagittal"}, axis[3] = {'i', 'j', 'k'};
+    const int ts = scale >= 3 ? 2 : 1, gap = 2 * ts, ch = CANVAS_TEXT_HEIGHT(ts);
+    int pw[3], ph[3], W = 2 * gap, H = 0;
     for (int p = 0; p < 3; p++) {
         pw[p] = (int)dims[u_ax[p]] * scale;
         ph[p] = (int)dims[w_ax[p]] * scale;
         W += pw[p];
         if (ph[p] > H) H = ph[p];
     }
-    if ((int64_t)W * H > 64 << 20) return hg_fail("preview: %dx%d pixels is too large", W, H);
-    unsigned char *rgb = calloc((size_t)3 * W * H, 1);
+    /* the legend's rows: swatch + name per component, wrapped to the width */
+    int item_w[VALVE_N_COMP], rows = 1;
+    for (int k = 0, x = ts * 4; k < VALVE_N_COMP; k++) {
+        item_w[k] = ch + ts + canvas_text_width(valve_components[k], ts) + 2 * ch;
+        if (x + item_w[k] > W && x > ts * 4) rows++, x = ts * 4;
+        x += item_w[k];
+    }
+    const int top = ch + CANVAS_TEXT_HEIGHT(1) + 3 * ts, bottom = rows * (ch + 2 * ts) + 4 * ts; /* names; legend */
+    if ((int64_t)W * (H + top + bottom) > 64 << 20) return hg_fail("preview: %dx%d pixels is too large", W, H);
+    canvas *cv = canvas_new(W, H + top + bottom, black);
     hex_locator *loc[VALVE_N_COMP] = {0};
     int rc = -1;
-    if (!rgb) { hg_fail("preview: out of memory"); goto done; }
+    if (!cv) goto done;
     for (int k = 0; k < VALVE_N_COMP; k++) {
         const mesh_set *s = mesh_find_elset(m, valve_components[k]);
         if (s && !(loc[k] = hex_locator_new(m, s))) goto done;
@@ -68,14 +77,34 @@ int valve_write_preview(const char *path, const volume *v, const mesh *m, int sc
                         for (int q = 0; q < 3; q++) c[q] = 0.35 * g + 0.65 * colours[k][q] / 255.0;
                         break;
                     }
-                unsigned char *px = rgb + 3 * ((size_t)y * W + x0 + x);
+                unsigned char *px = canvas_px(cv, x0 + x, top + y);
                 for (int q = 0; q < 3; q++) px[q] = (unsigned char)(255.0 * (c[q] < 0 ? 0 : c[q] > 1 ? 1 : c[q]) + 0.5);
             }
+        /* the plane's name and how it lies; a 10 mm bar along its columns */
+        char where[64];
+        snprintf(where, sizeof where, "%c-%c plane, %c=%g", axis[u_ax[p]], axis[w_ax[p]], axis[fixed[p]],
+                 (double)(dims[fixed[p]] - 1) / 2.0);
+        canvas_text(cv, x0 + (pw[p] - canvas_text_width(plane[p], ts)) / 2, ts, plane[p], ts, white);
+        if (canvas_text_width(where, 1) <= pw[p]) /* (left out of very small panels) */
+            canvas_text(cv, x0 + (pw[p] - canvas_text_width(where, 1)) / 2, ch + 2 * ts, where, 1, white);
+        const double *a = &v->affine[0][u_ax[p]];
+        double mm_per_voxel = sqrt(a[0] * a[0] + a[4] * a[4] + a[8] * a[8]); /* column u of the affine */
+        if (mm_per_voxel > 0) scale_bar(cv, x0, top, pw[p], ph[p], scale / mm_per_voxel, 10, ts);
         x0 += pw[p];
+        if (p < 2) canvas_rect(cv, x0, 0, gap, H + top + bottom, grey);
+        x0 += gap;
     }
-    rc = write_png(path, rgb, W, H);
+    /* legend: one swatch per component */
+    int lx = ts * 4, ly = top + H + 3 * ts;
+    for (int k = 0; k < VALVE_N_COMP; k++) {
+        if (lx + item_w[k] > W && lx > ts * 4) lx = ts * 4, ly += ch + 2 * ts;
+        canvas_rect(cv, lx, ly, ch - ts, ch - ts, colours[k]);
+        canvas_text(cv, lx + ch + ts, ly, valve_components[k], ts, white);
+        lx += item_w[k];
+    }
+    rc = canvas_write_png(cv, path);
 done:
     for (int k = 0; k < VALVE_N_COMP; k++) hex_locator_free(loc[k]);
-    free(rgb);
+    canvas_free(cv);
     return rc;
 }
