@@ -321,7 +321,9 @@ static void test_components_bad_legend(void **state) {
     /* a legend with the cell array in a CELL_DATA FIELD (as VTK itself writes it) */
     snprintf(buf, sizeof buf, "%sFIELD FieldData 1\ncomponent:wall 1 1 int\n0\n%sCELL_DATA 1\n"
              "FIELD FieldData 1\ncomponent 1 1 int\n0\nMETADATA\nINFORMATION 0\n\n", head, geom);
-    mesh *m = OK_PTR(mesh_read(write_text("vtkfield.vtk", buf)));
+    const char *p = write_text("vtkfield.vtk", buf);
+    mesh *m = OK_PTR(mesh_read(p));
+    remove(p);
     assert_int_equal(m->n_elsets, 1);
     assert_string_equal(m->elsets[0].name, "wall");
     assert_int_equal(m->elsets[0].n, 1);
