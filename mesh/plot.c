@@ -131,10 +131,13 @@ int plot_draw(canvas *c, int x0, int y0, int w, int h, const plot_axes *ax, cons
     }
 #undef PX
 #undef PY
-    /* legend: top right inside the frame */
+    /* legend: top right inside the frame, the labelled series with a point shown */
+    bool listed[64] = {0};
     int n_leg = 0, leg_w = 0;
-    for (int k = 0; k < n_series; k++)
-        if (s[k].label) {
+    for (int k = 0; k < n_series && k < 64; k++)
+        for (int64_t i = 0; i < s[k].n && s[k].label && !listed[k]; i++) listed[k] = shown(ax, s[k].x[i], s[k].y[i]);
+    for (int k = 0; k < n_series && k < 64; k++)
+        if (listed[k]) {
             n_leg++;
             int lw = canvas_text_width(s[k].label, sc);
             if (lw > leg_w) leg_w = lw;
@@ -144,8 +147,8 @@ int plot_draw(canvas *c, int x0, int y0, int w, int h, const plot_axes *ax, cons
         canvas_rect(c, bx, by, bw, bh, white);
         canvas_frame(c, bx, by, bw, bh, ink);
         int row = 0;
-        for (int k = 0; k < n_series; k++) {
-            if (!s[k].label) continue;
+        for (int k = 0; k < n_series && k < 64; k++) {
+            if (!listed[k]) continue;
             int ly = by + sc * 3 + row++ * (ch + sc * 2);
             int lw = s[k].width > 0 ? s[k].width : 1;
             canvas_rect(c, bx + cw, ly + ch / 2 - lw / 2 - sc, 3 * cw - sc, lw > sc ? lw : sc * 2, s[k].rgb);

@@ -15,7 +15,8 @@
 #include "mesh/canvas.h"
 
 typedef struct plot_series {
-    const char *label;        /* legend entry (NULL: not in the legend) */
+    const char *label;        /* legend entry (NULL: not in the legend; nor is a series with
+                                 no point shown; the first 64 series have entries) */
     const double *x, *y;      /* n points, in order of x */
     int64_t n;
     unsigned char rgb[3];

@@ -84,7 +84,8 @@ int valve_write_preview(const char *path, const volume *v, const mesh *m, int sc
         char where[64];
         snprintf(where, sizeof where, "%c-%c plane, %c=%g", axis[u_ax[p]], axis[w_ax[p]], axis[fixed[p]],
                  (double)(dims[fixed[p]] - 1) / 2.0);
-        canvas_text(cv, x0 + (pw[p] - canvas_text_width(plane[p], ts)) / 2, ts, plane[p], ts, white);
+        int ns = canvas_text_width(plane[p], ts) <= pw[p] - 4 ? ts : 1; /* small panels: small names */
+        canvas_text(cv, x0 + (pw[p] - canvas_text_width(plane[p], ns)) / 2, ts, plane[p], ns, white);
         if (canvas_text_width(where, 1) <= pw[p]) /* (left out of very small panels) */
             canvas_text(cv, x0 + (pw[p] - canvas_text_width(where, 1)) / 2, ch + 2 * ts, where, 1, white);
         const double *a = &v->affine[0][u_ax[p]];
