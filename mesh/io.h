@@ -48,10 +48,11 @@ typedef struct mesh_vtk_opts {
     int n_point;
     const mesh_array *point;
     bool elset_labels;      /* add an Int32 cell array "component": index in m->elsets of
-                               the first set containing each element, -1 none; and its
-                               legend as dataset field data, one Int32 array per set named
-                               "component:NAME" holding that index (set names: printable
-                               ASCII without blanks, <>&"'%\) */
+                               the first set containing each element (a set of all elements,
+                               as EALL, only where no other set does), -1 none; and its
+                               legend as dataset field data, one Int32 array per set used,
+                               named "component:NAME", holding that index (set names:
+                               printable ASCII without blanks, <>&"'%\) */
 } mesh_vtk_opts;
 
 /* XML UnstructuredGrid (.vtu). opts may be NULL (ASCII, no data). */

@@ -63,19 +63,37 @@ static int check_mesh(const mesh *m, const mesh_vtk_opts *opts, const char *path
 }
 
 /* The "component" cell array and its legend. component[e] is the index in m->elsets of the
- * first set holding element e (-1: none); the dataset's field data carries one Int32 array
- * per set, named "component:NAME" and holding that index, so the file itself says which
- * number is which component (ParaView lists them in its Information panel, meshio reads them
- * as field_data, our readers rebuild the element sets from the two). Numeric arrays rather
- * than one VTK String array of names: meshio 5 cannot read a file holding a String array. */
-static int32_t *component_array(const mesh *m) {
-    int32_t *lab = malloc((size_t)(m->n_elems ? m->n_elems : 1) * sizeof *lab);
-    if (!lab) { hg_fail("VTK writer: out of memory"); return NULL; }
-    for (int64_t e = 0; e < m->n_elems; e++) lab[e] = -1;
-    for (int s = 0; s < m->n_elsets; s++)
-        for (int64_t i = 0; i < m->elsets[s].n; i++)
-            if (lab[m->elsets[s].ids[i]] < 0) lab[m->elsets[s].ids[i]] = s;
-    return lab;
+ * first set holding element e (-1: none), a set of every element (Abaqus decks' EALL) only
+ * where no other set does; the dataset's field data carries one Int32 array per set so used,
+ * named "component:NAME" and holding that index, so the file itself says which number is
+ * which component (ParaView lists them in its Information panel, meshio reads them as
+ * field_data, our readers rebuild the element sets from the two). Numeric arrays rather than
+ * one VTK String array of names: meshio 5 cannot read a file holding a String array. */
+typedef struct components {
+    int32_t *lab;    /* n_elems */
+    bool *used;      /* n_elsets: some element is labelled with the set */
+    int n_used;
+} components;
+
+static void components_free(components *c) {
+    free(c->lab);
+    free(c->used);
+}
+
+static int components_make(const mesh *m, components *c) {
+    c->lab = malloc((size_t)(m->n_elems ? m->n_elems : 1) * sizeof *c->lab);
+    c->used = calloc((size_t)(m->n_elsets ? m->n_elsets : 1), sizeof *c->used);
+    c->n_used = 0;
+    if (!c->lab || !c->used) { components_free(c); return hg_fail("VTK writer: out of memory"); }
+    for (int64_t e = 0; e < m->n_elems; e++) c->lab[e] = -1;
+    for (int pass = 0; pass < 2; pass++) /* the partial sets, then the full ones */
+        for (int s = 0; s < m->n_elsets; s++) {
+            if ((m->elsets[s].n >= m->n_elems) != (pass == 1)) continue;
+            for (int64_t i = 0; i < m->elsets[s].n; i++)
+                if (c->lab[m->elsets[s].ids[i]] < 0) c->lab[m->elsets[s].ids[i]] = s, c->used[s] = true;
+        }
+    for (int s = 0; s < m->n_elsets; s++) c->n_used += c->used[s];
+    return 0;
 }
 
 #define COMPONENT_PREFIX "component:"
@@ -155,10 +173,12 @@ int mesh_write_vtu(const mesh *m, const char *path, const mesh_vtk_opts *opts) {
     int64_t *conn = malloc((size_t)(n_conn > 0 ? n_conn : 1) * sizeof *conn);
     int64_t *offs = malloc((size_t)(nc ? nc : 1) * sizeof *offs);
     uint8_t *types = malloc((size_t)(nc ? nc : 1));
-    int32_t *lab = want_lab ? component_array(m) : NULL;
+    components comp = {0};
+    bool lab_failed = want_lab && components_make(m, &comp);
+    int32_t *lab = comp.lab;
     out_file o = {0};
     int rc = -1;
-    if (!conn || !offs || !types || (want_lab && !lab)) {
+    if (!conn || !offs || !types || lab_failed) {
         hg_fail("%s: out of memory", path);
         goto done;
     }
@@ -171,10 +191,10 @@ int mesh_write_vtu(const mesh *m, const char *path, const mesh_vtk_opts *opts) {
     FILE *f = o.f;
     fprintf(f, "<?xml version=\"1.0\"?>\n<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" "
                "byte_order=\"LittleEndian\" header_type=\"UInt64\">\n  <UnstructuredGrid>\n");
-    if (lab && m->n_elsets) { /* the legend of the component array */
+    if (lab && comp.n_used) { /* the legend of the component array */
         fprintf(f, "    <FieldData>\n");
         for (int s = 0; s < m->n_elsets; s++)
-            fprintf(f, "      <DataArray type=\"Int32\" Name=\"" COMPONENT_PREFIX "%s\" NumberOfTuples=\"1\" "
+            if (comp.used[s]) fprintf(f, "      <DataArray type=\"Int32\" Name=\"" COMPONENT_PREFIX "%s\" NumberOfTuples=\"1\" "
                        "format=\"ascii\">%d</DataArray>\n", m->elsets[s].name, s);
         fprintf(f, "    </FieldData>\n");
     }
@@ -206,7 +226,7 @@ done:
     free(conn);
     free(offs);
     free(types);
-    free(lab);
+    components_free(&comp);
     return rc;
 }
 
@@ -220,18 +240,20 @@ int mesh_write_vtk(const mesh *m, const char *path, const mesh_vtk_opts *opts) {
     if (check_mesh(m, opts, path)) return -1;
     bool want_lab = opts && opts->elset_labels && m->type != MESH_POINTS;
     if (want_lab && check_component_names(m, path)) return -1;
-    int32_t *lab = want_lab ? component_array(m) : NULL;
-    if (want_lab && !lab) return -1;
+    components comp = {0};
+    if (want_lab && components_make(m, &comp)) return -1;
+    int32_t *lab = comp.lab;
     out_file o;
-    if (out_open(&o, path)) { free(lab); return -1; }
+    if (out_open(&o, path)) { components_free(&comp); return -1; }
     FILE *f = o.f;
     bool poly = m->type != MESH_HEX8 && m->type != MESH_TET4;
     bool points = m->type == MESH_POINTS;
     fprintf(f, "# vtk DataFile Version 4.2\nhexgrad %s mesh\nASCII\nDATASET %s\n",
             mesh_elem_type_name(m->type), poly ? "POLYDATA" : "UNSTRUCTURED_GRID");
-    if (lab && m->n_elsets) { /* the legend of the component array (dataset field data) */
-        fprintf(f, "FIELD FieldData %d\n", m->n_elsets);
-        for (int s = 0; s < m->n_elsets; s++) fprintf(f, COMPONENT_PREFIX "%s 1 1 int\n%d\n", m->elsets[s].name, s);
+    if (lab && comp.n_used) { /* the legend of the component array (dataset field data) */
+        fprintf(f, "FIELD FieldData %d\n", comp.n_used);
+        for (int s = 0; s < m->n_elsets; s++)
+            if (comp.used[s]) fprintf(f, COMPONENT_PREFIX "%s 1 1 int\n%d\n", m->elsets[s].name, s);
     }
     fprintf(f, "POINTS %lld double\n", (long long)m->n_nodes);
     for (int64_t i = 0; i < m->n_nodes; i++)
@@ -263,7 +285,7 @@ int mesh_write_vtk(const mesh *m, const char *path, const mesh_vtk_opts *opts) {
         for (int a = 0; a < opts->n_point; a++)
             legacy_data(f, opts->point[a].name, opts->point[a].ncomp, opts->point[a].values, m->n_nodes);
     }
-    free(lab);
+    components_free(&comp);
     return out_close(&o, true);
 }
 

@@ -307,6 +307,43 @@ static void test_components_round_trip(void **state) {
     mesh_free(h);
 }
 
+/* A deck's set of every element (EALL, first) is a component only where no other set is. */
+static void test_components_all_set(void **state) {
+    mesh *h = OK_PTR(hex_grid(3, 2, 2));
+    int64_t all[12], a[] = {0, 1, 2, 3, 4, 5}, b[] = {6, 7, 8, 9, 10};
+    for (int e = 0; e < 12; e++) all[e] = e;
+    OK_INT(mesh_add_elset(h, "EALL", all, 12));
+    OK_INT(mesh_add_elset(h, "wall", a, 6));
+    OK_INT(mesh_add_elset(h, "leaflet1", b, 5));
+    const char *p = tmp_path("eall.vtu");
+    OK_INT(mesh_write(h, p, &(mesh_vtk_opts){.elset_labels = true}));
+    const char *text = read_all(p);
+    assert_non_null(strstr(text, "component:wall\" NumberOfTuples=\"1\" format=\"ascii\">1<"));
+    assert_non_null(strstr(text, "component:EALL\" NumberOfTuples=\"1\" format=\"ascii\">0<")); /* element 11 */
+    mesh *r = OK_PTR(mesh_read(p));
+    assert_int_equal(r->n_elsets, 3);
+    assert_string_equal(r->elsets[0].name, "EALL");
+    assert_int_equal(r->elsets[0].n, 1);
+    assert_int_equal(r->elsets[0].ids[0], 11);
+    assert_int_equal(r->elsets[1].n, 6);
+    assert_int_equal(r->elsets[2].n, 5);
+    mesh_free(r);
+    /* the partial sets cover every element: no EALL in the legend */
+    int64_t b2[] = {6, 7, 8, 9, 10, 11};
+    free(h->elsets[2].ids);
+    h->elsets[2].ids = malloc(sizeof b2);
+    memcpy(h->elsets[2].ids, b2, sizeof b2);
+    h->elsets[2].n = 6;
+    OK_INT(mesh_write(h, p, &(mesh_vtk_opts){.elset_labels = true}));
+    assert_null(strstr(read_all(p), "EALL"));
+    r = OK_PTR(mesh_read(p));
+    assert_int_equal(r->n_elsets, 2);
+    assert_string_equal(r->elsets[0].name, "wall");
+    mesh_free(r);
+    remove(p);
+    mesh_free(h);
+}
+
 /* A component index without a legend entry, and a legend value that is not an index. */
 static void test_components_bad_legend(void **state) {
     const char *head = "# vtk DataFile Version 4.2\nt\nASCII\nDATASET UNSTRUCTURED_GRID\n";
@@ -340,6 +377,7 @@ int main(void) {
         cmocka_unit_test(test_writers_leave_nothing_partial),
         cmocka_unit_test(test_components_round_trip),
         cmocka_unit_test(test_components_bad_legend),
+        cmocka_unit_test(test_components_all_set),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
