@@ -74,7 +74,15 @@ int plot_draw(canvas *c, int x0, int y0, int w, int h, const plot_axes *ax, cons
     int nyt = ax->log_y ? log_ticks(ylo, yhi, yt, 64) : linear_ticks(ylo, yhi, 5, yt, 64);
     if (ax->log_y && nyt < 3) /* within a decade or so: linear ticks on the log axis */
         nyt = linear_ticks(ylo, yhi, 4, yt, 64);
+    bool x_integral = true; /* integral data (steps, epochs): no ticks between integers */
+    for (int k = 0; k < n_series && x_integral; k++)
+        for (int64_t i = 0; i < s[k].n && x_integral; i++)
+            if (isfinite(s[k].x[i])) x_integral = s[k].x[i] == floor(s[k].x[i]);
     int nxt = linear_ticks(xlo, xhi, 6, xt, 64);
+    if (x_integral && nxt > 1 && xt[1] - xt[0] < 1) {
+        nxt = 0;
+        for (double v = ceil(xlo); v <= xhi && nxt < 64; v++) xt[nxt++] = v;
+    }
     /* layout: title on top, y label and tick labels left, tick labels and x label below */
     int label_w = 0;
     char buf[32];
@@ -129,8 +137,6 @@ int plot_draw(canvas *c, int x0, int y0, int w, int h, const plot_axes *ax, cons
             px_prev = px, py_prev = py;
         }
     }
-#undef PX
-#undef PY
     /* legend: top right inside the frame, the labelled series with a point shown */
     bool listed[64] = {0};
     int n_leg = 0, leg_w = 0;
@@ -143,7 +149,27 @@ int plot_draw(canvas *c, int x0, int y0, int w, int h, const plot_axes *ax, cons
             if (lw > leg_w) leg_w = lw;
         }
     if (n_leg) {
+        /* at the top, middle or bottom of the right or left side, where it covers the least
+         * of the lines (points, and 8 samples along each segment) */
         int bw = leg_w + 5 * cw, bh = n_leg * (ch + sc * 2) + sc * 4, bx = right - bw - cw, by = top + ch / 2;
+        int64_t fewest = -1;
+        for (int place = 0; place < 6; place++) {
+            int cx = place & 1 ? left + cw : right - bw - cw;
+            int cy = place < 2 ? top + ch / 2 : place < 4 ? bottom - bh - ch / 2 : (top + bottom - bh) / 2;
+            int64_t covered = 0;
+            for (int k = 0; k < n_series; k++)
+                for (int64_t i = 0; i < s[k].n; i++) {
+                    if (!shown(ax, s[k].x[i], s[k].y[i])) continue;
+                    double px = PX(s[k].x[i]), py = PY(s[k].y[i]), qx = px, qy = py;
+                    if (i + 1 < s[k].n && shown(ax, s[k].x[i + 1], s[k].y[i + 1]))
+                        qx = PX(s[k].x[i + 1]), qy = PY(s[k].y[i + 1]);
+                    for (int t = 0; t < 8; t++) {
+                        double x = px + (qx - px) * t / 8.0, y = py + (qy - py) * t / 8.0;
+                        covered += x >= cx - 2 && x <= cx + bw + 2 && y >= cy - 2 && y <= cy + bh + 2;
+                    }
+                }
+            if (fewest < 0 || covered < fewest) fewest = covered, bx = cx, by = cy;
+        }
         canvas_rect(c, bx, by, bw, bh, white);
         canvas_frame(c, bx, by, bw, bh, ink);
         int row = 0;
@@ -156,5 +182,7 @@ int plot_draw(canvas *c, int x0, int y0, int w, int h, const plot_axes *ax, cons
             canvas_text(c, bx + 4 * cw + sc, ly + sc, s[k].label, sc, ink);
         }
     }
+#undef PX
+#undef PY
     return 0;
 }

@@ -1,6 +1,7 @@
 /* Line plots drawn into a region of a canvas (canvas.h): a frame, ticks with labels at
- * "nice" values (1, 2, 5 x 10^k; decades on a logarithmic y axis), axis labels, a title, a
- * legend in the top-right corner, and each series as a line (optionally with markers).
+ * "nice" values (1, 2, 5 x 10^k; decades on a logarithmic y axis; whole numbers only on an x
+ * axis of whole numbers), axis labels, a title, a legend at the side (top, middle or bottom,
+ * right or left) where it covers the least of the lines, and each series as a line (optionally with markers).
  *
  *   canvas *c = canvas_new(900, 450, NULL);
  *   plot_series s[] = {{"loss", steps, loss, n, {200, 40, 40}, 2, false}};

@@ -131,11 +131,12 @@ static void test_plot_axes(void **state) {
     canvas *g = OK_PTR(canvas_new(400, 300, NULL));
     plot_series sl[] = {{"exp", x, ex, 200, {220, 30, 30}, 2, false}, {"line", x, lin, 200, {30, 60, 220}, 2, true}};
     OK_INT(plot_draw(g, 0, 0, 400, 300, &(plot_axes){.title = "legend", .log_y = true}, sl, 2));
+    keep(g, "plot_legend.png");
+    /* the top right holds the blue curve's end: the legend goes to the empty top left */
     int swatch[2] = {0, 0};
     for (int y = 0; y < 60; y++)
-        for (int xx = 300; xx < 400; xx++) swatch[0] += is(g, xx, y, red), swatch[1] += is(g, xx, y, blue);
+        for (int xx = 30; xx < 130; xx++) swatch[0] += is(g, xx, y, red), swatch[1] += is(g, xx, y, blue);
     assert_true(swatch[0] > 10 && swatch[1] > 10);
-    keep(g, "plot_legend.png");
     canvas_free(g);
     /* no points: axes and "no data"; a region too small: refused */
     canvas *c = OK_PTR(canvas_new(300, 200, NULL));
