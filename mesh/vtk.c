@@ -78,6 +78,7 @@ typedef struct components {
 static void components_free(components *c) {
     free(c->lab);
     free(c->used);
+    c->lab = NULL, c->used = NULL;
 }
 
 static int components_make(const mesh *m, components *c) {

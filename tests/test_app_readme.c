@@ -5,7 +5,9 @@
  * not have replaced (case_0040 -> case_0003, its first test case; case_0061 likewise). Each
  * must exit 0; all are run, then the failures are listed. The long FE runs (`fea --template`,
  * `fea pred/...`: minutes) write their decks only (--no-run); `fea --coarse` runs ccx when it
- * is installed. Also: stdout and stderr sent to one file keep their order (line-buffered
+ * is installed. Under the sanitizers or valgrind (minutes per 64^3 step) the demo is left out
+ * (its parts are the other commands) and `fea --coarse` writes its deck only (ccx is not
+ * instrumented anyway). Also: stdout and stderr sent to one file keep their order (line-buffered
  * stdout), and the outputs are what the README says (C3D8I decks, the component sets in the
  * .vtu, curves.png, the demo's SUMMARY.md showing it). */
 #include "testutil.h"
@@ -116,6 +118,8 @@ static void test_readme_commands(void **state) {
     snprintf(work, sizeof work, "%s/work", root);
     snprintf(log, sizeof log, "%s/cmd.log", root);
     int n = readme_commands(cmds, 64), bad = 0;
+    const char *b = getenv("HG_BUILD_DIR"), *vg = getenv("VALGRIND");
+    bool slow = (b && strstr(b, "san")) || (vg && !strcmp(vg, "1")), ran_demo = true;
     print_message("  %d bin/valve commands in README.md\n", n);
     assert_true(n >= 12);
     for (int i = 0; i < n; i++) {
@@ -127,7 +131,13 @@ static void test_readme_commands(void **state) {
                 strncat(cmd, smaller[k].extra, sizeof cmd - strlen(cmd) - 1);
                 break;
             }
-        if (!strncmp(cmd, "bin/valve fea --coarse", 22) && !fea_find_ccx()) strncat(cmd, " --no-run", sizeof cmd - strlen(cmd) - 1);
+        if (!strncmp(cmd, "bin/valve fea --coarse", 22) && (slow || !fea_find_ccx()))
+            strncat(cmd, " --no-run", sizeof cmd - strlen(cmd) - 1);
+        if (slow && !strncmp(cmd, "bin/valve demo ", 15)) {
+            print_message("  [skip] %s  (instrumented build: too slow)\n", cmd);
+            ran_demo = false;
+            continue;
+        }
         if (!strncmp(cmd, "bin/valve prep ", 15)) { /* its inputs: a phantom's scan and landmarks */
             char cp[800];
             snprintf(cp, sizeof cp, "cp data/case_0000/image.nii.gz scan.nii.gz && cp data/case_0000/landmarks.json lm.json");
@@ -179,6 +189,7 @@ static void test_readme_commands(void **state) {
     assert_true(exists(work, "run/curves.png"));
     snprintf(p, sizeof p, "%s/out/demo/SUMMARY.md", work);
     char *summary = slurp(p);
+    if (ran_demo && !summary) fail_msg("valve demo wrote no out/demo/SUMMARY.md");
     if (summary) {
         assert_non_null(strstr(summary, "](run/curves.png)"));
         assert_true(exists(work, "out/demo/run/curves.png"));
