@@ -552,7 +552,7 @@ static void test_result_vtu(void **state) {
     char *s = slurp(path);
     assert_non_null(strstr(s, "Name=\"max_principal_kPa\""));
     assert_non_null(strstr(s, "Name=\"displacement\""));
-    assert_non_null(strstr(s, "Name=\"elset\""));
+    assert_non_null(strstr(s, "Name=\"component\""));
     free(s);
     mesh *back = OK_PTR(mesh_read_vtu(path));
     assert_int_equal(back->n_elems, 2);
