@@ -635,7 +635,7 @@ static int legacy_cells(legacy *L, cells *c, int fixed_type, bool v5, const char
         int64_t q = 0, k = 0;
         for (int64_t i = 0; i < n_cells; i++) {
             int64_t nv = as_index(tmp[q++]);
-            if (nv < 0 || q + nv > size) {
+            if (nv < 0 || q + nv > size || k + nv > n_conn) { /* (n_conn: what the count leaves) */
                 free(tmp);
                 return hg_fail("%s: %s record %lld overruns the block (size %lld)", L->path, kw,
                                (long long)i, (long long)size);

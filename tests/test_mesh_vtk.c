@@ -161,6 +161,9 @@ static void test_bad_files(void **state) {
     expect_bad("index.vtk", buf, "uses point 7", "of 3");
     snprintf(buf, sizeof buf, "%sPOINTS 3 double\n0 0 0 1 0 0 0 1 0\nCELLS 1 4\n4 0 1 2\nCELL_TYPES 1\n5\n", head);
     expect_bad("overrun.vtk", buf, "overruns", NULL);
+    /* early records longer than the count leaves them (size - n): found by fuzzing */
+    snprintf(buf, sizeof buf, "%sPOINTS 4 double\n0 0 0 1 0 0 0 1 0 0 0 1\nCELLS 4 8\n6 0 1 2 3 0 1\n0\n", head);
+    expect_bad("overrun2.vtk", buf, "record 0 overruns", NULL);
     snprintf(buf, sizeof buf, "%sPOINTS 4 double\n0 0 0 1 0 0 0 1 0 0 0 1\nCELLS 1 5\n4 0 1 2 3\nCELL_TYPES 1\n5\n", head);
     expect_bad("count.vtk", buf, "VTK type 5", "4 points");
     snprintf(buf, sizeof buf, "%sPOINTS 3 double\n0 0 0 nan 0 0 0 1 0\n", head);
