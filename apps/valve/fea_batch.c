@@ -1,6 +1,6 @@
 #include "apps/valve/fea_batch.h"
 #include "apps/valve/cli.h"
-#include "apps/valve/preview.h"
+#include "mesh/canvas.h"
 #include "mesh/fea.h"
 #include "mesh/io.h"
 #include "mesh/topology.h"
@@ -110,44 +110,10 @@ static int collect_stress(fea_case *c, const char *job) {
 
 /* ---- the figure ------------------------------------------------------------------------- */
 
-/* 5x7 glyphs (rows top to bottom, bit 4 = left column) for the labels; lower case is drawn
- * as upper case. */
-static const struct { char c; unsigned char rows[7]; } font[] = {
-    {'0', {14, 17, 19, 21, 25, 17, 14}}, {'1', {4, 12, 4, 4, 4, 4, 14}}, {'2', {14, 17, 1, 2, 4, 8, 31}},
-    {'3', {31, 2, 4, 2, 1, 17, 14}}, {'4', {2, 6, 10, 18, 31, 2, 2}}, {'5', {31, 16, 30, 1, 1, 17, 14}},
-    {'6', {6, 8, 16, 30, 17, 17, 14}}, {'7', {31, 1, 2, 4, 8, 8, 8}}, {'8', {14, 17, 17, 14, 17, 17, 14}},
-    {'9', {14, 17, 17, 15, 1, 2, 12}}, {'A', {14, 17, 17, 31, 17, 17, 17}}, {'B', {30, 17, 17, 30, 17, 17, 30}},
-    {'C', {14, 17, 16, 16, 16, 17, 14}}, {'D', {28, 18, 17, 17, 17, 18, 28}}, {'E', {31, 16, 16, 30, 16, 16, 31}},
-    {'F', {31, 16, 16, 30, 16, 16, 16}}, {'G', {14, 17, 16, 23, 17, 17, 15}}, {'H', {17, 17, 17, 31, 17, 17, 17}},
-    {'I', {14, 4, 4, 4, 4, 4, 14}}, {'J', {7, 2, 2, 2, 2, 18, 12}}, {'K', {17, 18, 20, 24, 20, 18, 17}},
-    {'L', {16, 16, 16, 16, 16, 16, 31}}, {'M', {17, 27, 21, 21, 17, 17, 17}}, {'N', {17, 17, 25, 21, 19, 17, 17}},
-    {'O', {14, 17, 17, 17, 17, 17, 14}}, {'P', {30, 17, 17, 30, 16, 16, 16}}, {'Q', {14, 17, 17, 17, 21, 18, 13}},
-    {'R', {30, 17, 17, 30, 20, 18, 17}}, {'S', {15, 16, 16, 14, 1, 1, 30}}, {'T', {31, 4, 4, 4, 4, 4, 4}},
-    {'U', {17, 17, 17, 17, 17, 17, 14}}, {'V', {17, 17, 17, 17, 17, 10, 4}}, {'W', {17, 17, 17, 21, 21, 21, 10}},
-    {'X', {17, 17, 10, 4, 10, 17, 17}}, {'Y', {17, 17, 10, 4, 4, 4, 4}}, {'Z', {31, 1, 2, 4, 8, 16, 31}},
-    {'_', {0, 0, 0, 0, 0, 0, 31}}, {'.', {0, 0, 0, 0, 0, 12, 12}}, {'-', {0, 0, 0, 31, 0, 0, 0}},
-    {'(', {2, 4, 8, 8, 8, 4, 2}}, {')', {8, 4, 2, 2, 2, 4, 8}}, {'/', {1, 1, 2, 4, 8, 16, 16}},
-    {':', {0, 12, 12, 0, 12, 12, 0}}, {',', {0, 0, 0, 0, 12, 4, 8}}, {'+', {0, 4, 4, 31, 4, 4, 0}},
-};
-
-typedef struct canvas { unsigned char *rgb; int w, h; } canvas;
-
-static void put(canvas *cv, int x, int y, const unsigned char c[3]) {
-    if (x < 0 || y < 0 || x >= cv->w || y >= cv->h) return;
-    memcpy(cv->rgb + 3 * ((size_t)y * cv->w + x), c, 3);
-}
-
+/* Drawing: mesh/canvas.h (its 5x7 font and atomic PNG writer, shared with the previews and
+ * the training curves). */
 static void text(canvas *cv, int x, int y, const char *s, const unsigned char colour[3]) {
-    for (; *s; s++, x += 6) {
-        char ch = (*s >= 'a' && *s <= 'z') ? (char)(*s - 32) : *s;
-        for (size_t g = 0; g < sizeof font / sizeof *font; g++) {
-            if (font[g].c != ch) continue;
-            for (int r = 0; r < 7; r++)
-                for (int b = 0; b < 5; b++)
-                    if (font[g].rows[r] >> (4 - b) & 1) put(cv, x + b, y + r, colour);
-            break;
-        }
-    }
+    canvas_text(cv, x, y, s, 1, colour);
 }
 
 /* blue (0) -> cyan -> green -> yellow -> red (1), clipped */
@@ -218,7 +184,7 @@ static int draw_panel(canvas *cv, int x0, int y0, int pw, int ph, const mesh *m,
                         float d = (float)(wa * A[2] + wb * B[2] + wc * C[2]);
                         if (d <= z[y * pw + x]) continue;
                         z[y * pw + x] = d;
-                        put(cv, x0 + x, y0 + y, c);
+                        canvas_set(cv, x0 + x, y0 + y, c);
                     }
             }
         }
@@ -248,13 +214,11 @@ static int write_figure(const char *path, fea_case *cs, int n) {
         if (cs[i].have_stress) { n_draw++; vmax = fmax(vmax, fmax(cs[i].o.leaflets.p99, cs[i].o.wall.p99)); }
     vmax = 100 * ceil(vmax / 100);
     int cols = n_draw < PER_ROW ? (n_draw ? n_draw : 1) : PER_ROW, rows = n_draw ? (n_draw + PER_ROW - 1) / PER_ROW : 1;
-    canvas cv = {NULL, GAP + cols * (PANEL + GAP) + BAR_W, HEADER + rows * (TITLE + 2 * PANEL + 2 * GAP)};
-    cv.rgb = malloc((size_t)3 * cv.w * cv.h);
-    if (!cv.rgb) return hg_fail("out of memory");
-    memset(cv.rgb, 255, (size_t)3 * cv.w * cv.h);
+    canvas *cv = canvas_new(GAP + cols * (PANEL + GAP) + BAR_W, HEADER + rows * (TITLE + 2 * PANEL + 2 * GAP), NULL);
+    if (!cv) return -1;
     const unsigned char black[3] = {0, 0, 0}, grey[3] = {235, 235, 235};
-    text(&cv, GAP, 8, "maximum principal stress (kPa) at the full closure load", black);
-    text(&cv, GAP, 22, "per case: leaflets seen from the aorta (top), wall from the side (bottom)", black);
+    text(cv, GAP, 8, "maximum principal stress (kPa) at the full closure load", black);
+    text(cv, GAP, 22, "per case: leaflets seen from the aorta (top), wall from the side (bottom)", black);
     double ext_top = view_extent(cs, n, &VIEW_TOP), ext_side = view_extent(cs, n, &VIEW_SIDE);
     double ppm = (PANEL - 10) / fmax(ext_top, ext_side);   /* one scale for every panel */
     const char *leaflet_sets[3] = {"leaflet1", "leaflet2", "leaflet3"}, *wall_set[1] = {"wall"};
@@ -265,40 +229,39 @@ static int write_figure(const char *path, fea_case *cs, int n) {
         k++;
         char label[128];
         snprintf(label, sizeof label, "%.33s", cs[i].name);
-        text(&cv, x0, y0 + 2, label, black);
+        text(cv, x0, y0 + 2, label, black);
         snprintf(label, sizeof label, "p99 l %.0f w %.0f", cs[i].o.leaflets.p99, cs[i].o.wall.p99);
-        text(&cv, x0, y0 + 12, label, black);
+        text(cv, x0, y0 + 12, label, black);
         for (int p = 0; p < 2; p++) {
             int py = y0 + TITLE + p * (PANEL + GAP);
-            for (int y = 0; y < PANEL; y++)
-                for (int x = 0; x < PANEL; x++) put(&cv, x0 + x, py + y, grey);
+            canvas_rect(cv, x0, py, PANEL, PANEL, grey);
             const view *vw = p ? &VIEW_SIDE : &VIEW_TOP;
             double lo[3], hi[3], centre[2];
             mesh_bbox(cs[i].m, lo, hi);
             centre[0] = (lo[vw->u] + hi[vw->u]) / 2;
             centre[1] = (lo[vw->v] + hi[vw->v]) / 2;
-            if (draw_panel(&cv, x0, py, PANEL, PANEL, cs[i].m, cs[i].s1, p ? wall_set : leaflet_sets, p ? 1 : 3, vw,
+            if (draw_panel(cv, x0, py, PANEL, PANEL, cs[i].m, cs[i].s1, p ? wall_set : leaflet_sets, p ? 1 : 3, vw,
                            centre, ppm, vmax)) {
-                free(cv.rgb);
+                canvas_free(cv);
                 return -1;
             }
         }
     }
     /* colour bar with ticks at 0, vmax / 2, vmax */
-    int bx = cv.w - BAR_W + 10, by = HEADER + TITLE, bh = 2 * PANEL;
+    int bx = cv->w - BAR_W + 10, by = HEADER + TITLE, bh = 2 * PANEL;
     for (int y = 0; y < bh; y++) {
         unsigned char c[3];
         colour_map(1 - (double)y / (bh - 1), c);
-        for (int x = 0; x < 18; x++) put(&cv, bx + x, by + y, c);
+        canvas_rect(cv, bx, by + y, 18, 1, c);
     }
     for (int t = 0; t <= 2; t++) {
         char tick[32];
         snprintf(tick, sizeof tick, "%.0f%s", vmax * t / 2, t == 2 ? "+" : "");
-        text(&cv, bx + 22, by + bh - 1 - t * (bh - 1) / 2 - 3, tick, black);
+        text(cv, bx + 22, by + bh - 1 - t * (bh - 1) / 2 - 3, tick, black);
     }
-    text(&cv, bx + 22, by + bh + 8, "kPa", black);
-    int rc = valve_write_png(path, cv.rgb, cv.w, cv.h);
-    free(cv.rgb);
+    text(cv, bx + 22, by + bh + 8, "kPa", black);
+    int rc = canvas_write_png(cv, path);
+    canvas_free(cv);
     return rc;
 }
 
