@@ -4,9 +4,11 @@
  * the FEA pre-check, with the base surface kept where it was and the nodes away from the
  * fold untouched; a valid mesh is left bit for bit; bad input is refused. */
 #include "testutil.h"
+#include "apps/valve/cli.h"
 #include "apps/valve/fe_ready.h"
 #include "apps/valve/template.h"
 #include "mesh/fea.h"
+#include "mesh/io.h"
 #include "mesh/quality.h"
 #include "mesh/topology.h"
 #include "tensor/error.h"
@@ -168,6 +170,22 @@ static void test_valid_mesh_untouched(void **state) {
         assert_true(st.worst_after >= sj - 1e-12);            /* never worse than what it got */
     }
     free(remaining);
+    /* valve untangle with that threshold: the best mesh is written, the elements left are
+       named, exit status 1 */
+    char dir[] = "/tmp/hg_untangle_XXXXXX", in[64], out[64], written[96];
+    assert_non_null(mkdtemp(dir));
+    snprintf(in, sizeof in, "%s/tpl.inp", dir);
+    snprintf(out, sizeof out, "%s/out", dir);
+    snprintf(written, sizeof written, "%s/tpl.inp", out);
+    OK_INT(mesh_write_inp(tpl, in, NULL));
+    const char *argv[] = {"untangle", "--out", out, "--min-quality", "0.99", in};
+    assert_int_equal(cmd_untangle(6, (char **)argv), rc == 1 ? CLI_FAIL : CLI_OK);
+    mesh *back = OK_PTR(mesh_read_inp(written));
+    assert_int_equal(back->n_elems, tpl->n_elems);
+    mesh_free(back);
+    char cmd[128];
+    snprintf(cmd, sizeof cmd, "rm -rf '%s'", dir);
+    assert_int_equal(system(cmd), 0);
     mesh_free(m);
     mesh_free(tpl);
 }
