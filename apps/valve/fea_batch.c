@@ -380,7 +380,7 @@ int valve_fea_batch(const char *const *paths, int n, const char *out, const char
         while (running < jobs && next < n) {
             fea_case *c = &cs[next++];
             if (cli_mkdirs(c->dir)) {
-                snprintf(c->o.message, sizeof c->o.message, "%s: cannot create: %s", c->dir, strerror(errno));
+                snprintf(c->o.message, sizeof c->o.message, "%.900s: cannot create: %s", c->dir, strerror(errno));
                 c->pid = -1;
                 finished++;
                 continue;
@@ -407,7 +407,7 @@ int valve_fea_batch(const char *const *paths, int n, const char *out, const char
             finished++;
             c->pid = 0;
             if (read_outcome(c, job))
-                snprintf(c->o.message, sizeof c->o.message, "the analysis ended without an outcome (%s %d; see %s/fea.log)",
+                snprintf(c->o.message, sizeof c->o.message, "the analysis ended without an outcome (%s %d; see %.900s/fea.log)",
                          WIFSIGNALED(st) ? "signal" : "exit status", WIFSIGNALED(st) ? WTERMSIG(st) : WEXITSTATUS(st),
                          c->dir);
             if (c->o.converged)
