@@ -163,8 +163,10 @@ typedef struct hg_untangle_stats {
  * best found) so that every hex reaches o->min_quality, minimising
  *   sum_t w_t f_eps(F_t) + fit / h^2 sum_i ((n_i . d_i)^2 + tangent |d_i - (n_i . d_i) n_i|^2)
  * over the nodes near hexes below it: f the validity energy on the 14 tets per hex
- * (hg_hex_validity_tets) relative to `rest` (V, 3) (a valid mesh of the same topology, e.g.
- * the template the mesh came from); d_i = x_i - raw_i for the nodes of the surface quads
+ * (hg_hex_validity_tets), relative to `rest` (V, 3) (a valid mesh of the same topology, e.g.
+ * the template the mesh came from) for the hexes below the threshold in the input and to
+ * their own input shape for the others (so those start at their minimum and only resist
+ * being distorted); d_i = x_i - raw_i for the nodes of the surface quads
  * (n_quads, 4) (may be 0), n_i their raw surface normal, h the mean rest edge length.
  * L-BFGS over the free nodes, with eps lowered between runs by the schedule of Garanzha et
  * al. 2021 (eps = 2 sqrt(mu (mu - min det)), mu = (1 - sigma) chi(min det, eps)). Nodes of

@@ -11,8 +11,10 @@
  *
  *   E(x) = sum_{t active} w_t f_eps(F_t) + (fit / h^2) sum_{i free, on the surface}
  *          ((n_i . d_i)^2 + tangent |d_i - (n_i . d_i) n_i|^2),    d_i = x_i - raw_i,
- * F_t relative to the rest shape, active tets = those with a free node, n_i the unit normal
- * of the raw surface at node i (area-weighted over its quads), h the mean rest edge length. */
+ * F_t relative to the rest shape (the given one for hexes below the threshold in the input,
+ * the input's own shape for the others), active tets = those with a free node, n_i the unit
+ * normal of the raw surface at node i (area-weighted over its quads), h the mean rest edge
+ * length. */
 #include "losses.h"
 #include "tet_grad.h"
 #include <math.h>
