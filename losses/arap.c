@@ -208,9 +208,10 @@ typedef struct arap_node {
     HG_SIMD_CLONES static double NAME(int64_t T, const real *x, const int64_t *tets,        \
                                       const real *dminv, real *G) {                         \
         int64_t nblk = (T + W - 1) / W;                                                     \
-        double total = 0;                                                                   \
-        _Pragma("omp parallel for schedule(static) reduction(+ : total) if (T > 2048)")     \
-        for (int64_t blk = 0; blk < nblk; blk++) {                                          \
+        double part[HG_SUM_CHUNKS] = {0}; /* fixed chunks of blocks: see HG_DET_SUM */      \
+        _Pragma("omp parallel for schedule(static) if (T > 2048)")                          \
+        for (int chunk = 0; chunk < HG_SUM_CHUNKS; chunk++)                                 \
+        for (int64_t blk = hg_chunk_begin(nblk, chunk); blk < hg_chunk_begin(nblk, chunk + 1); blk++) { \
             real f[9 * W], u[9 * W], sv[3 * W], v[9 * W], psi[W];                           \
             int64_t t0 = blk * W;                                                           \
             int nl = T - t0 < W ? (int)(T - t0) : W;                                        \
@@ -243,11 +244,13 @@ typedef struct arap_node {
                     }                                                                       \
                 psi[l] = acc;                                                               \
             }                                                                               \
-            for (int l = 0; l < nl; l++) total += psi[l];                                   \
+            for (int l = 0; l < nl; l++) part[chunk] += psi[l];                             \
             if (G)                                                                          \
                 for (int l = 0; l < nl; l++)                                                \
                     for (int k = 0; k < 9; k++) G[9 * (t0 + l) + k] = 2 * f[k * W + l];     \
         }                                                                                   \
+        double total = 0;                                                                   \
+        for (int chunk = 0; chunk < HG_SUM_CHUNKS; chunk++) total += part[chunk];           \
         return total;                                                                       \
     }
 ARAP_BLOCK(arap_block_f32, float, SVD3_W32, svd3_kernel_f32)

@@ -42,18 +42,17 @@ tensor *hg_bending_energy(hg_ctx *c, tensor *u) {
     double scale = 1.0 / ((double)NC * (double)interior), total = 0;
     HG_DISPATCH(u->dtype, {
         const real *ud = u->data;
-        _Pragma("omp parallel for collapse(2) schedule(static) reduction(+ : total) if (NC * interior > 65536)")
-        for (int64_t ch = 0; ch < NC; ch++)
-            for (int64_t i = 1; i < D - 1; i++) {
-                const real *v = ud + ch * D * sD;
-                double acc = 0, t[6];
-                for (int64_t j = 1; j < H - 1; j++)
-                    for (int64_t k = 1; k < W - 1; k++) {
-                        BEND_TERMS(real, v, i, j, k, sD, sH, t);
-                        acc += t[0] * t[0] + t[1] * t[1] + t[2] * t[2] + 2 * (t[3] * t[3] + t[4] * t[4] + t[5] * t[5]);
-                    }
-                total += acc;
-            }
+        /* one term per interior plane (ch, i): a sum that does not depend on the threads */
+        HG_DET_SUM(NC * (D - 2), NC * interior > 65536, plane, total, {
+            const int64_t ch = plane / (D - 2), i = 1 + plane % (D - 2);
+            const real *v = ud + ch * D * sD;
+            double t[6];
+            for (int64_t j = 1; j < H - 1; j++)
+                for (int64_t k = 1; k < W - 1; k++) {
+                    BEND_TERMS(real, v, i, j, k, sD, sH, t);
+                    acc += t[0] * t[0] + t[1] * t[1] + t[2] * t[2] + 2 * (t[3] * t[3] + t[4] * t[4] + t[5] * t[5]);
+                }
+        });
     });
     tensor *out = hg_out(c, u->dtype, 0, NULL);
     if (!out) return NULL;

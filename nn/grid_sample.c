@@ -13,7 +13,6 @@
  * weigh prod_axes (d ? f : 1 - f); corners outside the volume contribute nothing. */
 #include "nn.h"
 #include <math.h>
-#include <omp.h>
 #include <string.h>
 
 /* One sample point resolved against a volume: its 8 corners and their weights. */
@@ -149,71 +148,76 @@ static bool sample_forward(const gs_args *a, const tensor *vol, const tensor *pt
     return !bad;
 }
 
-/* Private input-gradient buffers beyond this total size: the scatter runs on one thread. */
+/* The scatter into g vol runs in GS_CHUNKS chunks of points, a number fixed whatever the
+ * thread count; beyond this total size of their private buffers, in one chunk. */
+#define GS_CHUNKS 4
 #define GS_PRIVATE_BYTES_MAX ((size_t)256 << 20)
 
 /* out = sum_k w_k v[off_k], so
- *   g vol[off_k] += w_k g out                       (a scatter: threads may collide)
+ *   g vol[off_k] += w_k g out                       (a scatter: points may collide)
  *   g pix_x = sum_ch g out_ch sum_k v_k (dx_k ? +1 : -1) wy_k wz_k   (and likewise y, z)
  *   g coord = (d pix / d coord) g pix.
- * The scatter goes to one private buffer per extra thread (thread 0 adds into g vol directly),
- * summed at the end: no atomics, deterministic for a fixed thread count. The grid gradient
- * of a point is written by the thread that owns the point. */
+ * The points are split into GS_CHUNKS fixed chunks (threads take whole chunks); chunk 0 adds
+ * into g vol directly, chunk b > 0 into a private buffer, and the buffers are added to g vol
+ * in chunk order at the end: no atomics, and the same sums whatever the thread count. The
+ * grid gradient of a point is written by the chunk that owns the point. */
 static void sample_backward(hg_ctx *c, const gs_args *a, const tensor *vol, const tensor *pts,
                             const tensor *gout, tensor *gvol, tensor *gpts) {
     const int64_t NP = a->N * a->P, DHW = a->D * a->H * a->W, C = a->C;
     const int64_t vol_numel = a->N * C * DHW;
-    int n_threads = omp_get_max_threads();
+    int n_chunks = NP >= 4096 ? GS_CHUNKS : 1; /* a function of the sizes alone */
     size_t mark = arena_mark(c->scratch);
     void *priv = NULL;
-    if (gvol && n_threads > 1) {
-        /* beyond the cap (or if scratch is short) the scatter runs on one thread instead */
-        size_t bytes = (size_t)vol_numel * hg_dtype_size(vol->dtype) * (size_t)(n_threads - 1);
-        if (bytes > GS_PRIVATE_BYTES_MAX || !(priv = arena_calloc(c->scratch, bytes))) n_threads = 1;
+    if (gvol && n_chunks > 1) {
+        /* beyond the cap (or if scratch is short) the scatter runs as one chunk instead */
+        size_t bytes = (size_t)vol_numel * hg_dtype_size(vol->dtype) * (size_t)(n_chunks - 1);
+        if (bytes > GS_PRIVATE_BYTES_MAX || !(priv = arena_calloc(c->scratch, bytes))) n_chunks = 1;
     }
     HG_DISPATCH(vol->dtype, {
         const real *v = vol->data, *q = pts->data, *go = gout->data;
         real *gv = gvol ? gvol->data : NULL, *gq = gpts ? gpts->data : NULL;
         real *bufs = priv;
-        _Pragma("omp parallel num_threads(n_threads)")
+        _Pragma("omp parallel")
         {
-            const int tid = omp_get_thread_num();
-            real *acc_v = !gv ? NULL : tid == 0 ? gv : bufs + (int64_t)(tid - 1) * vol_numel;
             _Pragma("omp for schedule(static)")
-            for (int64_t np = 0; np < NP; np++) {
-                const int64_t n = np / a->P, p = np % a->P;
-                tri_point t;
-                RESOLVE_POINT(real, a, q, n, p, &t);
-                const real *vn = v + n * C * DHW, *gon = go + n * a->out_sN + p * a->out_sP;
-                /* d w_k / d pix along x, y, z: (dx ? +1 : -1) wy wz, and likewise */
-                double dwx[8], dwy[8], dwz[8];
-                for (int k = 0; k < 8; k++) {
-                    const int dx = k & 1, dy = k >> 1 & 1, dz = k >> 2;
-                    dwx[k] = (dx ? 1 : -1) * t.wy[dy] * t.wz[dz];
-                    dwy[k] = (dy ? 1 : -1) * t.wx[dx] * t.wz[dz];
-                    dwz[k] = (dz ? 1 : -1) * t.wx[dx] * t.wy[dy];
-                }
-                double gix = 0, giy = 0, giz = 0;
-                for (int64_t ch = 0; ch < C; ch++) {
-                    const double g = gon[ch * a->out_sC];
-                    const real *vc = vn + ch * DHW;
-                    real *gvc = acc_v ? acc_v + (n * C + ch) * DHW : NULL;
+            for (int chunk = 0; chunk < n_chunks; chunk++) {
+                real *acc_v = !gv ? NULL : chunk == 0 ? gv : bufs + (int64_t)(chunk - 1) * vol_numel;
+                const int64_t np0 = NP * chunk / n_chunks, np1 = NP * (chunk + 1) / n_chunks;
+                for (int64_t np = np0; np < np1; np++) {
+                    const int64_t n = np / a->P, p = np % a->P;
+                    tri_point t;
+                    RESOLVE_POINT(real, a, q, n, p, &t);
+                    const real *vn = v + n * C * DHW, *gon = go + n * a->out_sN + p * a->out_sP;
+                    /* d w_k / d pix along x, y, z: (dx ? +1 : -1) wy wz, and likewise */
+                    double dwx[8], dwy[8], dwz[8];
                     for (int k = 0; k < 8; k++) {
-                        if (!(t.inside >> k & 1)) continue;
-                        if (gvc) gvc[t.off[k]] += (real)(t.w[k] * g);
-                        if (gq) {
-                            const double vg = vc[t.off[k]] * g;
-                            gix += vg * dwx[k];
-                            giy += vg * dwy[k];
-                            giz += vg * dwz[k];
+                        const int dx = k & 1, dy = k >> 1 & 1, dz = k >> 2;
+                        dwx[k] = (dx ? 1 : -1) * t.wy[dy] * t.wz[dz];
+                        dwy[k] = (dy ? 1 : -1) * t.wx[dx] * t.wz[dz];
+                        dwz[k] = (dz ? 1 : -1) * t.wx[dx] * t.wy[dy];
+                    }
+                    double gix = 0, giy = 0, giz = 0;
+                    for (int64_t ch = 0; ch < C; ch++) {
+                        const double g = gon[ch * a->out_sC];
+                        const real *vc = vn + ch * DHW;
+                        real *gvc = acc_v ? acc_v + (n * C + ch) * DHW : NULL;
+                        for (int k = 0; k < 8; k++) {
+                            if (!(t.inside >> k & 1)) continue;
+                            if (gvc) gvc[t.off[k]] += (real)(t.w[k] * g);
+                            if (gq) {
+                                const double vg = vc[t.off[k]] * g;
+                                gix += vg * dwx[k];
+                                giy += vg * dwy[k];
+                                giz += vg * dwz[k];
+                            }
                         }
                     }
-                }
-                if (gq) {
-                    real *gp = gq + (n * a->P + p) * 3;
-                    gp[0] += (real)(t.mx * gix);
-                    gp[1] += (real)(t.my * giy);
-                    gp[2] += (real)(t.mz * giz);
+                    if (gq) {
+                        real *gp = gq + (n * a->P + p) * 3;
+                        gp[0] += (real)(t.mx * gix);
+                        gp[1] += (real)(t.my * giy);
+                        gp[2] += (real)(t.mz * giz);
+                    }
                 }
             }
             /* implicit barrier: every private buffer is complete */
@@ -221,7 +225,7 @@ static void sample_backward(hg_ctx *c, const gs_args *a, const tensor *vol, cons
                 _Pragma("omp for schedule(static)")
                 for (int64_t i = 0; i < vol_numel; i++) {
                     real s = 0;
-                    for (int b = 0; b < n_threads - 1; b++) s += bufs[(int64_t)b * vol_numel + i];
+                    for (int b = 0; b < n_chunks - 1; b++) s += bufs[(int64_t)b * vol_numel + i];
                     gv[i] += s;
                 }
             }
@@ -368,10 +372,15 @@ void hg_affine_grid3d_backward(hg_ctx *c, hg_node *n) {
     HG_DISPATCH(theta->dtype, {
         const real *gg = n->out->grad->data;
         real *gt = gtheta->data;
+        /* per plane d its 12 sums, added in plane order (the same whatever the threads) */
+        size_t mark = arena_mark(c->scratch);
+        double *plane = arena_alloc(c->scratch, sizeof(double) * 12 * (size_t)D);
+        if (!plane) return;
         for (int64_t b = 0; b < N; b++) {
-            double acc[12] = {0};
-            _Pragma("omp parallel for schedule(static) reduction(+:acc[:12])")
+            _Pragma("omp parallel for schedule(static)")
             for (int64_t d = 0; d < D; d++) {
+                double *acc = plane + 12 * d;
+                for (int k = 0; k < 12; k++) acc[k] = 0;
                 const double z = BASE_COORD(real, d, D, align);
                 for (int64_t h = 0; h < H; h++) {
                     const double y = BASE_COORD(real, h, H, align);
@@ -388,8 +397,12 @@ void hg_affine_grid3d_backward(hg_ctx *c, hg_node *n) {
                     }
                 }
             }
+            double acc[12] = {0};
+            for (int64_t d = 0; d < D; d++)
+                for (int k = 0; k < 12; k++) acc[k] += plane[12 * d + k];
             for (int k = 0; k < 12; k++) gt[b * 12 + k] += (real)acc[k];
         }
+        arena_release(c->scratch, mark);
     });
 }
 

@@ -61,14 +61,12 @@ static tensor *sum_all(hg_ctx *c, tensor *a, bool mean) {
     reduce_params *p = reduce_params_new(c, (hg_axis3){1, a->numel, 1}, scale);
     tensor *out = p ? hg_out(c, a->dtype, 0, NULL) : NULL;
     if (!out) return NULL;
-    double acc = 0;
+    double total = 0;
     HG_DISPATCH(a->dtype, {
         const real *X = a->data;
         int64_t n = a->numel;
-        int par = n > HG_PAR_MIN;
-        _Pragma("omp parallel for reduction(+ : acc) if (par) schedule(static)")
-        for (int64_t i = 0; i < n; i++) acc += X[i];
-        *(real *)out->data = (real)(acc * scale);
+        HG_DET_SUM(n, n > HG_PAR_MIN, i, total, { acc += X[i]; });
+        *(real *)out->data = (real)(total * scale);
     });
     return hg_record(c, HG_OP_SUM, out, 1, (tensor *[]){a}, p);
 }

@@ -1,11 +1,18 @@
 /* Tensor creation, element access and the context. */
 #include "tensor.h"
+#include <cblas.h>
 #include <math.h>
+#include <omp.h>
 #include <stdlib.h>
 #include <stdio.h>
 #include <string.h>
 
 const char *hg_dtype_name(hg_dtype dt) { return dt == HG_F64 ? "float64" : "float32"; }
+
+void hg_set_num_threads(int n) {
+    if (n > 0) omp_set_num_threads(n);
+    openblas_set_num_threads(1);
+}
 
 int64_t hg_numel(int ndim, const int64_t *shape) {
     int64_t n = 1;

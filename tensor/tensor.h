@@ -58,6 +58,39 @@ const char *hg_dtype_name(hg_dtype dt);
         else { typedef double real; __VA_ARGS__ }                                        \
     } while (0)
 
+/* ---- sums that do not depend on the thread count ---------------------------------------- *
+ * OpenMP's reduction(+) adds one partial sum per thread, so its rounding changes with the
+ * number of threads. Every parallel sum here instead splits its n terms into HG_SUM_CHUNKS
+ * chunks fixed by n alone, sums each chunk in order (threads take whole chunks), then adds the
+ * chunk sums in chunk order: the same value on 1 thread or 64.
+ * HG_DET_SUM(N, PAR, I, TOTAL, body): body adds term I to the double `acc`; TOTAL (a double
+ * lvalue) receives the sum; PAR: run the chunks on OpenMP threads. The body may not contain
+ * a _Pragma. */
+#define HG_SUM_CHUNKS 64
+static inline int64_t hg_chunk_begin(int64_t n, int k) { return n / HG_SUM_CHUNKS * k + (n % HG_SUM_CHUNKS) * k / HG_SUM_CHUNKS; }
+#define HG_DET_SUM(N, PAR, I, TOTAL, ...)                                                \
+    do {                                                                                 \
+        const int64_t n_ = (N);                                                          \
+        const int par_ = (PAR);                                                          \
+        double part_[HG_SUM_CHUNKS];                                                     \
+        _Pragma("omp parallel for if (par_) schedule(static)")                           \
+        for (int k_ = 0; k_ < HG_SUM_CHUNKS; k_++) {                                     \
+            double acc = 0;                                                              \
+            const int64_t hi_ = hg_chunk_begin(n_, k_ + 1);                              \
+            for (int64_t I = hg_chunk_begin(n_, k_); I < hi_; I++) { __VA_ARGS__ }        \
+            part_[k_] = acc;                                                             \
+        }                                                                                \
+        double sum_ = 0;                                                                 \
+        for (int k_ = 0; k_ < HG_SUM_CHUNKS; k_++) sum_ += part_[k_];                    \
+        (TOTAL) = sum_;                                                                  \
+    } while (0)
+
+/* Threads for the library's parallel loops: n > 0 sets OpenMP's default (omp_set_num_threads),
+ * n <= 0 leaves it (all cores unless OMP_NUM_THREADS says otherwise). OpenBLAS is kept on one
+ * thread either way: its own threads read OMP_NUM_THREADS, and the engine's kernels already
+ * use the OpenMP threads. Results do not depend on n (fixed partitions, see HG_DET_SUM). */
+void hg_set_num_threads(int n);
+
 /* ---- context --------------------------------------------------------------------------- */
 /* Reservations are virtual: pass 0 for defaults (16 GiB step, 8 GiB scratch). */
 hg_ctx *hg_ctx_new(size_t step_reserve, size_t scratch_reserve);

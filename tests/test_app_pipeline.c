@@ -11,6 +11,7 @@
 #include "apps/valve/util.h"
 #include "mesh/io.h"
 #include "nn/checkpoint.h"
+#include "nn/conv_internal.h" /* hg_conv_set_threads */
 #include "test_app_tiny.h"
 
 static char root[256], data[300];
@@ -45,6 +46,54 @@ static void assert_same_weights(const char *a, const char *b) {
     hg_st_free(fb);
 }
 
+/* The log.csv of two runs: `steps` rows each after the header, the same losses step by step
+ * (the seconds column differs). */
+static void assert_same_losses(const char *run_a, const char *run_b, int steps) {
+    char fa[500], fb[500];
+    snprintf(fa, sizeof fa, "%s/log.csv", run_a);
+    snprintf(fb, sizeof fb, "%s/log.csv", run_b);
+    char *la = OK_PTR(valve_read_text(fa)), *lb = OK_PTR(valve_read_text(fb));
+    int rows = 0;
+    for (char *p = la; *p; p++) rows += *p == '\n';
+    assert_int_equal(rows, steps + 1);
+    for (char *p = la, *q = lb; *p && *q;) {
+        char *np = strchr(p, '\n'), *nq = strchr(q, '\n');
+        char *ep = memrchr(p, ',', (size_t)(np - p)), *eq = memrchr(q, ',', (size_t)(nq - q));
+        assert_int_equal(ep - p, eq - q);
+        assert_memory_equal(p, q, (size_t)(ep - p));
+        p = np + 1;
+        q = nq + 1;
+    }
+    free(la);
+    free(lb);
+}
+
+/* The same seed gives the same training on 1 and on 2 threads, bit for bit (conv kernels
+ * included): every parallel sum has a partition fixed by its size (issue 19, point 7). Both
+ * models, so that the GCN's sampling and graph convs are covered too. */
+static void test_threads_do_not_change_training(void **state) {
+    static const char *models[2][2] = {{"unet", "warap"}, {"gcn", "arap"}};
+    for (int m = 0; m < 2; m++) {
+        char one[400], two[400], fa[500], fb[500];
+        snprintf(one, sizeof one, "%s/threads1_%s", root, models[m][0]);
+        snprintf(two, sizeof two, "%s/threads2_%s", root, models[m][0]);
+        valve_config cfg;
+        tiny_config(&cfg, models[m][0], models[m][1]);
+        cfg.max_steps = 3;
+        cfg.threads = 1;
+        hg_conv_set_threads(1);
+        assert_int_equal(valve_train(&cfg, data, one, false, true), 0);
+        cfg.threads = 2;
+        hg_conv_set_threads(2);
+        assert_int_equal(valve_train(&cfg, data, two, false, true), 0);
+        hg_conv_set_threads(0);
+        snprintf(fa, sizeof fa, "%s/last.safetensors", one);
+        snprintf(fb, sizeof fb, "%s/last.safetensors", two);
+        assert_same_weights(fa, fb);
+        assert_same_losses(one, two, 3);
+    }
+}
+
 static void test_resume_is_bit_exact(void **state) {
     valve_config cfg;
     tiny_config(&cfg, "unet", "warap");
@@ -62,23 +111,7 @@ static void test_resume_is_bit_exact(void **state) {
     snprintf(fb, sizeof fb, "%s/last.safetensors", part);
     assert_same_weights(fa, fb); /* parameters and Adam's moments */
     /* the logs agree too: 4 rows each after the header */
-    snprintf(fa, sizeof fa, "%s/log.csv", full);
-    snprintf(fb, sizeof fb, "%s/log.csv", part);
-    char *la = OK_PTR(valve_read_text(fa)), *lb = OK_PTR(valve_read_text(fb));
-    int rows = 0;
-    for (char *p = la; *p; p++) rows += *p == '\n';
-    assert_int_equal(rows, 5);
-    /* same losses step by step (the seconds column differs) */
-    for (char *p = la, *q = lb; *p && *q;) {
-        char *np = strchr(p, '\n'), *nq = strchr(q, '\n');
-        char *ep = memrchr(p, ',', (size_t)(np - p)), *eq = memrchr(q, ',', (size_t)(nq - q));
-        assert_int_equal(ep - p, eq - q);
-        assert_memory_equal(p, q, (size_t)(ep - p));
-        p = np + 1;
-        q = nq + 1;
-    }
-    free(la);
-    free(lb);
+    assert_same_losses(full, part, 4);
     /* resuming with other settings is refused */
     const char *bad[] = {"train", "--data", data, "--out", part, "--resume", "--base-filters", "4", "--quiet"};
     assert_int_equal(call(cmd_train, 9, bad), CLI_USAGE);
@@ -261,6 +294,7 @@ static void test_bad_inputs(void **state) {
 
 int main(void) {
     const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_threads_do_not_change_training),
         cmocka_unit_test(test_resume_is_bit_exact),
         cmocka_unit_test(test_lr_drop),
         cmocka_unit_test(test_loss_decreases),

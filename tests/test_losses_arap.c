@@ -329,9 +329,24 @@ static void test_warap_mesh_gradcheck(void **state) {
     arena_free(a);
 }
 
+/* ARAP's mean over 7,986 tets (parallel above 2,048) and its node gradients are equal bit for
+ * bit on 1, 2 and 3 threads. */
+static tensor *f_arap_big(hg_ctx *c, tensor *const *in, void *user) { return hg_arap(c, in[0], user); }
+static void test_arap_thread_invariant(void **state) {
+    arena *a = OK_PTR(arena_new("t", 1 << 26));
+    hg_rng r; hg_rng_seed(&r, 31);
+    grid g = make_grid(a, 12, 12, 12, 1.0);
+    hg_tet_rest *rest = OK_PTR(grid_rest(a, &g));
+    assert_true(rest->n_tets > 4096);
+    tensor *X = nodes_tensor(a, &g, &r, 0.2);
+    assert_thread_invariant("arap", f_arap_big, 1, &X, rest);
+    arena_free(a);
+}
+
 int main(void) {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_hex_to_tets),
+        cmocka_unit_test(test_arap_thread_invariant),
         cmocka_unit_test(test_deformation_gradient_affine),
         cmocka_unit_test(test_defgrad_and_arap_gradcheck),
         cmocka_unit_test(test_arap_values),

@@ -114,9 +114,20 @@ static void test_mesh_regularizers(void **state) {
     arena_free(a);
 }
 
+/* The bending energy's sum over 3 x 46^3 interior voxels (parallel) is equal bit for bit on
+ * 1, 2 and 3 threads. */
+static void test_bending_thread_invariant(void **state) {
+    arena *a = OK_PTR(arena_new("t", 1 << 26));
+    hg_rng r; hg_rng_seed(&r, 41);
+    tensor *u = rand_tensor(a, &r, HG_F64, HG_SHAPE(1, 3, 48, 48, 48), -1, 1);
+    assert_thread_invariant("bending_energy", f_bending, 1, &u, NULL);
+    arena_free(a);
+}
+
 int main(void) {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_bending_energy),
+        cmocka_unit_test(test_bending_thread_invariant),
         cmocka_unit_test(test_mesh_regularizers),
     };
     return cmocka_run_group_tests_name("losses_regularizers", tests, NULL, NULL);

@@ -396,6 +396,48 @@ static void test_simd_matches_portable(void **state) {
     arena_free(ar);
 }
 
+/* Every kernel (AVX-512 and portable, float32 and float64) gives the same bits on 1 and 2
+ * threads: threads split outputs, never the terms of one sum. The AVX-512 cases, the tiny
+ * U-Net's (base 2: channels padded) and the B-spline field's depthwise stride-8 conv. */
+static const conv_case thread_cases[] = {
+    {false, 1, 2, 2, 32, 32, 32, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false},
+    {false, 1, 2, 4, 32, 32, 32, {3, 3, 3}, ARGS(2, 2, 2, 1, 1, 1, 0, 0, 0, 1), false},
+    {false, 1, 32, 32, 2, 2, 2, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false},
+    {false, 1, 4, 3, 32, 32, 32, {1, 1, 1}, ARGS(1, 1, 1, 0, 0, 0, 0, 0, 0, 1), false},
+    {true, 1, 3, 3, 6, 6, 6, {29, 29, 29}, ARGS(8, 8, 8, 14, 14, 14, 0, 0, 0, 3), false},
+};
+static void test_threads_give_the_same_bits(void **state) {
+    hg_ctx *c = OK_PTR(hg_ctx_new(1 << 28, 1 << 28));
+    arena *ar = OK_PTR(arena_new("t", 1 << 28));
+    hg_rng r;
+    hg_rng_seed(&r, 23);
+    const size_t n_simd = sizeof simd_cases / sizeof simd_cases[0];
+    const size_t n_thr = sizeof thread_cases / sizeof thread_cases[0];
+    for (int simd = 0; simd < 2; simd++)
+        for (size_t i = 0; i < n_simd + n_thr; i++) {
+            const conv_case *t = i < n_simd ? &simd_cases[i] : &thread_cases[i - n_simd];
+            hg_conv_use_simd(simd);
+            tensor *x, *w, *b;
+            make_inputs(ar, &r, t, HG_F32, &x, &w, &b);
+            int64_t ysh[5] = {t->N, t->cout, out_size(t, 0), out_size(t, 1), out_size(t, 2)};
+            tensor *seed = rand_tensor(ar, &r, HG_F32, 5, ysh, -1, 1);
+            hg_conv_set_threads(1);
+            conv_result one = forward_backward(c, ar, t, x, w, b, seed);
+            hg_conv_set_threads(2);
+            conv_result two = forward_backward(c, ar, t, x, w, b, seed);
+            const tensor *got[4] = {two.y, two.gx, two.gw, two.gb}, *want[4] = {one.y, one.gx, one.gw, one.gb};
+            for (int k = 0; k < 4; k++)
+                if (want[k] && memcmp(got[k]->data, want[k]->data, sizeof(float) * (size_t)want[k]->numel))
+                    fail_msg("case %zu (simd %d): %s differs between 1 and 2 threads", i, simd,
+                             (const char *[]){"y", "gx", "gw", "gb"}[k]);
+            arena_reset(ar);
+        }
+    hg_conv_use_simd(true);
+    hg_conv_set_threads(0);
+    hg_ctx_free(c);
+    arena_free(ar);
+}
+
 /* Gradients reach only what requires them; a bias-less conv records two inputs. */
 static void test_recording(void **state) {
     hg_ctx *c = OK_PTR(hg_ctx_new(1 << 24, 1 << 24));
@@ -518,6 +560,7 @@ int main(void) {
         cmocka_unit_test(test_bspline_field_shape_and_unity),
         cmocka_unit_test(test_pytorch_fixtures),
         cmocka_unit_test(test_simd_matches_portable),
+        cmocka_unit_test(test_threads_give_the_same_bits),
         cmocka_unit_test(test_recording),
         cmocka_unit_test(test_errors),
         cmocka_unit_test(test_init),

@@ -307,9 +307,35 @@ static void test_errors(void **state) {
     hg_ctx_free(c);
 }
 
+/* The backward scatters many points into few voxels (collisions everywhere): g vol, g pts and
+ * the affine grid's g theta are equal bit for bit on 1, 2 and 3 threads. */
+static tensor *f_sample_zeros(hg_ctx *c, tensor *const *in, void *user) {
+    return hg_sample_points3d(c, in[0], in[1], true, HG_PAD_ZEROS);
+}
+static tensor *f_grid_border(hg_ctx *c, tensor *const *in, void *user) {
+    return hg_grid_sample3d(c, in[0], in[1], false, HG_PAD_BORDER);
+}
+static tensor *f_affine_big(hg_ctx *c, tensor *const *in, void *user) { return hg_affine_grid3d(c, in[0], 40, 36, 44, false); }
+static void test_backward_thread_invariant(void **state) {
+    for (int dt = 0; dt < 2; dt++) {
+        const hg_dtype t = dt ? HG_F32 : HG_F64;
+        arena *a = OK_PTR(arena_new("t", 1 << 26));
+        hg_rng r; hg_rng_seed(&r, 21);
+        tensor *vol = rand_tensor(a, &r, t, HG_SHAPE(1, 3, 12, 10, 11), -1, 1);
+        tensor *pts = rand_tensor(a, &r, t, HG_SHAPE(1, 30000, 3), -1.1, 1.1);
+        assert_thread_invariant("sample_points3d", f_sample_zeros, 2, (tensor *[]){vol, pts}, NULL);
+        tensor *grid = rand_tensor(a, &r, t, HG_SHAPE(1, 16, 20, 24, 3), -1.1, 1.1);
+        assert_thread_invariant("grid_sample3d", f_grid_border, 2, (tensor *[]){vol, grid}, NULL);
+        tensor *theta = rand_tensor(a, &r, t, HG_SHAPE(2, 3, 4), -1, 1);
+        assert_thread_invariant("affine_grid3d", f_affine_big, 1, &theta, NULL);
+        arena_free(a);
+    }
+}
+
 int main(void) {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_grid_sample_gradcheck_all_modes),
+        cmocka_unit_test(test_backward_thread_invariant),
         cmocka_unit_test(test_sample_points_gradcheck_all_modes),
         cmocka_unit_test(test_sample_points_is_grid_sample),
         cmocka_unit_test(test_boundary_points_like_pytorch),

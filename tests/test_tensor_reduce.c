@@ -174,9 +174,24 @@ static void test_errors(void **state) {
     fx_free(&F);
 }
 
+/* Sums over everything (above HG_PAR_MIN, so in parallel) equal bit for bit on 1, 2, 3
+ * threads: float64 inputs, where a different order of additions shows in the last bits. */
+static tensor *f_sum(hg_ctx *c, tensor *const *in, void *user) { return hg_sum(c, in[0]); }
+static tensor *f_mean(hg_ctx *c, tensor *const *in, void *user) { return hg_mean(c, in[0]); }
+static void test_sum_thread_invariant(void **state) {
+    for (int dt = 0; dt < 2; dt++) {
+        fx F = fx_new(8);
+        tensor *x = rand_tensor(F.a, &F.r, dt ? HG_F32 : HG_F64, HG_SHAPE(1000, 1003), -1, 3);
+        assert_thread_invariant("sum", f_sum, 1, &x, NULL);
+        assert_thread_invariant("mean", f_mean, 1, &x, NULL);
+        fx_free(&F);
+    }
+}
+
 int main(void) {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_reductions_gradcheck),
+        cmocka_unit_test(test_sum_thread_invariant),
         cmocka_unit_test(test_reduction_shapes),
         cmocka_unit_test(test_max_min_ties),
         cmocka_unit_test(test_softmax_logsumexp_stability),

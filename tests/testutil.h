@@ -117,4 +117,55 @@ static inline tensor *load_npy(arena *a, const char *path, hg_dtype as) {
     return t;
 }
 
+/* f's output and its inputs' gradients (of sum(w out) with fixed weights w) computed with
+ * OpenMP on 1, 2 and 3 threads must be equal bit for bit: results may not depend on the
+ * thread count (fixed partitions, tensor.h's HG_DET_SUM). The inputs must be leaves; their
+ * gradients are set up and reset here. */
+#include <omp.h>
+typedef struct thread_run { int64_t n; unsigned char *bytes; } thread_run;
+static inline thread_run thread_run_once(hg_gc_fn f, int n_in, tensor *const *in, void *user) {
+    hg_ctx *c = hg_ctx_new(1 << 28, 1 << 28);
+    if (!c) fail_msg("context: %s", hg_error());
+    for (int i = 0; i < n_in; i++) {
+        in[i]->requires_grad = true;
+        if (!in[i]->grad && !(in[i]->grad = tensor_like(c->step, in[i]))) fail_msg("%s", hg_error());
+        tensor_zero_grad(in[i]);
+    }
+    tensor *out = f(c, in, user);
+    if (!out) fail_msg("f: %s", hg_error());
+    tensor *w = tensor_new(c->step, out->dtype, out->ndim, out->shape);
+    hg_rng r;
+    hg_rng_seed(&r, 99);
+    tensor_uniform(w, &r, -1, 1);
+    if (hg_backward_with(c, out, w)) fail_msg("backward: %s", hg_error());
+    thread_run run = {0, NULL};
+    for (int i = -1; i < n_in; i++) run.n += (i < 0 ? out : in[i]->grad)->numel * (int64_t)hg_dtype_size(out->dtype);
+    run.bytes = malloc((size_t)run.n);
+    int64_t at = 0;
+    for (int i = -1; i < n_in; i++) {
+        const tensor *t = i < 0 ? out : in[i]->grad;
+        size_t b = (size_t)t->numel * hg_dtype_size(t->dtype);
+        memcpy(run.bytes + at, t->data, b);
+        at += (int64_t)b;
+    }
+    for (int i = 0; i < n_in; i++) in[i]->grad = NULL, in[i]->requires_grad = false;
+    hg_ctx_free(c);
+    return run;
+}
+static inline void assert_thread_invariant(const char *what, hg_gc_fn f, int n_in, tensor *const *in,
+                                           void *user) {
+    const int saved = omp_get_max_threads();
+    omp_set_num_threads(1);
+    thread_run one = thread_run_once(f, n_in, in, user);
+    for (int t = 2; t <= 3; t++) {
+        omp_set_num_threads(t);
+        thread_run many = thread_run_once(f, n_in, in, user);
+        if (many.n != one.n || memcmp(many.bytes, one.bytes, (size_t)one.n))
+            fail_msg("%s: output or gradients on %d threads differ from 1 thread's", what, t);
+        free(many.bytes);
+    }
+    free(one.bytes);
+    omp_set_num_threads(saved);
+}
+
 #endif

@@ -231,7 +231,7 @@ int valve_train_keep(const valve_config *cfg_in, const char *data, const char *o
     snprintf(best_path, sizeof best_path, "%s/best.safetensors", out);
     snprintf(log_path, sizeof log_path, "%s/log.csv", out);
     snprintf(val_path, sizeof val_path, "%s/val.csv", out);
-    if (cfg.threads > 0) omp_set_num_threads(cfg.threads);
+    hg_set_num_threads(cfg.threads); /* OpenBLAS on one thread too: the same sums whatever the threads */
 
     valve_dataset train = {0}, val = {0};
     valve_templates tpl = {0};
