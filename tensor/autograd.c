@@ -5,6 +5,13 @@
  * to the oldest: a node whose output received a gradient passes it to its inputs (+=). */
 #include "tensor.h"
 #include <string.h>
+#include <time.h>
+
+double hg_now(void) {
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
+}
 
 void *hg_alloc(hg_ctx *c, size_t bytes) { return arena_alloc(c->step, bytes); }
 
@@ -39,6 +46,11 @@ static tensor *record(hg_ctx *c, hg_op op, hg_backward_fn custom, tensor *out, i
     memcpy(ins, in, sizeof *ins * (size_t)n_in);
     *n = (hg_node){.op = op, .out = out, .n_in = n_in, .in = ins, .params = params,
                    .custom_backward = custom, .prev = c->tape};
+    if (c->profile) {
+        double t = hg_now();
+        n->fwd_seconds = (float)(t - c->last_record);
+        c->last_record = t;
+    }
     c->tape = n;
     c->n_nodes++;
     out->requires_grad = true;
@@ -128,7 +140,9 @@ static int run_tape(hg_ctx *c) {
         hg_clear_error();
         hg_backward_fn rule = hg_op_table[n->op].backward;
         if (!rule) return hg_fail("backward of %s: its rule is not linked in", node_name(n));
+        double t0 = c->profile ? hg_now() : 0;
         rule(c, n);
+        if (c->profile) n->bwd_seconds = (float)(hg_now() - t0);
         if (hg_error()[0]) return hg_fail("backward of %s: %s", node_name(n), hg_error());
         for (int i = 0; i < n->n_in; i++) {
             const tensor *x = n->in[i];

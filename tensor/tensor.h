@@ -45,7 +45,15 @@ typedef struct hg_ctx {
     bool training;       /* dropout on/off */
     bool owns_step;      /* false: `step` was lent by the caller (hg_ctx_in) */
     struct hg_free_block *free_grads; /* gradient buffers released during backward, for reuse */
+    /* Profiling (benchmarks): when `profile` is set, every recorded node gets its forward
+     * seconds (wall time since the previous record or hg_profile_mark: the op's own kernel,
+     * plus any unrecorded work just before it) and backward seconds. */
+    bool profile;
+    double last_record;
 } hg_ctx;
+/* Monotonic seconds; and the start of the forward time of the next recorded node. */
+double hg_now(void);
+static inline void hg_profile_mark(hg_ctx *c) { c->last_record = hg_now(); }
 
 /* ---- dtype helpers ------------------------------------------------------------------ */
 static inline size_t hg_dtype_size(hg_dtype dt) { return dt == HG_F64 ? 8 : 4; }
@@ -140,6 +148,7 @@ struct hg_node {
     void *params;        /* op-specific struct (in the step arena), saved values, ... */
     hg_backward_fn custom_backward; /* only for HG_OP_CUSTOM */
     hg_node *prev;       /* tape link */
+    float fwd_seconds, bwd_seconds; /* only with hg_ctx.profile */
 };
 
 typedef struct hg_op_info {
