@@ -14,6 +14,9 @@
  *
  * Kernels, by case (run_gather / run_weight_grad / run_input_grad):
  *   depthwise (cin = cout = groups, e.g. the B-spline field)   direct loops (conv_kernels.h)
+ *   3x3x3 stride 1, >= 8 channels in and out per group,        Winograd F(2,3) (conv_winograd.h;
+ *   when switched on (HG_CONV_WINOGRAD=1; off by default)       the input gradient of a stride-1
+ *                                                               conv is such a correlation too)
  *   float32, kernel > 1x1x1, CPU with AVX-512F                  direct kernels (conv_avx512.c)
  *   otherwise (float64, 1x1x1, no AVX-512)                      im2col tiles + OpenBLAS GEMM
  *                                                               (1x1x1 stride 1: GEMM on x)
@@ -23,7 +26,9 @@
 #include "nn/nn.h"
 #include "nn/conv_internal.h"
 #include <cblas.h>
+#include <omp.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 
 /* What the backward needs besides its inputs. */
@@ -90,16 +95,52 @@ static inline bool conv_is_depthwise(const conv_geom *g) {
     return g->cin == g->groups && g->cout == g->groups;
 }
 
+/* Winograd F(2,3) (conv_winograd.h) for the stride-1 3x3x3 correlations with >= 8 channels
+ * in and out per group. Off unless HG_CONV_WINOGRAD=1 or hg_conv_use_winograd(true): on this
+ * machine (AVX-512 direct kernels at 130-160 GFLOP/s on one thread) it measured 0.4x-1.0x of
+ * their speed on the U-Net's layers (fwd + bwd, one thread's CPU time, 2026-12-16): its
+ * products run at the direct kernels' rate on 1/3.4 of the multiplies, but its transforms
+ * (memory-bound, O(64) per tile and channel, the weight's once per call) cost more than the
+ * multiplies saved. Exact to float32 rounding (tests/test_nn_conv.c). */
+static int winograd_state = -1; /* -1: not decided yet */
+static int64_t n_winograd;
+void hg_conv_use_winograd(bool on) { winograd_state = on; }
+int64_t conv_winograd_calls(void) { return n_winograd; }
+static void conv_winograd_count(void) { n_winograd++; }
+static bool conv_winograd_applies(const conv_geom *g) {
+    if (winograd_state < 0) {
+        const char *e = getenv("HG_CONV_WINOGRAD");
+        winograd_state = e && strcmp(e, "1") == 0;
+    }
+    return winograd_state && g->kd == 3 && g->kh == 3 && g->kw == 3 && g->sd == 1 && g->sh == 1 &&
+           g->sw == 1 && g->cin / g->groups >= 8 && g->cout / g->groups >= 8 && g->Do >= 2 &&
+           g->Ho >= 2 && g->Wo >= 2;
+}
+
 #define real float
 #define SFX f32
+#define WINO_FAST 1 /* the AVX-512 products where usable */
 #include "conv_kernels.h"
+#include "conv_winograd.h"
+#undef WINO_FAST
 #undef real
 #undef SFX
+#undef CONV_CAT_
+#undef CONV_CAT
+#undef CONV_FN
+#undef GEMM
 #define real double
 #define SFX f64
+#define WINO_FAST 0
 #include "conv_kernels.h"
+#include "conv_winograd.h"
+#undef WINO_FAST
 #undef real
 #undef SFX
+#undef CONV_CAT_
+#undef CONV_CAT
+#undef CONV_FN
+#undef GEMM
 
 /* ---- dtype dispatch of the three kernels ----------------------------------------------- */
 static int run_gather(const conv_geom *g, hg_dtype dt, const void *x, const void *w, void *y,
@@ -109,6 +150,8 @@ static int run_gather(const conv_geom *g, hg_dtype dt, const void *x, const void
         else dw_gather_f64(g, x, w, y, beta);
         return 0;
     }
+    if (conv_winograd_applies(g))
+        return dt == HG_F32 ? wino_gather_f32(g, x, w, y, (float)beta, s) : wino_gather_f64(g, x, w, y, beta, s);
     if (dt == HG_F32 && conv_avx512_usable(g, false))
         return conv_gather_avx512(g, x, w, y, (float)beta, s);
     return dt == HG_F32 ? gather_f32(g, x, w, y, (float)beta, s) : gather_f64(g, x, w, y, beta, s);
@@ -120,6 +163,8 @@ static int run_weight_grad(const conv_geom *g, hg_dtype dt, const void *x, const
         else dw_weight_grad_f64(g, x, gy, gw);
         return 0;
     }
+    if (conv_winograd_applies(g))
+        return dt == HG_F32 ? wino_weight_grad_f32(g, x, gy, gw, s) : wino_weight_grad_f64(g, x, gy, gw, s);
     if (dt == HG_F32 && conv_avx512_usable(g, true)) return conv_weight_grad_avx512(g, x, gy, gw, s);
     return dt == HG_F32 ? weight_grad_f32(g, x, gy, gw, s) : weight_grad_f64(g, x, gy, gw, s);
 }

@@ -707,6 +707,65 @@ int conv_weight_grad_avx512(const conv_geom *g, const float *x, const float *gy,
     return 0;
 }
 
+/* ---- the products of Winograd F(2,3) (conv_winograd.h), float32 -------------------------------
+ * For every transform point xi (64): M[xi] (cout, Tp) = U[xi] (cout, cin) @ V[xi] (cin, Tp) with
+ * gather's register tile (8 channels x 48 tiles; tap r = input channel r, at offset r Tp), and
+ * dU[xi] (cout, cin) += Gy[xi] (cout, Tp) V[xi] (cin, Tp)^T with weight_grad's (4 channels x
+ * 6 input channels over the Tp tiles). cout a multiple of 8, Tp of 16; no packing per call
+ * (the GEMM's was most of the time on these short products). */
+bool conv_avx512_wino_usable(int64_t cin, int64_t cout) {
+    return simd_on() && cout % 8 == 0 && cin <= 4096; /* off[] on the stack */
+}
+
+/* U8 (64, cout / 8, cin, 8) <- U (64, cout, cin): 8 channels' weights side by side */
+void conv_avx512_wino_pack(const float *U, int64_t cout, int64_t cin, float *U8) {
+    for (int xi = 0; xi < 64; xi++)
+        pack_weights(U + (int64_t)xi * cout * cin, cout, cout, cin, 8, U8 + (int64_t)xi * cout * cin);
+}
+
+void conv_avx512_wino_products(const float *U8, const float *V, float *M, int64_t cout, int64_t cin,
+                               int64_t Tp, int nt) {
+    n_calls++;
+    int32_t off[4096];
+    for (int64_t r = 0; r < cin; r++) off[r] = (int32_t)(r * Tp);
+#pragma omp parallel for collapse(2) num_threads(nt) schedule(static)
+    for (int xi = 0; xi < 64; xi++)
+        for (int64_t cb = 0; cb < cout / 8; cb++) {
+            const float *u = U8 + ((int64_t)xi * cout + cb * 8) * cin, *v = V + (int64_t)xi * cin * Tp;
+            float *m = M + ((int64_t)xi * cout + cb * 8) * Tp;
+            for (int64_t q0 = 0; q0 < Tp; q0 += 48) {
+                int64_t nv = (Tp - q0) / 16 < 3 ? (Tp - q0) / 16 : 3;
+                if (nv == 3) gather_tile3(v + q0, off, cin, u, m + q0, Tp);
+                else if (nv == 2) gather_tile2(v + q0, off, cin, u, m + q0, Tp);
+                else gather_tile1(v + q0, off, cin, u, m + q0, Tp);
+            }
+        }
+}
+
+void conv_avx512_wino_products_t(const float *Gy, const float *V, float *dU, int64_t cout, int64_t cin,
+                                 int64_t Tp, int nt) {
+    n_calls++;
+    int32_t off[4096];
+    for (int64_t r = 0; r < cin; r++) off[r] = (int32_t)(r * Tp);
+#pragma omp parallel for collapse(2) num_threads(nt) schedule(static)
+    for (int xi = 0; xi < 64; xi++)
+        for (int64_t cb = 0; cb < cout / 4; cb++) {
+            const float *gyb = Gy + ((int64_t)xi * cout + cb * 4) * Tp, *v = V + (int64_t)xi * cin * Tp;
+            float *du = dU + ((int64_t)xi * cout + cb * 4) * cin;
+            for (int64_t r = 0; r < cin; r += 6) {
+                int64_t nr = cin - r < 6 ? cin - r : 6;
+                switch (nr) {
+                case 6: wgrad_tile6(v, off + r, gyb, Tp, 1, 0, 0, Tp, du + r, cin); break;
+                case 5: wgrad_tile5(v, off + r, gyb, Tp, 1, 0, 0, Tp, du + r, cin); break;
+                case 4: wgrad_tile4(v, off + r, gyb, Tp, 1, 0, 0, Tp, du + r, cin); break;
+                case 3: wgrad_tile3(v, off + r, gyb, Tp, 1, 0, 0, Tp, du + r, cin); break;
+                case 2: wgrad_tile2(v, off + r, gyb, Tp, 1, 0, 0, Tp, du + r, cin); break;
+                default: wgrad_tile1(v, off + r, gyb, Tp, 1, 0, 0, Tp, du + r, cin); break;
+                }
+            }
+        }
+}
+
 #else /* no AVX-512 in this build: never chosen (conv_avx512_usable is false) */
 
 int conv_gather_avx512(const conv_geom *g, const float *x, const float *w, float *y, float beta,
@@ -723,6 +782,22 @@ int conv_input_grad_avx512(const conv_geom *g, const float *gy, const float *w, 
                            arena *scratch) {
     (void)g, (void)gy, (void)w, (void)gx, (void)scratch;
     return hg_fail("conv3d: AVX-512 kernels not built");
+}
+
+bool conv_avx512_wino_usable(int64_t cin, int64_t cout) {
+    (void)cin, (void)cout;
+    return false;
+}
+void conv_avx512_wino_pack(const float *U, int64_t cout, int64_t cin, float *U8) {
+    (void)U, (void)cout, (void)cin, (void)U8;
+}
+void conv_avx512_wino_products(const float *U8, const float *V, float *M, int64_t cout, int64_t cin,
+                               int64_t Tp, int nt) {
+    (void)U8, (void)V, (void)M, (void)cout, (void)cin, (void)Tp, (void)nt;
+}
+void conv_avx512_wino_products_t(const float *Gy, const float *V, float *dU, int64_t cout, int64_t cin,
+                                 int64_t Tp, int nt) {
+    (void)Gy, (void)V, (void)dU, (void)cout, (void)cin, (void)Tp, (void)nt;
 }
 
 #endif

@@ -30,6 +30,18 @@ int conv_input_grad_avx512(const conv_geom *g, const float *gy, const float *w, 
 int conv_weight_grad_avx512(const conv_geom *g, const float *x, const float *gy, float *gw,
                             arena *scratch);
 
+/* The 64 channel products of Winograd F(2,3) (conv_winograd.h) with the AVX-512 register
+ * tiles, float32; usable when cout is a multiple of 8 (and the CPU has AVX-512F).
+ *   products:   M[xi] (cout, Tp) = U[xi] (cout, cin) @ V[xi] (cin, Tp), U packed by wino_pack
+ *   products_t: dU[xi] (cout, cin) += Gy[xi] (cout, Tp) V[xi] (cin, Tp)^T
+ * Tp a multiple of 16; each output is one thread's. */
+bool conv_avx512_wino_usable(int64_t cin, int64_t cout);
+void conv_avx512_wino_pack(const float *U, int64_t cout, int64_t cin, float *U8);
+void conv_avx512_wino_products(const float *U8, const float *V, float *M, int64_t cout, int64_t cin,
+                               int64_t Tp, int nt);
+void conv_avx512_wino_products_t(const float *Gy, const float *V, float *dU, int64_t cout, int64_t cin,
+                                 int64_t Tp, int nt);
+
 /* Threads for a kernel of `flops` work (OpenMP, outputs split between threads): 1 by default,
  * HG_CONV_THREADS=n or hg_conv_set_threads(n) for more (n <= 0: back to the default); 1 for
  * small work whatever the setting. */
@@ -39,6 +51,12 @@ void hg_conv_set_threads(int n);
 /* Switch the AVX-512 kernels off (false) or back on where supported (true); for tests and
  * benchmarks comparing both paths. The environment variable HG_CONV_SIMD=0 does the same. */
 void hg_conv_use_simd(bool on);
+/* Switch Winograd F(2,3) for the stride-1 3x3x3 correlations on (true) or off (false, the
+ * default: slower than the direct kernels here, see conv.c; HG_CONV_WINOGRAD=1 switches it
+ * on); for tests and benchmarks comparing it with the direct kernels.
+ * conv_winograd_calls(): its runs so far. */
+void hg_conv_use_winograd(bool on);
+int64_t conv_winograd_calls(void);
 /* How many AVX-512 kernel runs so far (tests check that the fast path really ran). */
 int64_t conv_avx512_calls(void);
 

@@ -321,7 +321,4 @@ static void CONV_FN(bias_grad)(const real *gy, real *gb, int64_t N, int64_t C, i
     }
 }
 
-#undef CONV_CAT_
-#undef CONV_CAT
-#undef CONV_FN
-#undef GEMM
+/* (CONV_FN and GEMM stay defined for conv_winograd.h; conv.c undefines them.) */

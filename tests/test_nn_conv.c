@@ -396,7 +396,92 @@ static void test_simd_matches_portable(void **state) {
     arena_free(ar);
 }
 
-/* Every kernel (AVX-512 and portable, float32 and float64) gives the same bits on 1 and 2
+/* ---- Winograd F(2,3) against the direct kernels -------------------------------------------------
+ * Every stride-1 3x3x3 layer of the U-Net (base 16: its channel pairs, at its own resolution
+ * for the small ones, at 12^3 for the others, and l4c's 32 -> 32 at the full 64^3): forward,
+ * input gradient (a Winograd correlation with the flipped weight) and weight gradient within
+ * 1e-4 of the largest value, float32; plus odd sizes, padding 0 and 2, groups, conv_transpose3d. */
+static const conv_case wino_cases[] = {
+    {false, 1, 16, 16, 12, 12, 12, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false}, /* c1_2, lc1 */
+    {false, 1, 32, 16, 12, 12, 12, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false}, /* l3u */
+    {false, 1, 32, 32, 64, 64, 64, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false}, /* l4c */
+    {false, 1, 64, 32, 12, 12, 12, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false}, /* l2u */
+    {false, 1, 64, 64, 12, 12, 12, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false}, /* n3, l3c */
+    {false, 1, 128, 64, 16, 16, 16, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false}, /* l1u */
+    {false, 1, 128, 128, 16, 16, 16, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false}, /* l2c */
+    {false, 1, 128, 128, 8, 8, 8, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false}, /* n4 */
+    {false, 1, 256, 128, 8, 8, 8, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false}, /* l0u */
+    {false, 1, 256, 256, 8, 8, 8, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false}, /* l1c */
+    {false, 1, 256, 256, 4, 4, 4, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false}, /* n5 */
+    {false, 2, 8, 12, 7, 6, 9, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), true},  /* odd sizes */
+    {false, 1, 9, 8, 7, 8, 5, {3, 3, 3}, ARGS(1, 1, 1, 0, 0, 0, 0, 0, 0, 1), false},  /* pad 0 */
+    {false, 1, 8, 10, 5, 6, 7, {3, 3, 3}, ARGS(1, 1, 1, 2, 2, 2, 0, 0, 0, 1), false}, /* pad 2 */
+    {false, 1, 16, 32, 6, 5, 7, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 2), false}, /* groups */
+    {true, 1, 8, 16, 5, 6, 5, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), true},
+};
+static void test_winograd_matches_direct(void **state) {
+    hg_conv_use_winograd(true);
+    hg_ctx *c = OK_PTR(hg_ctx_new(1 << 28, 1 << 28));
+    arena *ar = OK_PTR(arena_new("t", 1 << 28));
+    hg_rng r;
+    hg_rng_seed(&r, 25);
+    for (size_t i = 0; i < sizeof wino_cases / sizeof wino_cases[0]; i++) {
+        const conv_case *t = &wino_cases[i];
+        tensor *x, *w, *b;
+        make_inputs(ar, &r, t, HG_F32, &x, &w, &b);
+        int64_t ysh[5] = {t->N, t->cout, out_size(t, 0), out_size(t, 1), out_size(t, 2)};
+        tensor *seed = rand_tensor(ar, &r, HG_F32, 5, ysh, -1, 1);
+        hg_conv_use_winograd(false);
+        int64_t calls0 = conv_winograd_calls();
+        conv_result direct = forward_backward(c, ar, t, x, w, b, seed);
+        assert_int_equal(conv_winograd_calls(), calls0);
+        hg_conv_use_winograd(true);
+        conv_result wino = forward_backward(c, ar, t, x, w, b, seed);
+        if (conv_winograd_calls() != calls0 + 4) /* forward (twice), input and weight gradients */
+            fail_msg("case %zu: %lld Winograd runs, expected 4", i, (long long)(conv_winograd_calls() - calls0));
+        char what[64];
+        snprintf(what, sizeof what, "case %zu: y", i);
+        assert_close_scaled(what, wino.y, direct.y, 1e-4);
+        snprintf(what, sizeof what, "case %zu: gx", i);
+        assert_close_scaled(what, wino.gx, direct.gx, 1e-4);
+        snprintf(what, sizeof what, "case %zu: gw", i);
+        assert_close_scaled(what, wino.gw, direct.gw, 1e-4);
+        if (b) assert_close_scaled("gb", wino.gb, direct.gb, 1e-6);
+        arena_reset(ar);
+    }
+    hg_conv_use_winograd(false);
+    hg_ctx_free(c);
+    arena_free(ar);
+}
+
+/* Winograd in float64 passes the same gradchecks as the direct path (eps 1e-3: conv is linear)
+ * and matches the direct reference to 1e-12. */
+static void test_winograd_gradcheck(void **state) {
+    hg_conv_use_winograd(true);
+    static const conv_case small[] = {
+        {false, 1, 8, 8, 4, 5, 3, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), true},
+        {false, 1, 8, 9, 3, 4, 5, {3, 3, 3}, ARGS(1, 1, 1, 0, 0, 0, 0, 0, 0, 1), false},
+        {true, 1, 9, 8, 3, 3, 4, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false},
+    };
+    for (size_t i = 0; i < sizeof small / sizeof small[0]; i++) {
+        int64_t calls0 = conv_winograd_calls();
+        check_case(&small[i], 300 + i, 200);
+        assert_true(conv_winograd_calls() > calls0);
+        arena *ar = OK_PTR(arena_new("t", 1 << 24));
+        hg_ctx *c = OK_PTR(hg_ctx_new(1 << 24, 1 << 24));
+        hg_rng r;
+        hg_rng_seed(&r, 400 + i);
+        tensor *x, *w, *b;
+        make_inputs(ar, &r, &small[i], HG_F64, &x, &w, &b);
+        assert_close_scaled("float64 forward", OK_PTR(run_op(c, &small[i], x, w, b)),
+                            reference(ar, &small[i], x, w, b), 1e-12);
+        hg_ctx_free(c);
+        arena_free(ar);
+    }
+    hg_conv_use_winograd(false);
+}
+
+/* Every kernel (AVX-512, Winograd and portable) gives the same bits on 1 and 2
  * threads: threads split outputs, never the terms of one sum. The AVX-512 cases, the tiny
  * U-Net's (base 2: channels padded) and the B-spline field's depthwise stride-8 conv. */
 static const conv_case thread_cases[] = {
@@ -413,10 +498,11 @@ static void test_threads_give_the_same_bits(void **state) {
     hg_rng_seed(&r, 23);
     const size_t n_simd = sizeof simd_cases / sizeof simd_cases[0];
     const size_t n_thr = sizeof thread_cases / sizeof thread_cases[0];
-    for (int simd = 0; simd < 2; simd++)
+    for (int simd = 0; simd < 3; simd++) /* portable, AVX-512, AVX-512 with Winograd */
         for (size_t i = 0; i < n_simd + n_thr; i++) {
             const conv_case *t = i < n_simd ? &simd_cases[i] : &thread_cases[i - n_simd];
-            hg_conv_use_simd(simd);
+            hg_conv_use_simd(simd > 0);
+            hg_conv_use_winograd(simd == 2);
             tensor *x, *w, *b;
             make_inputs(ar, &r, t, HG_F32, &x, &w, &b);
             int64_t ysh[5] = {t->N, t->cout, out_size(t, 0), out_size(t, 1), out_size(t, 2)};
@@ -433,6 +519,7 @@ static void test_threads_give_the_same_bits(void **state) {
             arena_reset(ar);
         }
     hg_conv_use_simd(true);
+    hg_conv_use_winograd(false);
     hg_conv_set_threads(0);
     hg_ctx_free(c);
     arena_free(ar);
@@ -561,6 +648,8 @@ int main(void) {
         cmocka_unit_test(test_pytorch_fixtures),
         cmocka_unit_test(test_simd_matches_portable),
         cmocka_unit_test(test_threads_give_the_same_bits),
+        cmocka_unit_test(test_winograd_matches_direct),
+        cmocka_unit_test(test_winograd_gradcheck),
         cmocka_unit_test(test_recording),
         cmocka_unit_test(test_errors),
         cmocka_unit_test(test_init),
