@@ -10,9 +10,8 @@
  *   conv3d_suite_gflops            forward + backward of every conv of the U-Net at 64^3 (with
  *                                  multiplicity), total FLOPs / total time, one thread
  *                                  (conv3d_suite_fwd_s / _bwd_s: its seconds)
- *   conv3d_suite_mt_gflops         the same with OpenMP's thread count (OMP_NUM_THREADS) given
- *                                  to the conv kernels (which use 1 unless told, see
- *                                  conv_internal.h), wall time
+ *   conv3d_suite_mt_gflops         the same with OpenMP's thread count (OMP_NUM_THREADS, the
+ *                                  conv kernels' default, see conv_internal.h), wall time
  * One-thread figures use the thread's CPU time (see now()), the _mt ones wall time.
  * HG_BENCH_VERBOSE=1 prints every layer of the suite to stderr. Run with
  * OPENBLAS_NUM_THREADS=1 (make bench does). */

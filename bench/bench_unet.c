@@ -8,8 +8,10 @@
  *                          backward, Adam) and nothing else
  *   unet_infer_tensors_mb  most tensor memory the inference pass held at once (no conv scratch)
  *   unet_fwd_conv_gflop    the forward's conv FLOPs counted from the layer shapes (57 expected)
+ *   unet_threads           OpenMP's thread count, which the conv kernels use too
  * Times are the best of `reps` runs after a warm-up (the machine is shared and noisy). */
 #include <cblas.h>
+#include <omp.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -169,6 +171,7 @@ int main(void) {
         infer_peak = o.peak_bytes;
     }
     double sg = sgemm_gflops();
+    printf("unet_threads: %d threads\n", omp_get_max_threads());
     printf("unet_fwd_s: %.3f s\n", fwd);
     printf("unet_fwd_bwd_s: %.3f s\n", fwd_bwd);
     printf("conv_gflops: %.1f GFLOP/s\n", 171.0 / fwd_bwd);

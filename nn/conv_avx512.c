@@ -61,20 +61,22 @@ static bool simd_on(void) {
     return simd_state == 1;
 }
 
-/* Threads for the conv kernels: 1 unless HG_CONV_THREADS (or hg_conv_set_threads) says more.
- * Not OMP_NUM_THREADS: on this shared 2-vCPU machine two threads measured 2-5x slower than
- * one whenever other processes keep the CPUs busy (every parallel region ends in a barrier
- * that waits for a preempted thread), though ~1.8x faster on an idle machine. */
+/* Threads for the conv kernels: OpenMP's count (omp_get_max_threads: --threads, or
+ * OMP_NUM_THREADS, or all cores) unless HG_CONV_THREADS or hg_conv_set_threads says otherwise.
+ * Both vCPUs of this 2-vCPU machine: ~1.5x the conv rate of one when the machine is idle
+ * (202 against 135 GFLOP/s for the U-Net's suite); on a machine whose other processes keep
+ * the CPUs busy, two threads can be slower than one (a parallel region ends in a barrier that
+ * waits for a preempted thread): run with --threads 1 (or HG_CONV_THREADS=1) there. The
+ * results do not depend on the count (threads split outputs, never the terms of a sum). */
 static int n_threads = -1;
 
 void hg_conv_set_threads(int n) { n_threads = n > 0 ? n : -1; }
 
 int conv_threads(double flops) {
-    if (n_threads < 0) {
-        const char *e = getenv("HG_CONV_THREADS");
-        n_threads = e && atoi(e) > 0 ? atoi(e) : 1;
-    }
-    return flops < 4e6 ? 1 : n_threads; /* small work does not pay for the fork */
+    if (flops < 4e6) return 1; /* small work does not pay for the fork */
+    if (n_threads > 0) return n_threads;
+    const char *e = getenv("HG_CONV_THREADS");
+    return e && atoi(e) > 0 ? atoi(e) : omp_get_max_threads();
 }
 
 /* The padded layout of one sample and group. With stride s > 1 along an axis, the padded

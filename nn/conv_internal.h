@@ -42,9 +42,9 @@ void conv_avx512_wino_products(const float *U8, const float *V, float *M, int64_
 void conv_avx512_wino_products_t(const float *Gy, const float *V, float *dU, int64_t cout, int64_t cin,
                                  int64_t Tp, int nt);
 
-/* Threads for a kernel of `flops` work (OpenMP, outputs split between threads): 1 by default,
- * HG_CONV_THREADS=n or hg_conv_set_threads(n) for more (n <= 0: back to the default); 1 for
- * small work whatever the setting. */
+/* Threads for a kernel of `flops` work (OpenMP, outputs split between threads): OpenMP's
+ * count (omp_get_max_threads) by default, HG_CONV_THREADS=n or hg_conv_set_threads(n) for
+ * another (n <= 0: back to the default); 1 for small work whatever the setting. */
 int conv_threads(double flops);
 void hg_conv_set_threads(int n);
 
