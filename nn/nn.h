@@ -26,6 +26,9 @@ tensor *hg_conv_transpose3d(hg_ctx *c, tensor *x, tensor *w, tensor *bias, hg_co
 /* ---- nn/norm.c ----------------------------------------------------------------------- */
 /* Per (n, c) over D*H*W, biased variance; gamma/beta (C) or NULL for no affine. */
 tensor *hg_instance_norm3d(hg_ctx *c, tensor *x, tensor *gamma, tensor *beta, double eps);
+/* leaky_relu(instance_norm3d(x, NULL, NULL, eps), slope) in one op, equal bit for bit to the
+ * two (the U-Net's pairs): one pass each way, and no normalized volume kept for the backward. */
+tensor *hg_instance_norm_lrelu3d(hg_ctx *c, tensor *x, double eps, double slope);
 /* Zeroes whole channels with probability p and scales the rest by 1/(1-p) when c->training;
  * identity (no copy, no node) otherwise. */
 tensor *hg_dropout3d(hg_ctx *c, tensor *x, double p, hg_rng *rng);

@@ -134,6 +134,90 @@ void hg_instance_norm3d_backward(hg_ctx *c, hg_node *n) {
     arena_release(c->scratch, mark);
 }
 
+/* ---- instance_norm3d + leaky_relu, fused ------------------------------------------------------
+ * z = leaky_relu(instance_norm3d(x)) (no gamma, beta: the U-Net's pairs), the same arithmetic
+ * as the two ops (equal bit for bit, output and gradient) in one pass over the volume each
+ * way, without the normalized volume in memory: the backward recomputes it. */
+typedef struct inorm_lrelu_saved {
+    int64_t N, C, S;
+    double slope;
+    double *mean, *rstd; /* (N*C) */
+} inorm_lrelu_saved;
+
+/* x (N,C,D,H,W) -> z (N,C,D,H,W): y = (x - mean_nc) rstd_nc, z = y > 0 ? y : slope y. */
+tensor *hg_instance_norm_lrelu3d(hg_ctx *c, tensor *x, double eps, double slope) {
+    if (!x) return NULL;
+    if (check_volume("instance_norm_lrelu3d", x, "x")) return NULL;
+    if (!(eps >= 0) || !isfinite(eps)) { hg_fail("instance_norm_lrelu3d: eps must be finite and >= 0, got %g", eps); return NULL; }
+    if (!isfinite(slope)) { hg_fail("instance_norm_lrelu3d: slope must be finite, got %g", slope); return NULL; }
+    const int64_t N = x->shape[0], C = x->shape[1], S = x->shape[2] * x->shape[3] * x->shape[4];
+    if (S == 0) { hg_fail("instance_norm_lrelu3d: x has no voxels"); return NULL; }
+    tensor *z = hg_out(c, x->dtype, x->ndim, x->shape);
+    inorm_lrelu_saved *sv = hg_alloc(c, sizeof *sv);
+    double *mean = hg_alloc(c, sizeof(double) * (size_t)(N * C + 1));
+    double *rstd = hg_alloc(c, sizeof(double) * (size_t)(N * C + 1));
+    if (!z || !sv || !mean || !rstd) return NULL;
+    int bad = 0;
+    HG_DISPATCH(x->dtype, {
+        const real *xd = x->data;
+        real *zd = z->data;
+        const real sl = (real)slope;
+        _Pragma("omp parallel for schedule(dynamic, 1) reduction(|:bad)")
+        for (int64_t nc = 0; nc < N * C; nc++) {
+            const real *xp = xd + nc * S;
+            real *zp = zd + nc * S;
+            double sum = 0;
+            for (int64_t i = 0; i < S; i++) sum += xp[i];
+            double mu = sum / (double)S, ss = 0;
+            for (int64_t i = 0; i < S; i++) { double d = xp[i] - mu; ss += d * d; }
+            double r = 1.0 / sqrt(ss / (double)S + eps);
+            if (!isfinite(mu) || !isfinite(r)) bad = 1;
+            mean[nc] = mu;
+            rstd[nc] = r;
+            const double a = r, b = 0.0 - mu * a; /* instance_norm3d's y = a x + b, gamma 1, beta 0 */
+            for (int64_t i = 0; i < S; i++) {
+                const real y = (real)(a * xp[i] + b);
+                zp[i] = y > 0 ? y : sl * y;
+            }
+        }
+    });
+    if (bad) { hg_fail("instance_norm_lrelu3d: x has NaN or Inf values (or zero variance with eps 0)"); return NULL; }
+    *sv = (inorm_lrelu_saved){N, C, S, slope, mean, rstd};
+    return hg_record(c, HG_OP_INSTANCE_NORM_LRELU3D, z, 1, &x, sv);
+}
+
+/* gy = gz (y > 0 ? 1 : slope) with y recomputed as the forward made it, then instance_norm3d's
+ * rule (gamma 1): gx = r (gy - mean(gy) - xhat mean(gy xhat)). */
+void hg_instance_norm_lrelu3d_backward(hg_ctx *c, hg_node *n) {
+    const inorm_lrelu_saved *sv = n->params;
+    tensor *x = n->in[0], *gx = hg_grad(c, x);
+    if (!gx) return;
+    const int64_t N = sv->N, C = sv->C, S = sv->S;
+    HG_DISPATCH(x->dtype, {
+        const real *xd = x->data, *gzd = n->out->grad->data;
+        real *gxd = gx->data;
+        const real sl = (real)sv->slope;
+        _Pragma("omp parallel for schedule(dynamic, 1)")
+        for (int64_t nc = 0; nc < N * C; nc++) {
+            const real *xp = xd + nc * S, *gp = gzd + nc * S;
+            const double mu = sv->mean[nc], r = sv->rstd[nc], a = r, b = 0.0 - mu * a;
+            double s_g = 0, s_gx = 0;
+            for (int64_t i = 0; i < S; i++) {
+                const real y = (real)(a * xp[i] + b), gy = y > 0 ? gp[i] : sl * gp[i];
+                s_g += gy;
+                s_gx += gy * ((xp[i] - mu) * r);
+            }
+            const double mean_gxhat = s_g / (double)S, mean_gxhat_xhat = s_gx / (double)S;
+            real *gxp = gxd + nc * S;
+            for (int64_t i = 0; i < S; i++) {
+                const real y = (real)(a * xp[i] + b), gy = y > 0 ? gp[i] : sl * gp[i];
+                double xhat = (xp[i] - mu) * r;
+                gxp[i] += (real)(r * ((double)gy - mean_gxhat - xhat * mean_gxhat_xhat));
+            }
+        }
+    });
+}
+
 /* ---- dropout3d ---------------------------------------------------------------------------- */
 
 /* The factor of every (n, c): 0 for a dropped channel, 1/(1-p) for a kept one. */

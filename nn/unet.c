@@ -138,17 +138,20 @@ static tensor *conv(pass *r, hg_unet_weight i, tensor *x) {
     int pad = specs[i].k == 3 ? 1 : 0;
     return hg_conv3d(r->c, x, r->m->w[i], NULL, HG_CONV_ARGS(specs[i].stride, pad));
 }
-static tensor *inorm(pass *r, tensor *x) { return hg_instance_norm3d(r->c, x, NULL, NULL, r->m->cfg.eps); }
 static tensor *lrelu(pass *r, tensor *x) { return hg_leaky_relu(r->c, x, r->m->cfg.slope); }
+/* lrelu(inorm(x)) as one op (the same bits, one pass, no normalized volume kept) */
+static tensor *inorm_lrelu(pass *r, tensor *x) {
+    return hg_instance_norm_lrelu3d(r->c, x, r->m->cfg.eps, r->m->cfg.slope);
+}
 static tensor *drop(pass *r, tensor *x) { return hg_dropout3d(r->c, x, r->m->cfg.dropout, r->rng); }
 static tensor *up(pass *r, tensor *x) { return hg_upsample_nearest3d(r->c, x, 2); }
 
 /* torch's three Sequential blocks: nlc = [inorm, lrelu, conv], cnl = [conv, inorm, lrelu],
  * nluc = [inorm, lrelu, up x2, conv, inorm, lrelu]. */
-static tensor *nlc(pass *r, hg_unet_weight i, tensor *x) { return conv(r, i, lrelu(r, inorm(r, x))); }
-static tensor *cnl(pass *r, hg_unet_weight i, tensor *x) { return lrelu(r, inorm(r, conv(r, i, x))); }
+static tensor *nlc(pass *r, hg_unet_weight i, tensor *x) { return conv(r, i, inorm_lrelu(r, x)); }
+static tensor *cnl(pass *r, hg_unet_weight i, tensor *x) { return inorm_lrelu(r, conv(r, i, x)); }
 static tensor *nluc(pass *r, hg_unet_weight i, tensor *x) {
-    return lrelu(r, inorm(r, conv(r, i, up(r, lrelu(r, inorm(r, x))))));
+    return inorm_lrelu(r, conv(r, i, up(r, inorm_lrelu(r, x))));
 }
 static tensor *cat2(pass *r, tensor *a, tensor *b) { return hg_concat(r->c, 2, (tensor *[]){a, b}, 1); }
 
@@ -224,7 +227,7 @@ static int run(pass *r, tensor *x, bool want_feat, hg_unet_out *o) {
     KEEP(0, false, &out);
     tensor *ctx[4];
     ctx[0] = lrelu(r, out);
-    out = lrelu(r, inorm(r, out));
+    out = inorm_lrelu(r, out);
     KEEP(0, true, &ctx[0], &out); /* marks[1]: above ctx[0] */
 
     /* L2..L4: stride-2 conv, the same [inorm, lrelu, conv] twice with dropout between. */
@@ -234,7 +237,7 @@ static int run(pass *r, tensor *x, bool want_feat, hg_unet_out *o) {
         res = out;
         out = nlc(r, down[k][1], drop(r, nlc(r, down[k][1], out)));
         out = hg_add(r->c, out, res);
-        ctx[k + 1] = lrelu(r, inorm(r, out));
+        ctx[k + 1] = inorm_lrelu(r, out);
         KEEP(k + 1, true, &ctx[k + 1]); /* marks[k + 2]: above ctx[k + 1] */
         out = ctx[k + 1];
     }
@@ -245,7 +248,7 @@ static int run(pass *r, tensor *x, bool want_feat, hg_unet_out *o) {
     out = nlc(r, HG_UNET_N5, drop(r, nlc(r, HG_UNET_N5, out)));
     out = hg_add(r->c, out, res);
     out = nluc(r, HG_UNET_L0U, out);
-    out = lrelu(r, inorm(r, conv(r, HG_UNET_L0, out)));
+    out = inorm_lrelu(r, conv(r, HG_UNET_L0, out));
     KEEP(4, false, &out);
 
     /* Decoder level 1 (S/8 -> S/4); ctx[3] is consumed, so release down to below it. */
@@ -263,12 +266,12 @@ static int run(pass *r, tensor *x, bool want_feat, hg_unet_out *o) {
      * nluc written out, with KEEP points where it reaches full resolution. */
     tensor *ds3 = cnl(r, HG_UNET_L3C, cat2(r, out, ctx[1]));
     side = hg_add(r->c, up(r, side), conv(r, HG_UNET_DS3, ds3));
-    out = up(r, lrelu(r, inorm(r, conv(r, HG_UNET_L3, ds3))));
+    out = up(r, inorm_lrelu(r, conv(r, HG_UNET_L3, ds3)));
     if (!want_feat) ds3 = NULL;
     KEEP(1, false, &side, &out, &ds2, &ds3);
     out = conv(r, HG_UNET_L3U, out);
     KEEP(1, false, &side, &out, &ds2, &ds3);
-    out = lrelu(r, inorm(r, out));
+    out = inorm_lrelu(r, out);
     KEEP(1, false, &side, &out, &ds2, &ds3);
 
     /* Level 4 (S): the l4c tap and pred, plus the side outputs brought up to S. */
@@ -276,7 +279,7 @@ static int run(pass *r, tensor *x, bool want_feat, hg_unet_out *o) {
     KEEP(0, false, &side, &f4, &ds2, &ds3);
     f4 = conv(r, HG_UNET_L4C, f4);
     KEEP(0, false, &side, &f4, &ds2, &ds3);
-    f4 = lrelu(r, inorm(r, f4));
+    f4 = inorm_lrelu(r, f4);
     KEEP(0, false, &side, &f4, &ds2, &ds3);
     tensor *field = conv(r, HG_UNET_L4, f4);
     if (!want_feat) f4 = NULL;

@@ -102,6 +102,49 @@ static void test_inorm_errors(void **state) {
 
 /* ---- dropout3d ------------------------------------------------------------------------------ */
 
+/* ---- instance_norm3d + leaky_relu, fused ---------------------------------------------------- */
+static tensor *f_inorm_lrelu(hg_ctx *c, tensor *const *in, void *user) {
+    return hg_instance_norm_lrelu3d(c, in[0], 1e-5, 0.01);
+}
+static tensor *f_inorm_then_lrelu(hg_ctx *c, tensor *const *in, void *user) {
+    return hg_leaky_relu(c, hg_instance_norm3d(c, in[0], NULL, NULL, 1e-5), 0.01);
+}
+
+/* The fused op against the two ops it replaces: the same bits, forward and gradient, in both
+ * dtypes (also with volumes large enough for the parallel paths); a float64 gradcheck; and
+ * its bad-input errors. */
+static void test_inorm_lrelu_is_the_composition(void **state) {
+    hg_rng r;
+    hg_rng_seed(&r, 71);
+    arena *a = OK_PTR(arena_new("t", 1 << 26));
+    for (int dt = 0; dt < 2; dt++)
+        for (int big = 0; big < 2; big++) {
+            const hg_dtype t = dt ? HG_F32 : HG_F64;
+            tensor *x = big ? rand_tensor(a, &r, t, HG_SHAPE(1, 6, 20, 18, 22), -2, 3)
+                            : rand_tensor(a, &r, t, HG_SHAPE(2, 3, 4, 3, 5), -2, 3);
+            thread_run fused = thread_run_once(f_inorm_lrelu, 1, &x, NULL);
+            thread_run both = thread_run_once(f_inorm_then_lrelu, 1, &x, NULL);
+            assert_int_equal(fused.n, both.n);
+            if (memcmp(fused.bytes, both.bytes, (size_t)fused.n))
+                fail_msg("dtype %d, big %d: the fused op differs from instance_norm3d + leaky_relu", dt, big);
+            free(fused.bytes);
+            free(both.bytes);
+        }
+    tensor *x = rand_tensor(a, &r, HG_F64, HG_SHAPE(1, 2, 3, 4, 3), -1, 1);
+    hg_gc_opts o = {.eps = 1e-6, .atol = 1e-7, .rtol = 1e-6, .kink = 1e-3};
+    GRADCHECK(f_inorm_lrelu, 1, &x, NULL, &o);
+    hg_ctx *c = OK_PTR(hg_ctx_new(1 << 24, 1 << 24));
+    assert_null(hg_instance_norm_lrelu3d(c, OK_PTR(rand_tensor(a, &r, HG_F32, HG_SHAPE(2, 3, 4), 0, 1)), 1e-5, 0.01));
+    assert_non_null(strstr(hg_error(), "instance_norm_lrelu3d"));
+    assert_null(hg_instance_norm_lrelu3d(c, x, -1, 0.01));
+    assert_null(hg_instance_norm_lrelu3d(c, x, 1e-5, NAN));
+    tensor *bad = OK_PTR(tensor_copy(a, x));
+    tensor_set(bad, 3, NAN);
+    assert_null(hg_instance_norm_lrelu3d(c, bad, 1e-5, 0.01));
+    hg_ctx_free(c);
+    arena_free(a);
+}
+
 static void test_dropout_eval_is_identity(void **state) {
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
     hg_rng r; hg_rng_seed(&r, 31);
@@ -285,6 +328,7 @@ int main(void) {
         cmocka_unit_test(test_inorm_statistics),
         cmocka_unit_test(test_inorm_pytorch),
         cmocka_unit_test(test_inorm_errors),
+        cmocka_unit_test(test_inorm_lrelu_is_the_composition),
         cmocka_unit_test(test_dropout_eval_is_identity),
         cmocka_unit_test(test_dropout_train_rule_and_rate),
         cmocka_unit_test(test_dropout_mask_reproducible),
