@@ -97,8 +97,10 @@ static inline bool conv_is_depthwise(const conv_geom *g) {
 
 /* Winograd F(2,3) (conv_winograd.h) for the stride-1 3x3x3 correlations with >= 8 channels
  * in and out per group. Off unless HG_CONV_WINOGRAD=1 or hg_conv_use_winograd(true): on this
- * machine (AVX-512 direct kernels at 130-160 GFLOP/s on one thread) it measured 0.4x-1.0x of
- * their speed on the U-Net's layers (fwd + bwd, one thread's CPU time, 2026-12-16): its
+ * machine (AVX-512 direct kernels at 130-160 GFLOP/s on one thread) it measured 0.2x-1.0x of
+ * their speed on the U-Net's layers (fwd + bwd, one thread's CPU time, 2026-12-16: 16 -> 16
+ * channels at 64^3 0.45x, 32 -> 32 at 64^3 0.8x, 64 -> 64 at 32^3 1.0x, 128 -> 128 at 16^3
+ * 0.9x, 256 -> 256 at 8^3 0.4x, at 4^3 0.2x): its
  * products run at the direct kernels' rate on 1/3.4 of the multiplies, but its transforms
  * (memory-bound, O(64) per tile and channel, the weight's once per call) cost more than the
  * multiplies saved. Exact to float32 rounding (tests/test_nn_conv.c). */
