@@ -398,13 +398,14 @@ static void test_simd_matches_portable(void **state) {
 
 /* ---- Winograd F(2,3) against the direct kernels -------------------------------------------------
  * Every stride-1 3x3x3 layer of the U-Net (base 16: its channel pairs, at its own resolution
- * for the small ones, at 12^3 for the others, and l4c's 32 -> 32 at the full 64^3): forward,
+ * for the small ones, at 12^3 - 32^3 for the 64^3 and 32^3 ones, whose sums have the same
+ * length: cin 27 terms per output whatever the resolution): forward,
  * input gradient (a Winograd correlation with the flipped weight) and weight gradient within
  * 1e-4 of the largest value, float32; plus odd sizes, padding 0 and 2, groups, conv_transpose3d. */
 static const conv_case wino_cases[] = {
     {false, 1, 16, 16, 12, 12, 12, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false}, /* c1_2, lc1 */
     {false, 1, 32, 16, 12, 12, 12, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false}, /* l3u */
-    {false, 1, 32, 32, 64, 64, 64, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false}, /* l4c */
+    {false, 1, 32, 32, 32, 32, 32, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false}, /* l4c, n2 */
     {false, 1, 64, 32, 12, 12, 12, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false}, /* l2u */
     {false, 1, 64, 64, 12, 12, 12, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false}, /* n3, l3c */
     {false, 1, 128, 64, 16, 16, 16, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false}, /* l1u */
