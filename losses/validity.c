@@ -106,8 +106,8 @@ tensor *hg_validity(hg_ctx *c, tensor *X, const hg_tet_rest *rest, const hg_vali
     HG_DISPATCH(X->dtype, {
         const real *x = X->data;
         real *G = Gv;
-        _Pragma("omp parallel for schedule(static) reduction(+ : total) if (T > 4096)")
-        for (int64_t t = 0; t < T; t++) {
+        /* the mean in fixed chunks: the same bits whatever the thread count (HG_DET_SUM) */
+        HG_DET_SUM(T, T > 4096, t, total, {
             const int64_t *tv = rest->tets + 4 * t;
             const double *dmi = rest->dm_inv + 9 * t;
             double Ds[9], F[9], g[9];
@@ -116,10 +116,10 @@ tensor *hg_validity(hg_ctx *c, tensor *X, const hg_tet_rest *rest, const hg_vali
             for (int i = 0; i < 3; i++)
                 for (int j = 0; j < 3; j++)
                     F[3 * i + j] = Ds[3 * i] * dmi[j] + Ds[3 * i + 1] * dmi[3 + j] + Ds[3 * i + 2] * dmi[6 + j];
-            total += hg_validity_tet(F, eps, theta, G ? g : NULL);
+            acc += hg_validity_tet(F, eps, theta, G ? g : NULL);
             if (G)
                 for (int k = 0; k < 9; k++) G[9 * t + k] = (real)g[k];
-        }
+        });
     });
     tensor_set(out, 0, total / (double)T);
     validity_node *p = NULL;

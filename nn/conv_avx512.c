@@ -61,20 +61,22 @@ static bool simd_on(void) {
     return simd_state == 1;
 }
 
-/* Threads for the conv kernels: 1 unless HG_CONV_THREADS (or hg_conv_set_threads) says more.
- * Not OMP_NUM_THREADS: on this shared 2-vCPU machine two threads measured 2-5x slower than
- * one whenever other processes keep the CPUs busy (every parallel region ends in a barrier
- * that waits for a preempted thread), though ~1.8x faster on an idle machine. */
+/* Threads for the conv kernels: OpenMP's count (omp_get_max_threads: --threads, or
+ * OMP_NUM_THREADS, or all cores) unless HG_CONV_THREADS or hg_conv_set_threads says otherwise.
+ * Both vCPUs of this 2-vCPU machine: ~1.5x the conv rate of one when the machine is idle
+ * (202 against 135 GFLOP/s for the U-Net's suite); on a machine whose other processes keep
+ * the CPUs busy, two threads can be slower than one (a parallel region ends in a barrier that
+ * waits for a preempted thread): run with --threads 1 (or HG_CONV_THREADS=1) there. The
+ * results do not depend on the count (threads split outputs, never the terms of a sum). */
 static int n_threads = -1;
 
 void hg_conv_set_threads(int n) { n_threads = n > 0 ? n : -1; }
 
 int conv_threads(double flops) {
-    if (n_threads < 0) {
-        const char *e = getenv("HG_CONV_THREADS");
-        n_threads = e && atoi(e) > 0 ? atoi(e) : 1;
-    }
-    return flops < 4e6 ? 1 : n_threads; /* small work does not pay for the fork */
+    if (flops < 4e6) return 1; /* small work does not pay for the fork */
+    if (n_threads > 0) return n_threads;
+    const char *e = getenv("HG_CONV_THREADS");
+    return e && atoi(e) > 0 ? atoi(e) : omp_get_max_threads();
 }
 
 /* The padded layout of one sample and group. With stride s > 1 along an axis, the padded
@@ -707,6 +709,65 @@ int conv_weight_grad_avx512(const conv_geom *g, const float *x, const float *gy,
     return 0;
 }
 
+/* ---- the products of Winograd F(2,3) (conv_winograd.h), float32 -------------------------------
+ * For every transform point xi (64): M[xi] (cout, Tp) = U[xi] (cout, cin) @ V[xi] (cin, Tp) with
+ * gather's register tile (8 channels x 48 tiles; tap r = input channel r, at offset r Tp), and
+ * dU[xi] (cout, cin) += Gy[xi] (cout, Tp) V[xi] (cin, Tp)^T with weight_grad's (4 channels x
+ * 6 input channels over the Tp tiles). cout a multiple of 8, Tp of 16; no packing per call
+ * (the GEMM's was most of the time on these short products). */
+bool conv_avx512_wino_usable(int64_t cin, int64_t cout) {
+    return simd_on() && cout % 8 == 0 && cin <= 4096; /* off[] on the stack */
+}
+
+/* U8 (64, cout / 8, cin, 8) <- U (64, cout, cin): 8 channels' weights side by side */
+void conv_avx512_wino_pack(const float *U, int64_t cout, int64_t cin, float *U8) {
+    for (int xi = 0; xi < 64; xi++)
+        pack_weights(U + (int64_t)xi * cout * cin, cout, cout, cin, 8, U8 + (int64_t)xi * cout * cin);
+}
+
+void conv_avx512_wino_products(const float *U8, const float *V, float *M, int64_t cout, int64_t cin,
+                               int64_t Tp, int nt) {
+    n_calls++;
+    int32_t off[4096];
+    for (int64_t r = 0; r < cin; r++) off[r] = (int32_t)(r * Tp);
+#pragma omp parallel for collapse(2) num_threads(nt) schedule(static)
+    for (int xi = 0; xi < 64; xi++)
+        for (int64_t cb = 0; cb < cout / 8; cb++) {
+            const float *u = U8 + ((int64_t)xi * cout + cb * 8) * cin, *v = V + (int64_t)xi * cin * Tp;
+            float *m = M + ((int64_t)xi * cout + cb * 8) * Tp;
+            for (int64_t q0 = 0; q0 < Tp; q0 += 48) {
+                int64_t nv = (Tp - q0) / 16 < 3 ? (Tp - q0) / 16 : 3;
+                if (nv == 3) gather_tile3(v + q0, off, cin, u, m + q0, Tp);
+                else if (nv == 2) gather_tile2(v + q0, off, cin, u, m + q0, Tp);
+                else gather_tile1(v + q0, off, cin, u, m + q0, Tp);
+            }
+        }
+}
+
+void conv_avx512_wino_products_t(const float *Gy, const float *V, float *dU, int64_t cout, int64_t cin,
+                                 int64_t Tp, int nt) {
+    n_calls++;
+    int32_t off[4096];
+    for (int64_t r = 0; r < cin; r++) off[r] = (int32_t)(r * Tp);
+#pragma omp parallel for collapse(2) num_threads(nt) schedule(static)
+    for (int xi = 0; xi < 64; xi++)
+        for (int64_t cb = 0; cb < cout / 4; cb++) {
+            const float *gyb = Gy + ((int64_t)xi * cout + cb * 4) * Tp, *v = V + (int64_t)xi * cin * Tp;
+            float *du = dU + ((int64_t)xi * cout + cb * 4) * cin;
+            for (int64_t r = 0; r < cin; r += 6) {
+                int64_t nr = cin - r < 6 ? cin - r : 6;
+                switch (nr) {
+                case 6: wgrad_tile6(v, off + r, gyb, Tp, 1, 0, 0, Tp, du + r, cin); break;
+                case 5: wgrad_tile5(v, off + r, gyb, Tp, 1, 0, 0, Tp, du + r, cin); break;
+                case 4: wgrad_tile4(v, off + r, gyb, Tp, 1, 0, 0, Tp, du + r, cin); break;
+                case 3: wgrad_tile3(v, off + r, gyb, Tp, 1, 0, 0, Tp, du + r, cin); break;
+                case 2: wgrad_tile2(v, off + r, gyb, Tp, 1, 0, 0, Tp, du + r, cin); break;
+                default: wgrad_tile1(v, off + r, gyb, Tp, 1, 0, 0, Tp, du + r, cin); break;
+                }
+            }
+        }
+}
+
 #else /* no AVX-512 in this build: never chosen (conv_avx512_usable is false) */
 
 int conv_gather_avx512(const conv_geom *g, const float *x, const float *w, float *y, float beta,
@@ -723,6 +784,22 @@ int conv_input_grad_avx512(const conv_geom *g, const float *gy, const float *w, 
                            arena *scratch) {
     (void)g, (void)gy, (void)w, (void)gx, (void)scratch;
     return hg_fail("conv3d: AVX-512 kernels not built");
+}
+
+bool conv_avx512_wino_usable(int64_t cin, int64_t cout) {
+    (void)cin, (void)cout;
+    return false;
+}
+void conv_avx512_wino_pack(const float *U, int64_t cout, int64_t cin, float *U8) {
+    (void)U, (void)cout, (void)cin, (void)U8;
+}
+void conv_avx512_wino_products(const float *U8, const float *V, float *M, int64_t cout, int64_t cin,
+                               int64_t Tp, int nt) {
+    (void)U8, (void)V, (void)M, (void)cout, (void)cin, (void)Tp, (void)nt;
+}
+void conv_avx512_wino_products_t(const float *Gy, const float *V, float *dU, int64_t cout, int64_t cin,
+                                 int64_t Tp, int nt) {
+    (void)Gy, (void)V, (void)dU, (void)cout, (void)cin, (void)Tp, (void)nt;
 }
 
 #endif

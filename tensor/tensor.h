@@ -45,7 +45,15 @@ typedef struct hg_ctx {
     bool training;       /* dropout on/off */
     bool owns_step;      /* false: `step` was lent by the caller (hg_ctx_in) */
     struct hg_free_block *free_grads; /* gradient buffers released during backward, for reuse */
+    /* Profiling (benchmarks): when `profile` is set, every recorded node gets its forward
+     * seconds (wall time since the previous record or hg_profile_mark: the op's own kernel,
+     * plus any unrecorded work just before it) and backward seconds. */
+    bool profile;
+    double last_record;
 } hg_ctx;
+/* Monotonic seconds; and the start of the forward time of the next recorded node. */
+double hg_now(void);
+static inline void hg_profile_mark(hg_ctx *c) { c->last_record = hg_now(); }
 
 /* ---- dtype helpers ------------------------------------------------------------------ */
 static inline size_t hg_dtype_size(hg_dtype dt) { return dt == HG_F64 ? 8 : 4; }
@@ -57,6 +65,39 @@ const char *hg_dtype_name(hg_dtype dt);
         if ((dt) == HG_F32) { typedef float real; __VA_ARGS__ }                          \
         else { typedef double real; __VA_ARGS__ }                                        \
     } while (0)
+
+/* ---- sums that do not depend on the thread count ---------------------------------------- *
+ * OpenMP's reduction(+) adds one partial sum per thread, so its rounding changes with the
+ * number of threads. Every parallel sum here instead splits its n terms into HG_SUM_CHUNKS
+ * chunks fixed by n alone, sums each chunk in order (threads take whole chunks), then adds the
+ * chunk sums in chunk order: the same value on 1 thread or 64.
+ * HG_DET_SUM(N, PAR, I, TOTAL, body): body adds term I to the double `acc`; TOTAL (a double
+ * lvalue) receives the sum; PAR: run the chunks on OpenMP threads. The body may not contain
+ * a _Pragma. */
+#define HG_SUM_CHUNKS 64
+static inline int64_t hg_chunk_begin(int64_t n, int k) { return n / HG_SUM_CHUNKS * k + (n % HG_SUM_CHUNKS) * k / HG_SUM_CHUNKS; }
+#define HG_DET_SUM(N, PAR, I, TOTAL, ...)                                                \
+    do {                                                                                 \
+        const int64_t n_ = (N);                                                          \
+        const int par_ = (PAR);                                                          \
+        double part_[HG_SUM_CHUNKS];                                                     \
+        _Pragma("omp parallel for if (par_) schedule(static)")                           \
+        for (int k_ = 0; k_ < HG_SUM_CHUNKS; k_++) {                                     \
+            double acc = 0;                                                              \
+            const int64_t hi_ = hg_chunk_begin(n_, k_ + 1);                              \
+            for (int64_t I = hg_chunk_begin(n_, k_); I < hi_; I++) { __VA_ARGS__ }        \
+            part_[k_] = acc;                                                             \
+        }                                                                                \
+        double sum_ = 0;                                                                 \
+        for (int k_ = 0; k_ < HG_SUM_CHUNKS; k_++) sum_ += part_[k_];                    \
+        (TOTAL) = sum_;                                                                  \
+    } while (0)
+
+/* Threads for the library's parallel loops: n > 0 sets OpenMP's default (omp_set_num_threads),
+ * n <= 0 leaves it (all cores unless OMP_NUM_THREADS says otherwise). OpenBLAS is kept on one
+ * thread either way: its own threads read OMP_NUM_THREADS, and the engine's kernels already
+ * use the OpenMP threads. Results do not depend on n (fixed partitions, see HG_DET_SUM). */
+void hg_set_num_threads(int n);
 
 /* ---- context --------------------------------------------------------------------------- */
 /* Reservations are virtual: pass 0 for defaults (16 GiB step, 8 GiB scratch). */
@@ -107,6 +148,7 @@ struct hg_node {
     void *params;        /* op-specific struct (in the step arena), saved values, ... */
     hg_backward_fn custom_backward; /* only for HG_OP_CUSTOM */
     hg_node *prev;       /* tape link */
+    float fwd_seconds, bwd_seconds; /* only with hg_ctx.profile */
 };
 
 typedef struct hg_op_info {
