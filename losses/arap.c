@@ -7,6 +7,7 @@
 #include "losses.h"
 #include "svd3_kernel.h"
 #include "tet_grad.h"
+#include "tensor/op.h"
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>

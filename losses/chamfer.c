@@ -7,6 +7,7 @@
  * euclidean: (x_i - y_j*) / |x_i - y_j*| (0 at coincident points, the subgradient torch's
  * norm uses). */
 #include "losses.h"
+#include "tensor/op.h"
 #include <math.h>
 #include <string.h>
 

@@ -17,8 +17,8 @@
 #define HG_LOSSES_H
 #include <stdbool.h>
 #include <stdint.h>
-#include "tensor/tensor.h"
-#include "tensor/rng.h"
+#include "../tensor/tensor.h"
+#include "../tensor/rng.h"
 
 /* ---- svd3.c: batched 3x3 SVD and polar decomposition --------------------------------- */
 /* Relative guard of the SVD backward: 1/E is replaced by E/(E^2 + eps) with

@@ -4,6 +4,7 @@
  * per edge) is rebuilt per call: O(F log F), small next to the rest of a training step. */
 #include "losses.h"
 #include "nn/nn.h"
+#include "tensor/op.h"
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>

@@ -4,6 +4,7 @@
  * The point is linear in the three vertices with the drawn weights, so the backward gives
  * each vertex w_k times the point's gradient; the discrete face choice is not differentiated. */
 #include "losses.h"
+#include "tensor/op.h"
 #include <math.h>
 #include <string.h>
 

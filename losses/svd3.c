@@ -5,6 +5,7 @@
  * branch-free), in clones for AVX-512, AVX2 and the baseline, chosen at load time. */
 #include "losses.h"
 #include "svd3_kernel.h"
+#include "tensor/op.h"
 #include <math.h>
 #include <string.h>
 

@@ -11,6 +11,7 @@
  * eps -> 0 there, so lowering eps pushes a tangled mesh to a valid one. */
 #include "losses.h"
 #include "tet_grad.h"
+#include "tensor/op.h"
 #include <math.h>
 #include <string.h>
 

@@ -23,7 +23,7 @@
 #ifdef __cplusplus
 extern "C" {  /* volume.h is C: its functions keep C linkage when included from C++ */
 #endif
-#include "mesh/volume.h"
+#include "volume.h"
 
 /* A series folder or a single DICOM file. NULL + hg_error() naming the file on failure. */
 volume *volume_read_dicom(const char *path);

@@ -13,7 +13,7 @@
 #define HG_MESH_EXTRUDE_H
 #include <stdbool.h>
 #include <stdint.h>
-#include "mesh/mesh.h"
+#include "mesh.h"
 
 typedef enum {
     MESH_SIDE_BASE = 0,   /* layer 0: the grid extruded from */

@@ -7,7 +7,7 @@
 #define HG_MESH_IO_H
 #include <stdbool.h>
 #include <stdio.h>
-#include "mesh/mesh.h"
+#include "mesh.h"
 
 /* ---- Abaqus .inp ----
  * Reads *NODE, *ELEMENT (TYPE=C3D8|C3D8R|C3D8I|C3D4|S4|S4R|S3, ELSET=), *ELSET, *NSET (with or

@@ -4,7 +4,7 @@
 #ifndef HG_MESH_QUALITY_H
 #define HG_MESH_QUALITY_H
 #include <stdio.h>
-#include "mesh/mesh.h"
+#include "mesh.h"
 
 /* Hex nodes in VTK order (0-1-2-3 bottom, 4-5-6-7 top). Unit cube: 1 and 0.
  * Degenerate elements get Verdict's 1e30 (collapsed edge or flat hex: scaled Jacobian; a

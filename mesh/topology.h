@@ -5,7 +5,7 @@
  * on failure. */
 #ifndef HG_MESH_TOPOLOGY_H
 #define HG_MESH_TOPOLOGY_H
-#include "mesh/mesh.h"
+#include "mesh.h"
 
 /* Unique undirected edges of the elements (hex: its 12 edges, no face diagonals; tet: 6;
  * quad: 4; tri: 3), each stored (a, b) with a < b, rows sorted lexicographically.

@@ -11,7 +11,7 @@
  * The displacement at any point is then hg_sample_points3d(d, points). */
 #ifndef HG_BSPLINE_H
 #define HG_BSPLINE_H
-#include "nn/nn.h"
+#include "nn.h"
 
 typedef struct hg_bspline {
     int64_t size[3];     /* D, H, W of the dense field */

@@ -31,10 +31,10 @@
 #include <stdbool.h>
 #include <stddef.h>
 #include <stdint.h>
-#include "tensor/tensor.h"
-#include "tensor/params.h"
-#include "tensor/optim.h"
-#include "tensor/rng.h"
+#include "../tensor/tensor.h"
+#include "../tensor/params.h"
+#include "../tensor/optim.h"
+#include "../tensor/rng.h"
 
 /* ---- safetensors files ------------------------------------------------------------------ */
 typedef enum { HG_ST_F32 = 0, HG_ST_F64 = 1, HG_ST_I64 = 2 } hg_st_dtype;

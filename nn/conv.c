@@ -98,6 +98,7 @@ static inline bool conv_is_depthwise(const conv_geom *g) {
 #define real double
 #define SFX f64
 #include "conv_kernels.h"
+#include "tensor/op.h"
 #undef real
 #undef SFX
 

@@ -4,7 +4,7 @@
 #define HG_CONV_INTERNAL_H
 #include <stdbool.h>
 #include <stdint.h>
-#include "tensor/tensor.h"
+#include "../tensor/tensor.h"
 
 /* One correlation: x (N, cin, D, H, W) -> y (N, cout, Do, Ho, Wo), weight (cout, cin_g, k):
  *   y[n, co, o] = sum_{ci in co's group, k} w[co, ci, k] x[n, ci, o * s - p + k] */

@@ -17,9 +17,9 @@
  * 125,190 elements for 227 -> 128 -> 128 -> 128 -> 3. */
 #ifndef HG_GCN_H
 #define HG_GCN_H
-#include "nn/nn.h"
-#include "nn/unet.h"
-#include "tensor/params.h"
+#include "nn.h"
+#include "unet.h"
+#include "../tensor/params.h"
 
 #define HG_GCN_MAX_LAYERS 8
 

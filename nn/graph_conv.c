@@ -4,6 +4,7 @@
  * neighbourhood sum is a CSR gather (every undirected edge stored both ways), so each node's
  * sum is owned by one thread: no atomics. The dense parts are GEMMs. */
 #include "nn.h"
+#include "tensor/op.h"
 #include <cblas.h>
 #include <string.h>
 

@@ -12,6 +12,7 @@
  * Trilinear: with i0 = floor(pix), f = pix - i0 per axis, the 8 corners (i0 + d), d in {0,1}^3,
  * weigh prod_axes (d ? f : 1 - f); corners outside the volume contribute nothing. */
 #include "nn.h"
+#include "tensor/op.h"
 #include <math.h>
 #include <omp.h>
 #include <string.h>

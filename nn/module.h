@@ -7,8 +7,8 @@
 #ifndef HG_MODULE_H
 #define HG_MODULE_H
 #include <stdio.h>
-#include "tensor/tensor.h"
-#include "tensor/params.h"
+#include "../tensor/tensor.h"
+#include "../tensor/params.h"
 
 /* A new parameter named prefix + name (prefix NULL or "" for none). */
 tensor *hg_param_prefixed(hg_params *p, const char *prefix, const char *name, int ndim,

@@ -4,8 +4,8 @@
  * transposed-conv weights (Cin, Cout/groups, kD, kH, kW); linear weights (Fout, Fin). */
 #ifndef HG_NN_H
 #define HG_NN_H
-#include "tensor/tensor.h"
-#include "tensor/rng.h"
+#include "../tensor/tensor.h"
+#include "../tensor/rng.h"
 
 /* ---- nn/conv.c --------------------------------------------------------------------- */
 typedef struct hg_conv_args {

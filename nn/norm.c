@@ -1,6 +1,7 @@
 /* Instance normalization, channel dropout and nearest upsampling of volumes (N,C,D,H,W), with
  * PyTorch's semantics (InstanceNorm3d, Dropout3d, Upsample(mode="nearest")). */
 #include "nn.h"
+#include "tensor/op.h"
 #include <math.h>
 #include <string.h>
 

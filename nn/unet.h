@@ -44,8 +44,8 @@
  * 2B + 4B + 8B = 224 channels, + 3 position coordinates = 227 GCN inputs. */
 #ifndef HG_UNET_H
 #define HG_UNET_H
-#include "nn/nn.h"
-#include "tensor/params.h"
+#include "nn.h"
+#include "../tensor/params.h"
 
 typedef struct hg_unet_config {
     int base;        /* B: base number of filters (16) */

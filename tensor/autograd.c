@@ -4,6 +4,7 @@
  * order of the graph by construction, and the backward pass is one walk from the newest node
  * to the oldest: a node whose output received a gradient passes it to its inputs (+=). */
 #include "tensor.h"
+#include "op.h"
 #include <string.h>
 
 void *hg_alloc(hg_ctx *c, size_t bytes) { return arena_alloc(c->step, bytes); }

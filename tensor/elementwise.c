@@ -3,6 +3,7 @@
  * dims it was broadcast along (hg_plan_accumulate), so it always has the operand's shape.
  * Also home of the shared plan / argument helpers declared in core_ops.h. */
 #include "core_ops.h"
+#include "op.h"
 #include <string.h>
 #include <tgmath.h>
 

@@ -8,6 +8,7 @@
  * matmul also takes A with leading batch dims (..., M, K): row-major storage makes it one
  * (prod(...) M, K) matrix. bmm multiplies B independent pairs. */
 #include "core_ops.h"
+#include "op.h"
 #include <cblas.h>
 #include <string.h>
 

@@ -5,6 +5,7 @@
  * which it is whenever the op's forward is used. tests/test_tensor_optable.c links everything
  * and checks that no entry is left without a rule; hg_backward() fails loudly if one is. */
 #include "tensor.h"
+#include "op.h"
 
 #define HG_OPDEF(id, name, arity, backward) \
     __attribute__((weak)) void backward(hg_ctx *c, hg_node *n);
@@ -14,6 +15,7 @@
 const hg_op_info hg_op_table[] = {
 #define HG_OPDEF(id, name, arity, backward) {name, arity, backward},
 #include "ops.def"
+#include "op.h"
 #undef HG_OPDEF
 };
 

@@ -7,6 +7,7 @@
  * mean records a sum node with scale 1/n; max/min over everything is the axis rule over the
  * flattened tensor. */
 #include "core_ops.h"
+#include "op.h"
 #include <string.h>
 #include <tgmath.h>
 

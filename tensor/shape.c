@@ -5,6 +5,7 @@
  * Axis-wise ops view a tensor as (outer, n, inner) around the axis (hg_axis_split): element
  * [o, k, i] sits at (o n + k) inner + i. */
 #include "core_ops.h"
+#include "op.h"
 #include <string.h>
 
 static size_t bytes_of(const tensor *t, int64_t elems) { return (size_t)elems * hg_dtype_size(t->dtype); }

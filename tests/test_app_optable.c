@@ -1,6 +1,7 @@
 /* The table of ops is complete: linked with every object of every layer, each op has a name,
  * a unique one, and a backward rule (the rules are weak references, see tensor/optable.c). */
 #include "testutil.h"
+#include "tensor/op.h"
 
 static void test_every_op_has_a_rule(void **state) {
     for (int i = 0; i < HG_OP_COUNT; i++) {

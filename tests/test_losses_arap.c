@@ -2,6 +2,7 @@
  * the general SVD backward) and weighted ARAP (both alpha modes), with float64 gradchecks. */
 #include "testutil.h"
 #include "losses/losses.h"
+#include "tensor/op.h"
 
 #define FIX "tests/fixtures/losses/"
 

@@ -4,6 +4,7 @@
  * rotations, reflections, near-singular, nearly and exactly repeated singular values. */
 #include "testutil.h"
 #include "losses/losses.h"
+#include "tensor/op.h"
 
 #define FIX "tests/fixtures/losses/"
 

@@ -6,6 +6,7 @@
 #include "nn/gcn.h"
 #include "nn/module.h"
 #include "tensor/optim.h"
+#include "tensor/op.h"
 
 #define FIXTURE "tests/fixtures/nn_unet/gcn.safetensors"
 

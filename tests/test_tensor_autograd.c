@@ -1,6 +1,7 @@
 /* The engine's core: arenas, tensor creation, recording, the tape, custom ops, gradcheck
  * itself (it must catch planted wrong gradients), the op table. */
 #include "testutil.h"
+#include "tensor/op.h"
 
 /* y = x^3 (elementwise) as a custom op, with a correct or a deliberately wrong backward. */
 typedef enum { RULE_RIGHT, RULE_SIGN, RULE_MISSING_TERM, RULE_OFF_1PCT } rule_kind;
