@@ -37,6 +37,13 @@ else
   CFLAGS  := $(CFLAGS_COMMON) $(OPT)
   LDSAN   :=
 endif
+# make PIC=1: position-independent objects in their own folder (build-pic/), for the shared
+# library libhexgrad.so that `make install` builds.
+PIC     ?= 0
+ifeq ($(PIC),1)
+  B       := build-pic
+  CFLAGS  += -fPIC
+endif
 # make MPI=1: the data-parallel build (docs/mpi.md) with mpicc and -DVALVE_MPI, in its own
 # folder (build-mpi/); it makes bin/valve-mpi, and its test and bench run under mpirun.
 MPI     ?= 0
@@ -137,9 +144,15 @@ $(B)/tests/%: tests/%.c tests/testutil.h $$(call libs_for,$$*)
 	$(CC) $(CFLAGS) -o $@ $< $(call link_libs,$*) $(LDFLAGS) $(LDLIBS) -lcmocka
 # the replay of the fuzz corpora compiles the harnesses in
 $(B)/tests/test_app_replay: $(wildcard tests/fuzz/*.c tests/fuzz/*.h)
-$(B)/examples/%: examples/%.c $(libs_tensor)
+# The examples use only the installed API (#include <hexgrad/hexgrad.h>): in the tree,
+# $(B)/include/hexgrad is a link to the source root, which has the installed layout;
+# tests/install_check.sh builds them against a real installation through pkg-config.
+$(B)/include/hexgrad:
 	@mkdir -p $(dir $@)
-	$(CC) $(CFLAGS) -o $@ $< $(libs_tensor) $(LDFLAGS) -lopenblas -lm
+	ln -sfn $(CURDIR) $@
+$(B)/examples/%: examples/%.c $(libs_app) | $(B)/include/hexgrad
+	@mkdir -p $(dir $@)
+	$(CC) $(CFLAGS) -I$(B)/include -o $@ $< $(libs_app) $(LDFLAGS) $(LDLIBS)
 
 $(B)/bench/%: bench/%.c $(APP_LIB) $(libs_app)
 	@mkdir -p $(dir $@)
@@ -194,7 +207,58 @@ endif
 valgrind: $(TEST_BIN) $(if $(APP_SRC),$(VALVE_BIN))
 	@VALGRIND=1 bash tests/run_tests.sh $(B) $(TEST_BIN)
 
+# ---- the installable library: make install PREFIX=P (default /usr/local), make uninstall ----
+# P/lib/libhexgrad.a (every object of tensor/ nn/ losses/ mesh/), P/lib/libhexgrad.so (soname
+# libhexgrad.so.$(HG_SOVERSION), from build-pic/) with libhexgrad_omp.so.$(HG_SOVERSION)
+# (lib/omp_passive.c: idle OpenMP threads sleep), P/include/hexgrad/ (hexgrad.h and the public
+# headers in the source layout; their includes are relative, so -I P/include is enough; the
+# op-author API is hexgrad/tensor/op.h) and P/lib/pkgconfig/hexgrad.pc. DESTDIR is honoured.
+PREFIX  ?= /usr/local
+DESTDIR ?=
+HG_VERSION   := 0.1.0
+HG_SOVERSION := 0
+HG_HEADERS := hexgrad.h \
+  $(addprefix tensor/,tensor.h arena.h error.h rng.h params.h optim.h gradcheck.h atomic_file.h \
+                      op.h ops_enum.h ops.def) \
+  $(addprefix nn/,nn.h module.h unet.h gcn.h bspline.h checkpoint.h) losses/losses.h \
+  $(addprefix mesh/,mesh.h topology.h model.h quality.h io.h extrude.h volume.h dicom.h \
+                    preprocess.h deform.h render.h fea.h)
+LIB_OBJ := $(foreach l,$(LAYERS),$(call obj_of,$(l)))
+HG_SO   := libhexgrad.so.$(HG_VERSION)
+HG_OMP_SO := libhexgrad_omp.so.$(HG_SOVERSION)
+$(B)/libhexgrad.a: $(LIB_OBJ)
+# libhexgrad_omp.so comes first among libhexgrad.so's DT_NEEDED and needs only libc: see
+# lib/omp_passive.c for why that makes its constructor run before libgomp's.
+$(B)/$(HG_OMP_SO): lib/omp_passive.c
+	@mkdir -p $(dir $@)
+	$(CC) $(CFLAGS) -shared -Wl,-soname,$(HG_OMP_SO) -o $@ $<
+$(B)/$(HG_SO): $(LIB_OBJ) $(B)/obj/lib/omp_restore.o $(B)/$(HG_OMP_SO)
+	$(CC) -shared -Wl,-soname,libhexgrad.so.$(HG_SOVERSION) -Wl,-rpath,'$$ORIGIN' -o $@ \
+	  -Wl,--no-as-needed $(B)/$(HG_OMP_SO) $(LIB_OBJ) $(B)/obj/lib/omp_restore.o \
+	  -Wl,--no-undefined $(LDFLAGS) $(LDLIBS)
+
+.PHONY: lib lib-shared install uninstall install-check
+lib: $(B)/libhexgrad.a lib-shared
+lib-shared:
+	$(MAKE) PIC=1 SAN=0 build-pic/$(HG_SO)
+install: lib
+	install -d $(DESTDIR)$(PREFIX)/lib/pkgconfig $(DESTDIR)$(PREFIX)/include/hexgrad
+	install -m 644 $(B)/libhexgrad.a $(DESTDIR)$(PREFIX)/lib/
+	install -m 755 build-pic/$(HG_SO) build-pic/$(HG_OMP_SO) $(DESTDIR)$(PREFIX)/lib/
+	ln -sf $(HG_SO) $(DESTDIR)$(PREFIX)/lib/libhexgrad.so.$(HG_SOVERSION)
+	ln -sf libhexgrad.so.$(HG_SOVERSION) $(DESTDIR)$(PREFIX)/lib/libhexgrad.so
+	for h in $(HG_HEADERS); do install -D -m 644 $$h $(DESTDIR)$(PREFIX)/include/hexgrad/$$h || exit 1; done
+	sed -e 's|@PREFIX@|$(PREFIX)|' -e 's|@VERSION@|$(HG_VERSION)|' lib/hexgrad.pc.in \
+	  > $(DESTDIR)$(PREFIX)/lib/pkgconfig/hexgrad.pc
+uninstall:
+	rm -f $(addprefix $(DESTDIR)$(PREFIX)/lib/,libhexgrad.a $(HG_SO) $(HG_OMP_SO) \
+	  libhexgrad.so.$(HG_SOVERSION) libhexgrad.so pkgconfig/hexgrad.pc)
+	rm -rf $(DESTDIR)$(PREFIX)/include/hexgrad
+# install into a temporary prefix and use it as a program outside the tree would
+install-check:
+	bash tests/install_check.sh
+
 clean:
-	rm -rf build build-san bin
+	rm -rf build build-san build-pic bin
 
 -include $(shell find $(B)/obj -name '*.d' 2>/dev/null)

@@ -1,11 +1,7 @@
 /* A model composed from the engine's ops, trained with Adam, and its gradient checked:
  * the README's example. make builds it as build/examples/mlp. */
 #include <stdio.h>
-#include "tensor/tensor.h"
-#include "tensor/params.h"
-#include "tensor/optim.h"
-#include "tensor/gradcheck.h"
-#include "tensor/rng.h"
+#include <hexgrad/hexgrad.h>
 
 /* y = tanh(x W1) W2, a two-layer network */
 static tensor *mlp(hg_ctx *c, tensor *x, tensor *w1, tensor *w2) {

@@ -1,6 +1,7 @@
 #include "gradcheck.h"
 #include "rng.h"
 #include <math.h>
+#include <stdio.h>
 #include <string.h>
 
 /* L = sum w_i out_i, evaluated in double. */
@@ -65,7 +66,22 @@ int hg_gradcheck(hg_gc_fn f, int n_in, tensor *const *inputs, void *user,
     } else if (hg_backward_with(c, out, seed)) {
         goto done;
     }
+    double L_rec = project(out, w);
     hg_ctx_reset(c);
+
+    /* A function that draws random numbers inside (samples points, dropout) has no derivative
+     * to check: its finite differences are noise and the kink test would skip nearly every
+     * coordinate. Evaluate it twice more at the same point; the three values must agree to
+     * rounding (1e-12 relative; any reordering of a float64 sum stays far below that). */
+    double L_a, L_b;
+    if (eval(c, f, in, user, w, n_out, &L_a) || eval(c, f, in, user, w, n_out, &L_b)) goto done;
+    double L_tol = 1e-12 * fmax(1.0, fabs(L_rec));
+    if (!(fabs(L_a - L_rec) <= L_tol && fabs(L_b - L_rec) <= L_tol)) {
+        hg_fail("gradcheck: the function is not deterministic: three evaluations at the same "
+                "point gave %.17g, %.17g and %.17g (does it draw random numbers? seed its "
+                "generator identically on every call)", L_rec, L_a, L_b);
+        goto done;
+    }
 
     double worst_excess = -INFINITY;
     for (int i = 0; i < n_in; i++) {
@@ -100,6 +116,11 @@ int hg_gradcheck(hg_gc_fn f, int n_in, tensor *const *inputs, void *user,
             }
         }
     }
+    if (r.skipped > r.checked)
+        fprintf(stderr, "hexgrad: warning: gradcheck skipped %lld of %lld coordinates (%s); only "
+                "%lld checked\n", (long long)r.skipped, (long long)(r.skipped + r.checked),
+                o.skip && o.kink > 0 ? "kinks and skip()" : o.skip ? "skip()" : "kinks: the one-sided "
+                "slopes disagree", (long long)r.checked);
     if (r.failed) {
         hg_fail("gradcheck: %lld of %lld coordinates differ; worst: input %d index %lld, "
                 "analytic %.10g vs numeric %.10g", (long long)r.failed, (long long)r.checked,

@@ -7,7 +7,14 @@
  *   numeric_k = (L(x + eps e_k) - L(x - eps e_k)) / (2 eps)
  * and it passes when |analytic_k - numeric_k| <= atol + rtol * |numeric_k|.
  * Coordinates at kinks (ReLU at 0, an argmin switching) are skipped when the two one-sided
- * slopes disagree by more than `kink` (relative), or when the user's skip() says so. */
+ * slopes disagree by more than `kink` (relative), or when the user's skip() says so; when more
+ * coordinates are skipped than checked, a warning line goes to stderr
+ * ("hexgrad: warning: gradcheck skipped S of N coordinates ...") and the result stands.
+ *
+ * The function must be deterministic: before differencing, it is evaluated twice more at the
+ * given point, and if the three values of L differ (beyond 1e-12 relative) gradcheck fails
+ * with -1 and an hg_error() saying the function is not deterministic (e.g. it samples random
+ * points with a generator that is not reseeded on every call). */
 #ifndef HG_GRADCHECK_H
 #define HG_GRADCHECK_H
 #include "tensor.h"

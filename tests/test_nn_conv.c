@@ -4,6 +4,7 @@
  * gradients), the B-spline field's shape, argument errors, and the initialisers. */
 #include "testutil.h"
 #include "nn/nn.h"
+#include "tensor/op.h"
 #include "nn/conv_internal.h" /* hg_conv_use_simd: compare the AVX-512 and portable paths */
 
 #define FIX "tests/fixtures/nn_conv/"

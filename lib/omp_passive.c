@@ -1,0 +1,23 @@
+/* libhexgrad_omp.so: idle OpenMP threads sleep in every program linking libhexgrad.so.
+ *
+ * Threads that spin between parallel regions (libgomp's default: about 300000 spins, a few ms,
+ * after each region) take the cores from the work that runs on one thread; on a loaded or SMT
+ * machine a program ran ~10x slower (issue 18). libgomp reads OMP_WAIT_POLICY once, in its own
+ * ELF constructor, so setting it from libhexgrad.so is too late: libhexgrad.so needs libgomp,
+ * and the dynamic loader initialises a library's dependencies first. This object is a
+ * separate library that needs nothing but libc and is libhexgrad.so's first DT_NEEDED: it is
+ * loaded after libgomp, and without a dependency between them the loader initialises it
+ * (right after libc) before libgomp. Checked by tests/install_check.sh (GOMP_SPINCOUNT as
+ * libgomp reports it with OMP_DISPLAY_ENV=verbose).
+ *
+ * A wait policy or spin count the user chose is left alone. libhexgrad.so's own constructor
+ * (omp_restore.c), which runs after libgomp's, removes the variable again, so that child
+ * processes see the environment the program was started with. */
+#include <stdlib.h>
+
+int hg_omp_passive_set; /* 1: this library set OMP_WAIT_POLICY (omp_restore.c unsets it) */
+
+__attribute__((constructor)) static void hg_omp_prefer_passive(void) {
+    if (getenv("OMP_WAIT_POLICY") || getenv("GOMP_SPINCOUNT")) return;
+    hg_omp_passive_set = setenv("OMP_WAIT_POLICY", "passive", 0) == 0;
+}
