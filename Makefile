@@ -227,15 +227,16 @@ LIB_OBJ := $(foreach l,$(LAYERS),$(call obj_of,$(l)))
 HG_SO   := libhexgrad.so.$(HG_VERSION)
 HG_OMP_SO := libhexgrad_omp.so.$(HG_SOVERSION)
 $(B)/libhexgrad.a: $(LIB_OBJ)
-# libhexgrad_omp.so comes first among libhexgrad.so's DT_NEEDED and needs only libc: see
-# lib/omp_passive.c for why that makes its constructor run before libgomp's.
+# libhexgrad_omp.so comes last among libhexgrad.so's DT_NEEDED, after libgomp (named with
+# -lgomp: -fopenmp would append it behind), and needs only libc: see lib/omp_passive.c for
+# why that makes its constructor run before libgomp's.
 $(B)/$(HG_OMP_SO): lib/omp_passive.c
 	@mkdir -p $(dir $@)
 	$(CC) $(CFLAGS) -shared -Wl,-soname,$(HG_OMP_SO) -o $@ $<
 $(B)/$(HG_SO): $(LIB_OBJ) $(B)/obj/lib/omp_restore.o $(B)/$(HG_OMP_SO)
 	$(CC) -shared -Wl,-soname,libhexgrad.so.$(HG_SOVERSION) -Wl,-rpath,'$$ORIGIN' -o $@ \
-	  -Wl,--no-as-needed $(B)/$(HG_OMP_SO) $(LIB_OBJ) $(B)/obj/lib/omp_restore.o \
-	  -Wl,--no-undefined $(LDFLAGS) $(LDLIBS)
+	  $(LIB_OBJ) $(B)/obj/lib/omp_restore.o -Wl,--no-undefined $(LDSAN) $(LDLIBS) \
+	  -Wl,--no-as-needed -lgomp $(B)/$(HG_OMP_SO)
 
 .PHONY: lib lib-shared install uninstall install-check
 lib: $(B)/libhexgrad.a lib-shared

@@ -5,10 +5,14 @@
  * machine a program ran ~10x slower (issue 18). libgomp reads OMP_WAIT_POLICY once, in its own
  * ELF constructor, so setting it from libhexgrad.so is too late: libhexgrad.so needs libgomp,
  * and the dynamic loader initialises a library's dependencies first. This object is a
- * separate library that needs nothing but libc and is libhexgrad.so's first DT_NEEDED: it is
- * loaded after libgomp, and without a dependency between them the loader initialises it
- * (right after libc) before libgomp. Checked by tests/install_check.sh (GOMP_SPINCOUNT as
- * libgomp reports it with OMP_DISPLAY_ENV=verbose).
+ * separate library that needs nothing but libc and is libhexgrad.so's last DT_NEEDED, after
+ * libgomp: the loader (glibc >= 2.35, dependency sort by depth-first search) initialises
+ * objects without a dependency between them in the reverse of their load order, so this one
+ * runs right after libc and before libgomp. (A static link of libhexgrad.a has no such
+ * object: there libgomp's default stands unless OMP_WAIT_POLICY is set; a constructor in the
+ * executable runs after libgomp's, and a .preinit_array entry runs before libc's own
+ * initialisation, which resets the environment.) Checked by tests/install_check.sh
+ * (GOMP_SPINCOUNT as libgomp reports it with OMP_DISPLAY_ENV=verbose).
  *
  * A wait policy or spin count the user chose is left alone. libhexgrad.so's own constructor
  * (omp_restore.c), which runs after libgomp's, removes the variable again, so that child
