@@ -78,10 +78,17 @@ done
 [ -s "$work/ex/fit_ellipsoid.vtu" ] || fail "fit_ellipsoid wrote no .vtu"
 # the static archive: the same link line with --static, the archive named instead of -lhexgrad
 static_libs=$(pkg-config --static --libs hexgrad | sed 's/-lhexgrad\b/-l:libhexgrad.a/')
-(cd "$work/ex" && cc -std=c11 -o mlp_static mlp.c $cflags $static_libs && ./mlp_static > mlp_static.out) ||
-  fail "mlp does not build or run against libhexgrad.a ($static_libs)"
-if ldd "$work/ex/mlp_static" | grep -q libhexgrad; then fail "mlp_static links a shared libhexgrad"; fi
-echo "install_check: $n_examples examples built and run against the installation (+ mlp on libhexgrad.a)"
+# (it still needs the small libhexgrad_omp.so at run time: see lib/omp_passive.c)
+for name in mlp fit_ellipsoid; do
+  (cd "$work/ex" && cc -std=c11 -o "${name}_static" "$name.c" $cflags $static_libs &&
+   LD_LIBRARY_PATH=$prefix/lib ./"${name}_static" > "${name}_static.out" 2>&1) ||
+    fail "$name does not build or run against libhexgrad.a ($static_libs)"
+  grep -q 'gradcheck: ok' "$work/ex/${name}_static.out" || fail "$name on libhexgrad.a: its gradient check failed"
+  if LD_LIBRARY_PATH=$prefix/lib ldd "$work/ex/${name}_static" | grep -q 'libhexgrad\.so'; then
+    fail "${name}_static links the shared libhexgrad"
+  fi
+done
+echo "install_check: $n_examples examples built and run against the installation, shared and static"
 
 # ---- idle OpenMP threads sleep without the user setting anything ----
 cat > "$work/omp.c" <<'EOF'
@@ -102,9 +109,14 @@ spin() { env "$@" LD_LIBRARY_PATH="$prefix/lib" OMP_DISPLAY_ENV=verbose "$work/o
 [ "$(spin -u OMP_WAIT_POLICY -u GOMP_SPINCOUNT)" = 0 ] ||
   fail "OMP_WAIT_POLICY unset: libgomp spins ($(spin -u OMP_WAIT_POLICY -u GOMP_SPINCOUNT)), idle threads should sleep"
 [ "$(spin OMP_WAIT_POLICY=active)" != 0 ] || fail "OMP_WAIT_POLICY=active was overridden"
+# (a program linking libhexgrad.a loads libgomp only if it uses a parallel kernel: the fit does)
+[ "$(cd "$work/ex" && env -u OMP_WAIT_POLICY -u GOMP_SPINCOUNT LD_LIBRARY_PATH="$prefix/lib" OMP_DISPLAY_ENV=verbose \
+     ./fit_ellipsoid_static x.vtu 1 2>&1 |
+     sed -n "s/.*GOMP_SPINCOUNT = '\([0-9]*\)'.*/\1/p")" = 0 ] ||
+  fail "linked with libhexgrad.a (pkg-config --static), OMP_WAIT_POLICY unset: libgomp spins"
 env -u OMP_WAIT_POLICY LD_LIBRARY_PATH="$prefix/lib" "$work/omp" | grep -q '(unset)' ||
   fail "the program sees an OMP_WAIT_POLICY it did not set"
-echo "install_check: OMP_WAIT_POLICY unset -> GOMP_SPINCOUNT 0 (passive); a user's choice is kept; the environment is restored"
+echo "install_check: OMP_WAIT_POLICY unset -> GOMP_SPINCOUNT 0 (passive), shared and static links; a user's choice is kept; the environment is restored"
 
 # ---- names: exported symbols and public types without the hg_ prefix (renamed later) ----
 nm -g --defined-only "$prefix/lib/libhexgrad.a" 2>/dev/null | awk 'NF == 3 {print $3}' | sort -u > "$work/syms"
@@ -116,7 +128,7 @@ grep -v '^_Z' "$work/nonhg" | sed 's/_.*//' | sort | uniq -c | sort -rn | awk '{
 nm -D --defined-only "$prefix/lib/libhexgrad.so" | awk '{print $3}' | grep -v -e '^hg_' -e '^HG_' -e '^_init$' -e '^_fini$' |
   wc -l | xargs printf 'install_check: libhexgrad.so exports %s dynamic symbols without hg_\n'
 find "$prefix/include/hexgrad" -name '*.h' -exec cat {} + |
-  grep -o -E '^typedef (struct|enum|union)?[^;(]*\b[A-Za-z_][A-Za-z0-9_]*;' |
+  grep -o -E '^typedef (struct|enum|union)?[^;({]*\b[A-Za-z_][A-Za-z0-9_]*;|^typedef .*\} *[A-Za-z_][A-Za-z0-9_]*;' |
   grep -o -E '[A-Za-z_][A-Za-z0-9_]*;$' | tr -d ';' | grep -v '^hg_' | sort -u > "$work/types" || true
 find "$prefix/include/hexgrad" -name '*.h' -exec cat {} + |
   grep -o -E '^\} *[A-Za-z_][A-Za-z0-9_]*;' | grep -o -E '[A-Za-z_][A-Za-z0-9_]*' | grep -v '^hg_' |
