@@ -7,6 +7,8 @@
 #   make check      both of the above, then the MPI build's test under mpirun: what CI runs
 #   make bench      speed figures, one `name: value unit` per line
 #   make valgrind   the suite under valgrind memcheck
+#   make install    PREFIX=P (default /usr/local): libhexgrad.a/.so, include/hexgrad/, hexgrad.pc
+#   make install-check  install into a temporary prefix and build the examples through pkg-config
 #
 # Each layer is its own static library, linked in dependency order, so a layer builds and
 # tests on its own: tests/test_<layer>_*.c links that layer and the ones below it.
