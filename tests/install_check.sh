@@ -14,7 +14,7 @@
 #     (reported, not yet failed on: they are renamed later);
 #   - make uninstall removes every installed file.
 # Any other failure fails the script.
-set -euo pipefail
+set -euo pipefail   # (no `| grep -q`: the writer's SIGPIPE would fail the pipeline)
 cd "$(dirname "$0")/.."
 root=$PWD
 work=$(mktemp -d /tmp/hexgrad_install_check.XXXXXX)
@@ -53,7 +53,7 @@ while IFS= read -r h; do
 done < <(find "$prefix/include/hexgrad" -name '*.h' | sort)
 echo "install_check: $n_headers installed headers compile on their own"
 printf '#include <hexgrad/hexgrad.h>\n' > "$work/h.c"
-if cc -std=c11 -E $cflags "$work/h.c" | grep -q -e 'hg_record' -e 'struct hg_node {'; then
+if cc -std=c11 -E $cflags "$work/h.c" | grep -e 'hg_record' -e 'struct hg_node {' >/dev/null; then
   fail "hexgrad.h exposes the op-author API (hg_record, struct hg_node)"
 fi
 
@@ -65,13 +65,12 @@ for src in examples/*.c; do
   cp "$src" "$work/ex/"
   (cd "$work/ex" && cc -std=c11 -Wall -Wextra -o "$name" "$name.c" $cflags $libs) ||
     fail "example $name does not build against the installation"
-  ldd "$work/ex/$name" | grep -q "$prefix/lib/libhexgrad.so" || true
   (cd "$work/ex" && LD_LIBRARY_PATH=$prefix/lib ./"$name" > "$name.out" 2>&1) ||
     { cat "$work/ex/$name.out" >&2; fail "example $name failed"; }
   if grep -q 'gradcheck: ' "$work/ex/$name.out" && ! grep -q 'gradcheck: ok' "$work/ex/$name.out"; then
     cat "$work/ex/$name.out" >&2; fail "example $name: its gradient check failed"
   fi
-  LD_LIBRARY_PATH=$prefix/lib ldd "$work/ex/$name" | grep -q "$prefix/lib/libhexgrad.so.0" ||
+  LD_LIBRARY_PATH=$prefix/lib ldd "$work/ex/$name" | grep "$prefix/lib/libhexgrad.so.0" >/dev/null ||
     fail "example $name is not linked to the installed libhexgrad.so"
   n_examples=$((n_examples + 1))
 done
@@ -84,7 +83,7 @@ for name in mlp fit_ellipsoid; do
    LD_LIBRARY_PATH=$prefix/lib ./"${name}_static" > "${name}_static.out" 2>&1) ||
     fail "$name does not build or run against libhexgrad.a ($static_libs)"
   grep -q 'gradcheck: ok' "$work/ex/${name}_static.out" || fail "$name on libhexgrad.a: its gradient check failed"
-  if LD_LIBRARY_PATH=$prefix/lib ldd "$work/ex/${name}_static" | grep -q 'libhexgrad\.so'; then
+  if LD_LIBRARY_PATH=$prefix/lib ldd "$work/ex/${name}_static" | grep 'libhexgrad\.so' >/dev/null; then
     fail "${name}_static links the shared libhexgrad"
   fi
 done
@@ -114,7 +113,7 @@ spin() { env "$@" LD_LIBRARY_PATH="$prefix/lib" OMP_DISPLAY_ENV=verbose "$work/o
      ./fit_ellipsoid_static x.vtu 1 2>&1 |
      sed -n "s/.*GOMP_SPINCOUNT = '\([0-9]*\)'.*/\1/p")" = 0 ] ||
   fail "linked with libhexgrad.a (pkg-config --static), OMP_WAIT_POLICY unset: libgomp spins"
-env -u OMP_WAIT_POLICY LD_LIBRARY_PATH="$prefix/lib" "$work/omp" | grep -q '(unset)' ||
+env -u OMP_WAIT_POLICY LD_LIBRARY_PATH="$prefix/lib" "$work/omp" | grep '(unset)' >/dev/null ||
   fail "the program sees an OMP_WAIT_POLICY it did not set"
 echo "install_check: OMP_WAIT_POLICY unset -> GOMP_SPINCOUNT 0 (passive), shared and static links; a user's choice is kept; the environment is restored"
 
