@@ -25,6 +25,7 @@
  * (arity -1 in ops.def). */
 #include "nn/nn.h"
 #include "nn/conv_internal.h"
+#include "tensor/op.h"
 #include <cblas.h>
 #include <omp.h>
 #include <stdio.h>
