@@ -203,7 +203,7 @@ static void test_eval_raw_and_written(void **state) {
     char out[400], path[600], model[600];
     snprintf(out, sizeof out, "%s/eval", root);
     snprintf(model, sizeof model, "%s=gcn", ckpt);
-    const char *ev[] = {"eval", "--data", data, "--out", out, "--split", "train", "--model", "template", "--model", model,
+    const char *ev[] = {"eval", "--data", data, "--out", out, "--split", "all", "--model", "template", "--model", model,
                         "--points", "1000"};
     assert_int_equal(call(cmd_eval, 13, ev), 0);
     snprintf(path, sizeof path, "%s/report.md", out);
@@ -216,18 +216,19 @@ static void test_eval_raw_and_written(void **state) {
     free(md);
     snprintf(path, sizeof path, "%s/fe_ready.csv", out);
     char *csv = OK_PTR(valve_read_text(path)), *line = strchr(csv, '\n') + 1;
-    int rows = 0;
+    int rows = 0, tangled = 0;
     for (; *line; line = strchr(line, '\n') + 1, rows++) {
         char name[64];
         double wr, ww, cdr, cdw, ms, mx, sec;
         long long ir, iw, rem;
         assert_int_equal(sscanf(line, "gcn,%63[^,],%lf,%lf,%lld,%lld,%lld,%lf,%lf,%lf,%lf,%lf", name, &wr, &ww, &ir, &iw, &rem,
                                 &cdr, &cdw, &ms, &mx, &sec), 11);
-        assert_true(ir > 0 && wr < 0);          /* the raw meshes are tangled */
+        tangled += ir > 0 && wr < 0;
         assert_true(iw == 0 && rem == 0 && ww >= 0.2);
         assert_true(fabs(cdw - cdr) < 0.05);    /* what the untangling costs in CD, mm */
     }
-    assert_int_equal(rows, 2);                  /* the train split: 2 cases */
+    assert_int_equal(rows, N_CASES);            /* every case of the data set */
+    assert_true(tangled >= 1);                  /* the test means something only if some were */
     free(csv);
 }
 

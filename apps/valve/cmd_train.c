@@ -120,16 +120,6 @@ static void keep_changeable(valve_config *a, const valve_config *from) {
     a->lr_drop_factor = from->lr_drop_factor;
 }
 
-/* Whole-string integer in [lo, hi] from checkpoint metadata; false when it is not one. */
-static bool meta_int(const char *s, int64_t lo, int64_t hi, int64_t *out) {
-    char *end;
-    errno = 0;
-    long long v = s ? strtoll(s, &end, 10) : 0;
-    if (!s || end == s || *end || errno == ERANGE || v < lo || v > hi) return false;
-    *out = v;
-    return true;
-}
-
 static int save_checkpoint(const char *path, const valve_model *m, hg_adam *adam, const char *config_json,
                            const train_state *st, const run_data *rd) {
     char step[32], best[40], best_step[32], frame[16 * 26];
