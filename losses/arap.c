@@ -255,11 +255,10 @@ tensor *hg_arap(hg_ctx *c, tensor *X, const hg_tet_rest *rest) {
     return hg_record(c, HG_OP_ARAP, out, 1, &X, p);
 }
 
-/* L = (1/T) sum_t min_R ||F_t - R||^2: at the minimiser dL/dF_t = 2 (F_t - R_t) / T (the
- * envelope theorem: R's own variation does not contribute at a stationary point). */
-void hg_arap_backward(hg_ctx *c, hg_node *n) {
-    const arap_node *p = n->params;
-    const hg_tet_rest *rest = p->rest;
+/* The backward of every "mean over tets of f(F_t)" op (ARAP, the validity energy): with G_t
+ * = df/dF_t saved by the forward, dL/dF_t = gL G_t / T, then through Ds to the corners (gDs =
+ * gF Dm^-T) and gathered per node. */
+void hg_tet_mean_backward(hg_ctx *c, hg_node *n, const hg_tet_rest *rest, const void *G_saved) {
     tensor *X = n->in[0], *gX = hg_grad(c, X);
     if (!gX) return;
     int64_t T = rest->n_tets;
@@ -268,7 +267,7 @@ void hg_arap_backward(hg_ctx *c, hg_node *n) {
     HG_DISPATCH(X->dtype, {
         real *corner = arena_alloc(c->scratch, sizeof(real) * 12 * (size_t)T);
         if (!corner) return;
-        const real *G = p->G;
+        const real *G = G_saved;
         _Pragma("omp parallel for schedule(static) if (T > 4096)")
         for (int64_t t = 0; t < T; t++) {
             double gf[9], out[12];
@@ -280,6 +279,14 @@ void hg_arap_backward(hg_ctx *c, hg_node *n) {
         GATHER_NODES(real, rest, corner, gx);
     });
     arena_release(c->scratch, mark);
+}
+
+/* L = (1/T) sum_t min_R ||F_t - R||^2: at the minimiser dL/dF_t = 2 (F_t - R_t) / T (the
+ * envelope theorem: R's own variation does not contribute at a stationary point), saved as G
+ * by the forward. */
+void hg_arap_backward(hg_ctx *c, hg_node *n) {
+    const arap_node *p = n->params;
+    hg_tet_mean_backward(c, n, p->rest, p->G);
 }
 
 /* ---- weighted ARAP (Eq. 8) -------------------------------------------------------------- */

@@ -4,6 +4,7 @@
 #ifndef HG_LOSSES_TET_GRAD_H
 #define HG_LOSSES_TET_GRAD_H
 #include "losses.h"
+#include "../tensor/op.h"
 #include <math.h>
 
 static inline int hg_tet_check_nodes(const char *op, const tensor *X, const hg_tet_rest *rest) {
@@ -52,5 +53,9 @@ static inline int hg_tet_check_nodes(const char *op, const tensor *X, const hg_t
             (out)[i_] = -s_;                                                               \
         }                                                                                  \
     } while (0)
+
+/* The backward of an op L = mean over rest's tets of f(F_t) on the nodes n->in[0], from the
+ * forward's saved G = df/dF (T, 9), in X's dtype (arap.c). */
+void hg_tet_mean_backward(hg_ctx *c, hg_node *n, const hg_tet_rest *rest, const void *G);
 
 #endif

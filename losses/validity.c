@@ -132,29 +132,9 @@ tensor *hg_validity(hg_ctx *c, tensor *X, const hg_tet_rest *rest, const hg_vali
     return hg_record(c, HG_OP_VALIDITY, out, 1, &X, p);
 }
 
-/* L = (1/T) sum_t f(F_t), F_t = Ds_t Dm_t^-1: dL/dF_t = G_t / T, then through Ds to the
- * corners (gDs = gF Dm^-T) and gathered per node. */
+/* L = (1/T) sum_t f(F_t), F_t = Ds_t Dm_t^-1: dL/dF_t = G_t / T (G saved by the forward),
+ * then through Ds to the node gradients as ARAP's (tet_grad.h). */
 void hg_validity_backward(hg_ctx *c, hg_node *n) {
     const validity_node *p = n->params;
-    const hg_tet_rest *rest = p->rest;
-    tensor *X = n->in[0], *gX = hg_grad(c, X);
-    if (!gX) return;
-    int64_t T = rest->n_tets;
-    double scale = tensor_get(n->out->grad, 0) / (double)T;
-    size_t mark = arena_mark(c->scratch);
-    HG_DISPATCH(X->dtype, {
-        real *corner = arena_alloc(c->scratch, sizeof(real) * 12 * (size_t)T);
-        if (!corner) return;
-        const real *G = p->G;
-        _Pragma("omp parallel for schedule(static) if (T > 4096)")
-        for (int64_t t = 0; t < T; t++) {
-            double gf[9], out[12];
-            for (int k = 0; k < 9; k++) gf[k] = scale * G[9 * t + k];
-            CORNERS_FROM_GF(gf, rest->dm_inv + 9 * t, out);
-            for (int k = 0; k < 12; k++) corner[12 * t + k] = (real)out[k];
-        }
-        real *gx = gX->data;
-        GATHER_NODES(real, rest, corner, gx);
-    });
-    arena_release(c->scratch, mark);
+    hg_tet_mean_backward(c, n, p->rest, p->G);
 }

@@ -49,6 +49,21 @@ static void test_batch_on_the_coarse_template(void **state) {
     fputs("x\n", f);
     fclose(f);
 
+    /* --no-run: the decks of the valid meshes written (the folded one refused, so exit 1),
+     * nothing run, no summary */
+    char decks[160];
+    snprintf(decks, sizeof decks, "%s/decks", root);
+    assert_int_equal(run_cmd(5, (const char *[]){"fea", in, "--out", decks, "--no-run"}), CLI_FAIL);
+    for (int k = 0; k < 3; k++) {
+        snprintf(path, sizeof path, "%s/case_%c/valve_closure.inp", decks, 'a' + k);
+        assert_int_equal(access(path, R_OK), k < 2 ? 0 : -1);
+        snprintf(path, sizeof path, "%s/case_%c/valve_closure.dat", decks, 'a' + k);
+        assert_int_equal(access(path, F_OK), -1);
+    }
+    snprintf(path, sizeof path, "%s/summary.csv", decks);
+    assert_int_equal(access(path, F_OK), -1);
+    assert_int_equal(run_cmd(5, (const char *[]){"fea", in, "--out", decks, "--template"}), CLI_USAGE);
+
     assert_int_equal(run_cmd(6, (const char *[]){"fea", in, "--out", out, "--jobs", "2"}), CLI_FAIL);
     snprintf(path, sizeof path, "%s/summary.csv", out);
     char *csv = OK_PTR(valve_read_text(path));

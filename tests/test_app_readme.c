@@ -4,7 +4,7 @@
  * steps, ...: the table `smaller` below), and the two file names that a 4-case data set does
  * not have replaced (case_0040 -> case_0003, its first test case; case_0061 likewise). Each
  * must exit 0; all are run, then the failures are listed. The long FE runs (`fea --template`,
- * `fea pred/...`: minutes) write their decks only (--no-run); `fea --coarse` runs ccx when it
+ * `fea pred/...`, `fea pred`: minutes a mesh) write their decks only (--no-run); `fea --coarse` runs ccx when it
  * is installed. Under the sanitizers or valgrind (minutes per 64^3 step) the demo is left out
  * (its parts are the other commands) and `fea --coarse` writes its deck only (ccx is not
  * instrumented anyway). Also: stdout and stderr sent to one file keep their order (line-buffered
@@ -20,7 +20,7 @@
 #include "mesh/fea.h"
 #include "mesh/io.h"
 
-static char root[256], valve[300];
+static char root[256], valve[300], dicom[300];
 
 /* `sh -c cmd` in dir with stdout and stderr both to log; the exit status. */
 static int run_sh(const char *dir, const char *cmd, const char *log) {
@@ -69,10 +69,12 @@ static const struct { const char *prefix, *extra; } smaller[] = {
     {"bin/valve demo ", " --cases 4 --steps 2 --base-filters 2"},
     {"bin/valve fea --template ", " --no-run"},
     {"bin/valve fea pred/", " --no-run"},
+    {"bin/valve fea pred ", " --no-run"},   /* a folder of full-size predictions: minutes each */
 };
 static const struct { const char *from, *to; } renamed[] = {
     {"data/case_0040/", "data/case_0003/"},
     {"pred/case_0061.inp", "pred/case_0003.inp"},
+    {"raw/case_0040.inp", "raw/case_0003.inp"},
 };
 
 static void replace(char *s, size_t cap, const char *from, const char *to) {
@@ -138,9 +140,13 @@ static void test_readme_commands(void **state) {
             ran_demo = false;
             continue;
         }
-        if (!strncmp(cmd, "bin/valve prep ", 15)) { /* its inputs: a phantom's scan and landmarks */
-            char cp[800];
-            snprintf(cp, sizeof cp, "cp data/case_0000/image.nii.gz scan.nii.gz && cp data/case_0000/landmarks.json lm.json");
+        if (!strncmp(cmd, "bin/valve prep ", 15)) { /* its inputs: a phantom's scan and landmarks, */
+            char cp[1200];                              /* or the oblique DICOM series with its own */
+            if (strstr(cmd, "dicom_series/"))
+                snprintf(cp, sizeof cp, "rm -rf dicom_series && cp -r '%s/oblique' dicom_series && cp '%s/oblique_landmarks.json' lm.json",
+                         dicom, dicom);
+            else
+                snprintf(cp, sizeof cp, "cp data/case_0000/image.nii.gz scan.nii.gz && cp data/case_0000/landmarks.json lm.json");
             assert_int_equal(run_sh(work, cp, log), 0);
         }
         struct timespec t0, t1;
@@ -233,6 +239,7 @@ static int setup(void **state) {
     char cwd[256];
     if (!getcwd(cwd, sizeof cwd)) return -1;
     snprintf(valve, sizeof valve, "%s/%s", cwd, b && strstr(b, "san") ? "bin/valve-san" : "bin/valve");
+    snprintf(dicom, sizeof dicom, "%s/tests/fixtures/dicom", cwd); /* test_mesh_dicom's series */
     if (access(valve, X_OK)) { fprintf(stderr, "%s is not built\n", valve); return -1; }
     snprintf(root, sizeof root, "/tmp/hg_test_readme_%d", (int)getpid());
     char w[300], p[400];

@@ -51,7 +51,7 @@ static void help(FILE *f) {
             "  --param NAME=VALUE template parameter for --template / --coarse (valve template --help)\n"
             "  --elem TYPE        C3D8I (default: accurate in bending), C3D8, C3D8R\n"
             "  --time-limit S     kill ccx after S seconds (default 1800)\n"
-            "  --no-run           write the deck only (one MESH)\n"
+            "  --no-run           write the deck(s) only, run nothing\n"
             "  --jobs N           several meshes: analyses at a time (default 2)\n"
             "  --job NAME         job name (default valve_closure)\n"
             "  --contact-stiffness K  penalty slope, MPa/mm (default 50)\n"
@@ -238,7 +238,7 @@ static int by_name(const void *a, const void *b) { return strcmp(*(char *const *
 
 /* valve fea FOLDER: its *.inp files in name order. */
 static int batch_folder(const char *dir, const char *out, const char *job, const valve_fea_params *fp,
-                        double time_limit, int jobs) {
+                        double time_limit, int jobs, bool no_run) {
     if (!out) return cli_usage(NAME, "--out DIR missing");
     DIR *d = opendir(dir);
     if (!d) return cli_fail(NAME, "%s: cannot read: %s", dir, strerror(errno));
@@ -264,7 +264,7 @@ static int batch_folder(const char *dir, const char *out, const char *job, const
         rc = cli_fail(NAME, "%s: no .inp mesh in this folder", dir);
     } else {
         qsort(names, (size_t)n, sizeof *names, by_name);
-        rc = valve_fea_batch((const char *const *)names, n, out, job, fp, time_limit, jobs);
+        rc = valve_fea_batch((const char *const *)names, n, out, job, fp, time_limit, jobs, no_run);
     }
     for (int k = 0; k < n; k++) free(names[k]);
     free(names);
@@ -330,11 +330,12 @@ int cmd_fea(int argc, char **argv) {
         }
     }
     struct stat st;
-    if (n_paths == 1 && !stat(paths[0], &st) && S_ISDIR(st.st_mode)) return batch_folder(paths[0], out, job, &fp, time_limit, jobs);
-    if (n_paths > 1) {
+    bool folder = n_paths == 1 && !stat(paths[0], &st) && S_ISDIR(st.st_mode);
+    if (folder || n_paths > 1) { /* a test set: the same options as one mesh, but no template */
         if (!out) return cli_usage(NAME, "--out DIR missing");
-        if (use_template || coarse || no_run || n_user) return cli_usage(NAME, "several meshes: no --template, --coarse, --param or --no-run");
-        return valve_fea_batch(paths, n_paths, out, job, &fp, time_limit, jobs);
+        if (use_template || coarse || n_user) return cli_usage(NAME, "several meshes: no --template, --coarse or --param");
+        if (folder) return batch_folder(paths[0], out, job, &fp, time_limit, jobs, no_run);
+        return valve_fea_batch(paths, n_paths, out, job, &fp, time_limit, jobs, no_run);
     }
     if (!out) return cli_usage(NAME, "--out DIR missing");
     if (use_template && coarse) return cli_usage(NAME, "--template and --coarse exclude each other");

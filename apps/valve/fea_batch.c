@@ -21,6 +21,7 @@ typedef struct fea_case {
     mesh *m;          /* read back for the figure (converged cases) */
     double *s1;       /* kPa per element */
     pid_t pid;
+    bool exited_ok;   /* the child's exit status was 0 */
 } fea_case;
 
 static void outcome_path(const fea_case *c, const char *job, char *buf, size_t n) {
@@ -71,7 +72,7 @@ static int read_outcome(fea_case *c, const char *job) {
 }
 
 /* The child: output to DIR/fea.log, ccx on one thread, the analysis, the outcome file. */
-static void run_child(fea_case *c, const char *job, const valve_fea_params *fp, double time_limit) {
+static void run_child(fea_case *c, const char *job, const valve_fea_params *fp, double time_limit, bool no_run) {
     char log[4500];
     snprintf(log, sizeof log, "%s/fea.log", c->dir);
     int fd = open(log, O_WRONLY | O_CREAT | O_TRUNC, 0644);
@@ -83,7 +84,7 @@ static void run_child(fea_case *c, const char *job, const valve_fea_params *fp, 
         snprintf(c->o.message, sizeof c->o.message, "%s", hg_error());
         fprintf(stderr, "valve fea: %s\n", hg_error());
     } else {
-        rc = valve_fea_analyse(m, c->path, c->dir, job, fp, time_limit, false, &c->o);
+        rc = valve_fea_analyse(m, c->path, c->dir, job, fp, time_limit, no_run, &c->o);
     }
     mesh_free(m);
     fflush(stdout);
@@ -313,7 +314,7 @@ static int write_summary(const char *out, fea_case *cs, int n) {
 }
 
 int valve_fea_batch(const char *const *paths, int n, const char *out, const char *job, const valve_fea_params *fp,
-                    double time_limit, int jobs) {
+                    double time_limit, int jobs, bool no_run) {
     const char *NAME = "fea";
     if (n < 1) return cli_usage(NAME, "no mesh given");
     if (jobs < 1) jobs = 1;
@@ -335,8 +336,9 @@ int valve_fea_batch(const char *const *paths, int n, const char *out, const char
         snprintf(cs[i].dir, sizeof cs[i].dir, "%s/%s", out, cs[i].name);
         if (access(paths[i], R_OK)) { rc = cli_fail(NAME, "%s: cannot read: %s", paths[i], strerror(errno)); goto done; }
     }
-    if (!fea_find_ccx()) { rc = cli_fail(NAME, "ccx (CalculiX) not found on PATH (install calculix-ccx, or set CCX)"); goto done; }
-    printf("valve fea: %d meshes, %d at a time (ccx on one thread each) -> %s\n", n, jobs, out);
+    if (!no_run && !fea_find_ccx()) { rc = cli_fail(NAME, "ccx (CalculiX) not found on PATH (install calculix-ccx, or set CCX)"); goto done; }
+    if (no_run) printf("valve fea: %d meshes: the decks only (--no-run) -> %s\n", n, out);
+    else printf("valve fea: %d meshes, %d at a time (ccx on one thread each) -> %s\n", n, jobs, out);
     fflush(stdout);
     int next = 0, running = 0, finished = 0;
     while (finished < n) {
@@ -351,7 +353,7 @@ int valve_fea_batch(const char *const *paths, int n, const char *out, const char
             fflush(stdout);
             fflush(stderr);
             c->pid = fork();
-            if (c->pid == 0) run_child(c, job, fp, time_limit);
+            if (c->pid == 0) run_child(c, job, fp, time_limit, no_run);
             if (c->pid < 0) {
                 snprintf(c->o.message, sizeof c->o.message, "fork failed: %s", strerror(errno));
                 finished++;
@@ -369,6 +371,13 @@ int valve_fea_batch(const char *const *paths, int n, const char *out, const char
             running--;
             finished++;
             c->pid = 0;
+            c->exited_ok = WIFEXITED(st) && WEXITSTATUS(st) == 0;
+            if (no_run) {
+                if (c->exited_ok) printf("%s: deck written: %s/%s.inp\n", c->name, c->dir, job);
+                else printf("%s: no deck: see %s/fea.log\n", c->name, c->dir);
+                fflush(stdout);
+                continue;
+            }
             if (read_outcome(c, job))
                 snprintf(c->o.message, sizeof c->o.message, "the analysis ended without an outcome (%s %d; see %.900s/fea.log)",
                          WIFSIGNALED(st) ? "signal" : "exit status", WIFSIGNALED(st) ? WTERMSIG(st) : WEXITSTATUS(st),
@@ -382,6 +391,13 @@ int valve_fea_batch(const char *const *paths, int n, const char *out, const char
                 printf("%s: not converged: %s\n", c->name, c->o.message[0] ? c->o.message : "see fea.log");
             fflush(stdout);
         }
+    }
+    if (no_run) { /* decks only: no summary, no figure; 0 when every deck was written */
+        int ok = 0;
+        for (int i = 0; i < n; i++) ok += cs[i].exited_ok;
+        rc = ok == n ? CLI_OK : CLI_FAIL;
+        if (rc) fprintf(stderr, "valve fea: %d of %d decks not written (DIR/NAME/fea.log says why)\n", n - ok, n);
+        goto done;
     }
     for (int i = 0; i < n; i++)
         if (cs[i].o.converged && collect_stress(&cs[i], job)) {

@@ -39,8 +39,9 @@ int valve_fea_analyse(mesh *m, const char *src, const char *out, const char *job
  *                                    maximum principal stress (kPa), or why it failed
  *   out/stress.png                   per case the leaflets seen from the aorta and the wall
  *                                    from the side, coloured by maximum principal stress
- * Returns 0 when every case converged, 1 otherwise (the summary names the failures). */
+ * Returns 0 when every case converged, 1 otherwise (the summary names the failures).
+ * no_run: each case's deck only (DIR/NAME/JOB.inp), no ccx, no summary; 0 when all were written. */
 int valve_fea_batch(const char *const *paths, int n, const char *out, const char *job, const valve_fea_params *fp,
-                    double time_limit, int jobs);
+                    double time_limit, int jobs, bool no_run);
 
 #endif
