@@ -2,7 +2,8 @@
  * a copy with inverted elements, from a folder, two at a time with ccx on one thread each; the
  * summary (CSV, markdown) has both converged cases' stresses (equal: the same mesh) and the
  * refused case's reason, the figure is written, the exit status says not every case
- * converged; bad command lines. */
+ * converged; --resume keeps what converged on the same deck and runs the rest; bad command
+ * lines. */
 #include "testutil.h"
 #include <sys/stat.h>
 #include <unistd.h>
@@ -109,6 +110,42 @@ static void test_batch_on_the_coarse_template(void **state) {
     assert_int_equal(fread(sig, 1, 8, f), 8);
     fclose(f);
     assert_memory_equal(sig, "\x89PNG\r\n\x1a\n", 8);
+
+    /* --resume: the converged cases are kept (their outcome says so, their results untouched),
+     * the refused one is tried again; a case whose mesh changed runs again (here with a time
+     * limit too short to converge, which is how the test sees that it ran) */
+    struct stat dat_before, dat_after;
+    snprintf(path, sizeof path, "%s/case_a/valve_closure.dat", out);
+    assert_int_equal(stat(path, &dat_before), 0);
+    char *csv_before = OK_PTR(valve_read_text((snprintf(path, sizeof path, "%s/summary.csv", out), path)));
+    assert_int_equal(run_cmd(7, (const char *[]){"fea", in, "--out", out, "--jobs", "2", "--resume"}), CLI_FAIL);
+    char *csv_after = OK_PTR(valve_read_text(path));
+    assert_string_equal(csv_after, csv_before);
+    free(csv_after);
+    for (int k = 0; k < 3; k++) {
+        snprintf(path, sizeof path, "%s/case_%c/valve_closure_outcome.txt", out, 'a' + k);
+        char *o = OK_PTR(valve_read_text(path));
+        assert_non_null(strstr(o, k < 2 ? "\nreused 1\n" : "\nreused 0\n"));
+        free(o);
+    }
+    snprintf(path, sizeof path, "%s/case_a/valve_closure.dat", out);
+    assert_int_equal(stat(path, &dat_after), 0);
+    assert_int_equal(dat_after.st_mtim.tv_sec, dat_before.st_mtim.tv_sec);
+    assert_int_equal(dat_after.st_mtim.tv_nsec, dat_before.st_mtim.tv_nsec);
+    mesh *mb = coarse();
+    mb->nodes[0] += 0.01;
+    snprintf(path, sizeof path, "%s/case_b.inp", in);
+    OK_INT(mesh_write_inp(mb, path, NULL));
+    mesh_free(mb);
+    assert_int_equal(run_cmd(9, (const char *[]){"fea", in, "--out", out, "--resume", "--time-limit", "0.05", "--jobs", "2"}),
+                     CLI_FAIL);
+    snprintf(path, sizeof path, "%s/summary.csv", out);
+    csv_after = OK_PTR(valve_read_text(path));
+    assert_non_null(strstr(csv_after, "\ncase_a,1,"));
+    assert_non_null(strstr(csv_after, "\ncase_b,0,"));
+    assert_non_null(strstr(csv_after, "time limit"));
+    free(csv_after);
+    free(csv_before);
     mesh_free(m);
     char cmd[256];
     snprintf(cmd, sizeof cmd, "rm -rf '%s'", root);
@@ -130,6 +167,7 @@ static void test_batch_usage(void **state) {
     assert_int_equal(run_cmd(5, (const char *[]){"fea", a, b, "--out", out}), CLI_USAGE);
     assert_int_equal(run_cmd(7, (const char *[]){"fea", a, a, "--out", out, "--jobs", "0"}), CLI_USAGE);
     assert_int_equal(run_cmd(6, (const char *[]){"fea", a, b, "--out", out, "--no-run"}), CLI_USAGE);
+    assert_int_equal(run_cmd(5, (const char *[]){"fea", a, "--out", out, "--resume"}), CLI_USAGE);   /* one mesh */
     /* a folder without meshes */
     snprintf(b, sizeof b, "%s/empty", root);
     assert_int_equal(mkdir(b, 0755), 0);

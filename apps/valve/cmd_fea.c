@@ -24,7 +24,7 @@ static const char *const COARSE_PARAMS[] = {"wall_circ=36", "wall_axial=10", "wa
 static void help(FILE *f) {
     fprintf(f,
             "usage: valve fea MESH --out DIR [--elem C3D8I] [--time-limit S] [--no-run]\n"
-            "       valve fea MESH MESH... | FOLDER --out DIR [--jobs N] [...]\n"
+            "       valve fea MESH MESH... | FOLDER --out DIR [--jobs N] [--resume] [...]\n"
             "       valve fea --template|--coarse --out DIR [--param NAME=VALUE ...] [...]\n\n"
             "Valve closure in diastole (paper section 3.4) with CalculiX: writes DIR/JOB.inp\n"
             "(static, NLGEOM; neo-Hooke wall and leaflets; inflow and outflow rings fixed; leaflets\n"
@@ -53,6 +53,8 @@ static void help(FILE *f) {
             "  --time-limit S     kill ccx after S seconds (default 1800)\n"
             "  --no-run           write the deck(s) only, run nothing\n"
             "  --jobs N           several meshes: analyses at a time (default 2)\n"
+            "  --resume           several meshes: keep each case whose earlier run in DIR converged\n"
+            "                     on the same deck (byte for byte); run the others\n"
             "  --job NAME         job name (default valve_closure)\n"
             "  --contact-stiffness K  penalty slope, MPa/mm (default 50)\n"
             "  --friction MU      leaflet-leaflet Coulomb friction (default 0.1; 0: frictionless)\n"
@@ -98,6 +100,21 @@ static void print_report(FILE *f, const char *src, const mesh *m, const valve_fe
                 rows[i].max, rows[i].p99, rows[i].mean);
 }
 
+/* The mesh pre-check and the deck of m's closure analysis at `deck` (m gains the FE
+ * surfaces); *chk and *model get what the report needs. 0, or -1 with hg_error set. */
+static int write_deck(mesh *m, const valve_fea_params *fp, const char *deck, fea_mesh_check *chk,
+                      valve_fea_model *model) {
+    if (fea_check_mesh(m, 0.2, chk)) return hg_fail("refused: %s", hg_error());
+    if (valve_fea_prepare(m, fp, model)) return -1;
+    return fea_write_deck(m, &model->model, deck);
+}
+
+int valve_fea_deck(mesh *m, const valve_fea_params *fp, const char *deck) {
+    fea_mesh_check chk;
+    valve_fea_model model;
+    return write_deck(m, fp, deck, &chk, &model);
+}
+
 /* The analysis of one mesh into `out` (created): deck, ccx, report. *o (may be NULL) gets
  * what happened. Returns the exit status (CLI_OK or CLI_FAIL after printing why). */
 int valve_fea_analyse(mesh *m, const char *src, const char *out, const char *job, const valve_fea_params *fp_in,
@@ -110,8 +127,12 @@ int valve_fea_analyse(mesh *m, const char *src, const char *out, const char *job
     double *s1 = NULL, *vm = NULL, *u = NULL;
     char deck[4200], file[4300];
 
+    if (snprintf(deck, sizeof deck, "%s/%s.inp", out, job) >= (int)sizeof deck) {
+        rc = cli_fail(NAME, "%s: path too long", out);
+        goto done;
+    }
     fea_mesh_check chk;
-    if (fea_check_mesh(m, 0.2, &chk)) {
+    if (fea_check_mesh(m, 0.2, &chk)) {   /* refused before anything is created */
         snprintf(o->message, sizeof o->message, "refused: %s", hg_error());
         rc = cli_fail(NAME, "%s: %s", src, hg_error());
         goto done;
@@ -121,21 +142,13 @@ int valve_fea_analyse(mesh *m, const char *src, const char *out, const char *job
                 (long long)chk.n_poor);
         fea_print_worst(stderr, &chk);
     }
-    valve_fea_model vm_model;
-    if (valve_fea_prepare(m, &fp, &vm_model)) {
-        rc = cli_fail(NAME, "%s: %s", src, hg_error());
-        goto done;
-    }
     if (cli_mkdirs(out)) {
         rc = cli_fail(NAME, "%s: cannot create: %s", out, strerror(errno));
         goto done;
     }
-    if (snprintf(deck, sizeof deck, "%s/%s.inp", out, job) >= (int)sizeof deck) {
-        rc = cli_fail(NAME, "%s: path too long", out);
-        goto done;
-    }
-    if (fea_write_deck(m, &vm_model.model, deck)) {
-        rc = cli_fail(NAME, "%s", hg_error());
+    valve_fea_model vm_model;
+    if (write_deck(m, &fp, deck, &chk, &vm_model)) {
+        rc = cli_fail(NAME, "%s: %s", src, hg_error());
         goto done;
     }
     printf("wrote %s (%lld nodes, %lld %s elements; wall lumen faces: %lld aortic, %lld ventricular)\n",
@@ -238,7 +251,7 @@ static int by_name(const void *a, const void *b) { return strcmp(*(char *const *
 
 /* valve fea FOLDER: its *.inp files in name order. */
 static int batch_folder(const char *dir, const char *out, const char *job, const valve_fea_params *fp,
-                        double time_limit, int jobs, bool no_run) {
+                        double time_limit, int jobs, bool no_run, bool resume) {
     if (!out) return cli_usage(NAME, "--out DIR missing");
     DIR *d = opendir(dir);
     if (!d) return cli_fail(NAME, "%s: cannot read: %s", dir, strerror(errno));
@@ -264,7 +277,7 @@ static int batch_folder(const char *dir, const char *out, const char *job, const
         rc = cli_fail(NAME, "%s: no .inp mesh in this folder", dir);
     } else {
         qsort(names, (size_t)n, sizeof *names, by_name);
-        rc = valve_fea_batch((const char *const *)names, n, out, job, fp, time_limit, jobs, no_run);
+        rc = valve_fea_batch((const char *const *)names, n, out, job, fp, time_limit, jobs, no_run, resume);
     }
     for (int k = 0; k < n; k++) free(names[k]);
     free(names);
@@ -273,7 +286,7 @@ static int batch_folder(const char *dir, const char *out, const char *job, const
 
 int cmd_fea(int argc, char **argv) {
     const char *path = NULL, *out = NULL, *job = "valve_closure";
-    bool use_template = false, coarse = false, no_run = false;
+    bool use_template = false, coarse = false, no_run = false, resume = false;
     double time_limit = 1800;
     valve_fea_params fp;
     valve_fea_defaults(&fp);
@@ -289,6 +302,7 @@ int cmd_fea(int argc, char **argv) {
         else if (!strcmp(a, "--template")) use_template = true;
         else if (!strcmp(a, "--coarse")) coarse = true;
         else if (!strcmp(a, "--no-run")) no_run = true;
+        else if (!strcmp(a, "--resume")) resume = true;
         else if (!strcmp(a, "--contact-rim")) fp.contact_rim = true;
         else if (!strcmp(a, "--param")) {
             if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
@@ -334,10 +348,11 @@ int cmd_fea(int argc, char **argv) {
     if (folder || n_paths > 1) { /* a test set: the same options as one mesh, but no template */
         if (!out) return cli_usage(NAME, "--out DIR missing");
         if (use_template || coarse || n_user) return cli_usage(NAME, "several meshes: no --template, --coarse or --param");
-        if (folder) return batch_folder(paths[0], out, job, &fp, time_limit, jobs, no_run);
-        return valve_fea_batch(paths, n_paths, out, job, &fp, time_limit, jobs, no_run);
+        if (folder) return batch_folder(paths[0], out, job, &fp, time_limit, jobs, no_run, resume);
+        return valve_fea_batch(paths, n_paths, out, job, &fp, time_limit, jobs, no_run, resume);
     }
     if (!out) return cli_usage(NAME, "--out DIR missing");
+    if (resume) return cli_usage(NAME, "--resume is for several meshes or a folder (one mesh: run it again)");
     if (use_template && coarse) return cli_usage(NAME, "--template and --coarse exclude each other");
     if ((use_template || coarse) && path) return cli_usage(NAME, "MESH given together with --%s", coarse ? "coarse" : "template");
     if (!use_template && !coarse && !path) return cli_usage(NAME, "MESH missing (or --template / --coarse)");

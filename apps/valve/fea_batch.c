@@ -38,9 +38,9 @@ static int write_outcome(const fea_case *c, const char *job) {
     for (char *p = msg; *p; p++) if (*p == '\n') *p = ' ';   /* one line */
     const valve_fea_stress *w = &c->o.wall, *l = &c->o.leaflets;
     fprintf(f.f, "ran %d\nconverged %d\nincrements %d\ncutbacks %d\nload_fraction %.6f\nseconds %.3f\n"
-                 "wall %lld %.17g %.17g %.17g\nleaflets %lld %.17g %.17g %.17g\nmessage %s\n",
+                 "wall %lld %.17g %.17g %.17g\nleaflets %lld %.17g %.17g %.17g\nreused %d\nmessage %s\n",
             c->o.ran, c->o.converged, c->o.n_increments, c->o.n_cutbacks, c->o.load_fraction, c->o.seconds,
-            (long long)w->count, w->max, w->p99, w->mean, (long long)l->count, l->max, l->p99, l->mean, msg);
+            (long long)w->count, w->max, w->p99, w->mean, (long long)l->count, l->max, l->p99, l->mean, c->o.reused, msg);
     return hg_afile_commit(&f);
 }
 
@@ -49,10 +49,11 @@ static int read_outcome(fea_case *c, const char *job) {
     outcome_path(c, job, path, sizeof path);
     FILE *f = fopen(path, "r");
     if (!f) return -1;
-    int ran = 0, conv = 0;
+    int ran = 0, conv = 0, reused = 0;
     while (fgets(line, sizeof line, f)) {
         if (sscanf(line, "ran %d", &ran) == 1) c->o.ran = ran;
         else if (sscanf(line, "converged %d", &conv) == 1) c->o.converged = conv;
+        else if (sscanf(line, "reused %d", &reused) == 1) c->o.reused = reused;
         else if (sscanf(line, "increments %d", &c->o.n_increments) == 1) {}
         else if (sscanf(line, "cutbacks %d", &c->o.n_cutbacks) == 1) {}
         else if (sscanf(line, "load_fraction %lf", &c->o.load_fraction) == 1) {}
@@ -71,14 +72,57 @@ static int read_outcome(fea_case *c, const char *job) {
     return 0;
 }
 
+static bool same_file(const char *a, const char *b) {
+    FILE *fa = fopen(a, "rb"), *fb = fopen(b, "rb");
+    bool same = fa && fb;
+    char ba[1 << 16], bb[1 << 16];
+    while (same) {
+        size_t na = fread(ba, 1, sizeof ba, fa), nb = fread(bb, 1, sizeof bb, fb);
+        same = na == nb && !memcmp(ba, bb, na);
+        if (na < sizeof ba) break;
+    }
+    if (fa) fclose(fa);
+    if (fb) fclose(fb);
+    return same;
+}
+
+/* --resume: did an earlier run in c->dir converge on the very deck m gives now? Then c->o is
+ * its outcome. The deck is the analysis's whole input, so it is what is compared; the check
+ * deck is written beside the old one and removed. */
+static bool earlier_run_holds(fea_case *c, const char *job, mesh *m, const valve_fea_params *fp) {
+    char deck[4600], check[4700], dat[4600];
+    snprintf(deck, sizeof deck, "%s/%s.inp", c->dir, job);
+    snprintf(check, sizeof check, "%s/%s.resume-check.inp", c->dir, job);
+    snprintf(dat, sizeof dat, "%s/%s.dat", c->dir, job);
+    if (read_outcome(c, job) || !c->o.ran || !c->o.converged || access(dat, R_OK) || access(deck, R_OK)) return false;
+    bool same = valve_fea_deck(m, fp, check) == 0 && same_file(deck, check);
+    unlink(check);
+    return same;
+}
+
 /* The child: output to DIR/fea.log, ccx on one thread, the analysis, the outcome file. */
-static void run_child(fea_case *c, const char *job, const valve_fea_params *fp, double time_limit, bool no_run) {
+static void run_child(fea_case *c, const char *job, const valve_fea_params *fp, double time_limit, bool no_run,
+                      bool resume) {
+    setenv("OMP_NUM_THREADS", "1", 1);
+    mesh *m = mesh_read(c->path);
+    if (m && resume && earlier_run_holds(c, job, m, fp)) {
+        c->o.reused = true;
+        mesh_free(m);
+        char log[4500];
+        snprintf(log, sizeof log, "%s/fea.log", c->dir);
+        FILE *f = fopen(log, "a");
+        if (f) { fprintf(f, "--resume: %s: the same deck converged in this earlier run; kept\n", c->path); fclose(f); }
+        _exit(write_outcome(c, job) ? CLI_FAIL : CLI_OK);
+    }
+    if (resume) {   /* a fresh start: the check may have added surfaces to m, and filled c->o */
+        mesh_free(m);
+        m = mesh_read(c->path);
+        memset(&c->o, 0, sizeof c->o);
+    }
     char log[4500];
     snprintf(log, sizeof log, "%s/fea.log", c->dir);
     int fd = open(log, O_WRONLY | O_CREAT | O_TRUNC, 0644);
     if (fd >= 0) { dup2(fd, 1); dup2(fd, 2); close(fd); }
-    setenv("OMP_NUM_THREADS", "1", 1);
-    mesh *m = mesh_read(c->path);
     int rc = CLI_FAIL;
     if (!m) {
         snprintf(c->o.message, sizeof c->o.message, "%s", hg_error());
@@ -314,7 +358,7 @@ static int write_summary(const char *out, fea_case *cs, int n) {
 }
 
 int valve_fea_batch(const char *const *paths, int n, const char *out, const char *job, const valve_fea_params *fp,
-                    double time_limit, int jobs, bool no_run) {
+                    double time_limit, int jobs, bool no_run, bool resume) {
     const char *NAME = "fea";
     if (n < 1) return cli_usage(NAME, "no mesh given");
     if (jobs < 1) jobs = 1;
@@ -353,7 +397,7 @@ int valve_fea_batch(const char *const *paths, int n, const char *out, const char
             fflush(stdout);
             fflush(stderr);
             c->pid = fork();
-            if (c->pid == 0) run_child(c, job, fp, time_limit, no_run);
+            if (c->pid == 0) run_child(c, job, fp, time_limit, no_run, resume);
             if (c->pid < 0) {
                 snprintf(c->o.message, sizeof c->o.message, "fork failed: %s", strerror(errno));
                 finished++;
@@ -383,9 +427,10 @@ int valve_fea_batch(const char *const *paths, int n, const char *out, const char
                          WIFSIGNALED(st) ? "signal" : "exit status", WIFSIGNALED(st) ? WTERMSIG(st) : WEXITSTATUS(st),
                          c->dir);
             if (c->o.converged)
-                printf("%s: converged, %d increments (%d cut-backs), %.0f s; max principal stress (kPa) wall max %.0f "
+                printf("%s: converged%s, %d increments (%d cut-backs), %.0f s; max principal stress (kPa) wall max %.0f "
                        "p99 %.0f mean %.0f, leaflets max %.0f p99 %.0f mean %.0f\n",
-                       c->name, c->o.n_increments, c->o.n_cutbacks, c->o.seconds, c->o.wall.max, c->o.wall.p99,
+                       c->name, c->o.reused ? " (an earlier run of the same deck, kept: --resume)" : "",
+                       c->o.n_increments, c->o.n_cutbacks, c->o.seconds, c->o.wall.max, c->o.wall.p99,
                        c->o.wall.mean, c->o.leaflets.max, c->o.leaflets.p99, c->o.leaflets.mean);
             else
                 printf("%s: not converged: %s\n", c->name, c->o.message[0] ? c->o.message : "see fea.log");

@@ -23,6 +23,7 @@ typedef struct valve_fea_outcome {
     int n_increments, n_cutbacks;
     double load_fraction, seconds;
     valve_fea_stress wall, leaflets;   /* converged: the wall's and all three leaflets' */
+    bool reused;              /* --resume: an earlier run of the same deck, kept */
     char message[1100];       /* why not, when it did not converge or was refused */
 } valve_fea_outcome;
 
@@ -30,6 +31,10 @@ typedef struct valve_fea_outcome {
  * the exit status; *o (may be NULL) gets the outcome. */
 int valve_fea_analyse(mesh *m, const char *src, const char *out, const char *job, const valve_fea_params *fp,
                       double time_limit, bool no_run, valve_fea_outcome *o);
+
+/* The deck valve_fea_analyse writes and runs for m (which gains the FE surfaces), at `deck`;
+ * refused (-1, hg_error) like there when m has an inverted element. */
+int valve_fea_deck(mesh *m, const valve_fea_params *fp, const char *deck);
 
 /* The meshes paths[0..n) (.inp / .vtu) each into out/<name>/ (name: the file name without its
  * extension; names must differ), `jobs` analyses at a time in child processes with
@@ -40,8 +45,11 @@ int valve_fea_analyse(mesh *m, const char *src, const char *out, const char *job
  *   out/stress.png                   per case the leaflets seen from the aorta and the wall
  *                                    from the side, coloured by maximum principal stress
  * Returns 0 when every case converged, 1 otherwise (the summary names the failures).
- * no_run: each case's deck only (DIR/NAME/JOB.inp), no ccx, no summary; 0 when all were written. */
+ * no_run: each case's deck only (DIR/NAME/JOB.inp), no ccx, no summary; 0 when all were written.
+ * resume: a case whose earlier run in out/<name>/ converged on exactly the deck it would run
+ * now (compared byte for byte: nodes, elements, loads, contact, materials) is kept as it is,
+ * so a test set's analyses can span sessions; every other case runs again. */
 int valve_fea_batch(const char *const *paths, int n, const char *out, const char *job, const valve_fea_params *fp,
-                    double time_limit, int jobs, bool no_run);
+                    double time_limit, int jobs, bool no_run, bool resume);
 
 #endif
