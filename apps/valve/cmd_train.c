@@ -1,27 +1,15 @@
-/* valve train: fit a model of the paper (model.h) to a data set (dataset.h).
+/* valve train: fit a model of the paper (model.h) to a data set (dataset.h), on the generic
+ * trainer (nn/trainer.h: global batches, seeded streams, the run folder and its lock, resume
+ * bit for bit, checkpoints, logs, data parallelism through dist.h's hooks, docs/mpi.md).
  *
- * A step is one global batch of G = global_batch samples and one Adam update with the mean of
- * their gradients. An epoch is the train split in the order shuffled from (seed, ORDER, e),
- * cut into ceil(n / G) consecutive batches (the last one may be smaller; its mean is over the
- * samples it has). Sample j of epoch e has the global index k = e n + j.
+ * What is the valve's here: the data set (its train split are the trainer's samples, its val
+ * split the validation items), the model and its initialisation from (seed, INIT, 0), a
+ * sample's loss (augmentation, then the model, points sampled on the ground truth, the loss
+ * terms as log.csv's columns), the validation Chamfer, the settings (config.h: which may change
+ * on resume, the learning-rate schedule) and what a checkpoint records beside the weights: the
+ * model, the voxel frame, the data set's folder and the hash of its manifest.json.
  *
- * Reproducibility: every random stream is seeded from (seed, stream, index) -- the data order
- * of epoch e from (seed, ORDER, e), the augmentation, dropout and point sampling of sample k
- * from (seed, SAMPLE, k) -- so a run is a pure function of its configuration, and a
- * checkpoint needs only the weights, Adam's state and the step count to continue bit for bit.
- * With G = 1 (one process, the default) sample k is step k: the single-sample loop as before.
- *
- * Data parallel (dist.h, docs/mpi.md): under `mpirun -np N` (a binary built with make MPI=1)
- * rank r takes samples r, r + N, r + 2N, ... of every global batch; each rank sums its
- * samples' gradients (each computed alone, then added), one allreduce sums the ranks' sums,
- * and every rank divides by the batch size and takes the same Adam step: the ranks stay in
- * lockstep, and since a sample's randomness depends on k alone, the result depends on N only
- * through the order of the floating-point sums. G defaults to N (one sample per rank). Rank 0
- * alone writes the run folder; validation cases are split over the ranks and their Chamfer
- * summed. The ranks agree after every phase that can fail, so an error on one rank stops all
- * of them with its message; a failed collective (a dead rank) aborts the job.
- *
- * Files in the run folder (all written atomically, except the append-only logs):
+ * Files in the run folder (the trainer's, with these columns):
  *   config.json         the configuration (also stored in every checkpoint)
  *   last.safetensors    parameters + Adam state + step, every checkpoint_every steps
  *   best.safetensors    parameters of the best validation Chamfer so far
@@ -37,14 +25,9 @@
 #include "apps/valve/rundir.h"
 #include "apps/valve/train.h"
 #include "apps/valve/util.h"
-#include "tensor/atomic_file.h"
 #include "nn/checkpoint.h"
-#include "tensor/optim.h"
+#include "nn/trainer.h"
 #include <math.h>
-#include <omp.h>
-#include <unistd.h>
-
-enum { STREAM_INIT = 1, STREAM_ORDER = 2, STREAM_SAMPLE = 3, STREAM_VAL = 4 };
 
 static const char *usage =
     "usage: valve train --data DIR --out RUN [--config FILE] [--preset NAME] [--resume] [--quiet] [settings]\n"
@@ -86,151 +69,129 @@ static int train_fail(const char *fmt, ...) {
     return CLI_FAIL;
 }
 
-/* A collective that failed: the job cannot agree on anything any more. */
-static _Noreturn void lost_the_job(void) {
-    train_fail("%s: ending the job", hg_error());
-    valve_dist_abort(CLI_FAIL);
-}
-
-/* Every rank's verdict on a phase that may fail on some ranks only: 0 when all succeeded,
+/* Every rank's verdict on the set-up, which may fail on some ranks only: 0 when all succeeded,
  * -1 on every rank otherwise (a failing rank has printed its reason). */
 static int agree(int local_rc) {
     int64_t bad = local_rc != 0;
-    if (valve_dist_allreduce_max_i64(&bad, 1)) lost_the_job();
+    if (valve_dist_allreduce_max_i64(&bad, 1)) {
+        train_fail("%s: ending the job", hg_error());
+        valve_dist_abort(CLI_FAIL);
+    }
     return bad ? -1 : 0;
 }
 
-/* FNV-1a over the parameters: equal on all ranks while they are in lockstep. */
-static int64_t params_hash(const hg_params *p) {
-    return (int64_t)(valve_fnv1a64(p->data, (size_t)p->numel * hg_dtype_size(p->dtype)) >> 1);
-}
+/* The settings a resumed run may change (see usage): the trainer compares the rest. */
+static const char *const may_change[] = {"epochs", "max_steps", "checkpoint_every", "threads", "lr_drop_step",
+                                         "lr_drop_factor", NULL};
 
-/* The data set a run trains on, as its checkpoints record it: the folder (absolute) and the
- * hash of its manifest.json (rundir.h). */
-typedef struct run_data { char dir[4096], manifest[32]; } run_data;
-
-/* The settings a resumed run may change (see usage), copied from `from` into a, so that what is
- * left to compare is what must not change. */
+/* The settings a resumed run may change, copied from `from` into a, so that what is left to
+ * compare is what must not change. */
 static void keep_changeable(valve_config *a, const valve_config *from) {
     a->epochs = from->epochs;
     a->max_steps = from->max_steps;
     a->checkpoint_every = from->checkpoint_every;
     a->threads = from->threads;
-    a->lr_drop_step = from->lr_drop_step;     /* checked against the steps taken: valve_train */
+    a->lr_drop_step = from->lr_drop_step;     /* checked against the steps taken: the trainer */
     a->lr_drop_factor = from->lr_drop_factor;
 }
 
-static int save_checkpoint(const char *path, const valve_model *m, hg_adam *adam, const char *config_json,
-                           const train_state *st, const run_data *rd) {
-    char step[32], best[40], best_step[32], frame[16 * 26];
-    snprintf(step, sizeof step, "%lld", (long long)st->step);
-    snprintf(best, sizeof best, "%.17g", st->best_val);
-    snprintf(best_step, sizeof best_step, "%lld", (long long)st->best_step);
-    valve_format_affine(m->tpl->voxel_to_world, frame, sizeof frame);
-    hg_st_meta meta[] = {{"step", step}, {"best_val", best}, {"best_step", best_step}, {"model", m->cfg.model},
-                         {"voxel_to_world", frame}, {"data", rd->dir}, {"data_manifest", rd->manifest}};
-    hg_checkpoint ck = {.params = m->params, .adam = adam, .config = config_json, .meta = meta, .n_meta = 7};
-    return hg_checkpoint_save(path, &ck);
-}
+/* A run of the trainer on a valve data set: what the callbacks see. */
+typedef struct valve_run_ctx {
+    const valve_config *cfg;
+    const valve_model *model;
+    const valve_dataset *train, *val;
+    double voxel_mm;
+    const char *data, *out;           /* as given */
+    char dir[4096], manifest[32];     /* the data set as checkpoints record it (rank 0) */
+} valve_run_ctx;
 
-/* Mean validation Chamfer (the loss's accuracy term) over the cases, in eval mode with fixed
- * point samples per case; rank r takes cases r, r + N, ..., the sums are added over the ranks.
- * Collective: 0 on every rank, or -1 on every rank (the failing one printed why). */
-static int validate(hg_ctx *c, const valve_model *m, const valve_dataset *val, double *mean_acc) {
-    bool was_grad = hg_set_grad_enabled(c, false), was_train = c->training;
-    c->training = false;
-    double red[2] = {0, 0}; /* failures, sum of Chamfer */
-    int rank = valve_dist_rank(), nproc = valve_dist_size();
-    for (int i = rank; i < val->n && !red[0]; i += nproc) {
-        hg_rng r;
-        hg_rng_seed(&r, valve_seed(m->cfg.seed, STREAM_VAL, (uint64_t)i));
-        valve_forward f;
-        tensor *gt[VALVE_N_COMP];
-        valve_loss_terms terms;
-        if (valve_model_forward(c, m, valve_image_tensor(c, val->cases[i].image), NULL, &f) ||
-            valve_gt_points(c, &val->cases[i], &m->cfg, &r, m->tpl->world_to_voxel, gt) ||
-            !valve_loss(c, m, &f, gt, &r, &terms)) {
-            train_fail("validation (%s): %s", val->cases[i].name, hg_error());
-            red[0] = 1;
-        } else {
-            red[1] += terms.acc;
-        }
-        hg_ctx_reset(c);
-    }
-    hg_set_grad_enabled(c, was_grad);
-    c->training = was_train;
-    if (valve_dist_allreduce_sum(red, red, 2, HG_F64)) lost_the_job();
-    *mean_acc = red[1] / val->n;
-    return red[0] ? -1 : 0;
-}
+/* log.csv's columns after the loss (their order is the file's) */
+enum { C_CHAMFER, C_REG, C_COMP, C_ALPHA = C_COMP + VALVE_N_COMP, C_MIXED, C_VALIDITY, C_N };
 
-/* Keep the header and the rows of steps <= `step` of an existing log (after a resume). */
-static int truncate_log(const char *path, int64_t step) {
-    char *txt = valve_read_text(path);
-    if (!txt) return -1;
-    char *out = malloc(strlen(txt) + 1), *o = out;
-    if (!out) { free(txt); return hg_fail("%s: out of memory", path); }
-    bool header = true;
-    for (char *line = txt, *next; *line; line = next) {
-        next = strchr(line, '\n');
-        next = next ? next + 1 : line + strlen(line);
-        if (header || strtoll(line, NULL, 10) <= step) {
-            memcpy(o, line, (size_t)(next - line));
-            o += next - line;
-        }
-        header = false;
-    }
-    *o = 0;
-    int rc = hg_write_text_atomic(path, out);
-    free(out);
-    free(txt);
-    return rc;
-}
-
-static void format_eta(double s, char *buf, size_t n) {
-    if (!(s >= 0) || s > 1e8) { snprintf(buf, n, "?"); return; }
-    long t = (long)s;
-    if (t >= 3600) snprintf(buf, n, "%ldh%02ldm", t / 3600, t / 60 % 60);
-    else snprintf(buf, n, "%ldm%02lds", t / 60, t % 60);
-}
-
-/* The sums reduced over the ranks after every step: failures, then the loss terms. */
-enum { R_FAILED, R_NONFINITE, R_TOTAL, R_ACC, R_REG, R_COMP, R_ALPHA = R_COMP + VALVE_N_COMP, R_MIXED, R_VALIDITY, R_N };
-
-/* One sample's forward and backward, its gradient added to params->grad. 0, or -1 after
- * printing why; a non-finite loss sets *nonfinite (nothing is added). */
-static int train_sample(hg_ctx *c, const valve_model *m, const valve_config *cfg, const valve_case *cs0,
-                        uint64_t k, double voxel_mm, valve_loss_terms *terms, bool *nonfinite, int64_t step) {
-    hg_rng r;
-    hg_rng_seed(&r, valve_seed(cfg->seed, STREAM_SAMPLE, k));
-    *terms = (valve_loss_terms){0};
-    const valve_case *cs = cs0;
+/* One training sample: augmentation (its chance and field from the sample's stream), the
+ * model with dropout, points on the ground truth, the loss. */
+static tensor *sample_loss(void *user, hg_ctx *c, const hg_train_sample *s, double *cols) {
+    const valve_run_ctx *v = user;
+    const valve_config *cfg = v->cfg;
+    const valve_case *cs = &v->train->cases[s->index];
     valve_case aug = {0};
-    bool augmented = cfg->aug_prob > 0 && cfg->aug_mm > 0 && hg_rng_uniform(&r) < cfg->aug_prob;
+    bool augmented = cfg->aug_prob > 0 && cfg->aug_mm > 0 && hg_rng_uniform(s->rng) < cfg->aug_prob;
     if (augmented) {
-        if (valve_augment(cs, &r, cfg->aug_sigma * voxel_mm, cfg->aug_mm, !strcmp(cfg->aug_dist, "uniform"), &aug))
-            return train_fail("step %lld (%s): augmentation: %s", (long long)step + 1, cs0->name, hg_error()), -1;
+        if (valve_augment(cs, s->rng, cfg->aug_sigma * v->voxel_mm, cfg->aug_mm, !strcmp(cfg->aug_dist, "uniform"),
+                          &aug)) {
+            hg_fail("augmentation: %s", hg_error());
+            return NULL;
+        }
         cs = &aug;
     }
-    c->training = true;
-    hg_set_grad_enabled(c, true);
+    /* the augmented image is freed below: the graph gets a copy in the step arena */
+    tensor *image = valve_image_tensor(c, cs->image), *gt[VALVE_N_COMP], *loss = NULL;
+    if (augmented && image) image = tensor_copy(c->step, image);
     valve_forward f;
-    tensor *gt[VALVE_N_COMP], *loss = NULL;
-    int rc = 0;
-    if (valve_model_forward(c, m, valve_image_tensor(c, cs->image), &r, &f) ||
-        valve_gt_points(c, cs, cfg, &r, m->tpl->world_to_voxel, gt) || !(loss = valve_loss(c, m, &f, gt, &r, terms))) {
-        rc = -1;
-    } else if (!isfinite(terms->total)) {
-        *nonfinite = true;
-        train_fail("step %lld (%s): the loss is %g (chamfer %g, %s %g): stopping", (long long)step + 1, cs0->name,
-                   terms->total, terms->acc, cfg->reg, terms->reg);
-    } else {
-        rc = hg_backward(c, loss);
-    }
-    if (rc) train_fail("step %lld (%s): %s", (long long)step + 1, cs0->name, hg_error());
+    valve_loss_terms terms = {0};
+    if (image && !valve_model_forward(c, v->model, image, s->rng, &f) &&
+        !valve_gt_points(c, cs, cfg, s->rng, v->model->tpl->world_to_voxel, gt))
+        loss = valve_loss(c, v->model, &f, gt, s->rng, &terms);
+    else if (!image)
+        hg_fail("out of memory");
     valve_case_free(&aug);
-    hg_ctx_reset(c);
-    return rc;
+    cols[C_CHAMFER] = terms.acc;
+    cols[C_REG] = terms.reg;
+    for (int k = 0; k < VALVE_N_COMP; k++) cols[C_COMP + k] = terms.acc_comp[k];
+    cols[C_ALPHA] = terms.alpha_closed;
+    /* wARAP: how often the weights mix the two rest shapes rather than pick one */
+    cols[C_MIXED] = !strcmp(cfg->reg, "warap") && terms.alpha_closed > 0.1 && terms.alpha_closed < 0.9;
+    cols[C_VALIDITY] = terms.validity;
+    return loss;
+}
+
+static const char *case_name(void *user, int64_t i) { return ((const valve_run_ctx *)user)->train->cases[i].name; }
+
+/* Validation: the Chamfer term of val case i, with fixed point samples (the item's stream). */
+static int val_chamfer(void *user, hg_ctx *c, int64_t i, hg_rng *r, double *value) {
+    const valve_run_ctx *v = user;
+    const valve_case *cs = &v->val->cases[i];
+    valve_forward f;
+    tensor *gt[VALVE_N_COMP];
+    valve_loss_terms terms;
+    if (valve_model_forward(c, v->model, valve_image_tensor(c, cs->image), NULL, &f) ||
+        valve_gt_points(c, cs, v->cfg, r, v->model->tpl->world_to_voxel, gt) ||
+        !valve_loss(c, v->model, &f, gt, r, &terms))
+        return hg_fail("validation (%s): %s", cs->name, hg_error());
+    *value = terms.acc;
+    return 0;
+}
+
+static void print_start(void *user, int64_t total) {
+    const valve_run_ctx *v = user;
+    fprintf(stderr, "valve train: %s + %s, %d train / %d val cases, %lld steps, %lld parameters\n", v->cfg->model,
+            v->cfg->reg, v->train->n, v->val->n, (long long)total, (long long)hg_params_count(v->model->params));
+}
+
+/* the figure of log.csv and val.csv so far; a failure to draw it stops nothing */
+static void draw_curves(void *user) {
+    const valve_run_ctx *v = user;
+    if (valve_write_curves(v->out, v->cfg->reg))
+        fprintf(stderr, "valve train: warning: curves.png not updated: %s\n", hg_error());
+}
+
+static int stored_schedule(void *user, const char *json, const char *what, hg_lr_schedule *out) {
+    valve_config c;
+    valve_config_defaults(&c);
+    if (valve_config_from_json(&c, json, what)) return -1;
+    *out = valve_config_schedule(&c);
+    return 0;
+}
+
+/* A resumed run continues on the data set it was trained on (its manifest's hash). */
+static int same_data(void *user, const hg_st_file *last) {
+    const valve_run_ctx *v = user;
+    const char *m = hg_st_meta_get(last, "data_manifest");
+    if (m && strcmp(m, v->manifest))
+        return hg_fail("%s/manifest.json is %s, %s was trained on %s (%s): --resume continues a run on its own data "
+                       "set", v->data, v->manifest, last->path,
+                       hg_st_meta_get(last, "data") ? hg_st_meta_get(last, "data") : "another data set", m);
+    return 0;
 }
 
 int valve_train(const valve_config *cfg, const char *data, const char *out, bool resume, bool quiet) {
@@ -242,39 +203,18 @@ int valve_train_keep(const valve_config *cfg_in, const char *data, const char *o
     if (params_out) *params_out = NULL;
     if (numel_out) *numel_out = 0;
     valve_config cfg = *cfg_in;
-    const int rank = valve_dist_rank(), nproc = valve_dist_size();
-    const bool root = rank == 0;
-    quiet = quiet || !root;
-    if (cfg.global_batch == 0) cfg.global_batch = nproc; /* one sample per process */
-    if (cfg.global_batch < nproc) {
-        if (root) train_fail("global_batch %d is smaller than the %d processes: every process needs a sample of "
-                             "each batch", cfg.global_batch, nproc);
-        return CLI_FAIL;
-    }
-    char config_path[4200], last_path[4200], best_path[4200], log_path[4200], val_path[4200];
-    snprintf(config_path, sizeof config_path, "%s/config.json", out);
-    snprintf(last_path, sizeof last_path, "%s/last.safetensors", out);
-    snprintf(best_path, sizeof best_path, "%s/best.safetensors", out);
-    snprintf(log_path, sizeof log_path, "%s/log.csv", out);
-    snprintf(val_path, sizeof val_path, "%s/val.csv", out);
+    const bool root = valve_dist_rank() == 0;
+    if (cfg.global_batch == 0) cfg.global_batch = valve_dist_size(); /* one sample per process */
     hg_set_num_threads(cfg.threads); /* OpenBLAS on one thread too: the same sums whatever the threads */
 
     valve_dataset train = {0}, val = {0};
     valve_templates tpl = {0};
     valve_model model = {0};
-    hg_adam *adam = NULL;
-    hg_ctx *c = NULL;
-    FILE *log = NULL, *vlog = NULL;
-    char *config_json = NULL, *names = NULL;
-    int64_t *order = NULL;
-    void *acc = NULL;
+    char *config_json = NULL;
+    valve_run_ctx v = {.cfg = &cfg, .model = &model, .train = &train, .val = &val, .data = data, .out = out};
     int status = CLI_FAIL;
-    train_state st = {.step = 0, .best_val = INFINITY, .best_step = -1};
-
-    valve_runlock lock = {.fd = -1};
-    run_data rd = {0};
-    /* Phase 1, every rank: data, templates, model, optimizer (the run folder is not touched
-     * before they are all fine). */
+    /* Every rank: data, templates, model (the run folder is not touched before they are all
+     * fine); rank 0: the data set as checkpoints record it. */
     int bad = 0;
     if (valve_dataset_load(&train, data, "train", cfg.image_size)) bad = train_fail("%s", hg_error());
     if (!bad && valve_dataset_load(&val, data, "val", cfg.image_size)) {
@@ -295,259 +235,42 @@ int valve_train_keep(const valve_config *cfg_in, const char *data, const char *o
         bad = train_fail("template: %s", hg_error());
     if (!bad) {
         hg_rng init_rng;
-        hg_rng_seed(&init_rng, valve_seed(cfg.seed, STREAM_INIT, 0));
+        hg_rng_seed(&init_rng, hg_train_seed(cfg.seed, HG_STREAM_INIT, 0));
         if (valve_model_init(&model, &cfg, &tpl, &init_rng)) bad = train_fail("model: %s", hg_error());
     }
-    if (!bad) {
-        adam = hg_adam_new(model.params, cfg.lr);
-        c = hg_ctx_new(0, 0);
-        if (!adam || !c) bad = train_fail("%s", hg_error());
-    }
+    if (!bad && root && valve_manifest_hash(data, v.manifest)) bad = train_fail("%s", hg_error());
+    else if (!bad && root && !realpath(data, v.dir)) bad = train_fail("%s: %s", data, strerror(errno));
+    if (!bad && !(config_json = valve_config_to_json(&cfg))) bad = train_fail("out of memory");
     if (agree(bad)) goto done;
-    hg_params *P = model.params;
-    const int64_t n_train = train.n, G = cfg.global_batch;
-    const int64_t steps_per_epoch = (n_train + G - 1) / G;
-    const bool accumulate = G > nproc; /* some rank has several samples per batch */
-    order = malloc(sizeof(int64_t) * (size_t)n_train);
-    names = malloc((size_t)G * 64 + 1);
-    if (accumulate) acc = malloc((size_t)P->numel * hg_dtype_size(P->dtype));
-    if (agree(!order || !names || (accumulate && !acc) ? train_fail("out of memory") : 0)) goto done;
 
-    /* Phase 2, rank 0: the run folder, locked for the run's life (rundir.h); a fresh run does
-     * not start over another one; a resumed one continues from its checkpoint if that agrees
-     * with config.json and with the data set. Then every rank starts from rank 0's weights and
-     * optimizer state. */
-    bad = 0;
-    if (root) {
-        if (valve_runlock_take(&lock, out) || valve_manifest_hash(data, rd.manifest)) bad = train_fail("%s", hg_error());
-        else if (!realpath(data, rd.dir)) bad = train_fail("%s: %s", data, strerror(errno));
-        /* (a folder whose run never reached a checkpoint holds no weights to mix up: it is reused) */
-        const char *own[] = {"last.safetensors", "best.safetensors"};
-        struct stat sb;
-        for (int k = 0; k < 2 && !bad && !resume; k++) {
-            char p[4200];
-            snprintf(p, sizeof p, "%s/%s", out, own[k]);
-            if (lstat(p, &sb) == 0)
-                bad = train_fail("%s holds a run already (%s): continue it with --resume, or choose another --out",
-                                 out, own[k]);
-        }
-    }
-    if (root && resume && !bad) {
-        hg_checkpoint ck = {.params = P, .adam = adam, .legacy_name = hg_unet_legacy_name};
-        hg_st_file *f = NULL;
-        char *ck_config = NULL;
-        if (hg_checkpoint_load(last_path, &ck, HG_CKPT_STRICT, &ck_config) || !(f = hg_st_read(last_path))) {
-            bad = train_fail("%s", hg_error());
-        } else {
-            const char *m = hg_st_meta_get(f, "data_manifest");
-            if (!hg_st_meta_get(f, "step") || !hg_st_meta_get(f, "best_val") || !hg_st_meta_get(f, "best_step"))
-                bad = train_fail("%s: not a valve training checkpoint (no step metadata)", last_path);
-            else if (hg_st_meta_i64(f, "step", 0, HG_ST_MAX_COUNT, &st.step) ||
-                     hg_st_meta_i64(f, "best_step", -1, st.step, &st.best_step) ||
-                     hg_st_meta_f64(f, "best_val", 0, INFINITY, &st.best_val))
-                bad = train_fail("%s", hg_error());
-            else if (st.step != adam->step)
-                bad = train_fail("%s: metadata step %lld but adam.step %lld: not one checkpoint", last_path,
-                                 (long long)st.step, (long long)adam->step);
-            else if (m && strcmp(m, rd.manifest))
-                bad = train_fail("%s/manifest.json is %s, %s was trained on %s (%s): --resume continues a run on its "
-                                 "own data set", data, rd.manifest, last_path,
-                                 hg_st_meta_get(f, "data") ? hg_st_meta_get(f, "data") : "another data set", m);
-        }
-        hg_st_free(f);
-        valve_config stored, trained;
-        valve_config_defaults(&stored);
-        valve_config_defaults(&trained);
-        if (!bad && valve_config_load(&stored, config_path)) bad = train_fail("%s", hg_error());
-        if (!bad && (!ck_config || valve_config_from_json(&trained, ck_config, last_path)))
-            bad = train_fail("%s", ck_config ? hg_error() : "no config in the checkpoint");
-        if (!bad) {
-            char key[64], va[256], vb[256];
-            keep_changeable(&trained, &stored);
-            int d = valve_config_diff(&stored, &trained, key, sizeof key, va, vb, sizeof va);
-            if (d < 0) bad = train_fail("out of memory");
-            else if (d)
-                bad = train_fail("%s does not belong to %s: %s is %s there, %s in the checkpoint (config.json of "
-                                 "another run?)", config_path, last_path, key, va, vb);
-        }
-        free(ck_config);
-        if (!bad && !valve_config_same_lr(&stored, &cfg, st.step))
-            bad = train_fail("%s has taken %lld steps with its learning-rate schedule (lr %g, lr_drop_step %lld, "
-                             "lr_drop_factor %g): a resumed run may change it only from step %lld on", out,
-                             (long long)st.step, stored.lr, (long long)stored.lr_drop_step, stored.lr_drop_factor,
-                             (long long)st.step);
-        if (!bad && truncate_log(log_path, st.step)) bad = train_fail("%s", hg_error());
-        if (!bad && access(val_path, F_OK) == 0 && truncate_log(val_path, st.step)) bad = train_fail("%s", hg_error());
-        if (!bad) fprintf(stderr, "valve train: resuming %s at step %lld\n", out, (long long)st.step);
-    }
-    config_json = valve_config_to_json(&cfg);
-    if (!bad && !config_json) bad = train_fail("%s", hg_error());
-    if (root && !bad) {
-        if (hg_write_text_atomic(config_path, config_json)) bad = train_fail("%s", hg_error());
-        if (!bad && !(log = hg_open_log(log_path, !resume))) bad = train_fail("%s", hg_error());
-        if (!bad && !resume)
-            fprintf(log, "step,epoch,case,loss,chamfer,reg,chamfer_wall,chamfer_leaflet1,chamfer_leaflet2,"
-                         "chamfer_leaflet3,alpha_closed,alpha_mixed,validity,seconds\n");
-        if (!bad && val.n) {
-            bool fresh = access(val_path, F_OK) != 0 || !resume;
-            if (!(vlog = hg_open_log(val_path, fresh))) bad = train_fail("%s", hg_error());
-            else if (fresh)
-                fprintf(vlog, "step,epoch,val_chamfer,best\n");
-        }
-    }
-    if (agree(bad)) goto done;
-    if (valve_dist_bcast(P->data, P->numel * (int64_t)hg_dtype_size(P->dtype), 0) ||
-        valve_dist_bcast(adam->m, adam->numel * (int64_t)hg_dtype_size(P->dtype), 0) ||
-        valve_dist_bcast(adam->v, adam->numel * (int64_t)hg_dtype_size(P->dtype), 0) ||
-        valve_dist_bcast(&adam->step, sizeof adam->step, 0) || valve_dist_bcast(&st, sizeof st, 0))
-        lost_the_job();
-
-    int64_t total = (int64_t)cfg.epochs * steps_per_epoch;
-    if (cfg.max_steps > 0 && cfg.max_steps < total) total = cfg.max_steps;
-    double voxel_mm = sqrt(tpl.voxel_to_world[0][0] * tpl.voxel_to_world[0][0] +
-                           tpl.voxel_to_world[1][0] * tpl.voxel_to_world[1][0] +
-                           tpl.voxel_to_world[2][0] * tpl.voxel_to_world[2][0]);
-    bool tty = !quiet && isatty(STDERR_FILENO);
-    double t_run = valve_now(), avg = 0;
-    int64_t first = st.step;
-    if (!quiet) {
-        fprintf(stderr, "valve train: %s + %s, %d train / %d val cases, %lld steps, %lld parameters\n", cfg.model,
-                cfg.reg, train.n, val.n, (long long)total, (long long)hg_params_count(P));
-        if (nproc > 1 || G > 1)
-            fprintf(stderr, "valve train: global batch %lld over %d process%s, %lld steps per epoch\n", (long long)G,
-                    nproc, nproc > 1 ? "es" : "", (long long)steps_per_epoch);
-    }
-    size_t grad_bytes = (size_t)P->numel * hg_dtype_size(P->dtype);
-    for (int64_t step = st.step; step < total; step++) {
-        int64_t epoch = step / steps_per_epoch, batch = step % steps_per_epoch;
-        if (batch == 0 || step == first) {
-            hg_rng ro;
-            hg_rng_seed(&ro, valve_seed(cfg.seed, STREAM_ORDER, (uint64_t)epoch));
-            for (int64_t i = 0; i < n_train; i++) order[i] = i;
-            hg_rng_shuffle(&ro, order, n_train);
-        }
-        double t0 = valve_now();
-        /* this batch: positions [lo, hi) of the epoch's order; this rank's: lo + rank + N i */
-        int64_t lo = batch * G, hi = lo + G < n_train ? lo + G : n_train, count = hi - lo;
-        double red[R_N] = {0};
-        int mine = 0;
-        for (int64_t j = lo + rank; j < hi && !red[R_FAILED] && !red[R_NONFINITE]; j += nproc, mine++) {
-            if (mine > 0) { /* the previous samples' sum waits in acc; this one starts from zero */
-                if (mine == 1) memcpy(acc, P->grad, grad_bytes);
-                else HG_DISPATCH(P->dtype, {
-                    real *a = acc;
-                    const real *g = P->grad;
-                    for (int64_t i = 0; i < P->numel; i++) a[i] += g[i];
-                });
-                hg_params_zero_grad(P);
-            }
-            valve_loss_terms terms;
-            bool nonfinite = false;
-            if (train_sample(c, &model, &cfg, &train.cases[order[j]], (uint64_t)(epoch * n_train + j), voxel_mm,
-                             &terms, &nonfinite, step))
-                red[R_FAILED] = 1;
-            red[R_NONFINITE] += nonfinite;
-            red[R_TOTAL] += terms.total;
-            red[R_ACC] += terms.acc;
-            red[R_REG] += terms.reg;
-            for (int k = 0; k < VALVE_N_COMP; k++) red[R_COMP + k] += terms.acc_comp[k];
-            red[R_ALPHA] += terms.alpha_closed;
-            red[R_VALIDITY] += terms.validity;
-            /* wARAP: how often the weights mix the two rest shapes rather than pick one */
-            red[R_MIXED] += !strcmp(cfg.reg, "warap") && terms.alpha_closed > 0.1 && terms.alpha_closed < 0.9;
-        }
-        if (mine > 1) HG_DISPATCH(P->dtype, { /* acc + the last sample's gradient */
-            real *a = acc;
-            const real *g = P->grad;
-            for (int64_t i = 0; i < P->numel; i++) a[i] += g[i];
-        });
-        if (valve_dist_allreduce_sum(red, red, R_N, HG_F64)) lost_the_job();
-        if (red[R_FAILED] || red[R_NONFINITE]) {
-            if (root && red[R_NONFINITE])
-                fprintf(stderr, "valve train: stopped at step %lld on a non-finite loss; the last checkpoint is %s\n",
-                        (long long)step + 1, st.step > 0 ? last_path : "(none yet)");
-            goto done;
-        }
-        /* the batch's gradient: the sum over the ranks of their sums, / count */
-        if (valve_dist_allreduce_sum(mine > 1 ? acc : P->grad, P->grad, P->numel, P->dtype)) lost_the_job();
-        if (count > 1) HG_DISPATCH(P->dtype, {
-            real *g = P->grad, n = (real)count;
-            for (int64_t i = 0; i < P->numel; i++) g[i] /= n;
-        });
-        adam->lr = valve_config_lr(&cfg, step);
-        if (hg_adam_step(adam)) { /* the same gradient on every rank: all of them fail here */
-            if (root) train_fail("step %lld: %s", (long long)step + 1, hg_error());
-            goto done;
-        }
-        hg_params_zero_grad(P);
-        double dt = valve_now() - t0;
-        avg = step == first ? dt : 0.9 * avg + 0.1 * dt;
-        st.step = step + 1;
-        valve_loss_terms mean = {.total = red[R_TOTAL] / count, .acc = red[R_ACC] / count, .reg = red[R_REG] / count,
-                                 .alpha_closed = red[R_ALPHA] / count, .validity = red[R_VALIDITY] / count};
-        for (int k = 0; k < VALVE_N_COMP; k++) mean.acc_comp[k] = red[R_COMP + k] / count;
-        if (root) {
-            char *o = names;
-            for (int64_t j = lo; j < hi; j++)
-                o += snprintf(o, 64, "%s%.62s", j > lo ? "+" : "", train.cases[order[j]].name);
-            fprintf(log, "%lld,%lld,%s,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.6g,%d,%.9g,%.4f\n", (long long)st.step,
-                    (long long)epoch + 1, names, mean.total, mean.acc, mean.reg, mean.acc_comp[0], mean.acc_comp[1],
-                    mean.acc_comp[2], mean.acc_comp[3], mean.alpha_closed, (int)red[R_MIXED], mean.validity, dt);
-            fflush(log);
-        }
-        bool epoch_end = st.step % steps_per_epoch == 0 || st.step == total;
-        if (!quiet && (tty || epoch_end || st.step % 10 == 0)) {
-            char eta[32];
-            format_eta(avg * (double)(total - st.step), eta, sizeof eta);
-            char validity[48] = "";
-            if (cfg.validity_weight > 0) snprintf(validity, sizeof validity, ", validity %.4g", mean.validity);
-            fprintf(stderr, "%sepoch %lld/%d step %lld/%lld  loss %.4g (chamfer %.4g, %s %.4g%s)  %.2f s/step  ETA %s%s",
-                    tty ? "\r" : "", (long long)epoch + 1, cfg.epochs, (long long)st.step, (long long)total,
-                    mean.total, mean.acc, cfg.reg, mean.reg, validity, avg, eta, tty ? "\033[K" : "\n");
-        }
-        if (epoch_end) {
-            double v = mean.acc;
-            if (val.n && validate(c, &model, &val, &v)) goto done;
-            bool better = v < st.best_val || !val.n;
-            bad = 0;
-            if (better) {
-                st.best_val = v;
-                st.best_step = st.step;
-                if (root && save_checkpoint(best_path, &model, NULL, config_json, &st, &rd)) bad = train_fail("%s", hg_error());
-            }
-            if (agree(bad)) goto done;
-            if (vlog) {
-                fprintf(vlog, "%lld,%lld,%.9g,%d\n", (long long)st.step, (long long)epoch + 1, v, better);
-                fflush(vlog);
-            }
-            /* the figure of log.csv and val.csv so far; a failure to draw it stops nothing */
-            if (root && valve_write_curves(out, cfg.reg))
-                fprintf(stderr, "valve train: warning: curves.png not updated: %s\n", hg_error());
-            if (!quiet && val.n)
-                fprintf(stderr, "%sepoch %lld: val chamfer %.4g%s\n", tty ? "\n" : "", (long long)epoch + 1, v,
-                        better ? " (best)" : "");
-        }
-        bool due = cfg.checkpoint_every > 0 ? st.step % cfg.checkpoint_every == 0 : epoch_end;
-        if (due || st.step == total) {
-            if (nproc > 1) { /* lockstep check: the same weights on every rank */
-                int64_t hmax = params_hash(P), hmin = hmax;
-                if (valve_dist_allreduce_max_i64(&hmax, 1) || valve_dist_allreduce_min_i64(&hmin, 1)) lost_the_job();
-                if (hmax != hmin) {
-                    if (root) train_fail("step %lld: the processes' weights differ (lost lockstep): stopping",
-                                         (long long)st.step);
-                    goto done;
-                }
-            }
-            bad = root && save_checkpoint(last_path, &model, adam, config_json, &st, &rd) ? train_fail("%s", hg_error()) : 0;
-            if (agree(bad)) goto done;
-        }
-    }
-    if (tty) fputc('\n', stderr);
-    if (!quiet)
-        fprintf(stderr, "valve train: done, %lld steps in %.1f s; best val chamfer %.4g at step %lld; %s\n",
-                (long long)(st.step - first), valve_now() - t_run, st.best_val, (long long)st.best_step, out);
+    v.voxel_mm = sqrt(tpl.voxel_to_world[0][0] * tpl.voxel_to_world[0][0] +
+                      tpl.voxel_to_world[1][0] * tpl.voxel_to_world[1][0] +
+                      tpl.voxel_to_world[2][0] * tpl.voxel_to_world[2][0]);
+    char frame[16 * 26];
+    valve_format_affine(tpl.voxel_to_world, frame, sizeof frame);
+    const hg_st_meta meta[] = {{"model", cfg.model}, {"voxel_to_world", frame}, {"data", v.dir},
+                               {"data_manifest", v.manifest}};
+    hg_train_column columns[C_N] = {
+        [C_CHAMFER] = {"chamfer", 0, false, "chamfer"}, [C_REG] = {"reg", 0, false, cfg.reg},
+        [C_COMP + 0] = {"chamfer_wall"}, [C_COMP + 1] = {"chamfer_leaflet1"}, [C_COMP + 2] = {"chamfer_leaflet2"},
+        [C_COMP + 3] = {"chamfer_leaflet3"}, [C_ALPHA] = {"alpha_closed", 6}, [C_MIXED] = {"alpha_mixed", 0, true},
+        [C_VALIDITY] = {"validity", 0, false, cfg.validity_weight > 0 ? "validity" : NULL},
+    };
+    hg_train_opts o = {
+        .name = "valve train", .run_dir = out, .resume = resume, .quiet = quiet, .params = model.params,
+        .n_samples = train.n, .global_batch = cfg.global_batch, .epochs = cfg.epochs, .max_steps = cfg.max_steps,
+        .checkpoint_every = cfg.checkpoint_every, .seed = cfg.seed, .schedule = valve_config_schedule(&cfg),
+        .loss = sample_loss, .columns = columns, .n_columns = C_N, .sample_name = case_name, .name_column = "case",
+        .n_val = val.n, .validate = val_chamfer, .val_column = "val_chamfer", .val_label = "val chamfer",
+        .fallback_column = C_CHAMFER, .on_start = print_start, .on_epoch = draw_curves,
+        .config_json = config_json, .may_change = may_change, .schedule_of = stored_schedule,
+        .meta = meta, .n_meta = 4, .legacy_name = hg_unet_legacy_name, .check_resume = same_data,
+        .comm = valve_dist_comm(), .user = &v,
+    };
+    if (hg_train(&o, NULL)) goto done;
     status = CLI_OK;
     if (params_out) { /* float32: the model's store (model.c) */
+        hg_params *P = model.params;
         size_t bytes = (size_t)P->numel * sizeof(float);
         if (P->dtype != HG_F32 || !(*params_out = malloc(bytes))) {
             status = train_fail("cannot hand back the parameters (%s)", P->dtype != HG_F32 ? "not float32" : "memory");
@@ -557,22 +280,13 @@ int valve_train_keep(const valve_config *cfg_in, const char *data, const char *o
         }
     }
 done:
-    valve_runlock_release(&lock, status != CLI_OK);
-    if (log) fclose(log);
-    if (vlog) fclose(vlog);
-    free(acc);
-    free(order);
-    free(names);
     free(config_json);
-    hg_ctx_free(c);
-    hg_adam_free(adam);
     valve_model_free(&model);
     valve_templates_free(&tpl);
     valve_dataset_free(&train);
     valve_dataset_free(&val);
     return status;
 }
-
 static int train_command(int argc, char **argv) {
     const char *cmd = "train";
     valve_config cfg;

@@ -234,21 +234,18 @@ int valve_config_preset(valve_config *c, const char *name) {
     return 0;
 }
 
-double valve_config_lr(const valve_config *c, int64_t step) {
-    return c->lr_drop_step > 0 && step >= c->lr_drop_step ? c->lr * c->lr_drop_factor : c->lr;
+hg_lr_schedule valve_config_schedule(const valve_config *c) {
+    return (hg_lr_schedule){c->lr, c->lr_drop_step, c->lr_drop_factor};
 }
 
-/* The first step whose learning rate is not lr (INT64_MAX: none). */
-static int64_t first_dropped_step(const valve_config *c) {
-    return c->lr_drop_step > 0 && c->lr_drop_factor != 1 ? c->lr_drop_step : INT64_MAX;
+double valve_config_lr(const valve_config *c, int64_t step) {
+    hg_lr_schedule s = valve_config_schedule(c);
+    return hg_lr_at(&s, step);
 }
 
 bool valve_config_same_lr(const valve_config *a, const valve_config *b, int64_t steps) {
-    if (steps <= 0) return true;
-    if (a->lr != b->lr) return false;
-    int64_t da = first_dropped_step(a), db = first_dropped_step(b);
-    if (da >= steps && db >= steps) return true; /* both constant over the steps taken */
-    return da == db && a->lr_drop_factor == b->lr_drop_factor;
+    hg_lr_schedule sa = valve_config_schedule(a), sb = valve_config_schedule(b);
+    return hg_lr_same(&sa, &sb, steps);
 }
 
 char *valve_config_to_json(const valve_config *c) {

@@ -5,6 +5,7 @@
 #include <stdbool.h>
 #include <stdint.h>
 #include <stdio.h>
+#include "nn/trainer.h"
 
 typedef struct valve_config {
     char model[16];          /* "unet" (B-spline space deformation) | "gcn" (node displacements) */
@@ -54,6 +55,8 @@ extern const char *const valve_config_preset_names; /* "unet-bending, unet-arap,
  * advances *i past its value), 0 if not a config flag, -1 on a bad value (hg_error set). */
 int valve_config_flag(valve_config *c, int argc, char **argv, int *i);
 int valve_config_check(const valve_config *c);          /* impossible combinations */
+/* The learning-rate settings as the trainer's schedule (nn/trainer.h). */
+hg_lr_schedule valve_config_schedule(const valve_config *c);
 /* The learning rate of step `step` (0-based): lr, times lr_drop_factor from lr_drop_step on. */
 double valve_config_lr(const valve_config *c, int64_t step);
 /* Whether a and b give the same learning rate to each of steps 0 .. steps-1: a resumed run

@@ -160,3 +160,17 @@ _Noreturn void valve_dist_abort(int code) {
 }
 
 #endif
+
+/* ---- the trainer's hooks (both builds) ---- */
+static int comm_sum(const void *in, void *out, int64_t n, hg_dtype dtype, void *ctx) {
+    return valve_dist_allreduce_sum(in, out, n, dtype);
+}
+static int comm_max(int64_t *x, int n, void *ctx) { return valve_dist_allreduce_max_i64(x, n); }
+static int comm_bcast(void *buf, int64_t bytes, int root, void *ctx) { return valve_dist_bcast(buf, bytes, root); }
+static void comm_abort(int code, void *ctx) { valve_dist_abort(code); }
+
+const hg_train_comm *valve_dist_comm(void) {
+    static hg_train_comm comm;
+    comm = (hg_train_comm){valve_dist_rank(), valve_dist_size(), comm_sum, comm_max, comm_bcast, comm_abort, NULL};
+    return &comm;
+}

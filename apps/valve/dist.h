@@ -15,6 +15,7 @@
 #include <stdbool.h>
 #include <stdint.h>
 #include "tensor/tensor.h"
+#include "nn/trainer.h"
 
 /* MPI_Init (if MPI is built in and not yet initialised) and the job's communicator. Calls
  * nest (cmd_train inits and finalizes around its run, also when a test has already
@@ -42,5 +43,9 @@ int valve_dist_bcast(void *buf, int64_t bytes, int root);
 int valve_dist_barrier(void);
 /* End the whole job with exit status `code` (MPI_Abort); exit(code) without MPI. */
 _Noreturn void valve_dist_abort(int code);
+/* The job as the generic trainer's communicator (nn/trainer.h): this process's rank and the
+ * job's size as they are now (valve_dist_set_local included), the calls above as its hooks.
+ * Points to one static struct, refreshed by each call. */
+const hg_train_comm *valve_dist_comm(void);
 
 #endif

@@ -5,13 +5,8 @@
 #include <stdint.h>
 #include "apps/valve/config.h"
 
-typedef struct train_state {
-    int64_t step;        /* steps done */
-    double best_val;     /* best validation Chamfer so far */
-    int64_t best_step;
-} train_state;
-
-/* Train (or, with resume, continue) the run in folder `out` on data set `data`. Returns the
+/* Train (or, with resume, continue) the run in folder `out` on data set `data` (on the generic
+ * trainer, nn/trainer.h). Returns the
  * exit status (0, or 1 after printing the problem). A step is one global batch of
  * cfg->global_batch samples (0: one per process); under MPI (dist.h) this is a collective
  * call of every rank, which return the same status (rank 0 writes the run folder). */

@@ -3,6 +3,7 @@
 #include "tensor/atomic_file.h"
 #include "tensor/error.h"
 #include "tensor/text.h"
+#include "nn/trainer.h"
 #include <errno.h>
 #include <fcntl.h>
 #include <stdio.h>
@@ -20,15 +21,7 @@ double valve_now(void) {
     return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
 }
 
-static uint64_t mix(uint64_t z) {
-    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
-    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
-    return z ^ (z >> 31);
-}
-
-uint64_t valve_seed(uint64_t seed, uint64_t stream, uint64_t index) {
-    return mix(mix(mix(seed + 0x9e3779b97f4a7c15ull) ^ (stream * 0xd1b54a32d192ed03ull)) + index);
-}
+uint64_t valve_seed(uint64_t seed, uint64_t stream, uint64_t index) { return hg_train_seed(seed, stream, index); }
 
 void valve_transform_path(const char *image, char *buf, size_t n) {
     size_t len = strlen(image), stem = len;

@@ -10,8 +10,8 @@
 /* Whole file as a NUL-terminated string (malloc'd), NULL + hg_error. */
 char *valve_read_text(const char *path);
 double valve_now(void);                     /* seconds, monotonic */
-/* A seed for stream `stream` at position `index` of a run with master seed `seed`
- * (splitmix-style mixing: independent streams, reproducible at any index). */
+/* A seed for stream `stream` at position `index` of a run with master seed `seed`: the
+ * trainer's (hg_train_seed, nn/trainer.h), so the app's streams are the training run's. */
 uint64_t valve_seed(uint64_t seed, uint64_t stream, uint64_t index);
 /* The transform file valve prep writes beside OUT: OUT without .nii[.gz] + .transform.json. */
 void valve_transform_path(const char *image, char *buf, size_t n);
