@@ -360,6 +360,13 @@ static int resume_from_last(trainer *t) {
             bad = train_fail(t, "%s does not belong to %s: %s is %s there, %s in the checkpoint (config.json of "
                                 "another run?)", t->config_path, t->last_path, key, va, vb);
     }
+    if (!bad && o->config_json) { /* the settings given: those a resume may change, and no other */
+        char key[64], va[256], vb[256];
+        int d = hg_train_config_diff(ck_config, o->config_json, o->may_change, key, sizeof key, va, vb, sizeof va);
+        if (d < 0) bad = train_fail(t, "the settings given: %s", hg_error());
+        else if (d)
+            bad = train_fail(t, "a resumed run keeps its settings: %s is %s in %s, %s given", key, va, t->last_path, vb);
+    }
     hg_lr_schedule before = o->schedule;
     if (!bad && stored && o->schedule_of && o->schedule_of(o->user, stored, t->config_path, &before))
         bad = train_fail(t, "%s", hg_error());

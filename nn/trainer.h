@@ -28,10 +28,10 @@
  *   val.csv            one row per validation: step,epoch,<val_column>,best
  * Checkpoint metadata: "step", "best_val", "best_step", then the caller's pairs (meta).
  * A new run refuses a folder holding a checkpoint; a resumed one continues from
- * last.safetensors if its step agrees with Adam's, config.json agrees with the checkpoint's
- * config (except the keys in may_change), the learning rate of every step taken is the same
- * (schedule_of), and the caller's check_resume accepts the file; logs are cut back to the
- * steps taken. Every refusal is one line naming the file and what differs. */
+ * last.safetensors if its step agrees with Adam's, config.json and the settings given agree
+ * with the checkpoint's config (except the keys in may_change), the learning rate of every
+ * step taken is the same (schedule_of), and the caller's check_resume accepts the file; logs
+ * are cut back to the steps taken. Every refusal is one line naming the file and what differs. */
 #ifndef HG_TRAINER_H
 #define HG_TRAINER_H
 #include <stdbool.h>
@@ -124,9 +124,11 @@ typedef struct hg_train_opts {
     /* optional hooks */
     void (*on_start)(void *user, int64_t total_steps); /* rank 0, not quiet: the run's first line */
     void (*on_epoch)(void *user);                      /* rank 0, after val.csv's row (a figure) */
-    /* the run's settings (JSON object text; NULL: none), the keys a resume may change
-     * (NULL-terminated; NULL: none), and the schedule a stored config.json had (NULL: the
-     * schedule must not change) */
+    /* the run's settings (JSON object text; NULL: none, nothing compared on resume): they
+     * should hold everything the run depends on (the schedule, the batch, the seed, the
+     * model's shape), since a resume compares them with the checkpoint's, except the keys in
+     * may_change (NULL-terminated; NULL: none); schedule_of reads the schedule a stored
+     * config.json had (NULL: the schedule is not checked beyond the compared keys) */
     const char *config_json;
     const char *const *may_change;
     int (*schedule_of)(void *user, const char *config_json, const char *what, hg_lr_schedule *out);
