@@ -249,6 +249,15 @@ static void test_resume_is_bit_exact(void **state) {
     hg_train_opts ob = opts_for(&b, part, 5, 6, 0, jp, sizeof jp); /* stopped at the end of epoch 2 */
     OK_INT(hg_train(&ob, NULL));
     hg_params_free(b.p);
+    /* rows of steps after the checkpoint, as a run killed at step 7 leaves them: cut on resume */
+    char p[400];
+    const char *extra[2][2] = {{"log.csv", "7,3,x0,1,1,0,0.1\n"}, {"val.csv", "7,3,1,0\n"}};
+    for (int k = 0; k < 2; k++) {
+        snprintf(p, sizeof p, "%s/%s", part, extra[k][0]);
+        FILE *f = OK_PTR(fopen(p, "a"));
+        fputs(extra[k][1], f);
+        fclose(f);
+    }
     mlp_init(&b, 99); /* other weights: the checkpoint's must replace them */
     ob = opts_for(&b, part, 5, 10, 0, jp, sizeof jp);
     ob.resume = true;
@@ -340,6 +349,24 @@ static void test_global_batch_is_one_big_batch(void **state) {
             fail_msg("gradient %lld: accumulated %.9g, one big batch %.9g", (long long)i, h.grad[i], g[i] * N);
     hg_adam *adam = OK_PTR(hg_adam_new(ref.p, 0.02));
     OK_INT(hg_adam_step(adam));
+    /* Adam's first moment after one step is 0.1 x the batch's mean gradient (Adam's step
+     * itself hardly depends on the gradient's scale) */
+    char p[400];
+    snprintf(p, sizeof p, "%s/last.safetensors", dir);
+    hg_st_file *f = OK_PTR(hg_st_read(p));
+    for (int k = 0; k < ref.p->n; k++) {
+        char name[128];
+        snprintf(name, sizeof name, "adam.m.%s", ref.p->items[k].name);
+        const hg_st_tensor *t = OK_PTR(hg_st_find(f, name));
+        float mk[H];
+        assert_true(t->numel <= H);
+        OK_INT(hg_st_copy_to(f, t, mk, HG_ST_F32));
+        const float *want = (const float *)adam->m + ref.p->items[k].offset;
+        for (int64_t i = 0; i < t->numel; i++)
+            if (fabs(mk[i] - want[i]) > 1e-6 * scale)
+                fail_msg("%s[%lld]: %.9g, one big batch %.9g", name, (long long)i, mk[i], want[i]);
+    }
+    hg_st_free(f);
     const float *wa = m.p->data, *wb = ref.p->data;
     for (int64_t i = 0; i < ref.p->numel; i++)
         if (fabs(wa[i] - wb[i]) > 1e-6) fail_msg("weight %lld: %.9g vs %.9g", (long long)i, wa[i], wb[i]);
