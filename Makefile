@@ -222,7 +222,7 @@ HG_SOVERSION := 0
 HG_HEADERS := hexgrad.h \
   $(addprefix tensor/,tensor.h arena.h error.h rng.h params.h optim.h gradcheck.h atomic_file.h \
                       op.h ops_enum.h ops.def) \
-  $(addprefix nn/,nn.h module.h unet.h gcn.h bspline.h checkpoint.h) losses/losses.h \
+  $(addprefix nn/,nn.h module.h unet.h gcn.h bspline.h checkpoint.h trainer.h) losses/losses.h \
   $(addprefix mesh/,mesh.h topology.h model.h quality.h io.h extrude.h volume.h dicom.h \
                     preprocess.h deform.h render.h fea.h)
 LIB_OBJ := $(foreach l,$(LAYERS),$(call obj_of,$(l)))

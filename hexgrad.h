@@ -23,6 +23,7 @@
 #include "nn/gcn.h"
 #include "nn/bspline.h"
 #include "nn/checkpoint.h"
+#include "nn/trainer.h"
 #include "losses/losses.h"
 #include "mesh/mesh.h"
 #include "mesh/topology.h"
