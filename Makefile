@@ -1,5 +1,5 @@
-# hexgrad: tensors + autograd (tensor/), layers (nn/), geometry losses (losses/), meshes (mesh/),
-# and the valve application (apps/valve/).
+# hexgrad: tensors + autograd (tensor/), layers (nn/), geometry losses (losses/), meshes (mesh/,
+# with images in mesh/image/ and FE decks in mesh/fea/), and the valve application (apps/valve/).
 #
 #   make            optimized libraries and bin/valve
 #   make test       build and run the cmocka suite (tests/test_*.c)
@@ -54,7 +54,7 @@ ifeq ($(MPI),1)
   B       := $(B)-mpi
   CFLAGS  += -DVALVE_MPI
 endif
-# mesh/dicom.cc is C++ (DCMTK's API): compiled with the C flags but C++17, linked with -lstdc++.
+# mesh/image/dicom.cc is C++ (DCMTK's API): compiled with the C flags but C++17, linked with -lstdc++.
 CXX    ?= g++
 ifeq ($(FUZZ),1)
   CXX := clang++
@@ -65,7 +65,8 @@ LDLIBS  = -lopenblas -lniftiio -lznz -lz -lpng -lcjson $(DCMTK_LIBS) -lstdc++ -l
 LDFLAGS = -fopenmp $(LDSAN)
 
 LAYERS := tensor nn losses mesh
-src_of  = $(wildcard $(1)/*.c $(1)/*.cc)
+# a layer's sources: its folder and the units inside it (mesh/image/, mesh/fea/), one level down
+src_of  = $(wildcard $(1)/*.c $(1)/*.cc $(1)/*/*.c $(1)/*/*.cc)
 obj_of  = $(patsubst %,$(B)/obj/%.o,$(basename $(call src_of,$(1))))
 
 lib_tensor := $(B)/libhg_tensor.a
@@ -210,8 +211,8 @@ valgrind: $(TEST_BIN) $(if $(APP_SRC),$(VALVE_BIN))
 	@VALGRIND=1 bash tests/run_tests.sh $(B) $(TEST_BIN)
 
 # ---- the installable library: make install PREFIX=P (default /usr/local), make uninstall ----
-# P/lib/libhexgrad.a (every object of tensor/ nn/ losses/ mesh/), P/lib/libhexgrad.so (soname
-# libhexgrad.so.$(HG_SOVERSION), from build-pic/) with libhexgrad_omp.so.$(HG_SOVERSION)
+# P/lib/libhexgrad.a (every object of tensor/ nn/ losses/ mesh/ and its units), P/lib/libhexgrad.so
+# (soname libhexgrad.so.$(HG_SOVERSION), from build-pic/) with libhexgrad_omp.so.$(HG_SOVERSION)
 # (lib/omp_passive.c: idle OpenMP threads sleep), P/include/hexgrad/ (hexgrad.h and the public
 # headers in the source layout; their includes are relative, so -I P/include is enough; the
 # op-author API is hexgrad/tensor/op.h) and P/lib/pkgconfig/hexgrad.pc. DESTDIR is honoured.
@@ -223,8 +224,8 @@ HG_HEADERS := hexgrad.h \
   $(addprefix tensor/,tensor.h arena.h error.h rng.h params.h optim.h gradcheck.h atomic_file.h \
                       op.h ops_enum.h ops.def) \
   $(addprefix nn/,nn.h module.h unet.h gcn.h bspline.h checkpoint.h) losses/losses.h \
-  $(addprefix mesh/,mesh.h topology.h model.h quality.h io.h extrude.h volume.h dicom.h \
-                    preprocess.h deform.h render.h fea.h)
+  $(addprefix mesh/,mesh.h topology.h model.h quality.h io.h extrude.h) \
+  $(addprefix mesh/image/,volume.h dicom.h preprocess.h deform.h render.h) mesh/fea/fea.h
 LIB_OBJ := $(foreach l,$(LAYERS),$(call obj_of,$(l)))
 HG_SO   := libhexgrad.so.$(HG_VERSION)
 HG_OMP_SO := libhexgrad_omp.so.$(HG_SOVERSION)

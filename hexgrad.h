@@ -1,7 +1,7 @@
 /* hexgrad: the umbrella header of the installed library, #include <hexgrad/hexgrad.h>.
  *
  * Tensors and reverse-mode autograd (tensor/), layers (nn/), geometry losses (losses/) and
- * meshes, images and FE decks (mesh/). Build a program with
+ * meshes (mesh/), images (mesh/image/) and FE decks (mesh/fea/). Build a program with
  *     cc prog.c $(pkg-config --cflags --libs hexgrad)
  * (README, "Use hexgrad from your own program").
  *
@@ -30,10 +30,10 @@
 #include "mesh/quality.h"
 #include "mesh/io.h"
 #include "mesh/extrude.h"
-#include "mesh/volume.h"
-#include "mesh/dicom.h"
-#include "mesh/preprocess.h"
-#include "mesh/deform.h"
-#include "mesh/render.h"
-#include "mesh/fea.h"
+#include "mesh/image/volume.h"
+#include "mesh/image/dicom.h"
+#include "mesh/image/preprocess.h"
+#include "mesh/image/deform.h"
+#include "mesh/image/render.h"
+#include "mesh/fea/fea.h"
 #endif

@@ -122,7 +122,7 @@ nm -g --defined-only "$prefix/lib/libhexgrad.a" 2>/dev/null | awk 'NF == 3 {prin
 grep -v -e '^hg_' -e '^HG_' "$work/syms" > "$work/nonhg" || true
 n_syms=$(wc -l < "$work/syms"); n_non=$(wc -l < "$work/nonhg")
 n_cxx=$(grep -c '^_Z' "$work/nonhg" || true)
-echo "install_check: libhexgrad.a exports $n_syms symbols; $n_non lack the hg_ prefix ($n_cxx of them C++, from mesh/dicom.cc):"
+echo "install_check: libhexgrad.a exports $n_syms symbols; $n_non lack the hg_ prefix ($n_cxx of them C++, from mesh/image/dicom.cc):"
 grep -v '^_Z' "$work/nonhg" | sed 's/_.*//' | sort | uniq -c | sort -rn | awk '{printf "  %s_* %d", $2, $1} END {print ""}'
 nm -D --defined-only "$prefix/lib/libhexgrad.so" | awk '{print $3}' | grep -v -e '^hg_' -e '^HG_' -e '^_init$' -e '^_fini$' |
   wc -l | xargs printf 'install_check: libhexgrad.so exports %s dynamic symbols without hg_\n'

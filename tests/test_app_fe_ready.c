@@ -11,7 +11,7 @@
 #include "apps/valve/fe_ready.h"
 #include "apps/valve/train.h"
 #include "apps/valve/util.h"
-#include "mesh/fea.h"
+#include "mesh/fea/fea.h"
 #include "mesh/io.h"
 #include "mesh/quality.h"
 #include "test_app_tiny.h"

@@ -10,7 +10,7 @@
 #include "apps/valve/fea_batch.h"
 #include "apps/valve/template.h"
 #include "apps/valve/util.h"
-#include "mesh/fea.h"
+#include "mesh/fea/fea.h"
 #include "mesh/io.h"
 
 static int run_cmd(int argc, const char **argv) { return cmd_fea(argc, (char **)argv); }

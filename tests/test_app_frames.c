@@ -19,8 +19,8 @@
 #include "apps/valve/train.h"
 #include "apps/valve/util.h"
 #include "mesh/io.h"
-#include "mesh/preprocess.h"
-#include "mesh/render.h"
+#include "mesh/image/preprocess.h"
+#include "mesh/image/render.h"
 #include "test_app_tiny.h"
 
 #define FIX "tests/fixtures/dicom/"

@@ -12,8 +12,8 @@
 #include "apps/valve/cli.h"
 #include "apps/valve/phantom.h"
 #include "mesh/io.h"
-#include "mesh/preprocess.h"
-#include "mesh/render.h"
+#include "mesh/image/preprocess.h"
+#include "mesh/image/render.h"
 #include "mesh/topology.h"
 
 /* Smaller and coarser than the defaults, to keep the tests fast (seconds, also under ASan). */

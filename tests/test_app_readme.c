@@ -17,7 +17,7 @@
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
-#include "mesh/fea.h"
+#include "mesh/fea/fea.h"
 #include "mesh/io.h"
 
 static char root[256], valve[300], dicom[300];

@@ -7,7 +7,7 @@
 #include "apps/valve/cli.h"
 #include "apps/valve/fe_ready.h"
 #include "apps/valve/template.h"
-#include "mesh/fea.h"
+#include "mesh/fea/fea.h"
 #include "mesh/io.h"
 #include "mesh/quality.h"
 #include "mesh/topology.h"

@@ -2,8 +2,8 @@
  * the Lipschitz bound really bounds, the inverse by fixed-point iteration is accurate,
  * determinism per seed, image warping agrees with the field. */
 #include "testutil.h"
-#include "mesh/deform.h"
-#include "mesh/volume.h"
+#include "mesh/image/deform.h"
+#include "mesh/image/volume.h"
 
 static const double box_lo[3] = {-32, -30, -28}, box_hi[3] = {32, 30, 28};
 

@@ -6,8 +6,8 @@
 #include "testutil.h"
 #include <sys/stat.h>
 #include <unistd.h>
-#include "mesh/dicom.h"
-#include "mesh/volume.h"
+#include "mesh/image/dicom.h"
+#include "mesh/image/volume.h"
 
 #define FIX "tests/fixtures/dicom/"
 

@@ -4,7 +4,7 @@
  * DIR for the nibabel check in the fixture script. */
 #include "testutil.h"
 #include "test_mesh_util.h"
-#include "mesh/volume.h"
+#include "mesh/image/volume.h"
 
 #define FIX "tests/fixtures/mesh/"
 

@@ -3,8 +3,8 @@
 #include "testutil.h"
 #include "test_mesh_util.h"
 #include <png.h>
-#include "mesh/canvas.h"
-#include "mesh/plot.h"
+#include "mesh/image/canvas.h"
+#include "mesh/image/plot.h"
 
 static const unsigned char black[3] = {0, 0, 0}, red[3] = {220, 30, 30}, blue[3] = {30, 60, 220};
 

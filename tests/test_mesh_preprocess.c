@@ -2,8 +2,8 @@
  * rotated scan whose landmarks (bright blobs) must come out where the alignment puts them,
  * with transforms that map output points back to the scanner. */
 #include "testutil.h"
-#include "mesh/preprocess.h"
-#include "mesh/volume.h"
+#include "mesh/image/preprocess.h"
+#include "mesh/image/volume.h"
 
 static void rot_xyz(double ax, double ay, double az, double R[3][3]) {
     double cx = cos(ax), sx = sin(ax), cy = cos(ay), sy = sin(ay), cz = cos(az), sz = sin(az);

@@ -2,8 +2,8 @@
  * hex mesh), hex point location, label rasterisation, blur moments, noise, trilinear sampling. */
 #include "testutil.h"
 #include "mesh/mesh.h"
-#include "mesh/render.h"
-#include "mesh/volume.h"
+#include "mesh/image/render.h"
+#include "mesh/image/volume.h"
 
 /* Structured hex mesh of the parallelepiped origin + s*a + t*b + u*c, s,t,u in [0,1],
  * with (na, nb, nc) elements. */

@@ -1,5 +1,5 @@
 #include "apps/valve/augment.h"
-#include "mesh/deform.h"
+#include "mesh/image/deform.h"
 #include "tensor/error.h"
 #include <stdio.h>
 #include <string.h>

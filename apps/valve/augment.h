@@ -1,7 +1,7 @@
 /* Training augmentation: a random smooth B-spline deformation applied consistently to an image
  * and its ground truth. The image is resampled through phi (dst(x) = src(x + u(x))), so
  * whatever sat at y in the source now sits at phi^-1(y): the ground-truth points are moved by
- * the inverse map, computed by fixed-point iteration (mesh/deform.h). */
+ * the inverse map, computed by fixed-point iteration (mesh/image/deform.h). */
 #ifndef VALVE_AUGMENT_H
 #define VALVE_AUGMENT_H
 #include "apps/valve/dataset.h"

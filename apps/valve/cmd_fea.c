@@ -10,7 +10,7 @@
 #include "apps/valve/fea_batch.h"
 #include "apps/valve/fea_valve.h"
 #include "apps/valve/template.h"
-#include "mesh/fea.h"
+#include "mesh/fea/fea.h"
 #include "mesh/io.h"
 #include "tensor/atomic_file.h"
 #include "tensor/error.h"

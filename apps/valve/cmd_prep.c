@@ -7,10 +7,10 @@
 #include <stdlib.h>
 #include <string.h>
 #include "cli.h"
-#include "mesh/dicom.h"
+#include "mesh/image/dicom.h"
 #include "mesh/mesh.h"
-#include "mesh/preprocess.h"
-#include "mesh/volume.h"
+#include "mesh/image/preprocess.h"
+#include "mesh/image/volume.h"
 #include "template.h"
 #include "util.h"
 #include "tensor/error.h"

@@ -7,7 +7,7 @@
 #include <string.h>
 #include <unistd.h>
 #include "apps/valve/util.h"
-#include "mesh/plot.h"
+#include "mesh/image/plot.h"
 #include "tensor/error.h"
 
 /* Columns of a CSV file picked by header name: cols[k] = values of column names[k], one per

@@ -2,7 +2,7 @@
 #include "apps/valve/image_frame.h"
 #include "apps/valve/util.h"
 #include "mesh/io.h"
-#include "mesh/preprocess.h"
+#include "mesh/image/preprocess.h"
 #include "tensor/error.h"
 #include "tensor/text.h"
 #include <cjson/cJSON.h>

@@ -7,7 +7,7 @@
 #define VALVE_DATASET_H
 #include <stdbool.h>
 #include "mesh/mesh.h"
-#include "mesh/volume.h"
+#include "mesh/image/volume.h"
 
 #define VALVE_N_COMP 4
 #define VALVE_N_LANDMARKS 6

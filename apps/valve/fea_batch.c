@@ -1,7 +1,7 @@
 #include "apps/valve/fea_batch.h"
 #include "apps/valve/cli.h"
-#include "mesh/canvas.h"
-#include "mesh/fea.h"
+#include "mesh/image/canvas.h"
+#include "mesh/fea/fea.h"
 #include "mesh/io.h"
 #include "mesh/topology.h"
 #include "tensor/atomic_file.h"
@@ -111,7 +111,7 @@ static int collect_stress(fea_case *c, const char *job) {
 
 /* ---- the figure ------------------------------------------------------------------------- */
 
-/* Drawing: mesh/canvas.h (its 5x7 font and atomic PNG writer, shared with the previews and
+/* Drawing: mesh/image/canvas.h (its 5x7 font and atomic PNG writer, shared with the previews and
  * the training curves). */
 static void text(canvas *cv, int x, int y, const char *s, const unsigned char colour[3]) {
     canvas_text(cv, x, y, s, 1, colour);

@@ -1,7 +1,7 @@
 /* The valve-closure analysis (paper section 3.4) on a mesh with the template's sets and
  * surfaces (apps/valve/template.h): which surface carries which pressure, the materials of
  * wall and leaflets, the fixed rings, leaflet-to-wall ties and leaflet-leaflet contact, as a
- * generic mesh/fea.h model. Choices and their sources: docs/fea.md.
+ * generic mesh/fea/fea.h model. Choices and their sources: docs/fea.md.
  *
  *   materials  wall: neo-Hooke from E = 2 MPa, nu = 0.45; leaflets: neo-Hooke from E = 5 MPa,
  *              nu = 0.45 (isotropic post-transition modulus of Hamid, Sabbah & Stein 1985)
@@ -18,7 +18,7 @@
  *              the convex ventricular side alone buckles it). */
 #ifndef VALVE_FEA_VALVE_H
 #define VALVE_FEA_VALVE_H
-#include "mesh/fea.h"
+#include "mesh/fea/fea.h"
 #include "mesh/mesh.h"
 
 typedef struct valve_fea_params {

@@ -7,7 +7,7 @@
 #include <string.h>
 #include <unistd.h>
 #include "apps/valve/util.h"
-#include "mesh/preprocess.h"
+#include "mesh/image/preprocess.h"
 #include "tensor/error.h"
 
 static int json_mat4(const cJSON *rows, double A[4][4]) {

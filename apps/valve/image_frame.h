@@ -23,7 +23,7 @@
 #define VALVE_IMAGE_FRAME_H
 #include <stddef.h>
 #include "apps/valve/run.h"
-#include "mesh/volume.h"
+#include "mesh/image/volume.h"
 
 /* IMAGE's voxels in the model world (as above): voxel_to_aligned of its transform file when
  * that belongs to it (returns 1: the image is in scanner mm), else its affine (0); note (n

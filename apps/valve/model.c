@@ -2,7 +2,7 @@
 #include "apps/valve/model.h"
 #include "apps/valve/fe_ready.h"
 #include "apps/valve/template.h"
-#include "mesh/preprocess.h"
+#include "mesh/image/preprocess.h"
 #include "mesh/topology.h"
 #include <math.h>
 #include <stdlib.h>

@@ -11,8 +11,8 @@
 #include <sys/stat.h>
 #include <unistd.h>
 #include "mesh/io.h"
-#include "mesh/preprocess.h"
-#include "mesh/render.h"
+#include "mesh/image/preprocess.h"
+#include "mesh/image/render.h"
 #include "mesh/topology.h"
 #include "tensor/atomic_file.h"
 #include "tensor/error.h"

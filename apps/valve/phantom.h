@@ -12,13 +12,13 @@
  *
  * The image: size^3 voxels of 1 mm centred on c, HU of lumen (contrast), wall, leaflets,
  * surrounding tissue (smoothly varying) and calcium spots, supersampled (partial volume),
- * blurred, noisy, then windowed to [0, 1] (mesh/preprocess.h, as the paper's preprocessing). */
+ * blurred, noisy, then windowed to [0, 1] (mesh/image/preprocess.h, as the paper's preprocessing). */
 #ifndef VALVE_PHANTOM_H
 #define VALVE_PHANTOM_H
 #include <stdint.h>
-#include "mesh/deform.h"
+#include "mesh/image/deform.h"
 #include "mesh/mesh.h"
-#include "mesh/volume.h"
+#include "mesh/image/volume.h"
 #include "template.h"
 
 #define PHANTOM_MAX_CALC 8

@@ -1,7 +1,7 @@
 #include "apps/valve/preview.h"
 #include "apps/valve/dataset.h"
-#include "mesh/canvas.h"
-#include "mesh/render.h"
+#include "mesh/image/canvas.h"
+#include "mesh/image/render.h"
 #include "tensor/error.h"
 #include <math.h>
 #include <stdio.h>

@@ -6,7 +6,7 @@
 #ifndef VALVE_PREVIEW_H
 #define VALVE_PREVIEW_H
 #include "mesh/mesh.h"
-#include "mesh/volume.h"
+#include "mesh/image/volume.h"
 
 /* scale: output pixels per voxel (e.g. 4). The mesh is in world mm (the image's affine).
  * Written atomically. 0 or -1 (hg_error). */

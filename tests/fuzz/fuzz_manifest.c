@@ -3,7 +3,7 @@
  * landmarks), so that manifests naming it run the whole case loader. */
 #include "tests/fuzz/fuzz_common.h"
 #include "apps/valve/dataset.h"
-#include "mesh/volume.h"
+#include "mesh/image/volume.h"
 
 static char fuzz_dir[320];
 

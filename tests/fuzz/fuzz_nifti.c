@@ -1,6 +1,6 @@
 /* libFuzzer harness: NIfTI-1 reader (volume_read_nifti, through libniftiio), .nii files. */
 #include "tests/fuzz/fuzz_common.h"
-#include "mesh/volume.h"
+#include "mesh/image/volume.h"
 
 int fuzz_nifti_input(const uint8_t *data, size_t size) {
     const char *path = fuzz_scratch(".nii");

@@ -1,5 +1,5 @@
 /* RGB canvas, 5x7 font, PNG output (canvas.h). */
-#include "mesh/canvas.h"
+#include "mesh/image/canvas.h"
 #include <math.h>
 #include <png.h>
 #include <stdlib.h>

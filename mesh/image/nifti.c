@@ -12,7 +12,7 @@
 #include <zlib.h>
 #include <sys/stat.h>
 #include "tensor/atomic_file.h"
-#include "mesh/volume.h"
+#include "mesh/image/volume.h"
 #include "tensor/error.h"
 #include <zlib.h>
 

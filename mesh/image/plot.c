@@ -1,5 +1,5 @@
 /* Line plots (plot.h). */
-#include "mesh/plot.h"
+#include "mesh/image/plot.h"
 #include <float.h>
 #include <math.h>
 #include <stdio.h>

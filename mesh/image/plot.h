@@ -13,7 +13,7 @@
 #define HG_MESH_PLOT_H
 #include <stdbool.h>
 #include <stdint.h>
-#include "mesh/canvas.h"
+#include "canvas.h"
 
 typedef struct plot_series {
     const char *label;        /* legend entry (NULL: not in the legend; nor is a series with

@@ -18,7 +18,7 @@
 #define HG_MESH_FEA_H
 #include <stdbool.h>
 #include <stdio.h>
-#include "mesh.h"
+#include "../mesh.h"
 
 /* ---- model description ---------------------------------------------------------------- */
 typedef enum { FEA_NEO_HOOKE = 0, FEA_LINEAR_ELASTIC = 1 } fea_material_kind;

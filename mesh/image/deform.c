@@ -1,10 +1,10 @@
 /* Cubic B-spline displacement fields: evaluation, random draws, inversion, image warping. */
-#include "deform.h"
+#include "mesh/image/deform.h"
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
-#include "error.h"
-#include "render.h"
+#include "tensor/error.h"
+#include "mesh/image/render.h"
 
 bspline_field *bspline_field_new(const double lo[3], const double hi[3], double spacing) {
     if (!(spacing > 0) || !isfinite(spacing)) {

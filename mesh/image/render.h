@@ -13,8 +13,8 @@
 #ifndef HG_MESH_RENDER_H
 #define HG_MESH_RENDER_H
 #include <stdint.h>
-#include "mesh.h"
-#include "../tensor/rng.h"
+#include "../mesh.h"
+#include "../../tensor/rng.h"
 #include "volume.h"
 
 /* A scalar function of a world point (mm). Must be thread-safe: renderers call it from

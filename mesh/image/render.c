@@ -1,9 +1,9 @@
 /* Volume rendering helpers: supersampled rasterisation, hex point location, blur, noise. */
-#include "render.h"
+#include "mesh/image/render.h"
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
-#include "error.h"
+#include "tensor/error.h"
 
 /* ---- affine helpers ------------------------------------------------------------------- */
 static void affine_apply(const double A[4][4], const double p[3], double q[3]) {

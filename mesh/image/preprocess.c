@@ -1,11 +1,11 @@
 /* CT preprocessing: window, resample, align by landmarks, crop. */
-#include "preprocess.h"
+#include "mesh/image/preprocess.h"
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include "error.h"
-#include "render.h"
+#include "tensor/error.h"
+#include "mesh/image/render.h"
 
 prep_opts prep_default_opts(void) {
     prep_opts o = {.window_lo = -100, .window_hi = 700, .size = 64, .spacing = 1,

@@ -1,5 +1,5 @@
 /* Scalar volumes with a voxel-to-world affine. */
-#include "mesh/volume.h"
+#include "mesh/image/volume.h"
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>

@@ -12,7 +12,7 @@
 #ifndef HG_MESH_DEFORM_H
 #define HG_MESH_DEFORM_H
 #include <stdint.h>
-#include "../tensor/rng.h"
+#include "../../tensor/rng.h"
 #include "volume.h"
 
 typedef struct bspline_field {

@@ -1,8 +1,8 @@
-// DICOM series -> volume through DCMTK (C++, behind the C interface of mesh/dicom.h).
+// DICOM series -> volume through DCMTK (C++, behind the C interface of mesh/image/dicom.h).
 // DCMTK parses each file and decodes its pixel data (raw, and with the codecs registered
 // below: JPEG baseline/extended/lossless, JPEG-LS, RLE); the geometry, the series checks and
 // the ordering are ours.
-#include "mesh/dicom.h"
+#include "mesh/image/dicom.h"
 
 #include <dcmtk/config/osconfig.h>
 #include <dcmtk/dcmdata/dcrledrg.h>
@@ -170,7 +170,7 @@ int list_folder(const char *dir, std::vector<std::string> &files) {
     return 0;
 }
 
-// The checks of mesh/dicom.h, then the volume. slices: read, any order.
+// The checks of mesh/image/dicom.h, then the volume. slices: read, any order.
 volume *assemble(const char *where, std::vector<slice> &sl) {
     const slice &a = sl[0];
     for (const slice &s : sl) {
