@@ -7,6 +7,7 @@
 #include "losses.h"
 #include "svd3_kernel.h"
 #include "tet_grad.h"
+#include "tensor/geom3.h"
 #include "tensor/op.h"
 #include <math.h>
 #include <stdlib.h>
@@ -23,18 +24,6 @@ void hg_hex_to_tets(const int64_t *hexes, int64_t n_hex, int64_t *tets) {
 }
 
 /* ---- rest shape ------------------------------------------------------------------------- */
-
-static double det3(const double *m) {
-    return m[0] * (m[4] * m[8] - m[5] * m[7]) - m[1] * (m[3] * m[8] - m[5] * m[6]) +
-           m[2] * (m[3] * m[7] - m[4] * m[6]);
-}
-
-/* inverse of a 3x3 (row-major) with determinant d != 0 */
-static void inv3(const double *m, double d, double *o) {
-    o[0] = (m[4] * m[8] - m[5] * m[7]) / d; o[1] = (m[2] * m[7] - m[1] * m[8]) / d; o[2] = (m[1] * m[5] - m[2] * m[4]) / d;
-    o[3] = (m[5] * m[6] - m[3] * m[8]) / d; o[4] = (m[0] * m[8] - m[2] * m[6]) / d; o[5] = (m[2] * m[3] - m[0] * m[5]) / d;
-    o[6] = (m[3] * m[7] - m[4] * m[6]) / d; o[7] = (m[1] * m[6] - m[0] * m[7]) / d; o[8] = (m[0] * m[4] - m[1] * m[3]) / d;
-}
 
 hg_tet_rest *hg_tet_rest_new(arena *a, const double *rest_nodes, int64_t n_nodes,
                              const int64_t *tets, int64_t n_tets) {
@@ -74,12 +63,12 @@ hg_tet_rest *hg_tet_rest_new(arena *a, const double *rest_nodes, int64_t n_nodes
             }
             longest = fmax(longest, sqrt(len2));
         }
-        double d = det3(Dm);
+        double d = hg_det3(Dm);
         if (!(fabs(d) > 1e-12 * longest * longest * longest)) {
             hg_fail("hg_tet_rest_new: rest tet %lld is degenerate (det Dm = %g)", (long long)t, d);
             return NULL;
         }
-        inv3(Dm, d, r->dm_inv + 9 * t);
+        hg_inv3(Dm, d, r->dm_inv + 9 * t);
         for (int k = 0; k < 9; k++) r->dm_inv_f32[9 * t + k] = (float)r->dm_inv[9 * t + k];
         r->volume[t] = d / 6;
         memcpy(r->tets + 4 * t, tv, sizeof(int64_t) * 4);
@@ -109,9 +98,9 @@ int64_t hg_tet_rest_update(hg_tet_rest *r, const double *nodes, const unsigned c
             }
             longest = fmax(longest, sqrt(len2));
         }
-        double d = det3(Dm);
+        double d = hg_det3(Dm);
         if (!(d > 1e-6 * longest * longest * longest)) continue;   /* inverted or nearly flat there */
-        inv3(Dm, d, r->dm_inv + 9 * t);
+        hg_inv3(Dm, d, r->dm_inv + 9 * t);
         for (int k = 0; k < 9; k++) r->dm_inv_f32[9 * t + k] = (float)r->dm_inv[9 * t + k];
         r->volume[t] = d / 6;
         changed++;

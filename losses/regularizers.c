@@ -4,6 +4,7 @@
  * per edge) is rebuilt per call: O(F log F), small next to the rest of a training step. */
 #include "losses.h"
 #include "nn/nn.h"
+#include "tensor/geom3.h"
 #include "tensor/op.h"
 #include <math.h>
 #include <stdlib.h>
@@ -214,18 +215,14 @@ typedef struct nc_node { int64_t n; nc_pair *pairs; } nc_node;
 
 #define NC_EPS 1e-8 /* torch.cosine_similarity's default eps */
 
-static void cross3(const double *u, const double *v, double *o) {
-    o[0] = u[1] * v[2] - u[2] * v[1]; o[1] = u[2] * v[0] - u[0] * v[2]; o[2] = u[0] * v[1] - u[1] * v[0];
-}
-
 /* For one pair: e = v1 - v0, p = a - v0, q = b - v0, n0 = e x p, n1 = -(e x q) = q x e,
  * cos = n0.n1 / (max(|n0|, eps) max(|n1|, eps)); returns 1 - cos and, if grad != NULL, adds
  * g * d(1 - cos)/d(v0, v1, a, b) into grad[4][3]. */
 static double nc_term(const double *v0, const double *v1, const double *a, const double *b, double g, double grad[4][3]) {
     double e[3], p[3], q[3], n0[3], n1[3];
     for (int k = 0; k < 3; k++) { e[k] = v1[k] - v0[k]; p[k] = a[k] - v0[k]; q[k] = b[k] - v0[k]; }
-    cross3(e, p, n0);
-    cross3(q, e, n1);
+    hg_cross3(e, p, n0);
+    hg_cross3(q, e, n1);
     double l0 = sqrt(n0[0] * n0[0] + n0[1] * n0[1] + n0[2] * n0[2]), l1 = sqrt(n1[0] * n1[0] + n1[1] * n1[1] + n1[2] * n1[2]);
     double m0 = fmax(l0, NC_EPS), m1 = fmax(l1, NC_EPS);
     double dot = n0[0] * n1[0] + n0[1] * n1[1] + n0[2] * n1[2];
@@ -239,10 +236,10 @@ static double nc_term(const double *v0, const double *v1, const double *a, const
         }
         /* n0 = e x p: de = p x gn0, dp = gn0 x e;  n1 = q x e: dq = e x gn1, de += gn1 x q */
         double ge[3], gp[3], gq[3], t[3];
-        cross3(p, gn0, ge);
-        cross3(gn0, e, gp);
-        cross3(e, gn1, gq);
-        cross3(gn1, q, t);
+        hg_cross3(p, gn0, ge);
+        hg_cross3(gn0, e, gp);
+        hg_cross3(e, gn1, gq);
+        hg_cross3(gn1, q, t);
         for (int k = 0; k < 3; k++) {
             ge[k] += t[k];
             grad[1][k] += ge[k];                       /* e = v1 - v0 */

@@ -17,6 +17,7 @@
  * length. */
 #include "losses.h"
 #include "tet_grad.h"
+#include "tensor/geom3.h"
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -89,8 +90,7 @@ static double energy(untangler *u, double eps, double *g, double *min_det) {
             for (int i = 0; i < 3; i++)
                 for (int j = 0; j < 3; j++)
                     F[3 * i + j] = Ds[3 * i] * dmi[j] + Ds[3 * i + 1] * dmi[3 + j] + Ds[3 * i + 2] * dmi[6 + j];
-            double D = F[0] * (F[4] * F[8] - F[5] * F[7]) - F[1] * (F[3] * F[8] - F[5] * F[6]) +
-                       F[2] * (F[3] * F[7] - F[4] * F[6]);
+            double D = hg_det3(F);
             if (D < md) md = D;
             E += w * hg_validity_tet(F, eps, u->o->theta, g ? G : NULL);
             if (g) {

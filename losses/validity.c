@@ -11,6 +11,7 @@
  * eps -> 0 there, so lowering eps pushes a tangled mesh to a valid one. */
 #include "losses.h"
 #include "tet_grad.h"
+#include "tensor/geom3.h"
 #include "tensor/op.h"
 #include <math.h>
 #include <string.h>
@@ -46,23 +47,11 @@ double hg_validity_chi(double D, double eps) {
     return D >= 0 ? (D + r) / 2 : eps * eps / (2 * (r - D));
 }
 
-static double det3(const double *m) {
-    return m[0] * (m[4] * m[8] - m[5] * m[7]) - m[1] * (m[3] * m[8] - m[5] * m[6]) +
-           m[2] * (m[3] * m[7] - m[4] * m[6]);
-}
-
-/* cof = dD/dF (the cofactor matrix, = D F^-T where F is invertible), row-major */
-static void cofactor3(const double *m, double *c) {
-    c[0] = m[4] * m[8] - m[5] * m[7]; c[1] = m[5] * m[6] - m[3] * m[8]; c[2] = m[3] * m[7] - m[4] * m[6];
-    c[3] = m[2] * m[7] - m[1] * m[8]; c[4] = m[0] * m[8] - m[2] * m[6]; c[5] = m[1] * m[6] - m[0] * m[7];
-    c[6] = m[1] * m[5] - m[2] * m[4]; c[7] = m[2] * m[3] - m[0] * m[5]; c[8] = m[0] * m[4] - m[1] * m[3];
-}
-
 /* f(F) and, if G != NULL, G = df/dF. With s = tr(F^T F), chi' = dchi/dD = (1 + D/r)/2 = chi/r:
  *   d/dF [s chi^(-2/3)]       = 2 F chi^(-2/3) - (2/3) s chi^(-5/3) chi' cof
  *   d/dF [(D^2 + 1) chi^(-1)] = (2 D / chi - (D^2 + 1) chi' / chi^2) cof */
 double hg_validity_tet(const double F[9], double eps, double theta, double G[9]) {
-    double D = det3(F), s = 0;
+    double D = hg_det3(F), s = 0;
     for (int k = 0; k < 9; k++) s += F[k] * F[k];
     double chi = hg_validity_chi(D, eps);
     double c23 = cbrt(chi * chi);                      /* chi^(2/3) */
@@ -73,7 +62,7 @@ double hg_validity_tet(const double F[9], double eps, double theta, double G[9])
         double b = -(1 - theta) * (2.0 / 3.0) * s / (c23 * chi) * dchi +
                    theta * (2 * D / chi - (D * D + 1) * dchi / (chi * chi));  /* of cof */
         double cof[9];
-        cofactor3(F, cof);
+        hg_cofactor3(F, cof);
         for (int k = 0; k < 9; k++) G[k] = a * F[k] + b * cof[k];
     }
     return f;

@@ -4,6 +4,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include "tensor/error.h"
+#include "tensor/geom3.h"
 
 int mesh_block_check(const mesh *m, const mesh_block *b) {
     if (!m || !b) return hg_fail("mesh_block: NULL mesh or block");
@@ -24,11 +25,6 @@ int mesh_block_check(const mesh *m, const mesh_block *b) {
 static void sub3(const double *a, const double *b, double *o) {
     o[0] = a[0] - b[0]; o[1] = a[1] - b[1]; o[2] = a[2] - b[2];
 }
-static void cross3(const double *a, const double *b, double *o) {
-    o[0] = a[1] * b[2] - a[2] * b[1];
-    o[1] = a[2] * b[0] - a[0] * b[2];
-    o[2] = a[0] * b[1] - a[1] * b[0];
-}
 
 /* dP/du and dP/dv at grid point (i, j) (unscaled differences). */
 static void grid_tangents(int nu, int nv, bool periodic_u, const double *p, int i, int j,
@@ -48,7 +44,7 @@ int mesh_grid_normals(int nu, int nv, bool periodic_u, const double *p, double *
         for (int i = 0; i < nu; i++) {
             double tu[3], tv[3], c[3];
             grid_tangents(nu, nv, periodic_u, p, i, j, tu, tv);
-            cross3(tu, tv, c);
+            hg_cross3(tu, tv, c);
             double len = sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2]);
             if (!(len > 0) || !isfinite(len))
                 return hg_fail("mesh_grid_normals: no normal at grid point (%d, %d): degenerate "
@@ -83,7 +79,7 @@ int mesh_block_extrude(mesh *m, mesh_block *b, const double *base, const double 
         for (int i = 0; i < nu; i++) {
             double tu[3], tv[3], c[3];
             grid_tangents(nu, nv, b->periodic_u, base, i, j, tu, tv);
-            cross3(tu, tv, c);
+            hg_cross3(tu, tv, c);
             const double *d = dir + 3 * ((int64_t)j * nu + i);
             double s = c[0] * d[0] + c[1] * d[1] + c[2] * d[2];
             votes += s > 0 ? 1 : s < 0 ? -1 : 0;

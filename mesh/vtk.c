@@ -401,9 +401,6 @@ static mesh *cells_to_mesh(const char *path, double *xyz, int64_t n_points, cons
     return m;
 }
 
-/* The whole file (tensor/text.h: regular files only). */
-static char *slurp(const char *path, size_t *size) { return hg_read_file(path, (size_t)1 << 40, size); }
-
 /* ==== components: the "component" cell array + its "component:NAME" legend -> element sets ==== */
 
 typedef struct legend {
@@ -737,7 +734,7 @@ static int legacy_component(legacy *L, const char *kw, int64_t n_cells, double *
 
 mesh *mesh_read_vtk(const char *path) {
     size_t size;
-    char *buf = slurp(path, &size);
+    char *buf = hg_read_file(path, (size_t)1 << 40, &size);
     if (!buf) return NULL;
     legacy L = {path, buf, buf, buf + size, false, NULL};
     mesh *m = NULL;
@@ -1142,7 +1139,7 @@ done:
 
 mesh *mesh_read_vtu(const char *path) {
     size_t size;
-    char *buf = slurp(path, &size);
+    char *buf = hg_read_file(path, (size_t)1 << 40, &size);
     if (!buf) return NULL;
     xml X = {path, buf, buf + size, 4, NULL, false, ""};
     mesh *m = NULL;

@@ -241,21 +241,7 @@ done:
 hg_st_file *hg_st_read(const char *path) {
     hg_st_file *f = calloc(1, sizeof *f);
     if (!f || !(f->path = strdup(path))) { free(f); hg_fail("%s: out of memory", path); return NULL; }
-    FILE *fp = fopen(path, "rb");
-    if (!fp) { hg_fail("%s: cannot open: %s", path, strerror(errno)); hg_st_free(f); return NULL; }
-    struct stat st;
-    if (fstat(fileno(fp), &st) || !S_ISREG(st.st_mode)) {
-        hg_fail("%s: not a regular file", path);
-        fclose(fp);
-        hg_st_free(f);
-        return NULL;
-    }
-    f->size = (size_t)st.st_size;
-    f->bytes = malloc(f->size ? f->size : 1);
-    size_t got = f->bytes ? fread(f->bytes, 1, f->size, fp) : 0;
-    fclose(fp);
-    if (!f->bytes || got != f->size) {
-        hg_fail("%s: cannot read %zu bytes", path, f->size);
+    if (!(f->bytes = (unsigned char *)hg_read_file(path, SIZE_MAX, &f->size))) {
         hg_st_free(f);
         return NULL;
     }

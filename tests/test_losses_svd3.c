@@ -3,6 +3,7 @@
  * gradchecks of the general SVD backward and of the polar backward, including identity,
  * rotations, reflections, near-singular, nearly and exactly repeated singular values. */
 #include "testutil.h"
+#include "tensor/geom3.h"
 #include "losses/losses.h"
 #include "tensor/op.h"
 
@@ -20,9 +21,6 @@ static void transpose3(const double *a, double *o) {
     for (int i = 0; i < 3; i++)
         for (int j = 0; j < 3; j++) t[3 * j + i] = a[3 * i + j];
     memcpy(o, t, sizeof t);
-}
-static double det3(const double *m) {
-    return m[0] * (m[4] * m[8] - m[5] * m[7]) - m[1] * (m[3] * m[8] - m[5] * m[6]) + m[2] * (m[3] * m[7] - m[4] * m[6]);
 }
 static void random_rotation(hg_rng *r, double *R) {
     double q[4], n = 0;
@@ -61,11 +59,11 @@ static void check_svd(const double *F, const double *U, const double *s, const d
             assert_near(uu, i == j, tol);
             assert_near(vv, i == j, tol);
         }
-    assert_near(det3(U), 1, tol);
-    assert_near(det3(V), 1, tol);
+    assert_near(hg_det3(U), 1, tol);
+    assert_near(hg_det3(V), 1, tol);
     assert_true(s[0] >= s[1] - tol * m && s[1] >= fabs(s[2]) - tol * m && s[1] >= -tol * m);
     /* the sign of the smallest value is the sign of det F */
-    double d = det3(F);
+    double d = hg_det3(F);
     if (fabs(d) > 1e-6 * m * m * m) assert_true((s[2] < 0) == (d < 0));
 }
 

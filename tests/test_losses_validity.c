@@ -3,6 +3,7 @@
  * mild, inverted, nearly flat and strongly tangled meshes, float64 gradchecks on the same,
  * the closed-form values (rest shape, rotations, chi's limits), and bad arguments. */
 #include "testutil.h"
+#include "tensor/geom3.h"
 #include "losses/losses.h"
 
 #define FIX "tests/fixtures/losses/"
@@ -112,10 +113,6 @@ static void test_validity_gradcheck(void **state) {
     arena_free(a);
 }
 
-static double det3(const double *m) {
-    return m[0] * (m[4] * m[8] - m[5] * m[7]) - m[1] * (m[3] * m[8] - m[5] * m[6]) + m[2] * (m[3] * m[7] - m[4] * m[6]);
-}
-
 /* the one-tet kernel: minimum 3 - theta at rotations (eps -> 0), the gradient vanishes there
  * for theta = 0 (every similarity is a minimiser of the shape term) and pulls inverted tets
  * towards positive determinant; chi's limits and its stable form */
@@ -138,7 +135,7 @@ static void test_validity_closed_form(void **state) {
     assert_true(isfinite(f1) && isfinite(f2) && f2 > 10 * f1);
     double Fp[9];
     for (int k = 0; k < 9; k++) Fp[k] = M[k] - 1e-3 * G[k];
-    assert_true(det3(Fp) > det3(M));
+    assert_true(hg_det3(Fp) > hg_det3(M));
     assert_true(hg_validity_tet(Fp, 0.1, 0.5, NULL) < f1);
     /* chi: positive, -> max(D, 0), the stable form equals the plain one where both are exact */
     assert_near(hg_validity_chi(0.7, 1e-12), 0.7, 1e-15);

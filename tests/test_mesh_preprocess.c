@@ -2,6 +2,7 @@
  * rotated scan whose landmarks (bright blobs) must come out where the alignment puts them,
  * with transforms that map output points back to the scanner. */
 #include "testutil.h"
+#include "tensor/geom3.h"
 #include "mesh/image/preprocess.h"
 #include "mesh/image/volume.h"
 
@@ -49,9 +50,8 @@ static void test_landmark_frame(void **state) {
             double s = T[0][r] * T[0][c] + T[1][r] * T[1][c] + T[2][r] * T[2][c];
             assert_near(s, r == c, 1e-12);
         }
-    double det = T[0][0] * (T[1][1] * T[2][2] - T[1][2] * T[2][1]) - T[0][1] * (T[1][0] * T[2][2] - T[1][2] * T[2][0]) +
-                 T[0][2] * (T[1][0] * T[2][1] - T[1][1] * T[2][0]);
-    assert_near(det, 1, 1e-12);
+    assert_near(hg_det3((const double[9]){T[0][0], T[0][1], T[0][2], T[1][0], T[1][1], T[1][2], T[2][0], T[2][1], T[2][2]}),
+                1, 1e-12);
     for (int i = 0; i < 3; i++) affine4_apply(T, lm[i], q[i]);
     for (int d = 0; d < 3; d++) assert_near((q[0][d] + q[1][d] + q[2][d]) / 3, center[d], 1e-12);
     for (int i = 0; i < 3; i++) assert_near(q[i][2], center[2], 1e-12); /* plane -> z = const */

@@ -4,6 +4,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include "tensor/error.h"
+#include "tensor/geom3.h"
 #include "mesh/image/render.h"
 
 bspline_field *bspline_field_new(const double lo[3], const double hi[3], double spacing) {
@@ -75,11 +76,10 @@ static double spectral_norm3(const double J[3][3]) {
     double q = (A[0][0] + A[1][1] + A[2][2]) / 3;
     double p2 = (A[0][0] - q) * (A[0][0] - q) + (A[1][1] - q) * (A[1][1] - q) + (A[2][2] - q) * (A[2][2] - q) + 2 * p1;
     if (!(p2 > 1e-300)) return sqrt(fmax(0, q)); /* A = q I */
-    double p = sqrt(p2 / 6), B[3][3];
+    double p = sqrt(p2 / 6), B[9];
     for (int r = 0; r < 3; r++)
-        for (int c = 0; c < 3; c++) B[r][c] = (A[r][c] - (r == c ? q : 0)) / p;
-    double detB = B[0][0] * (B[1][1] * B[2][2] - B[1][2] * B[2][1]) - B[0][1] * (B[1][0] * B[2][2] - B[1][2] * B[2][0]) +
-                  B[0][2] * (B[1][0] * B[2][1] - B[1][1] * B[2][0]);
+        for (int c = 0; c < 3; c++) B[3 * r + c] = (A[r][c] - (r == c ? q : 0)) / p;
+    double detB = hg_det3(B);
     double rr = detB / 2;
     rr = rr < -1 ? -1 : (rr > 1 ? 1 : rr);
     double top = q + 2 * p * cos(acos(rr) / 3);

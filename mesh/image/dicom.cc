@@ -23,6 +23,7 @@
 
 extern "C" {
 #include "tensor/error.h"
+#include "tensor/geom3.h"
 }
 
 namespace {
@@ -150,12 +151,6 @@ int read_slice(const std::string &path, slice &s) {
     return 0;
 }
 
-void cross(const double a[3], const double b[3], double c[3]) {
-    c[0] = a[1] * b[2] - a[2] * b[1];
-    c[1] = a[2] * b[0] - a[0] * b[2];
-    c[2] = a[0] * b[1] - a[1] * b[0];
-}
-
 // The files of a series folder, in name order (only for deterministic messages).
 int list_folder(const char *dir, std::vector<std::string> &files) {
     std::error_code ec;
@@ -189,7 +184,7 @@ volume *assemble(const char *where, std::vector<slice> &sl) {
                            s.spacing[1], s.spacing[0], a.path.c_str(), a.spacing[1], a.spacing[0]), nullptr;
     }
     double n[3];
-    cross(a.iop, a.iop + 3, n);
+    hg_cross3(a.iop, a.iop + 3, n);
     for (slice &s : sl) s.pos = s.ipp[0] * n[0] + s.ipp[1] * n[1] + s.ipp[2] * n[2];
     std::stable_sort(sl.begin(), sl.end(), [](const slice &p, const slice &q) { return p.pos < q.pos; });
     double dz = a.thickness > 0 && std::isfinite(a.thickness) ? a.thickness : 1.0;

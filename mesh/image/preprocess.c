@@ -5,6 +5,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include "tensor/error.h"
+#include "tensor/geom3.h"
 #include "mesh/image/render.h"
 
 prep_opts prep_default_opts(void) {
@@ -12,41 +13,6 @@ prep_opts prep_default_opts(void) {
                    .center = {0, 0, 0}, .azimuth_rad = 0, .use_reference = 0, .cube_center = {0, 0, 0},
                    .antialias = 1};
     return o;
-}
-
-void affine4_mul(const double A[4][4], const double B[4][4], double C[4][4]) {
-    double T[4][4];
-    for (int r = 0; r < 4; r++)
-        for (int c = 0; c < 4; c++) {
-            double s = 0;
-            for (int k = 0; k < 4; k++) s += A[r][k] * B[k][c];
-            T[r][c] = s;
-        }
-    memcpy(C, T, sizeof T);
-}
-
-void affine4_apply(const double A[4][4], const double p[3], double q[3]) {
-    double t[3];
-    for (int r = 0; r < 3; r++) t[r] = A[r][0] * p[0] + A[r][1] * p[1] + A[r][2] * p[2] + A[r][3];
-    memcpy(q, t, sizeof t);
-}
-
-int affine4_invert(const double A[4][4], double B[4][4]) {
-    double a = A[0][0], b = A[0][1], c = A[0][2], d = A[1][0], e = A[1][1], f = A[1][2];
-    double g = A[2][0], h = A[2][1], k = A[2][2];
-    double det = a * (e * k - f * h) - b * (d * k - f * g) + c * (d * h - e * g);
-    if (!(fabs(det) > 1e-300) || !isfinite(det)) return -1;
-    double M[3][3] = {{(e * k - f * h) / det, (c * h - b * k) / det, (b * f - c * e) / det},
-                      {(f * g - d * k) / det, (a * k - c * g) / det, (c * d - a * f) / det},
-                      {(d * h - e * g) / det, (b * g - a * h) / det, (a * e - b * d) / det}};
-    double T[4][4] = {{0}};
-    for (int r = 0; r < 3; r++) {
-        for (int s = 0; s < 3; s++) T[r][s] = M[r][s];
-        T[r][3] = -(M[r][0] * A[0][3] + M[r][1] * A[1][3] + M[r][2] * A[2][3]);
-    }
-    T[3][3] = 1;
-    memcpy(B, T, sizeof T);
-    return 0;
 }
 
 int prep_window(volume *v, double lo, double hi) {
@@ -62,11 +28,6 @@ int prep_window(volume *v, double lo, double hi) {
     return 0;
 }
 
-static void cross(const double a[3], const double b[3], double c[3]) {
-    c[0] = a[1] * b[2] - a[2] * b[1];
-    c[1] = a[2] * b[0] - a[0] * b[2];
-    c[2] = a[0] * b[1] - a[1] * b[0];
-}
 static double norm3(const double a[3]) { return sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]); }
 
 int prep_landmark_frame(const double lm[3][3], const double center[3], double azimuth_rad,
@@ -79,7 +40,7 @@ int prep_landmark_frame(const double lm[3][3], const double center[3], double az
         d1[q] = lm[1][q] - lm[0][q];
         d2[q] = lm[2][q] - lm[0][q];
     }
-    cross(d1, d2, n);
+    hg_cross3(d1, d2, n);
     double scale = norm3(d1) * norm3(d2), nn = norm3(n);
     if (!(nn > 1e-6 * scale) || !(scale > 0))
         return hg_fail("prep_landmark_frame: the three landmarks are collinear (or coincide)");
@@ -93,8 +54,8 @@ int prep_landmark_frame(const double lm[3][3], const double center[3], double az
     for (int q = 0; q < 3; q++) e[q] /= ne;
     /* scanner basis (e, n x e, n) -> aligned basis (a, z x a, z), a = (cos az, sin az, 0) */
     double f[3], a[3] = {cos(azimuth_rad), sin(azimuth_rad), 0}, z[3] = {0, 0, 1}, b[3];
-    cross(n, e, f);
-    cross(z, a, b);
+    hg_cross3(n, e, f);
+    hg_cross3(z, a, b);
     double Q[3][3];
     for (int r = 0; r < 3; r++)
         for (int s = 0; s < 3; s++) Q[r][s] = a[r] * e[s] + b[r] * f[s] + z[r] * n[s];

@@ -62,9 +62,4 @@ volume *prep_ct(const volume *in, const double lm[3][3], const prep_opts *o,
 volume *prep_resample(const volume *in, const int64_t size[3], const double voxel_to_world[4][4],
                       double window_lo, double window_hi, int antialias, double *inside_fraction);
 
-/* Small 4x4 helpers (row-major, affine: last row 0 0 0 1). */
-void affine4_mul(const double A[4][4], const double B[4][4], double C[4][4]); /* C = A B */
-int affine4_invert(const double A[4][4], double B[4][4]);                  /* -1: singular */
-void affine4_apply(const double A[4][4], const double p[3], double q[3]);
-
 #endif

@@ -4,29 +4,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include "tensor/error.h"
-
-/* ---- affine helpers ------------------------------------------------------------------- */
-static void affine_apply(const double A[4][4], const double p[3], double q[3]) {
-    for (int r = 0; r < 3; r++) q[r] = A[r][0] * p[0] + A[r][1] * p[1] + A[r][2] * p[2] + A[r][3];
-}
-
-/* Inverse of the 3x3 part and translation of an affine; -1 if singular. */
-static int affine_invert(const double A[4][4], double B[4][4]) {
-    double a = A[0][0], b = A[0][1], c = A[0][2], d = A[1][0], e = A[1][1], f = A[1][2];
-    double g = A[2][0], h = A[2][1], k = A[2][2];
-    double det = a * (e * k - f * h) - b * (d * k - f * g) + c * (d * h - e * g);
-    if (!(fabs(det) > 1e-300)) return -1;
-    double M[3][3] = {{(e * k - f * h) / det, (c * h - b * k) / det, (b * f - c * e) / det},
-                      {(f * g - d * k) / det, (a * k - c * g) / det, (c * d - a * f) / det},
-                      {(d * h - e * g) / det, (b * g - a * h) / det, (a * e - b * d) / det}};
-    memset(B, 0, sizeof(double[4][4]));
-    for (int r = 0; r < 3; r++) {
-        for (int s = 0; s < 3; s++) B[r][s] = M[r][s];
-        B[r][3] = -(M[r][0] * A[0][3] + M[r][1] * A[1][3] + M[r][2] * A[2][3]);
-    }
-    B[3][3] = 1;
-    return 0;
-}
+#include "tensor/geom3.h"
 
 static int check_volume(const volume *v, const char *who) {
     if (!v || !v->data || v->nx <= 0 || v->ny <= 0 || v->nz <= 0)
@@ -52,7 +30,7 @@ int render_supersample(volume *v, int ss, render_point_fn f, void *user) {
                         for (int a = 0; a < ss; a++) {
                             double ijk[3] = {i + (a + 0.5) / ss - 0.5, j + (b + 0.5) / ss - 0.5,
                                              k + (c + 0.5) / ss - 0.5}, xyz[3];
-                            affine_apply(v->affine, ijk, xyz);
+                            affine4_apply(v->affine, ijk, xyz);
                             acc += f(xyz, user);
                         }
                 v->data[(k * ny + j) * nx + i] = (float)(acc * inv_n);
@@ -76,8 +54,8 @@ void hex_shape(const double xi[3], double N[8]) {
 /* Newton from the initial guess in xi (see hex_local_coords). */
 static int hex_local_coords_from(const double X[8][3], const double p[3], double xi[3]) {
     for (int it = 0; it < 30; it++) {
-        /* residual r = x(xi) - p and Jacobian J[r][d] = dx_r / dxi_d */
-        double r[3] = {-p[0], -p[1], -p[2]}, J[3][3] = {{0}};
+        /* residual r = x(xi) - p and Jacobian J[3 r + d] = dx_r / dxi_d */
+        double r[3] = {-p[0], -p[1], -p[2]}, J[9] = {0};
         for (int a = 0; a < 8; a++) {
             double w[3], dw[3];
             for (int d = 0; d < 3; d++) {
@@ -88,22 +66,18 @@ static int hex_local_coords_from(const double X[8][3], const double p[3], double
             double dN[3] = {dw[0] * w[1] * w[2], w[0] * dw[1] * w[2], w[0] * w[1] * dw[2]};
             for (int q = 0; q < 3; q++) {
                 r[q] += N * X[a][q];
-                for (int d = 0; d < 3; d++) J[q][d] += dN[d] * X[a][q];
+                for (int d = 0; d < 3; d++) J[3 * q + d] += dN[d] * X[a][q];
             }
         }
-        double det = J[0][0] * (J[1][1] * J[2][2] - J[1][2] * J[2][1]) -
-                     J[0][1] * (J[1][0] * J[2][2] - J[1][2] * J[2][0]) +
-                     J[0][2] * (J[1][0] * J[2][1] - J[1][1] * J[2][0]);
+        double det = hg_det3(J);
         if (!(fabs(det) > 1e-300)) return -1;
         /* dxi = -J^-1 r by Cramer's rule */
         double dxi[3];
         for (int d = 0; d < 3; d++) {
-            double M[3][3];
+            double M[9];
             memcpy(M, J, sizeof M);
-            for (int q = 0; q < 3; q++) M[q][d] = -r[q];
-            dxi[d] = (M[0][0] * (M[1][1] * M[2][2] - M[1][2] * M[2][1]) -
-                      M[0][1] * (M[1][0] * M[2][2] - M[1][2] * M[2][0]) +
-                      M[0][2] * (M[1][0] * M[2][1] - M[1][1] * M[2][0])) / det;
+            for (int q = 0; q < 3; q++) M[3 * q + d] = -r[q];
+            dxi[d] = hg_det3(M) / det;
         }
         double step = 0;
         for (int d = 0; d < 3; d++) {
@@ -306,7 +280,7 @@ int render_hex_labels(volume *v, const mesh *m, const mesh_set *elset, float val
     const int64_t *ids;
     if (select_elems(m, elset, "render_hex_labels", &n, &ids)) return -1;
     double inv[4][4];
-    if (affine_invert(v->affine, inv)) return hg_fail("render_hex_labels: singular affine");
+    if (affine4_invert(v->affine, inv)) return hg_fail("render_hex_labels: singular affine");
     /* Elements in parallel: two elements may claim a voxel on their common face; both write
      * the same value, with an atomic store so that it is no data race. */
     #pragma omp parallel for schedule(dynamic, 16)
@@ -316,7 +290,7 @@ int render_hex_labels(volume *v, const mesh *m, const mesh_set *elset, float val
         hex_gather(m, e, X);
         for (int a = 0; a < 8; a++) { /* voxel-space bounding box of the element */
             double q[3];
-            affine_apply(inv, X[a], q);
+            affine4_apply(inv, X[a], q);
             for (int d = 0; d < 3; d++) { lo[d] = fmin(lo[d], q[d]); hi[d] = fmax(hi[d], q[d]); }
         }
         int64_t nmax[3] = {v->nx - 1, v->ny - 1, v->nz - 1}, i0[3], i1[3];
@@ -357,7 +331,7 @@ int render_hex_labels(volume *v, const mesh *m, const mesh_set *elset, float val
             for (int64_t j = i0[1]; j <= i1[1]; j++)
                 for (int64_t i = i0[0]; i <= i1[0]; i++) {
                     double ijk[3] = {(double)i, (double)j, (double)k}, xyz[3];
-                    affine_apply(v->affine, ijk, xyz);
+                    affine4_apply(v->affine, ijk, xyz);
                     int outside = 0;
                     for (int f = 0; f < 6 && !outside; f++) {
                         double t = sn[f][0] * xyz[0] + sn[f][1] * xyz[1] + sn[f][2] * xyz[2];
@@ -487,15 +461,15 @@ double volume_sample_voxel(const volume *v, const double ijk[3], double outside)
 
 double volume_sample_world(const volume *v, const double xyz[3], double outside) {
     double inv[4][4], ijk[3];
-    if (affine_invert(v->affine, inv)) return outside;
-    affine_apply(inv, xyz, ijk);
+    if (affine4_invert(v->affine, inv)) return outside;
+    affine4_apply(inv, xyz, ijk);
     return volume_sample_voxel(v, ijk, outside);
 }
 
 double volume_integral(const volume *v) {
     const double (*A)[4] = v->affine;
-    double det = A[0][0] * (A[1][1] * A[2][2] - A[1][2] * A[2][1]) - A[0][1] * (A[1][0] * A[2][2] - A[1][2] * A[2][0]) +
-                 A[0][2] * (A[1][0] * A[2][1] - A[1][1] * A[2][0]);
+    const double m[9] = {A[0][0], A[0][1], A[0][2], A[1][0], A[1][1], A[1][2], A[2][0], A[2][1], A[2][2]};
+    double det = hg_det3(m);
     double s = 0;
     int64_t nvox = v->nx * v->ny * v->nz;
     for (int64_t t = 0; t < nvox; t++) s += v->data[t];

@@ -22,6 +22,11 @@ void volume_voxel_to_world(const volume *v, const double ijk[3], double xyz[3]);
 int volume_world_to_voxel(const volume *v, const double xyz[3], double ijk[3]); /* -1: singular */
 volume *volume_clone(const volume *v);
 
+/* 4x4 affines as the volume's (row-major, last row 0 0 0 1); outputs may alias inputs. */
+void affine4_mul(const double A[4][4], const double B[4][4], double C[4][4]); /* C = A B */
+int affine4_invert(const double A[4][4], double B[4][4]);                  /* -1: singular */
+void affine4_apply(const double A[4][4], const double p[3], double q[3]);  /* q = A (p, 1) */
+
 /* NIfTI-1 .nii / .nii.gz (single file, magic "n+1"), read through zlib, the header
  * interpreted by libniftiio. The affine is the sform when sform_code > 0, else the qform
  * (qform_code > 0), else the voxel sizes (pixdim) on the diagonal. Any datatype is read
