@@ -5,6 +5,7 @@
  * work folder, no sanitizer report.
  * Every case is run (all failures are listed), then the test fails if any did. */
 #include "testutil.h"
+#include "test_util.h"
 #include <ctype.h>
 #include <dirent.h>
 #include <fcntl.h>
@@ -14,40 +15,6 @@
 
 #define BAD "tests/bad_inputs"
 static char root[256], data[300], valve[64];
-
-static pid_t spawn(char *const *argv, const char *err_path) {
-    pid_t pid = fork();
-    assert_true(pid >= 0);
-    if (pid == 0) {
-        int fd = open(err_path, O_WRONLY | O_CREAT | O_TRUNC, 0644), nul = open("/dev/null", O_WRONLY);
-        if (fd >= 0) dup2(fd, 2);
-        if (nul >= 0) dup2(nul, 1);
-        alarm(300); /* a bad input accepted by mistake may start hours of work: stop it */
-        execvp(argv[0], argv);
-        _exit(127);
-    }
-    return pid;
-}
-
-static int run(char *const *argv, const char *err_path) {
-    int st;
-    pid_t pid = spawn(argv, err_path);
-    if (waitpid(pid, &st, 0) != pid) return -1;
-    return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
-}
-
-static char *slurp_text(const char *p) {
-    FILE *f = fopen(p, "rb");
-    if (!f) return strdup("");
-    fseek(f, 0, SEEK_END);
-    long n = ftell(f);
-    rewind(f);
-    char *s = malloc((size_t)n + 1);
-    size_t got = fread(s, 1, (size_t)n, f);
-    s[got] = 0;
-    fclose(f);
-    return s;
-}
 
 /* First regular file under p (recursively) whose name matches (any file when tmp_only is
  * false, only *.tmp when true), into found; false when none. */
@@ -127,7 +94,7 @@ static const char *check_case(int idx, char *what, char *problem, char *args) {
     snprintf(outdir, sizeof outdir, "%s/out_%d", root, idx);
     snprintf(err_path, sizeof err_path, "%s/stderr_%d", root, idx);
     char words[32][1000];
-    char *argv[34];
+    const char *argv[34];
     int argc = 0;
     argv[argc++] = valve;
     for (char *tok = strtok(args, " \t"); tok && argc < 33; tok = strtok(NULL, " \t")) {
@@ -138,8 +105,8 @@ static const char *check_case(int idx, char *what, char *problem, char *args) {
     argv[argc] = NULL;
     char what_x[1000];
     expand(what, what_x, sizeof what_x, outdir);
-    int rc = run(argv, err_path);
-    char *err = slurp_text(err_path);
+    int rc = test_run(argv, err_path);
+    char *err = test_slurp_text(err_path);
     int lines = 0;
     for (char *p = err; *p; p++) lines += *p == '\n';
     if (*err && err[strlen(err) - 1] != '\n') lines++;
@@ -205,18 +172,14 @@ static int setup(void **state) {
     if (!f) return -1;
     fputs("a regular file where a folder is expected\n", f);
     fclose(f);
-    char *ph[] = {valve, "phantoms", "--out", data, "--n", "2", "--split", "1,1,0", "--size", "32",
+    const char *ph[] = {valve, "phantoms", "--out", data, "--n", "2", "--split", "1,1,0", "--size", "32",
                   "--supersample", "1", "--label-cell", "0.5", "--seed", "11", NULL};
-    if (run(ph, err)) { fprintf(stderr, "phantoms failed\n"); return -1; }
+    if (test_run(ph, err)) { fprintf(stderr, "phantoms failed\n"); return -1; }
     remove(err);
     return 0;
 }
 
-static int teardown(void **state) {
-    char cmd[400];
-    snprintf(cmd, sizeof cmd, "rm -rf '%s'", root);
-    return system(cmd);
-}
+static int teardown(void **state) { return test_rm_rf(root); }
 
 int main(void) {
     const struct CMUnitTest tests[] = {cmocka_unit_test(test_bad_inputs)};

@@ -7,6 +7,7 @@
  * The sanitizer build and valgrind run two of the cases (adam.step overflowing, which UBSan caught in
  * hg_adam_step; a flipped bit), the metadata parsers' other cases being the same code. */
 #include "testutil.h"
+#include "test_util.h"
 #include "nn/checkpoint.h"
 #include "test_st_rewrite.h"
 #include <sys/stat.h>
@@ -15,35 +16,6 @@
 #include <unistd.h>
 
 static char root[256], data[300], run[300], valve[64];
-
-static int run_cmd(char *const *argv, const char *err_path) {
-    pid_t pid = fork();
-    assert_true(pid >= 0);
-    if (pid == 0) {
-        int fd = open(err_path, O_WRONLY | O_CREAT | O_TRUNC, 0644), nul = open("/dev/null", O_WRONLY);
-        if (fd >= 0) dup2(fd, 2);
-        if (nul >= 0) dup2(nul, 1);
-        alarm(300);
-        execvp(argv[0], argv);
-        _exit(127);
-    }
-    int st;
-    if (waitpid(pid, &st, 0) != pid) return -1;
-    return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
-}
-
-static char *slurp_file(const char *p, size_t *n) {
-    FILE *f = fopen(p, "rb");
-    if (!f) return NULL;
-    fseek(f, 0, SEEK_END);
-    long len = ftell(f);
-    rewind(f);
-    char *s = malloc((size_t)len + 1);
-    *n = fread(s, 1, (size_t)len, f);
-    s[*n] = 0;
-    fclose(f);
-    return s;
-}
 
 /* A copy of the run folder with last.safetensors changed by `change` (st_rewrite's arguments,
  * or flip: one bit of the data section). */
@@ -56,9 +28,8 @@ typedef struct variant {
 } variant;
 
 static void make_variant(const variant *v, const char *dir) {
-    char cmd[1400], last[600], src[400];
-    snprintf(cmd, sizeof cmd, "rm -rf '%s' && cp -r '%s' '%s'", dir, run, dir);
-    assert_int_equal(system(cmd), 0);
+    char last[600], src[400];
+    test_sh_ok("rm -rf '%s' && cp -r '%s' '%s'", dir, run, dir);
     snprintf(src, sizeof src, "%s/last.safetensors", run);
     snprintf(last, sizeof last, "%s/last.safetensors", dir);
     hg_st_file *f = OK_PTR(hg_st_read(src));
@@ -72,7 +43,7 @@ static void make_variant(const variant *v, const char *dir) {
     if (v->key || v->poison) st_rewrite(src, last, v->key, v->value, v->poison ? name : NULL, NAN);
     if (v->flip || v->dup_meta) {
         size_t n = 0;
-        char *raw = slurp_file(src, &n);
+        char *raw = test_slurp(src, &n);
         if (v->flip) raw[data_at + 2] ^= 0x04;
         if (v->dup_meta) { /* a second "format" key, first in __metadata__: header rebuilt */
             uint64_t h;
@@ -98,22 +69,20 @@ static void make_variant(const variant *v, const char *dir) {
     }
 }
 
-static void check_refusal(const char *what, char **argv, const char *dir, const char *file, const char *expect) {
+static void check_refusal(const char *what, const char **argv, const char *dir, const char *file, const char *expect) {
     char err[400];
     snprintf(err, sizeof err, "%s/stderr", root);
     size_t n0 = 0, n1 = 0;
     char last[400];
     snprintf(last, sizeof last, "%s/last.safetensors", dir);
-    char *before = slurp_file(last, &n0);
-    int rc = run_cmd(argv, err);
+    char *before = test_slurp(last, &n0);
+    int rc = test_run(argv, err);
     size_t ne;
-    char *msg = slurp_file(err, &ne);
+    char *msg = test_slurp(err, &ne);
     int lines = 0;
     for (char *p = msg; *p; p++) lines += *p == '\n';
-    char *after = slurp_file(last, &n1);
-    char cmd[600];
-    snprintf(cmd, sizeof cmd, "find '%s' -name '*.tmp' | grep -q .", dir);
-    bool tmp_left = system(cmd) == 0;
+    char *after = test_slurp(last, &n1);
+    bool tmp_left = test_sh("find '%s' -name '*.tmp' | grep -q .", dir) == 0;
     if (rc != 1 || lines != 1 || !strstr(msg, file) || !strstr(msg, expect) || n0 != n1 || memcmp(before, after, n0) ||
         tmp_left || strstr(msg, "runtime error"))
         fail_msg("%s: exit %d, %d lines, tmp left %d, expected \"%s\" naming %s; stderr: %s", what, rc, lines,
@@ -148,11 +117,11 @@ static void test_refused(void **state) {
         snprintf(last, sizeof last, "%s/last.safetensors", dir);
         snprintf(out, sizeof out, "%s/pred_%zu", root, k);
         make_variant(&vs[k], dir);
-        char *train[] = {valve, "train", "--data", data, "--out", dir, "--resume", "--quiet", NULL};
+        const char *train[] = {valve, "train", "--data", data, "--out", dir, "--resume", "--quiet", NULL};
         check_refusal(vs[k].expect, train, dir, last, vs[k].expect);
         /* predict reads the weights (not the training state) */
         if (vs[k].poison || vs[k].flip || vs[k].dup_meta) {
-            char *pred[] = {valve, "predict", "--checkpoint", last, "--out", out, "--no-preview", img, NULL};
+            const char *pred[] = {valve, "predict", "--checkpoint", last, "--out", out, "--no-preview", img, NULL};
             check_refusal(vs[k].expect, pred, dir, last, vs[k].expect);
             struct stat st;
             assert_true(stat(out, &st) != 0 || S_ISDIR(st.st_mode));
@@ -171,20 +140,16 @@ static int setup(void **state) {
     if (mkdir(root, 0755)) return -1;
     char err[400];
     snprintf(err, sizeof err, "%s/setup.log", root);
-    char *ph[] = {valve, "phantoms", "--out", data, "--n", "2", "--split", "1,1,0", "--size", "32",
+    const char *ph[] = {valve, "phantoms", "--out", data, "--n", "2", "--split", "1,1,0", "--size", "32",
                   "--supersample", "1", "--label-cell", "0.5", "--seed", "11", NULL};
-    char *tr[] = {valve, "train", "--data", data, "--out", run, "--image-size", "32", "--base-filters", "2",
+    const char *tr[] = {valve, "train", "--data", data, "--out", run, "--image-size", "32", "--base-filters", "2",
                   "--sigma", "4", "--squarings", "3", "--points-wall", "400", "--points-leaflet", "150",
                   "--max-steps", "1", "--checkpoint-every", "1", "--threads", "1", "--quiet", NULL};
-    if (run_cmd(ph, err) || run_cmd(tr, err)) { fprintf(stderr, "setup failed: see %s\n", err); return -1; }
+    if (test_run(ph, err) || test_run(tr, err)) { fprintf(stderr, "setup failed: see %s\n", err); return -1; }
     return 0;
 }
 
-static int teardown(void **state) {
-    char cmd[400];
-    snprintf(cmd, sizeof cmd, "rm -rf '%s'", root);
-    return system(cmd);
-}
+static int teardown(void **state) { return test_rm_rf(root); }
 
 int main(void) {
     const struct CMUnitTest tests[] = {cmocka_unit_test(test_refused)};

@@ -11,6 +11,7 @@
  *       bit-identical to an uninterrupted run with the same seed, and leaves no *.tmp behind.
  * Runs bin/valve (bin/valve-san when HG_BUILD_DIR is the sanitizer build) as a child. */
 #include "testutil.h"
+#include "test_util.h"
 #include <dirent.h>
 #include <fcntl.h>
 #include <signal.h>
@@ -66,9 +67,7 @@ static void kill_group(pid_t pid) {
 }
 
 static void show_log(const char *log) {
-    char cmd[1100];
-    snprintf(cmd, sizeof cmd, "tail -5 '%s' >&2", log);
-    if (system(cmd)) {}
+    test_sh("tail -5 '%s' >&2", log);
 }
 
 /* `valve train --data DATA --out RUN [--resume] tiny...`, optionally under strace holding
@@ -184,9 +183,7 @@ static int setup(void **state) {
 }
 
 static int teardown(void **state) {
-    char cmd[600];
-    snprintf(cmd, sizeof cmd, "rm -rf '%s' '%s'.*log", root, root);
-    return system(cmd);
+    return test_sh("rm -rf '%s' '%s'.*log", root, root);
 }
 
 /* (1) SIGKILL between writing last.safetensors.tmp (step 2) and renaming it. */

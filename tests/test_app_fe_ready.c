@@ -4,6 +4,7 @@
  * meshes it accepts with every scaled Jacobian >= 0.2 (and >= --min-quality); valve untangle
  * turns the raw files into the same meshes; bad meshes and options fail cleanly. */
 #include "testutil.h"
+#include "test_util.h"
 #include <sys/stat.h>
 #include <unistd.h>
 #include "apps/valve/cli.h"
@@ -20,14 +21,10 @@ static char root[256], data[300], ckpt[500];
 static const char *cases[] = {"case_0000", "case_0001", "case_0002", "case_0003"};
 enum { N_CASES = 4 };
 
-static int call(int (*fn)(int, char **), int argc, const char **argv) { return fn(argc, (char **)argv); }
-
 static int setup(void **state) {
     snprintf(root, sizeof root, "/tmp/hg_test_fe_ready_%d", (int)getpid());
     snprintf(data, sizeof data, "%s/data", root);
-    const char *ph[] = {"phantoms", "--out", data, "--n", "4", "--split", "2,1,1", "--size", "32",
-                        "--supersample", "1", "--label-cell", "0.5", "--seed", "11"};
-    if (call(cmd_phantoms, 15, ph)) return -1;
+    if (tiny_phantoms(data, "4", "2,1,1")) return -1;
     valve_config cfg;
     tiny_config(&cfg, "gcn", "geo");
     cfg.lr = 3e-3;            /* far too high on purpose: rough meshes with ~20 folded elements */
@@ -39,11 +36,7 @@ static int setup(void **state) {
     return valve_train(&cfg, data, run, false, true);
 }
 
-static int teardown(void **state) {
-    char cmd[400];
-    snprintf(cmd, sizeof cmd, "rm -rf %s", root);
-    return system(cmd);
-}
+static int teardown(void **state) { return test_rm_rf(root); }
 
 static double worst_sj(const mesh *m, int64_t *inverted) {
     double *sj = malloc(sizeof(double) * (size_t)m->n_elems), w = INFINITY;
@@ -68,7 +61,7 @@ static void predict_all(const char *out, const char *extra, const char *value, i
         snprintf(img[i], sizeof img[i], "%s/%s/image.nii.gz", data, cases[i]);
         argv[argc++] = img[i];
     }
-    assert_int_equal(call(cmd_predict, argc, argv), want);
+    assert_int_equal(test_call(cmd_predict, argc, argv), want);
 }
 
 static mesh *read_case(const char *dir, int i) {
@@ -114,7 +107,7 @@ static void test_default_output_passes_the_fea_check(void **state) {
         snprintf(in[i], sizeof in[i], "%s/%s.inp", raw, cases[i]);
         argv[3 + i] = in[i];
     }
-    assert_int_equal(call(cmd_untangle, 3 + N_CASES, argv), 0);
+    assert_int_equal(test_call(cmd_untangle, 3 + N_CASES, argv), 0);
     for (int i = 0; i < N_CASES; i++) {
         mesh *a = read_case(un, i), *b = read_case(fe, i);
         for (int64_t k = 0; k < 3 * a->n_nodes; k++) assert_near(a->nodes[k], b->nodes[k], 1e-6);
@@ -136,11 +129,11 @@ static void test_bad_input(void **state) {
     memcpy(cut->elems, m->elems, sizeof(int64_t) * 8 * (size_t)(m->n_elems - 1));
     OK_INT(mesh_write_inp(cut, cut_path, NULL));
     const char *a1[] = {"untangle", "--out", out, cut_path};
-    assert_int_equal(call(cmd_untangle, 4, a1), CLI_FAIL);
+    assert_int_equal(test_call(cmd_untangle, 4, a1), CLI_FAIL);
     const char *a2[] = {"untangle", "--out", out, "--min-quality", "1", path};
-    assert_int_equal(call(cmd_untangle, 6, a2), CLI_USAGE);
+    assert_int_equal(test_call(cmd_untangle, 6, a2), CLI_USAGE);
     const char *a3[] = {"predict", "--checkpoint", ckpt, "--out", out, "--min-quality", "0", path};
-    assert_int_equal(call(cmd_predict, 8, a3), CLI_USAGE);
+    assert_int_equal(test_call(cmd_predict, 8, a3), CLI_USAGE);
     assert_int_not_equal(access(out, F_OK), 0);   /* nothing written, not even the folder */
     mesh_free(cut);
     mesh_free(m);
@@ -174,7 +167,7 @@ static void test_validity_weight_in_training(void **state) {
     const char *tr[] = {"train", "--data", data, "--out", run, "--model", "unet", "--reg", "arap", "--image-size", "32",
                         "--base-filters", "2", "--sigma", "4", "--squarings", "3", "--points-wall", "400",
                         "--points-leaflet", "150", "--max-steps", "3", "--validity-weight", "0.5", "--quiet"};
-    assert_int_equal(call(cmd_train, 25, tr), 0);
+    assert_int_equal(test_call(cmd_train, 25, tr), 0);
     for (int r = 0; r < 3; r++) {
         double v[12];
         assert_int_equal(log_row(run, r, v, 12), 11);
@@ -187,9 +180,9 @@ static void test_validity_weight_in_training(void **state) {
     assert_non_null(strstr(cfg, "\"validity_weight\":\t0.5"));
     free(cfg);
     const char *re[] = {"train", "--data", data, "--out", run, "--resume", "--validity-weight", "1"};
-    assert_int_equal(call(cmd_train, 8, re), CLI_USAGE);
+    assert_int_equal(test_call(cmd_train, 8, re), CLI_USAGE);
     const char *bad[] = {"train", "--data", data, "--out", run, "--validity-weight", "-1"};
-    assert_int_equal(call(cmd_train, 7, bad), CLI_USAGE);
+    assert_int_equal(test_call(cmd_train, 7, bad), CLI_USAGE);
     /* the default: the column is 0 and the loss is chamfer + lambda reg */
     snprintf(run, sizeof run, "%s/run", root);
     double v[12];
@@ -205,7 +198,7 @@ static void test_eval_raw_and_written(void **state) {
     snprintf(model, sizeof model, "%s=gcn", ckpt);
     const char *ev[] = {"eval", "--data", data, "--out", out, "--split", "all", "--model", "template", "--model", model,
                         "--points", "1000"};
-    assert_int_equal(call(cmd_eval, 13, ev), 0);
+    assert_int_equal(test_call(cmd_eval, 13, ev), 0);
     snprintf(path, sizeof path, "%s/report.md", out);
     char *md = OK_PTR(valve_read_text(path));
     assert_non_null(strstr(md, "| gcn (raw) |"));

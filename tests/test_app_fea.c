@@ -4,6 +4,7 @@
  * symmetry of the leaflets, leaflets in tension), the command's usage, its refusal of an
  * inverted mesh, and its failure report when ccx does not finish. */
 #include "testutil.h"
+#include "test_util.h"
 #include <stdbool.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -29,12 +30,6 @@ static char *make_dir(void) {
     assert_non_null(mkdtemp(d));
     return d;
 }
-static void remove_dir(const char *d) {
-    char cmd[512];
-    snprintf(cmd, sizeof cmd, "rm -rf '%s'", d);
-    assert_int_equal(system(cmd), 0);
-}
-
 static int run_cmd(int argc, const char **argv) { return cmd_fea(argc, (char **)argv); }
 
 static void test_loads_on_the_right_faces(void **state) {
@@ -195,7 +190,7 @@ static void test_coarse_valve_closure(void **state) {
     assert_true(p99 > laplace / 1.5 && p99 < laplace * 1.5);
     free(s1);
     free(u);
-    remove_dir(d);
+    assert_int_equal(test_rm_rf(d), 0);
     free(d);
     mesh_free(m);
 }
@@ -238,7 +233,7 @@ static void test_cmd_usage_and_deck(void **state) {
     /* no run: no results */
     snprintf(path, sizeof path, "%s/valve_closure.dat", d);
     assert_int_equal(access(path, F_OK), -1);
-    remove_dir(d);
+    assert_int_equal(test_rm_rf(d), 0);
     free(d);
 }
 
@@ -258,7 +253,7 @@ static void test_cmd_refuses_inverted_mesh(void **state) {
     if (!strstr(hg_error(), want)) fail_msg("message '%s' does not name %s", hg_error(), want);
     snprintf(path, sizeof path, "%s/valve_closure.inp", d);
     assert_int_equal(access(path, F_OK), -1);   /* no deck for a refused mesh */
-    remove_dir(d);
+    assert_int_equal(test_rm_rf(d), 0);
     free(d);
     mesh_free(m);
 }
@@ -275,7 +270,7 @@ static void test_cmd_reports_failed_run(void **state) {
     char path[512];
     snprintf(path, sizeof path, "%s/valve_closure_report.txt", d);
     assert_int_equal(access(path, F_OK), -1);
-    remove_dir(d);
+    assert_int_equal(test_rm_rf(d), 0);
     free(d);
 }
 

@@ -4,6 +4,7 @@
  * refused case's reason, the figure is written, the exit status says not every case
  * converged; bad command lines. */
 #include "testutil.h"
+#include "test_util.h"
 #include <sys/stat.h>
 #include <unistd.h>
 #include "apps/valve/cli.h"
@@ -110,9 +111,7 @@ static void test_batch_on_the_coarse_template(void **state) {
     fclose(f);
     assert_memory_equal(sig, "\x89PNG\r\n\x1a\n", 8);
     mesh_free(m);
-    char cmd[256];
-    snprintf(cmd, sizeof cmd, "rm -rf '%s'", root);
-    assert_int_equal(system(cmd), 0);
+    test_sh_ok("rm -rf '%s'", root);
 }
 
 static void test_batch_usage(void **state) {
@@ -136,9 +135,7 @@ static void test_batch_usage(void **state) {
     assert_int_equal(run_cmd(4, (const char *[]){"fea", b, "--out", out}), CLI_FAIL);
     assert_int_not_equal(access(out, F_OK), 0);   /* nothing written */
     mesh_free(m);
-    char cmd[256];
-    snprintf(cmd, sizeof cmd, "rm -rf '%s'", root);
-    assert_int_equal(system(cmd), 0);
+    test_sh_ok("rm -rf '%s'", root);
 }
 
 int main(void) {

@@ -2,6 +2,7 @@
  * and the prediction preview (apps/valve/preview.h): plane names, legend, 10 mm scale bar.
  * Pixels are read back from the PNG files. With HG_PLOT_KEEP=DIR the figures are left in DIR. */
 #include "testutil.h"
+#include "test_util.h"
 #include <png.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -42,10 +43,8 @@ static int count(const image *im, int x0, int y0, int x1, int y1, const unsigned
 
 static void keep(const char *path, const char *name) {
     const char *dir = getenv("HG_PLOT_KEEP");
-    char cmd[1200];
     if (!dir) return;
-    snprintf(cmd, sizeof cmd, "cp '%s' '%s/%s'", path, dir, name);
-    assert_int_equal(system(cmd), 0);
+    test_sh_ok("cp '%s' '%s/%s'", path, dir, name);
 }
 
 static void write_file(const char *path, const char *text) {
@@ -162,11 +161,7 @@ static int setup(void **state) {
     return mkdir(root, 0755);
 }
 
-static int teardown(void **state) {
-    char cmd[400];
-    snprintf(cmd, sizeof cmd, "rm -rf '%s'", root);
-    return system(cmd);
-}
+static int teardown(void **state) { return test_rm_rf(root); }
 
 int main(void) {
     const struct CMUnitTest tests[] = {cmocka_unit_test(test_curves), cmocka_unit_test(test_preview)};

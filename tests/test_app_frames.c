@@ -7,6 +7,7 @@
  * outputs stay in /tmp/hg_test_frames_PID for the VTK + nibabel cross-check
  * tests/fixtures/frames_check.py. */
 #include "testutil.h"
+#include "test_util.h"
 #include <cjson/cJSON.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -27,14 +28,12 @@
 
 static char root[256], data[300], ckpt[400];
 
-static int call(int (*fn)(int, char **), int argc, const char **argv) { return fn(argc, (char **)argv); }
-
 static int setup(void **state) {
     snprintf(root, sizeof root, "/tmp/hg_test_frames_%d", (int)getpid());
     snprintf(data, sizeof data, "%s/data", root);
     const char *ph[] = {"phantoms", "--out", data, "--n", "3", "--split", "1,1,1", "--size", "32",
                         "--supersample", "1", "--label-cell", "0.5", "--seed", "3"};
-    if (call(cmd_phantoms, 15, ph)) return -1;
+    if (test_call(cmd_phantoms, 15, ph)) return -1;
     valve_config cfg;
     tiny_config(&cfg, "unet", "warap");
     cfg.max_steps = 1;
@@ -47,9 +46,7 @@ static int setup(void **state) {
 /* HG_FRAMES_KEEP=1 keeps the folder (printed) for tests/fixtures/frames_check.py */
 static int teardown(void **state) {
     if (getenv("HG_FRAMES_KEEP")) { printf("kept %s\n", root); return 0; }
-    char cmd[400];
-    snprintf(cmd, sizeof cmd, "rm -rf %s", root);
-    return system(cmd);
+    return test_sh("rm -rf %s", root);
 }
 
 static void read_mat(const cJSON *root_, const char *key, double A[4][4]) {
@@ -69,7 +66,7 @@ static cJSON *read_json(const char *path) {
 /* valve prep IN --landmarks LM --out OUT --size 32 (the tiny checkpoint's frame) */
 static void prep(const char *in, const char *lm, const char *out) {
     const char *a[] = {"prep", in, "--landmarks", lm, "--out", out, "--size", "32"};
-    assert_int_equal(call(cmd_prep, 8, a), CLI_OK);
+    assert_int_equal(test_call(cmd_prep, 8, a), CLI_OK);
 }
 
 static void assert_same_prep(const char *a, const char *b) {
@@ -106,7 +103,7 @@ static void test_prep_dicom_equals_nifti(void **state) {
     /* a refused series: prep fails with the reader's line, writes nothing */
     snprintf(o1, sizeof o1, "%s/gap.nii.gz", root);
     const char *a[] = {"prep", FIX "gap", "--landmarks", lm, "--out", o1};
-    assert_int_equal(call(cmd_prep, 6, a), CLI_FAIL);
+    assert_int_equal(test_call(cmd_prep, 6, a), CLI_FAIL);
     assert_int_not_equal(access(o1, F_OK), 0);
 }
 
@@ -210,7 +207,7 @@ static void test_predict_on_prepped_scan_lands_in_scanner_mm(void **state) {
     /* valve predict writes that mesh, tagged RAS for Slicer */
     snprintf(pred, sizeof pred, "%s/pred", root);
     const char *pr[] = {"predict", "--checkpoint", ckpt, "--out", pred, "--no-preview", out};
-    assert_int_equal(call(cmd_predict, 7, pr), CLI_OK);
+    assert_int_equal(test_call(cmd_predict, 7, pr), CLI_OK);
     snprintf(vtu, sizeof vtu, "%s/ob.vtu", pred);
     mesh *back = OK_PTR(mesh_read_vtu(vtu));
     assert_same_nodes(back, ms, NULL, 1e-9);
@@ -314,7 +311,7 @@ static void test_misframed_images(void **state) {
     char pred[400], inp[500];
     snprintf(pred, sizeof pred, "%s/pred_hu", root);
     const char *pr[] = {"predict", "--checkpoint", ckpt, "--out", pred, "--no-preview", path};
-    assert_int_equal(call(cmd_predict, 7, pr), CLI_FAIL);
+    assert_int_equal(test_call(cmd_predict, 7, pr), CLI_FAIL);
     snprintf(inp, sizeof inp, "%s/raw_hu.inp", pred);
     assert_int_not_equal(access(inp, F_OK), 0);
 

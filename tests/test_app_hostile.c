@@ -13,6 +13,7 @@
  *     over an existing one, and --resume refuses another data set, another --config, a
  *     config.json that is not the checkpoint's, and non-numeric step metadata. */
 #include "testutil.h"
+#include "test_util.h"
 #include <dirent.h>
 #include <errno.h>
 #include <fcntl.h>
@@ -32,41 +33,6 @@ static const char *tiny[] = {"--image-size", "32", "--base-filters", "2", "--sig
 /* ---- processes --------------------------------------------------------------------------- */
 
 /* Start argv (NULL-terminated) in its own process group, stdout to /dev/null, stderr to err. */
-static pid_t spawn(const char *const *argv, const char *err) {
-    pid_t pid = fork();
-    assert_true(pid >= 0);
-    if (pid == 0) {
-        setpgid(0, 0);
-        int fd = open(err, O_WRONLY | O_CREAT | O_TRUNC, 0644), nul = open("/dev/null", O_WRONLY);
-        if (fd >= 0) dup2(fd, 2);
-        if (nul >= 0) dup2(nul, 1);
-        alarm(300);
-        execvp(argv[0], (char *const *)argv);
-        _exit(127);
-    }
-    setpgid(pid, pid);
-    return pid;
-}
-
-static int wait_rc(pid_t pid) {
-    int st;
-    assert_int_equal(waitpid(pid, &st, 0), pid);
-    return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
-}
-
-static char *slurp(const char *p) {
-    FILE *f = fopen(p, "rb");
-    if (!f) return strdup("");
-    fseek(f, 0, SEEK_END);
-    long n = ftell(f);
-    rewind(f);
-    char *s = malloc((size_t)n + 1);
-    size_t got = fread(s, 1, (size_t)n, f);
-    s[got] = 0;
-    fclose(f);
-    return s;
-}
-
 static char last_err[4096];
 
 /* Run valve with the arguments (NULL-terminated; `pre` programs such as prlimit first) and
@@ -80,8 +46,8 @@ static int valve_run_v(const char *const *pre, const char *const *args) {
     argv[n] = NULL;
     char err[400];
     snprintf(err, sizeof err, "%s/stderr", root);
-    int rc = wait_rc(spawn(argv, err));
-    char *s = slurp(err);
+    int rc = test_run(argv, err);
+    char *s = test_slurp_text(err);
     snprintf(last_err, sizeof last_err, "%s", s);
     free(s);
     if (strstr(last_err, "Sanitizer") || strstr(last_err, "runtime error")) fail_msg("sanitizer report:\n%s", last_err);
@@ -143,22 +109,9 @@ static void assert_no_tmp(void) {
     bool tmp = false;
     count_tree(root, &tmp);
     if (tmp) {
-        char cmd[600];
-        snprintf(cmd, sizeof cmd, "find '%s' -name '*.tmp*' >&2", root);
-        if (system(cmd)) {}
+        test_sh("find '%s' -name '*.tmp*' >&2", root);
         fail_msg("a temporary is left under %s", root);
     }
-}
-
-/* A shell command (the test's own fixed templates; paths in single quotes). */
-static void sh(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
-static void sh(const char *fmt, ...) {
-    char cmd[3000];
-    va_list ap;
-    va_start(ap, fmt);
-    vsnprintf(cmd, sizeof cmd, fmt, ap);
-    va_end(ap);
-    if (system(cmd) != 0) fail_msg("%s failed", cmd);
 }
 
 static long file_size(const char *p) {
@@ -180,32 +133,28 @@ static int setup(void **state) {
                         "--supersample", "1", "--label-cell", "0.5", "--seed", "11", NULL};
     char err[400];
     snprintf(err, sizeof err, "%s/setup.log", root);
-    if (wait_rc(spawn(ph, err))) { fprintf(stderr, "phantoms failed\n"); return -1; }
+    if (test_run(ph, err)) { fprintf(stderr, "phantoms failed\n"); return -1; }
     const char *tr[40] = {valve, "train", "--data", data, "--out", run_dir, "--max-steps", "1"};
     int n = 8;
     for (int i = 0; tiny[i]; i++) tr[n++] = tiny[i];
     tr[n] = NULL;
-    if (wait_rc(spawn(tr, err))) { fprintf(stderr, "train failed\n"); return -1; }
+    if (test_run(tr, err)) { fprintf(stderr, "train failed\n"); return -1; }
     return 0;
 }
 
-static int teardown(void **state) {
-    char cmd[400];
-    snprintf(cmd, sizeof cmd, "rm -rf '%s'", root);
-    return system(cmd);
-}
+static int teardown(void **state) { return test_rm_rf(root); }
 
 /* ---- 1. printf conversions in names ------------------------------------------------------ */
 
 static void test_percent_names(void **state) {
     char hd[400], cs[500], img[600], lm[600], p[900], q[900], r[900];
     path_of(hd, sizeof hd, root, "100%data%n%s");
-    sh("cp -r '%s' '%s'", data, hd);
+    test_sh_ok("cp -r '%s' '%s'", data, hd);
     path_of(cs, sizeof cs, hd, "c%n%n%n%n");
     path_of(p, sizeof p, hd, "case_0000");
     assert_int_equal(rename(p, cs), 0);
     path_of(p, sizeof p, hd, "manifest.json");
-    sh("sed -i 's/case_0000/c%%n%%n%%n%%n/g' '%s'", p);
+    test_sh_ok("sed -i 's/case_0000/c%%n%%n%%n%%n/g' '%s'", p);
     path_of(img, sizeof img, cs, "image.nii.gz");
     path_of(lm, sizeof lm, cs, "landmarks.json");
 
@@ -213,7 +162,7 @@ static void test_percent_names(void **state) {
     path_of(p, sizeof p, root, "eval%n%s");
     VALVE_OK("eval", "--data", hd, "--model", "template=%s%n", "--out", p, "--split", "all", "--points", "200");
     path_of(q, sizeof q, p, "per_case.csv");
-    char *csv = slurp(q);
+    char *csv = test_slurp_text(q);
     if (!strstr(csv, "%s%n,c%n%n%n%n,wall,")) fail_msg("per_case.csv does not name the case and label as they are:\n%.300s", csv);
     free(csv);
     /* train and predict */
@@ -287,7 +236,7 @@ static void test_csv_and_messages(void **state) {
     path_of(out, sizeof out, root, "eval_csv");
     VALVE_OK("eval", "--data", data, "--model", "template=a,b \"q\"", "--out", out, "--split", "all", "--points", "200");
     path_of(p, sizeof p, out, "per_case.csv");
-    char *csv = slurp(p), *line = csv;
+    char *csv = test_slurp_text(p), *line = csv;
     int rows = 0;
     for (char *next; *line; line = next) {
         next = strchr(line, '\n');
@@ -312,15 +261,13 @@ static void test_csv_and_messages(void **state) {
     assert_one_line(VALVE("eval", "--data", data, "--model"), 2, "--model");
     assert_one_line(VALVE("quality", "x.inp", "--csv"), 2, "--csv");
     path_of(p, sizeof p, root, "no\nsuch\033[2J.inp");
-    char cmd[900];
-    snprintf(cmd, sizeof cmd, "rm -rf '%s'", p);
-    if (system(cmd)) {}
+    test_sh("rm -rf '%s'", p);
 }
 
 /* ---- 3. special files are not replaced, planted links not followed ------------------------ */
 
 static void assert_untouched_target(const char *target, const char *content) {
-    char *s = slurp(target);
+    char *s = test_slurp_text(target);
     if (strcmp(s, content)) fail_msg("%s was written through a link: '%.60s'", target, s);
     free(s);
 }
@@ -380,7 +327,7 @@ static void test_special_files(void **state) {
     /* ... nor at RUN/last.safetensors.tmp by train --resume */
     char run2[500], ck[600];
     path_of(run2, sizeof run2, root, "run_planted");
-    sh("cp -r '%s' '%s'", run_dir, run2);
+    test_sh_ok("cp -r '%s' '%s'", run_dir, run2);
     path_of(tmpname, sizeof tmpname, run2, "last.safetensors.tmp");
     assert_int_equal(symlink(target, tmpname), 0);
     VALVE_OK("train", "--out", run2, "--resume", "--max-steps", "2", "--quiet");
@@ -390,7 +337,7 @@ static void test_special_files(void **state) {
     assert_int_equal(lstat(ck, &st), 0);
     assert_true(S_ISREG(st.st_mode));
     assert_false(exists(tmpname));
-    sh("rm -rf '%s' '%s'", dir, run2);
+    test_sh_ok("rm -rf '%s' '%s'", dir, run2);
     assert_no_tmp();
 }
 
@@ -446,7 +393,7 @@ static void test_disk_full(void **state) {
     for (int k = 0; k < 3; k++) snprintf(f[k], sizeof f[k], "%s/case_0000.%s", a, ext[k]);
     const char *pred_out[] = {f[0], f[1], f[2], NULL};
     big = largest(pred_out);
-    sh("rm -rf '%s'", a);
+    test_sh_ok("rm -rf '%s'", a);
     assert_all_or_nothing(big - 1, (const char *const[]){"predict", "--checkpoint", ck, "--out", a, img, NULL},
                           (const char *const[]){a, NULL});
     /* template: the .inp and .vtu of both states */
@@ -456,7 +403,7 @@ static void test_disk_full(void **state) {
     const char *tn[4] = {"template_closed.inp", "template_closed.vtu", "template_open.inp", "template_open.vtu"};
     for (int k = 0; k < 4; k++) path_of(g[k], sizeof g[k], b, tn[k]);
     big = largest((const char *const[]){g[0], g[1], g[2], g[3], NULL});
-    sh("rm -rf '%s'", b);
+    test_sh_ok("rm -rf '%s'", b);
     assert_all_or_nothing(big - 1, (const char *const[]){"template", "--out", b, NULL}, (const char *const[]){b, NULL});
     /* eval: per_case.csv and report.md */
     path_of(b, sizeof b, root, "full_eval");
@@ -466,7 +413,7 @@ static void test_disk_full(void **state) {
     path_of(g[0], sizeof g[0], b, "per_case.csv");
     path_of(g[1], sizeof g[1], b, "report.md");
     big = largest((const char *const[]){g[0], g[1], NULL});
-    sh("rm -rf '%s'", b);
+    test_sh_ok("rm -rf '%s'", b);
     assert_all_or_nothing(big - 1, ev, (const char *const[]){b, NULL});
     /* phantoms: no data set, no staging folder */
     path_of(b, sizeof b, root, "full_phantoms");
@@ -492,7 +439,7 @@ static void terminate_while_writing(const char *const *args, const char *watch) 
     argv[n] = NULL;
     char err[400];
     snprintf(err, sizeof err, "%s/strace.log", root);
-    pid_t pid = spawn(argv, err);
+    pid_t pid = test_spawn(argv, err);
     bool seen = false;
     for (int t = 0; t < 600 && !seen; t++) {
         sleep_ms(50);
@@ -501,7 +448,7 @@ static void terminate_while_writing(const char *const *args, const char *watch) 
         seen = tmp;
     }
     kill(-pid, SIGTERM);
-    wait_rc(pid);
+    test_wait(pid);
     sleep_ms(300); /* (the traced child ends after strace) */
     if (!seen) fail_msg("no temporary appeared under %s", watch);
 }
@@ -526,7 +473,7 @@ static void test_sigterm(void **state) {
 static void test_run_folder(void **state) {
     char run[400], p[500], other[400], cfg[500];
     path_of(run, sizeof run, root, "run_checks");
-    sh("cp -r '%s' '%s'", run_dir, run);
+    test_sh_ok("cp -r '%s' '%s'", run_dir, run);
     path_of(p, sizeof p, run, "last.safetensors");
     /* the lock: a run in progress (a long one, killed after the check) */
     const char *tr[40] = {"train", "--out", run, "--resume", "--max-steps", "1000", "--quiet", NULL};
@@ -535,24 +482,24 @@ static void test_run_folder(void **state) {
     char err[400], lock[500];
     snprintf(err, sizeof err, "%s/holder.log", root);
     path_of(lock, sizeof lock, run, "lock");
-    pid_t holder = spawn(argv, err);
+    pid_t holder = test_spawn(argv, err);
     char want[64];
     snprintf(want, sizeof want, "pid %d", (int)holder);
     bool held = false;
     for (int t = 0; t < 200 && !held; t++) {
         sleep_ms(50);
-        char *s = slurp(lock);
+        char *s = test_slurp_text(lock);
         held = strstr(s, want) != NULL;
         free(s);
     }
     if (!held) fail_msg("the running train did not take %s", lock);
     int rc = VALVE("train", "--out", run, "--resume", "--max-steps", "2", "--quiet");
     kill(holder, SIGKILL);
-    wait_rc(holder);
+    test_wait(holder);
     assert_one_line(rc, 1, want);
     if (!strstr(last_err, "in use")) fail_msg("%s", last_err);
     /* the killed holder's lock is gone with it; put the checkpoint back for the checks below */
-    sh("rm -rf '%s' && cp -r '%s' '%s'", run, run_dir, run);
+    test_sh_ok("rm -rf '%s' && cp -r '%s' '%s'", run, run_dir, run);
     /* a fresh run over an existing one */
     const char *fresh[40] = {"train", "--data", data, "--out", run, "--max-steps", "1"};
     int n = 7;
@@ -561,9 +508,9 @@ static void test_run_folder(void **state) {
     assert_one_line(valve_run_v(NULL, fresh), 1, "--resume");
     /* another data set */
     path_of(other, sizeof other, root, "other_data");
-    sh("cp -r '%s' '%s'", data, other);
+    test_sh_ok("cp -r '%s' '%s'", data, other);
     path_of(p, sizeof p, other, "manifest.json");
-    sh("sed -i 's/\"seed\"/\"seed \"/' '%s'", p);
+    test_sh_ok("sed -i 's/\"seed\"/\"seed \"/' '%s'", p);
     assert_one_line(VALVE("train", "--out", run, "--resume", "--data", other, "--quiet"), 1, "manifest.json");
     if (!strstr(last_err, data)) fail_msg("the message does not name the run's data set: %s", last_err);
     /* another --config */
@@ -576,16 +523,16 @@ static void test_run_folder(void **state) {
     /* a config.json that is not the checkpoint's (a fresh run over an old folder, killed before
      * its first checkpoint, left one) */
     path_of(p, sizeof p, run, "config.json");
-    sh("sed -i 's/\"lambda\":[^,]*,/\"lambda\": 9,/' '%s'", p);
+    test_sh_ok("sed -i 's/\"lambda\":[^,]*,/\"lambda\": 9,/' '%s'", p);
     assert_one_line(VALVE("train", "--out", run, "--resume", "--quiet"), 1, "lambda is 9");
     /* non-numeric step metadata */
-    sh("rm -rf '%s' && cp -r '%s' '%s'", run, run_dir, run);
+    test_sh_ok("rm -rf '%s' && cp -r '%s' '%s'", run, run_dir, run);
     path_of(p, sizeof p, run, "last.safetensors");
-    sh("sed -i 's/\"step\":\"1\"/\"step\":\"x\"/' '%s'", p);
+    test_sh_ok("sed -i 's/\"step\":\"1\"/\"step\":\"x\"/' '%s'", p);
     assert_int_not_equal(VALVE("train", "--out", run, "--resume", "--quiet"), 0);
     assert_int_equal(n_lines(last_err), 1);
     /* the refused runs changed nothing: the original checkpoint resumes without --data */
-    sh("rm -rf '%s' && cp -r '%s' '%s'", run, run_dir, run);
+    test_sh_ok("rm -rf '%s' && cp -r '%s' '%s'", run, run_dir, run);
     VALVE_OK("train", "--out", run, "--resume", "--max-steps", "2", "--quiet");
     hg_st_file *ckf = OK_PTR(hg_st_read(p));
     assert_string_equal(hg_st_meta_get(ckf, "step"), "2");

@@ -4,6 +4,7 @@
  * writes the manifest and splits and the same bytes every run, and `prep` maps a phantom
  * into the template frame with transforms that lead back to the scanner. */
 #include "testutil.h"
+#include "test_util.h"
 #include <cjson/cJSON.h>
 #include <dirent.h>
 #include <omp.h>
@@ -284,37 +285,19 @@ static int rm_rf(const char *path) {
 }
 static int teardown_dir(void **state) { return rm_rf(tmpdir); }
 
-static char *slurp(const char *path, size_t *len) {
-    FILE *f = fopen(path, "rb");
-    if (!f) return NULL;
-    fseek(f, 0, SEEK_END);
-    long n = ftell(f);
-    fseek(f, 0, SEEK_SET);
-    char *b = malloc((size_t)n + 1);
-    size_t got = fread(b, 1, (size_t)n, f);
-    fclose(f);
-    b[got] = '\0';
-    if (len) *len = got;
-    return b;
-}
-
-static int run(int (*fn)(int, char **), int argc, const char **argv) {
-    return fn(argc, (char **)argv);
-}
-
 static void test_phantoms_command(void **state) {
     char out1[512], out2[512];
     snprintf(out1, sizeof out1, "%s/a", tmpdir);
     snprintf(out2, sizeof out2, "%s/b", tmpdir);
     const char *args1[] = {"phantoms", "--out", out1, "--n", "3", "--seed", "5", "--split", "1,1,1", "--size", "24",
                            "--supersample", "1", "--label-cell", "0.4"};
-    assert_int_equal(run(cmd_phantoms, 15, args1), 0);
+    assert_int_equal(test_call(cmd_phantoms, 15, args1), 0);
     /* the same data set again, on one thread, elsewhere: the same bytes */
     int threads = omp_get_max_threads();
     omp_set_num_threads(1);
     const char *args2[] = {"phantoms", "--out", out2, "--n", "3", "--seed", "5", "--split", "1,1,1", "--size", "24",
                            "--supersample", "1", "--label-cell", "0.4"};
-    assert_int_equal(run(cmd_phantoms, 15, args2), 0);
+    assert_int_equal(test_call(cmd_phantoms, 15, args2), 0);
     omp_set_num_threads(threads);
     for (int i = 0; i < 3; i++)
         for (int f = 0; f < phantom_n_files; f++) {
@@ -322,7 +305,7 @@ static void test_phantoms_command(void **state) {
             snprintf(p1, sizeof p1, "%s/case_%04d/%s", out1, i, phantom_files[f]);
             snprintf(p2, sizeof p2, "%s/case_%04d/%s", out2, i, phantom_files[f]);
             size_t n1 = 0, n2 = 0;
-            char *b1 = slurp(p1, &n1), *b2 = slurp(p2, &n2);
+            char *b1 = test_slurp(p1, &n1), *b2 = test_slurp(p2, &n2);
             if (!b1 || !b2) fail_msg("missing %s or %s", p1, p2);
             assert_true(n1 == n2 && n1 > 0);
             if (memcmp(b1, b2, n1)) fail_msg("%s differs between runs", phantom_files[f]);
@@ -331,7 +314,7 @@ static void test_phantoms_command(void **state) {
     /* manifest: cases, seeds, splits, files */
     char mp[1024];
     snprintf(mp, sizeof mp, "%s/manifest.json", out1);
-    char *txt = OK_PTR(slurp(mp, NULL));
+    char *txt = OK_PTR(test_slurp(mp, NULL));
     cJSON *m = OK_PTR(cJSON_Parse(txt));
     free(txt);
     assert_int_equal(cJSON_GetObjectItem(m, "n")->valueint, 3);
@@ -382,7 +365,7 @@ static void test_phantoms_command(void **state) {
     }
     mesh_free(surf);
     snprintf(p, sizeof p, "%s/case_0001/landmarks.json", out1);
-    txt = OK_PTR(slurp(p, NULL));
+    txt = OK_PTR(test_slurp(p, NULL));
     cJSON *lj = OK_PTR(cJSON_Parse(txt));
     free(txt);
     cJSON *h2 = cJSON_GetObjectItem(cJSON_GetObjectItem(cJSON_GetObjectItem(lj, "landmarks"), "hinge2"), "xyz");
@@ -394,11 +377,11 @@ static void test_phantoms_command(void **state) {
     phantom_case_free(&pc);
     /* usage errors */
     const char *bad_split[] = {"phantoms", "--out", out1, "--n", "3", "--split", "1,1,2"};
-    assert_int_equal(run(cmd_phantoms, 7, bad_split), CLI_USAGE);
+    assert_int_equal(test_call(cmd_phantoms, 7, bad_split), CLI_USAGE);
     const char *no_out[] = {"phantoms", "--n", "3"};
-    assert_int_equal(run(cmd_phantoms, 3, no_out), CLI_USAGE);
+    assert_int_equal(test_call(cmd_phantoms, 3, no_out), CLI_USAGE);
     const char *help[] = {"phantoms", "--help"};
-    assert_int_equal(run(cmd_phantoms, 2, help), CLI_OK);
+    assert_int_equal(test_call(cmd_phantoms, 2, help), CLI_OK);
 }
 
 static void test_prep_command(void **state) {
@@ -414,10 +397,10 @@ static void test_prep_command(void **state) {
     snprintf(out, sizeof out, "%s/prepped.nii.gz", tmpdir);
     snprintf(tj, sizeof tj, "%s/prepped.transform.json", tmpdir);
     const char *args[] = {"prep", img, "--landmarks", lmp, "--out", out, "--window", "0,1", "--size", "40"};
-    assert_int_equal(run(cmd_prep, 10, args), 0);
+    assert_int_equal(test_call(cmd_prep, 10, args), 0);
     volume *o = OK_PTR(volume_read_nifti(out));
     assert_int_equal(o->nx, 40);
-    char *txt = OK_PTR(slurp(tj, NULL));
+    char *txt = OK_PTR(test_slurp(tj, NULL));
     cJSON *t = OK_PTR(cJSON_Parse(txt));
     free(txt);
     double v2s[4][4], s2a[4][4];
@@ -455,11 +438,11 @@ static void test_prep_command(void **state) {
     phantom_case_free(&pc);
     /* errors: missing landmarks file -> 1, unknown landmark name -> 2 */
     const char *nolm[] = {"prep", img, "--landmarks", "/nonexistent.json", "--out", out};
-    assert_int_equal(run(cmd_prep, 6, nolm), CLI_FAIL);
+    assert_int_equal(test_call(cmd_prep, 6, nolm), CLI_FAIL);
     const char *badname[] = {"prep", img, "--landmarks", lmp, "--out", out, "--names", "a,b,c"};
-    assert_int_equal(run(cmd_prep, 8, badname), CLI_USAGE);
+    assert_int_equal(test_call(cmd_prep, 8, badname), CLI_USAGE);
     const char *help[] = {"prep", "-h"};
-    assert_int_equal(run(cmd_prep, 2, help), CLI_OK);
+    assert_int_equal(test_call(cmd_prep, 2, help), CLI_OK);
 }
 
 int main(void) {

@@ -2,6 +2,7 @@
  * phantoms -> train -> resume gives the uninterrupted run's weights bit for bit -> predict
  * writes meshes that read back -> bad inputs fail cleanly without partial outputs. */
 #include "testutil.h"
+#include "test_util.h"
 #include <sys/stat.h>
 #include <unistd.h>
 #include "apps/valve/cli.h"
@@ -16,21 +17,13 @@
 
 static char root[256], data[300];
 
-static int call(int (*fn)(int, char **), int argc, const char **argv) { return fn(argc, (char **)argv); }
-
 static int setup(void **state) {
     snprintf(root, sizeof root, "/tmp/hg_test_pipeline_%d", (int)getpid());
     snprintf(data, sizeof data, "%s/data", root);
-    const char *ph[] = {"phantoms", "--out", data, "--n", "4", "--split", "2,1,1", "--size", "32",
-                        "--supersample", "1", "--label-cell", "0.5", "--seed", "11"};
-    return call(cmd_phantoms, 15, ph);
+    return tiny_phantoms(data, "4", "2,1,1");
 }
 
-static int teardown(void **state) {
-    char cmd[400];
-    snprintf(cmd, sizeof cmd, "rm -rf %s", root);
-    return system(cmd);
-}
+static int teardown(void **state) { return test_rm_rf(root); }
 
 /* Every tensor of two safetensors files equal byte for byte. */
 static void assert_same_weights(const char *a, const char *b) {
@@ -114,7 +107,7 @@ static void test_resume_is_bit_exact(void **state) {
     assert_same_losses(full, part, 4);
     /* resuming with other settings is refused */
     const char *bad[] = {"train", "--data", data, "--out", part, "--resume", "--base-filters", "4", "--quiet"};
-    assert_int_equal(call(cmd_train, 9, bad), CLI_USAGE);
+    assert_int_equal(test_call(cmd_train, 9, bad), CLI_USAGE);
 }
 
 /* lr_drop_step: the steps from it on are Adam steps of lr * lr_drop_factor. A run resumed at
@@ -158,10 +151,10 @@ static void test_lr_drop(void **state) {
     /* 3 steps taken, the last at lr 1e-5: moving the drop to step 1 or 4 rewrites history */
     const char *earlier[] = {"train", "--data", data, "--out", resumed, "--resume", "--lr-drop-step", "1",
                              "--max-steps", "4", "--quiet"};
-    assert_int_equal(call(cmd_train, 11, earlier), CLI_FAIL);
+    assert_int_equal(test_call(cmd_train, 11, earlier), CLI_FAIL);
     const char *later[] = {"train", "--data", data, "--out", resumed, "--resume", "--lr-drop-step", "4",
                            "--max-steps", "4", "--quiet"};
-    assert_int_equal(call(cmd_train, 11, later), CLI_FAIL);
+    assert_int_equal(test_call(cmd_train, 11, later), CLI_FAIL);
     assert_same_weights(p, q); /* the refused resumes left the run as it was */
 }
 
@@ -203,7 +196,7 @@ static void test_predict_writes_meshes_that_read_back(void **state) {
     snprintf(out, sizeof out, "%s/pred", root);
     snprintf(img, sizeof img, "%s/case_0003/image.nii.gz", data);
     const char *pr[] = {"predict", "--checkpoint", ckpt, "--out", out, "--raw", img};   /* the network's mesh */
-    assert_int_equal(call(cmd_predict, 7, pr), 0);
+    assert_int_equal(test_call(cmd_predict, 7, pr), 0);
     valve_run run;
     OK_INT(valve_run_load(&run, ckpt));
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
@@ -233,7 +226,7 @@ static void test_predict_writes_meshes_that_read_back(void **state) {
     snprintf(name, sizeof name, "%s/small.nii.gz", root);
     OK_INT(volume_write_nifti(small, name));
     const char *pr2[] = {"predict", "--checkpoint", ckpt, "--out", out, name};
-    assert_int_equal(call(cmd_predict, 6, pr2), CLI_FAIL);
+    assert_int_equal(test_call(cmd_predict, 6, pr2), CLI_FAIL);
     snprintf(name, sizeof name, "%s/small.inp", out);
     assert_int_not_equal(access(name, F_OK), 0);
     volume_free(small);
@@ -242,7 +235,7 @@ static void test_predict_writes_meshes_that_read_back(void **state) {
     valve_run_free(&run);
     /* a file that is not a checkpoint */
     const char *pr3[] = {"predict", "--checkpoint", img, "--out", out, img};
-    assert_int_equal(call(cmd_predict, 6, pr3), CLI_FAIL);
+    assert_int_equal(test_call(cmd_predict, 6, pr3), CLI_FAIL);
 }
 
 static void test_eval_runs_on_the_test_split(void **state) {
@@ -250,7 +243,7 @@ static void test_eval_runs_on_the_test_split(void **state) {
     snprintf(ckpt, sizeof ckpt, "%s/full/best.safetensors=trained", root);
     snprintf(out, sizeof out, "%s/eval", root);
     const char *ev[] = {"eval", "--data", data, "--out", out, "--model", "template", "--model", ckpt, "--points", "2000"};
-    assert_int_equal(call(cmd_eval, 11, ev), 0);
+    assert_int_equal(test_call(cmd_eval, 11, ev), 0);
     snprintf(csv, sizeof csv, "%s/per_case.csv", out);
     char *txt = OK_PTR(valve_read_text(csv));
     assert_non_null(strstr(txt, "template,case_0003,leaflet1,"));
@@ -276,18 +269,15 @@ static void test_bad_inputs(void **state) {
     assert_int_equal(valve_train(&cfg, data, run, false, true), CLI_FAIL);
     /* empty ground truth: a case whose wall surface has no points */
     snprintf(bad, sizeof bad, "%s/bad_data", root);
-    char cmd[2400];
-    snprintf(cmd, sizeof cmd, "cp -r %s %s && printf '# vtk DataFile Version 4.2\\nempty\\nASCII\\nDATASET POLYDATA\\n"
-             "POINTS 0 double\\n' > %s/case_0000/gt_wall.vtk", data, bad, bad);
-    assert_int_equal(system(cmd), 0);
+    test_sh_ok("cp -r %s %s && printf '# vtk DataFile Version 4.2\\nempty\\nASCII\\nDATASET POLYDATA\\n" "POINTS 0 double\\n' > %s/case_0000/gt_wall.vtk", data, bad, bad);
     valve_dataset ds;
     assert_int_equal(valve_dataset_load(&ds, bad, "train", 32), -1);
     assert_non_null(strstr(hg_error(), "gt_wall.vtk"));
     /* unknown options and impossible settings are usage errors */
     const char *a1[] = {"train", "--data", data, "--out", run, "--speed", "3"};
-    assert_int_equal(call(cmd_train, 7, a1), CLI_USAGE);
+    assert_int_equal(test_call(cmd_train, 7, a1), CLI_USAGE);
     const char *a2[] = {"train", "--data", data, "--out", run, "--model", "gcn", "--reg", "bending"};
-    assert_int_equal(call(cmd_train, 9, a2), CLI_USAGE);
+    assert_int_equal(test_call(cmd_train, 9, a2), CLI_USAGE);
     snprintf(path, sizeof path, "%s/last.safetensors", run);
     assert_int_not_equal(access(path, F_OK), 0); /* nothing half-written */
 }

@@ -4,6 +4,8 @@
  * name is one line and exit 2, a run with a preset resumes; the open template is the one
  * deformed and ARAP's rest shape; every preset trains. */
 #include "testutil.h"
+#include "test_util.h"
+#include "test_app_tiny.h"
 #include <cjson/cJSON.h>
 #include <fcntl.h>
 #include <unistd.h>
@@ -14,21 +16,13 @@
 
 static char root[256], data[300];
 
-static int call(int (*fn)(int, char **), int argc, const char **argv) { return fn(argc, (char **)argv); }
-
 static int setup(void **state) {
     snprintf(root, sizeof root, "/tmp/hg_test_preset_%d", (int)getpid());
     snprintf(data, sizeof data, "%s/data", root);
-    const char *ph[] = {"phantoms", "--out", data, "--n", "3", "--split", "2,1,0", "--size", "32",
-                        "--supersample", "1", "--label-cell", "0.5", "--seed", "11"};
-    return call(cmd_phantoms, 15, ph);
+    return tiny_phantoms(data, "3", "2,1,0");
 }
 
-static int teardown(void **state) {
-    char cmd[400];
-    snprintf(cmd, sizeof cmd, "rm -rf %s", root);
-    return system(cmd);
-}
+static int teardown(void **state) { return test_rm_rf(root); }
 
 /* Run `valve train argv...` with stdout (fd 1) and stderr (fd 2) going to files; returns the
  * exit code, *out and *err the texts (malloc'd). */
@@ -43,7 +37,7 @@ static int train_captured(int argc, const char **argv, char **out, char **err) {
     assert_true(so >= 0 && se >= 0 && fo >= 0 && fe >= 0);
     dup2(fo, 1);
     dup2(fe, 2);
-    int rc = call(cmd_train, argc, argv);
+    int rc = test_call(cmd_train, argc, argv);
     fflush(stdout);
     fflush(stderr);
     dup2(so, 1);
@@ -213,11 +207,11 @@ static void test_resume_with_a_preset(void **state) {
     char run[400];
     snprintf(run, sizeof run, "%s/warap", root);
     const char *first[] = {"train", "--data", data, "--out", run, "--preset", "unet-warap", TINY, "--max-steps", "2"};
-    assert_int_equal(call(cmd_train, 20, first), CLI_OK);
+    assert_int_equal(test_call(cmd_train, 20, first), CLI_OK);
     assert_int_equal(log_rows(run), 2);
     const char *more[] = {"train", "--data", data, "--out", run, "--resume", "--preset", "unet-warap", TINY,
                           "--max-steps", "3"};
-    assert_int_equal(call(cmd_train, 21, more), CLI_OK);
+    assert_int_equal(test_call(cmd_train, 21, more), CLI_OK);
     assert_int_equal(log_rows(run), 3);
     /* the stored settings are the preset's */
     char p[500];
@@ -229,11 +223,11 @@ static void test_resume_with_a_preset(void **state) {
     assert_true(c.lambda == 1 && c.squarings == 10 && c.ds3_bias);
     /* resuming with only --resume (the stored settings) works too; another preset is refused */
     const char *plain[] = {"train", "--data", data, "--out", run, "--resume", "--max-steps", "4", "--quiet"};
-    assert_int_equal(call(cmd_train, 9, plain), CLI_OK);
+    assert_int_equal(test_call(cmd_train, 9, plain), CLI_OK);
     assert_int_equal(log_rows(run), 4);
     const char *other[] = {"train", "--data", data, "--out", run, "--resume", "--preset", "unet-arap", TINY,
                            "--max-steps", "5"};
-    assert_int_equal(call(cmd_train, 21, other), CLI_USAGE);
+    assert_int_equal(test_call(cmd_train, 21, other), CLI_USAGE);
     assert_int_equal(log_rows(run), 4);
 }
 
@@ -243,7 +237,7 @@ static void test_every_preset_trains(void **state) {
         char run[400], p[500];
         snprintf(run, sizeof run, "%s/run_%s", root, table[k].preset);
         const char *argv[] = {"train", "--data", data, "--out", run, "--preset", table[k].preset, TINY, "--max-steps", "1"};
-        if (call(cmd_train, 20, argv) != CLI_OK) fail_msg("preset %s does not train", table[k].preset);
+        if (test_call(cmd_train, 20, argv) != CLI_OK) fail_msg("preset %s does not train", table[k].preset);
         assert_int_equal(log_rows(run), 1);
         snprintf(p, sizeof p, "%s/log.csv", run);
         char *t = OK_PTR(valve_read_text(p));

@@ -11,6 +11,7 @@
  * stdout), and the outputs are what the README says (C3D8I decks, the component sets in the
  * .vtu, curves.png, the demo's SUMMARY.md showing it). */
 #include "testutil.h"
+#include "test_util.h"
 #include <errno.h>
 #include <fcntl.h>
 #include <time.h>
@@ -38,19 +39,6 @@ static int run_sh(const char *dir, const char *cmd, const char *log) {
     int st;
     if (waitpid(pid, &st, 0) != pid) return -1;
     return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
-}
-
-static char *slurp(const char *path) {
-    FILE *f = fopen(path, "rb");
-    if (!f) return NULL;
-    fseek(f, 0, SEEK_END);
-    long n = ftell(f);
-    rewind(f);
-    char *s = malloc((size_t)n + 1);
-    size_t got = fread(s, 1, (size_t)n, f);
-    s[got] = 0;
-    fclose(f);
-    return s;
 }
 
 static bool exists(const char *dir, const char *name) {
@@ -88,7 +76,7 @@ static void replace(char *s, size_t cap, const char *from, const char *to) {
 /* The `bin/valve ...` commands of the README's sh blocks (segments of `a && b` lines too),
  * comments cut, duplicates dropped. */
 static int readme_commands(char cmds[][1024], int cap) {
-    char *text = slurp("README.md");
+    char *text = test_slurp("README.md", NULL);
     assert_non_null(text);
     int n = 0;
     bool in_sh = false;
@@ -153,7 +141,7 @@ static void test_readme_commands(void **state) {
         clock_gettime(CLOCK_MONOTONIC, &t0);
         int rc = run_sh(work, cmd, log);
         clock_gettime(CLOCK_MONOTONIC, &t1);
-        char *out = slurp(log);
+        char *out = test_slurp(log, NULL);
         print_message("  [%s] %s  (%.1f s)\n", rc ? "FAIL" : " ok ", cmd,
                       (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec));
         if (rc) {
@@ -170,7 +158,7 @@ static void test_readme_commands(void **state) {
     /* the outputs say what the README says */
     char p[600];
     snprintf(p, sizeof p, "%s/pred/case_0003.inp", work);
-    char *deck = slurp(p);
+    char *deck = test_slurp(p, NULL);
     if (deck) {
         assert_non_null(strstr(deck, "TYPE=C3D8I"));
         free(deck);
@@ -194,7 +182,7 @@ static void test_readme_commands(void **state) {
     }
     assert_true(exists(work, "run/curves.png"));
     snprintf(p, sizeof p, "%s/out/demo/SUMMARY.md", work);
-    char *summary = slurp(p);
+    char *summary = test_slurp(p, NULL);
     if (ran_demo && !summary) fail_msg("valve demo wrote no out/demo/SUMMARY.md");
     if (summary) {
         assert_non_null(strstr(summary, "](run/curves.png)"));
@@ -220,7 +208,7 @@ static void test_output_order(void **state) {
     assert_int_equal(mkdir(cmd, 0755), 0);
     snprintf(cmd, sizeof cmd, "'%s' template --out '%s'", valve, dir);
     assert_int_equal(run_sh(root, cmd, log), 1);
-    char *out = slurp(log);
+    char *out = test_slurp(log, NULL);
     assert_non_null(out);
     const char *wrote = strstr(out, "wrote "), *err = strstr(out, "valve template: ");
     if (!wrote || !err || wrote > err) fail_msg("stdout and stderr out of order:\n%s", out);
@@ -228,7 +216,7 @@ static void test_output_order(void **state) {
     snprintf(cmd, sizeof cmd, "'%s' template --out '%s' 2>&1 | cat", valve, dir);
     assert_int_equal(run_sh(root, cmd, log), 0);
     free(out);
-    out = slurp(log);
+    out = test_slurp(log, NULL);
     wrote = strstr(out, "wrote "), err = strstr(out, "valve template: ");
     if (!wrote || !err || wrote > err) fail_msg("stdout and stderr out of order through a pipe:\n%s", out);
     free(out);
@@ -250,11 +238,7 @@ static int setup(void **state) {
     return symlink(valve, p); /* the README's bin/valve, in the work folder */
 }
 
-static int teardown(void **state) {
-    char cmd[400];
-    snprintf(cmd, sizeof cmd, "rm -rf '%s'", root);
-    return system(cmd);
-}
+static int teardown(void **state) { return test_rm_rf(root); }
 
 int main(void) {
     const struct CMUnitTest tests[] = {cmocka_unit_test(test_output_order), cmocka_unit_test(test_readme_commands)};

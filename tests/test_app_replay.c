@@ -3,6 +3,7 @@
  * (tests/fuzz/fuzz_<reader>.c), which aborts on a reader failing without a message or
  * breaking its contract; under `make SAN=1 test` ASan/UBSan check every input too. */
 #include "testutil.h"
+#include "test_util.h"
 #include <dirent.h>
 #define FUZZ_NO_MAIN
 #include "tests/fuzz/fuzz_inp.c"
@@ -17,18 +18,6 @@
 #include "tests/fuzz/fuzz_cli.c"
 
 typedef int (*harness)(const uint8_t *, size_t);
-
-static uint8_t *slurp_file(const char *p, size_t *n) {
-    FILE *f = fopen(p, "rb");
-    if (!f) return NULL;
-    fseek(f, 0, SEEK_END);
-    long len = ftell(f);
-    rewind(f);
-    uint8_t *b = malloc((size_t)len + 1);
-    *n = b ? fread(b, 1, (size_t)len, f) : 0;
-    fclose(f);
-    return b;
-}
 
 /* Feed every regular file of tests/fuzz/<reader>/ to the harness; returns how many. */
 static int replay(const char *reader, harness h) {
@@ -45,7 +34,7 @@ static int replay(const char *reader, harness h) {
         struct stat st;
         if (stat(p, &st) || !S_ISREG(st.st_mode)) continue;
         size_t size = 0;
-        uint8_t *b = slurp_file(p, &size);
+        uint8_t *b = (uint8_t *)test_slurp(p, &size);
         if (!b) fail_msg("cannot read %s", p);
         h(b, size);
         free(b);
@@ -77,9 +66,7 @@ static int cleanup(void **state) {
     const char *dirs[] = {fuzz_dir, fuzz_cli_dir};
     for (int k = 0; k < 2; k++)
         if (dirs[k][0]) {
-            char cmd[400];
-            snprintf(cmd, sizeof cmd, "rm -rf '%s'", dirs[k]);
-            if (system(cmd)) return -1;
+            if (test_rm_rf(dirs[k])) return -1;
         }
     return 0;
 }

@@ -2,6 +2,7 @@
  * commands: counts, topology shared by all openings, sets and landmarks where they belong,
  * element quality at every opening, no leaflet crossing its neighbours or the wall. */
 #include "testutil.h"
+#include "test_util.h"
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -397,19 +398,6 @@ static int run_valve(const char *dir, char *const args[]) {
     return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
 }
 
-static char *slurp(const char *path) {
-    FILE *f = fopen(path, "rb");
-    if (!f) return NULL;
-    fseek(f, 0, SEEK_END);
-    long n = ftell(f);
-    fseek(f, 0, SEEK_SET);
-    char *s = malloc((size_t)n + 1);
-    size_t got = fread(s, 1, (size_t)n, f);
-    s[got] = '\0';
-    fclose(f);
-    return s;
-}
-
 static void test_cli_template_and_quality(void **state) {
     char dir[] = "/tmp/hg_test_template_XXXXXX";
     assert_non_null(mkdtemp(dir));
@@ -433,7 +421,7 @@ static void test_cli_template_and_quality(void **state) {
     snprintf(path, sizeof path, "%s/template_open.inp", outdir);
     snprintf(csv, sizeof csv, "%s/q.csv", dir);
     assert_int_equal(run_valve(dir, (char *[]){"quality", path, "--csv", csv, NULL}), 0);
-    char *text = OK_PTR(slurp(csv));
+    char *text = OK_PTR(test_slurp(csv, NULL));
     assert_true(!strncmp(text, "element,component,scaled_jacobian,skew\n", 39));
     int rows = 0;
     for (char *c = text; *c; c++) rows += *c == '\n';
@@ -442,24 +430,24 @@ static void test_cli_template_and_quality(void **state) {
     assert_non_null(strstr(text, "\n9792,leaflet3,"));
     free(text);
     snprintf(log, sizeof log, "%s/stdout.txt", dir);
-    text = OK_PTR(slurp(log));
+    text = OK_PTR(test_slurp(log, NULL));
     assert_non_null(strstr(text, "leaflet1"));
     free(text);
     assert_int_equal(run_valve(dir, (char *[]){"quality", path, "--json", NULL}), 0);
-    text = OK_PTR(slurp(log));
+    text = OK_PTR(test_slurp(log, NULL));
     assert_non_null(strstr(text, "\"inverted\": 0"));
     assert_non_null(strstr(text, "\"name\": \"wall\""));
     free(text);
     /* errors: bad option -> 2 naming it; missing file -> 1 naming it */
     snprintf(log, sizeof log, "%s/stderr.txt", dir);
     assert_int_equal(run_valve(dir, (char *[]){"template", "--out", outdir, "--state", "ajar", NULL}), 2);
-    text = OK_PTR(slurp(log));
+    text = OK_PTR(test_slurp(log, NULL));
     assert_non_null(strstr(text, "--state"));
     free(text);
     assert_int_equal(run_valve(dir, (char *[]){"template", "--out", outdir, "--param", "no_such=1", NULL}), 2);
     assert_int_equal(run_valve(dir, (char *[]){"template", NULL}), 2);
     assert_int_equal(run_valve(dir, (char *[]){"quality", "/nonexistent/valve.inp", NULL}), 1);
-    text = OK_PTR(slurp(log));
+    text = OK_PTR(test_slurp(log, NULL));
     assert_non_null(strstr(text, "/nonexistent/valve.inp"));
     free(text);
     assert_int_equal(run_valve(dir, (char *[]){"quality", "--frobnicate", NULL}), 2);
@@ -469,9 +457,7 @@ static void test_cli_template_and_quality(void **state) {
     snprintf(path, sizeof path, "%s/template_opening_0.5.vtk", outdir);
     struct stat st;
     assert_int_equal(stat(path, &st), 0);
-    char cmd[800];
-    snprintf(cmd, sizeof cmd, "rm -rf '%s'", dir);
-    assert_int_equal(system(cmd), 0);
+    test_sh_ok("rm -rf '%s'", dir);
 }
 
 int main(void) {

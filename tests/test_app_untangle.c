@@ -4,6 +4,7 @@
  * the FEA pre-check, with the base surface kept where it was and the nodes away from the
  * fold untouched; a valid mesh is left bit for bit; bad input is refused. */
 #include "testutil.h"
+#include "test_util.h"
 #include "apps/valve/cli.h"
 #include "apps/valve/fe_ready.h"
 #include "apps/valve/template.h"
@@ -183,9 +184,7 @@ static void test_valid_mesh_untouched(void **state) {
     mesh *back = OK_PTR(mesh_read_inp(written));
     assert_int_equal(back->n_elems, tpl->n_elems);
     mesh_free(back);
-    char cmd[128];
-    snprintf(cmd, sizeof cmd, "rm -rf '%s'", dir);
-    assert_int_equal(system(cmd), 0);
+    test_sh_ok("rm -rf '%s'", dir);
     mesh_free(m);
     mesh_free(tpl);
 }

@@ -3,6 +3,7 @@
  * 16-entries-per-line rule, the refusal of inverted / degenerate meshes, and running ccx:
  * a deck that works, a deck for which ccx fails, the time limit and a missing executable. */
 #include "testutil.h"
+#include "test_util.h"
 #include <stdbool.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -249,19 +250,6 @@ static mesh *block(int nx, int ny, int nz) {
     return m;
 }
 
-static char *slurp(const char *path) {
-    FILE *f = fopen(path, "rb");
-    if (!f) fail_msg("cannot read %s", path);
-    fseek(f, 0, SEEK_END);
-    long n = ftell(f);
-    fseek(f, 0, SEEK_SET);
-    char *s = malloc((size_t)n + 1);
-    assert_int_equal(fread(s, 1, (size_t)n, f), (size_t)n);
-    s[n] = '\0';
-    fclose(f);
-    return s;
-}
-
 static fea_material two_materials[2] = {
     {.name = "SOFT", .elset = "left", .kind = FEA_NEO_HOOKE, .c10 = 0.3, .d1 = 0.2},
     {.name = "STIFF", .elset = "right", .kind = FEA_LINEAR_ELASTIC, .young = 5.0, .poisson = 0.3},
@@ -284,7 +272,7 @@ static void test_deck_keywords_and_line_rule(void **state) {
     fea_model md = full_model();
     const char *path = "/tmp/hg_fea_deck_test.inp";
     OK_INT(fea_write_deck(m, &md, path));
-    char *s = slurp(path);
+    char *s = OK_PTR(test_slurp(path, NULL));
     const char *must[] = {"*NODE\n", "*ELEMENT, TYPE=C3D8I", "*ELSET, ELSET=left", "*NSET, NSET=x0",
                           "*SURFACE, TYPE=ELEMENT, NAME=xmax", "*MATERIAL, NAME=SOFT",
                           "*HYPERELASTIC, NEO HOOKE\n0.3, 0.2\n", "*ELASTIC\n5, 0.3\n",
@@ -330,7 +318,7 @@ static void test_deck_keywords_and_line_rule(void **state) {
     md.friction = 0.1;
     md.stick_slope = 5;
     OK_INT(fea_write_deck(m, &md, path));
-    s = slurp(path);
+    s = OK_PTR(test_slurp(path, NULL));
     if (!strstr(s, "*SURFACE BEHAVIOR, PRESSURE-OVERCLOSURE=LINEAR\n100\n*FRICTION\n0.1, 5\n*CONTACT PAIR"))
         fail_msg("deck lacks the friction of the contact interaction");
     free(s);
@@ -430,12 +418,6 @@ static char *make_dir(void) {
     assert_non_null(mkdtemp(d));
     return d;
 }
-static void remove_dir(const char *d) {
-    char cmd[512];
-    snprintf(cmd, sizeof cmd, "rm -rf '%s'", d);
-    assert_int_equal(system(cmd), 0);
-}
-
 /* The fixture's bar, written by our deck writer and solved: the uniaxial stress comes back. */
 static void test_run_bar(void **state) {
     if (!have_ccx()) { print_message("ccx (calculix-ccx) not installed: run test skipped\n"); skip(); }
@@ -480,7 +462,7 @@ static void test_run_bar(void **state) {
     assert_int_equal(np, 16);
     assert_near(s1[0], 0.016, 1e-7);
     assert_near(s1[1], 0.016, 1e-7);
-    remove_dir(d);
+    assert_int_equal(test_rm_rf(d), 0);
     free(d);
     mesh_free(m);
 }
@@ -509,7 +491,7 @@ static void test_run_failure_reported(void **state) {
     snprintf(p, sizeof p, "%s/free.sta", d);
     fea_sta sta = {0};
     if (fea_read_sta(p, &sta) == 0) assert_true(sta.step_time < 1.0);
-    remove_dir(d);
+    assert_int_equal(test_rm_rf(d), 0);
     free(d);
     mesh_free(m);
 }
@@ -538,7 +520,7 @@ static void test_run_time_limit_and_missing(void **state) {
     assert_non_null(strstr(hg_error(), "not found"));
     if (saved) { setenv("CCX", saved, 1); free(saved); }
     else unsetenv("CCX");
-    remove_dir(d);
+    assert_int_equal(test_rm_rf(d), 0);
     free(d);
 }
 
@@ -549,7 +531,7 @@ static void test_result_vtu(void **state) {
     const double *vals[1] = {a};
     const char *path = "/tmp/hg_fea_result_test.vtu";
     OK_INT(fea_write_result_vtu(m, path, 1, names, vals, u));
-    char *s = slurp(path);
+    char *s = OK_PTR(test_slurp(path, NULL));
     assert_non_null(strstr(s, "Name=\"max_principal_kPa\""));
     assert_non_null(strstr(s, "Name=\"displacement\""));
     assert_non_null(strstr(s, "Name=\"component\""));

@@ -39,7 +39,7 @@ static void assert_same_mesh(const mesh *a, const mesh *b) {
 }
 
 static void test_round_trip(void **state) {
-    mesh *m = OK_PTR(hex_grid(5, 4, 2));
+    mesh *m = OK_PTR(hg_mesh_box(5, 4, 2, (const double[3]){5, 4, 2}, NULL));
     /* Non-contiguous file ids, coordinates that need all 17 digits. */
     m->node_ids = malloc((size_t)m->n_nodes * sizeof(int64_t));
     m->elem_ids = malloc((size_t)m->n_elems * sizeof(int64_t));
@@ -283,7 +283,7 @@ static void test_truncated_prefixes(void **state) {
 }
 
 static void test_writer_leaves_nothing_partial(void **state) {
-    mesh *m = OK_PTR(hex_grid(1, 1, 1));
+    mesh *m = OK_PTR(hg_mesh_box(1, 1, 1, (const double[3]){1, 1, 1}, NULL));
     assert_int_equal(mesh_write_inp(m, "/nonexistent/dir/x.inp", NULL), -1);
     assert_error_has("/nonexistent/dir/x.inp", NULL);
     m->nodes[4] = NAN;

@@ -113,7 +113,7 @@ static void test_against_vtk(void **state) {
 }
 
 static void test_mesh_arrays_and_summaries(void **state) {
-    mesh *m = OK_PTR(hex_grid(3, 2, 1));
+    mesh *m = OK_PTR(hg_mesh_box(3, 2, 1, (const double[3]){3, 2, 1}, NULL));
     /* Shear the top layer of nodes of the last column: elements 2 and 5 change. */
     for (int64_t v = 0; v < m->n_nodes; v++)
         if (m->nodes[3 * v + 2] == 1 && m->nodes[3 * v] == 3) m->nodes[3 * v] += 0.5;

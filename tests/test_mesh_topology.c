@@ -6,7 +6,7 @@
 #include "mesh/topology.h"
 
 static void test_new_clone_sets(void **state) {
-    mesh *m = OK_PTR(hex_grid(2, 1, 1));
+    mesh *m = OK_PTR(hg_mesh_box(2, 1, 1, (const double[3]){2, 1, 1}, NULL));
     assert_int_equal(m->n_nodes, 12);
     assert_int_equal(m->n_elems, 2);
     int64_t ids[] = {1};
@@ -45,7 +45,7 @@ static void test_new_clone_sets(void **state) {
 }
 
 static void test_edges(void **state) {
-    mesh *m = OK_PTR(hex_grid(2, 1, 1));
+    mesh *m = OK_PTR(hg_mesh_box(2, 1, 1, (const double[3]){2, 1, 1}, NULL));
     int64_t ne;
     int64_t *e = OK_PTR(mesh_edges(m, &ne));
     /* 2 cubes sharing a face: 12 + 12 - 4 shared edges = 20. */
@@ -72,7 +72,7 @@ static void test_edges(void **state) {
 }
 
 static void test_hex_to_tets(void **state) {
-    mesh *m = OK_PTR(hex_grid(2, 2, 1));
+    mesh *m = OK_PTR(hg_mesh_box(2, 2, 1, (const double[3]){2, 2, 1}, NULL));
     int64_t set[] = {1, 3};
     OK_INT(mesh_add_elset(m, "odd", set, 2));
     int64_t nt;
@@ -130,7 +130,7 @@ static double outwardness(const mesh *m, int64_t e, const int64_t *fn, int n) {
 }
 
 static void test_faces_outward(void **state) {
-    mesh *m = OK_PTR(hex_grid(1, 1, 1));
+    mesh *m = OK_PTR(hg_mesh_box(1, 1, 1, (const double[3]){1, 1, 1}, NULL));
     for (int f = 1; f <= 6; f++) {
         int64_t fn[4];
         assert_int_equal(mesh_face_nodes(m, 0, f, fn), 4);
@@ -155,7 +155,7 @@ static void test_faces_outward(void **state) {
 }
 
 static void test_boundary(void **state) {
-    mesh *m = OK_PTR(hex_grid(3, 2, 2));
+    mesh *m = OK_PTR(hg_mesh_box(3, 2, 2, (const double[3]){3, 2, 2}, NULL));
     mesh_surface b;
     OK_INT(mesh_boundary_faces(m, NULL, &b));
     assert_int_equal(b.n, 2 * (3 * 2 + 3 * 2 + 2 * 2));
@@ -178,7 +178,7 @@ static void test_boundary(void **state) {
     OK_INT(mesh_add_boundary_surface(m, "skin", NULL));
     assert_int_equal(mesh_find_surface(m, "skin")->n, 32);
     /* Tet meshes: the 6-tet split of a cube has 12 boundary triangles. */
-    mesh *c = OK_PTR(hex_grid(1, 1, 1));
+    mesh *c = OK_PTR(hg_mesh_box(1, 1, 1, (const double[3]){1, 1, 1}, NULL));
     mesh *t = OK_PTR(mesh_tetrahedralize(c));
     OK_INT(mesh_boundary_faces(t, NULL, &b));
     assert_int_equal(b.n, 12);
@@ -189,7 +189,7 @@ static void test_boundary(void **state) {
 }
 
 static void test_extract_surface_and_gather(void **state) {
-    mesh *m = OK_PTR(hex_grid(2, 2, 1));
+    mesh *m = OK_PTR(hg_mesh_box(2, 2, 1, (const double[3]){2, 2, 1}, NULL));
     /* The base surface: the bottom faces (face 1) of all 4 elements. */
     int64_t el[] = {0, 1, 2, 3};
     int8_t fc[] = {1, 1, 1, 1};
@@ -238,7 +238,7 @@ static void test_extract_surface_and_gather(void **state) {
 }
 
 static void test_node_sets_labels_submesh(void **state) {
-    mesh *m = OK_PTR(hex_grid(3, 1, 1));
+    mesh *m = OK_PTR(hg_mesh_box(3, 1, 1, (const double[3]){3, 1, 1}, NULL));
     int64_t a[] = {0}, b[] = {2, 1};
     OK_INT(mesh_add_elset(m, "wall", a, 1));
     OK_INT(mesh_add_elset(m, "leaflet1", b, 2));

@@ -1,9 +1,11 @@
-/* Helpers shared by the tests/test_mesh_*.c binaries: temporary files and a structured hex
- * grid. Header-only, included after testutil.h. */
+/* Helpers shared by the tests/test_mesh_*.c binaries: temporary files and error messages
+ * (a structured hex grid is hg_mesh_box, mesh/model.h). Header-only, included after
+ * testutil.h. */
 #ifndef HG_TEST_MESH_UTIL_H
 #define HG_TEST_MESH_UTIL_H
 #include <unistd.h>
 #include "mesh/mesh.h"
+#include "mesh/model.h"
 
 /* A path under /tmp unique to this process: /tmp/hg_mesh_<pid>_<name>. */
 static inline const char *tmp_path(const char *name) {
@@ -30,29 +32,6 @@ static inline void assert_error_has(const char *a, const char *b) {
     const char *e = hg_error();
     if (!strstr(e, a) || (b && !strstr(e, b)))
         fail_msg("error '%s' should mention '%s'%s%s", e, a, b ? " and " : "", b ? b : "");
-}
-
-/* nx x ny x nz unit hexes on [0,nx]x[0,ny]x[0,nz], nodes x fastest; VTK hex order. */
-static inline mesh *hex_grid(int nx, int ny, int nz) {
-    mesh *m = mesh_new((int64_t)(nx + 1) * (ny + 1) * (nz + 1), MESH_HEX8, (int64_t)nx * ny * nz);
-    if (!m) return NULL;
-#define NID(i, j, k) (((int64_t)(k) * (ny + 1) + (j)) * (nx + 1) + (i))
-    for (int k = 0; k <= nz; k++)
-        for (int j = 0; j <= ny; j++)
-            for (int i = 0; i <= nx; i++) {
-                double *p = m->nodes + 3 * NID(i, j, k);
-                p[0] = i, p[1] = j, p[2] = k;
-            }
-    int64_t e = 0;
-    for (int k = 0; k < nz; k++)
-        for (int j = 0; j < ny; j++)
-            for (int i = 0; i < nx; i++, e++) {
-                int64_t *c = m->elems + 8 * e;
-                c[0] = NID(i, j, k), c[1] = NID(i + 1, j, k), c[2] = NID(i + 1, j + 1, k), c[3] = NID(i, j + 1, k);
-                c[4] = NID(i, j, k + 1), c[5] = NID(i + 1, j, k + 1), c[6] = NID(i + 1, j + 1, k + 1), c[7] = NID(i, j + 1, k + 1);
-            }
-#undef NID
-    return m;
 }
 
 #endif

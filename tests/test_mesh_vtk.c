@@ -55,7 +55,7 @@ static void round_trip_all(const mesh *m, const char *tag, const mesh_vtk_opts *
 }
 
 static void test_round_trips(void **state) {
-    mesh *h = OK_PTR(hex_grid(3, 2, 2));
+    mesh *h = OK_PTR(hg_mesh_box(3, 2, 2, (const double[3]){3, 2, 2}, NULL));
     for (int64_t i = 0; i < 3 * h->n_nodes; i++) h->nodes[i] = h->nodes[i] * 1.1 + 0.1 / 3; /* full digits */
     int64_t w[] = {0, 1, 2}, l[] = {5, 6};
     OK_INT(mesh_add_elset(h, "wall", w, 3));
@@ -225,7 +225,7 @@ static void test_truncated_prefixes(void **state) {
 }
 
 static void test_writers_leave_nothing_partial(void **state) {
-    mesh *m = OK_PTR(hex_grid(1, 1, 1));
+    mesh *m = OK_PTR(hg_mesh_box(1, 1, 1, (const double[3]){1, 1, 1}, NULL));
     m->elems[3] = 99;
     const char *p = tmp_path("bad.vtu");
     remove(p);
@@ -253,7 +253,7 @@ static char *read_all(const char *p) {
 /* The "component" cell array and its "component:NAME" legend: in the file (as VTK and meshio
  * see them: tests/fixtures/mesh_check_ours.py), and read back as the same element sets. */
 static void test_components_round_trip(void **state) {
-    mesh *h = OK_PTR(hex_grid(3, 2, 2)); /* 12 hexes */
+    mesh *h = OK_PTR(hg_mesh_box(3, 2, 2, (const double[3]){3, 2, 2}, NULL)); /* 12 hexes */
     int64_t w[] = {0, 1, 2, 7}, l1[] = {5, 6}, l2[] = {11, 3};
     OK_INT(mesh_add_elset(h, "wall", w, 4));
     OK_INT(mesh_add_elset(h, "leaflet1", l1, 2));
@@ -312,7 +312,7 @@ static void test_components_round_trip(void **state) {
 
 /* A deck's set of every element (EALL, first) is a component only where no other set is. */
 static void test_components_all_set(void **state) {
-    mesh *h = OK_PTR(hex_grid(3, 2, 2));
+    mesh *h = OK_PTR(hg_mesh_box(3, 2, 2, (const double[3]){3, 2, 2}, NULL));
     int64_t all[12], a[] = {0, 1, 2, 3, 4, 5}, b[] = {6, 7, 8, 9, 10};
     for (int e = 0; e < 12; e++) all[e] = e;
     OK_INT(mesh_add_elset(h, "EALL", all, 12));

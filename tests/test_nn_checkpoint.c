@@ -2,6 +2,7 @@
  * mismatch messages; strict rejection of truncated and corrupt files; atomic writes; a file
  * written by Python (tests/fixtures/nn_unet.py) loads into the U-Net's store. */
 #include "testutil.h"
+#include "test_util.h"
 #include <zlib.h>
 #include "nn/checkpoint.h"
 #include "test_st_rewrite.h"
@@ -642,9 +643,7 @@ static int setup(void **state) {
 }
 
 static int teardown(void **state) {
-    char cmd[128];
-    snprintf(cmd, sizeof cmd, "rm -rf '%s'", dir);
-    return system(cmd) == 0 ? 0 : -1;
+    return test_sh("rm -rf '%s'", dir) == 0 ? 0 : -1;
 }
 
 int main(void) {
