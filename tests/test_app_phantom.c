@@ -6,7 +6,6 @@
 #include "testutil.h"
 #include "test_util.h"
 #include <cjson/cJSON.h>
-#include <dirent.h>
 #include <omp.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -266,24 +265,7 @@ static int setup_dir(void **state) {
     snprintf(tmpdir, sizeof tmpdir, "/tmp/hg_test_phantom_XXXXXX");
     return mkdtemp(tmpdir) ? 0 : -1;
 }
-static int rm_rf(const char *path) {
-    struct stat st;
-    if (lstat(path, &st) != 0) return 0;
-    if (S_ISDIR(st.st_mode)) {
-        DIR *d = opendir(path);
-        struct dirent *e;
-        char sub[1024];
-        while (d && (e = readdir(d))) {
-            if (!strcmp(e->d_name, ".") || !strcmp(e->d_name, "..")) continue;
-            snprintf(sub, sizeof sub, "%s/%s", path, e->d_name);
-            rm_rf(sub);
-        }
-        if (d) closedir(d);
-        return rmdir(path);
-    }
-    return unlink(path);
-}
-static int teardown_dir(void **state) { return rm_rf(tmpdir); }
+static int teardown_dir(void **state) { return test_rm_rf(tmpdir); }
 
 static void test_phantoms_command(void **state) {
     char out1[512], out2[512];
