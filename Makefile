@@ -142,7 +142,7 @@ WHOLE   := -Wl,--whole-archive
 NOWHOLE := -Wl,--no-whole-archive
 link_libs = $(if $(filter test_app_optable,$(1)),$(WHOLE) $(call libs_for,$(1)) $(NOWHOLE),$(call libs_for,$(1)))
 .SECONDEXPANSION:
-$(B)/tests/%: tests/%.c $(wildcard tests/*.h) $$(call libs_for,$$*)
+$(B)/tests/%: tests/%.c tests/testutil.h $$(call libs_for,$$*)
 	@mkdir -p $(dir $@)
 	$(CC) $(CFLAGS) -o $@ $< $(call link_libs,$*) $(LDFLAGS) $(LDLIBS) -lcmocka
 # the replay of the fuzz corpora compiles the harnesses in
@@ -265,4 +265,5 @@ install-check:
 clean:
 	rm -rf build build-san build-pic bin
 
--include $(shell find $(B)/obj -name '*.d' 2>/dev/null)
+# (test binaries are compiled from source in one step: their .d files sit beside them)
+-include $(shell find $(B)/obj $(B)/tests -name '*.d' 2>/dev/null)
