@@ -5,7 +5,7 @@
  * work folder, no sanitizer report.
  * Every case is run (all failures are listed), then the test fails if any did. */
 #include "testutil.h"
-#include "test_util.h"
+#include "test_sys.h"
 #include <ctype.h>
 #include <dirent.h>
 #include <fcntl.h>

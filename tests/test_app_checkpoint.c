@@ -7,7 +7,7 @@
  * The sanitizer build and valgrind run two of the cases (adam.step overflowing, which UBSan caught in
  * hg_adam_step; a flipped bit), the metadata parsers' other cases being the same code. */
 #include "testutil.h"
-#include "test_util.h"
+#include "test_sys.h"
 #include "nn/checkpoint.h"
 #include "test_st_rewrite.h"
 #include <sys/stat.h>

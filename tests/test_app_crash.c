@@ -11,7 +11,7 @@
  *       bit-identical to an uninterrupted run with the same seed, and leaves no *.tmp behind.
  * Runs bin/valve (bin/valve-san when HG_BUILD_DIR is the sanitizer build) as a child. */
 #include "testutil.h"
-#include "test_util.h"
+#include "test_sys.h"
 #include <dirent.h>
 #include <fcntl.h>
 #include <signal.h>

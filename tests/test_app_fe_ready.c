@@ -4,7 +4,7 @@
  * meshes it accepts with every scaled Jacobian >= 0.2 (and >= --min-quality); valve untangle
  * turns the raw files into the same meshes; bad meshes and options fail cleanly. */
 #include "testutil.h"
-#include "test_util.h"
+#include "test_sys.h"
 #include <sys/stat.h>
 #include <unistd.h>
 #include "apps/valve/cli.h"

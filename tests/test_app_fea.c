@@ -4,7 +4,7 @@
  * symmetry of the leaflets, leaflets in tension), the command's usage, its refusal of an
  * inverted mesh, and its failure report when ccx does not finish. */
 #include "testutil.h"
-#include "test_util.h"
+#include "test_sys.h"
 #include <stdbool.h>
 #include <sys/stat.h>
 #include <unistd.h>

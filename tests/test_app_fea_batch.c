@@ -4,7 +4,7 @@
  * refused case's reason, the figure is written, the exit status says not every case
  * converged; bad command lines. */
 #include "testutil.h"
-#include "test_util.h"
+#include "test_sys.h"
 #include <sys/stat.h>
 #include <unistd.h>
 #include "apps/valve/cli.h"

@@ -2,7 +2,7 @@
  * and the prediction preview (apps/valve/preview.h): plane names, legend, 10 mm scale bar.
  * Pixels are read back from the PNG files. With HG_PLOT_KEEP=DIR the figures are left in DIR. */
 #include "testutil.h"
-#include "test_util.h"
+#include "test_sys.h"
 #include <png.h>
 #include <sys/stat.h>
 #include <unistd.h>

@@ -7,7 +7,7 @@
  * outputs stay in /tmp/hg_test_frames_PID for the VTK + nibabel cross-check
  * tests/fixtures/frames_check.py. */
 #include "testutil.h"
-#include "test_util.h"
+#include "test_sys.h"
 #include <cjson/cJSON.h>
 #include <sys/stat.h>
 #include <unistd.h>

@@ -13,7 +13,7 @@
  *     over an existing one, and --resume refuses another data set, another --config, a
  *     config.json that is not the checkpoint's, and non-numeric step metadata. */
 #include "testutil.h"
-#include "test_util.h"
+#include "test_sys.h"
 #include <dirent.h>
 #include <errno.h>
 #include <fcntl.h>

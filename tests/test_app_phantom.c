@@ -4,7 +4,7 @@
  * writes the manifest and splits and the same bytes every run, and `prep` maps a phantom
  * into the template frame with transforms that lead back to the scanner. */
 #include "testutil.h"
-#include "test_util.h"
+#include "test_sys.h"
 #include <cjson/cJSON.h>
 #include <omp.h>
 #include <sys/stat.h>

@@ -2,7 +2,7 @@
  * phantoms -> train -> resume gives the uninterrupted run's weights bit for bit -> predict
  * writes meshes that read back -> bad inputs fail cleanly without partial outputs. */
 #include "testutil.h"
-#include "test_util.h"
+#include "test_sys.h"
 #include <sys/stat.h>
 #include <unistd.h>
 #include "apps/valve/cli.h"

@@ -4,7 +4,7 @@
  * name is one line and exit 2, a run with a preset resumes; the open template is the one
  * deformed and ARAP's rest shape; every preset trains. */
 #include "testutil.h"
-#include "test_util.h"
+#include "test_sys.h"
 #include "test_app_tiny.h"
 #include <cjson/cJSON.h>
 #include <fcntl.h>

@@ -11,7 +11,7 @@
  * stdout), and the outputs are what the README says (C3D8I decks, the component sets in the
  * .vtu, curves.png, the demo's SUMMARY.md showing it). */
 #include "testutil.h"
-#include "test_util.h"
+#include "test_sys.h"
 #include <errno.h>
 #include <fcntl.h>
 #include <time.h>

@@ -3,7 +3,7 @@
  * (tests/fuzz/fuzz_<reader>.c), which aborts on a reader failing without a message or
  * breaking its contract; under `make SAN=1 test` ASan/UBSan check every input too. */
 #include "testutil.h"
-#include "test_util.h"
+#include "test_sys.h"
 #include <dirent.h>
 #define FUZZ_NO_MAIN
 #include "tests/fuzz/fuzz_inp.c"

@@ -2,7 +2,7 @@
  * commands: counts, topology shared by all openings, sets and landmarks where they belong,
  * element quality at every opening, no leaflet crossing its neighbours or the wall. */
 #include "testutil.h"
-#include "test_util.h"
+#include "test_sys.h"
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>

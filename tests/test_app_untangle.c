@@ -4,7 +4,7 @@
  * the FEA pre-check, with the base surface kept where it was and the nodes away from the
  * fold untouched; a valid mesh is left bit for bit; bad input is refused. */
 #include "testutil.h"
-#include "test_util.h"
+#include "test_sys.h"
 #include "apps/valve/cli.h"
 #include "apps/valve/fe_ready.h"
 #include "apps/valve/template.h"

@@ -3,7 +3,7 @@
  * 16-entries-per-line rule, the refusal of inverted / degenerate meshes, and running ccx:
  * a deck that works, a deck for which ccx fails, the time limit and a missing executable. */
 #include "testutil.h"
-#include "test_util.h"
+#include "test_sys.h"
 #include <stdbool.h>
 #include <sys/stat.h>
 #include <unistd.h>

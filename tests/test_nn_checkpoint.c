@@ -2,7 +2,7 @@
  * mismatch messages; strict rejection of truncated and corrupt files; atomic writes; a file
  * written by Python (tests/fixtures/nn_unet.py) loads into the U-Net's store. */
 #include "testutil.h"
-#include "test_util.h"
+#include "test_sys.h"
 #include <zlib.h>
 #include "nn/checkpoint.h"
 #include "test_st_rewrite.h"

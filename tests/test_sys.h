@@ -1,10 +1,11 @@
-/* Helpers shared by the tests that run programs and read the files they write (test_app_*,
- * test_mesh_fea): a whole file, a child process with its stderr in a file, a shell command, a
- * folder removed, an app command called in-process. One copy of each, so that a test reads a
- * file or waits for a child the same way as every other.
+/* The system side of the tests that run programs and read the files they write (test_app_*,
+ * test_mesh_fea, test_nn_checkpoint): a whole file, a child process with its stderr in a file,
+ * a shell command, a folder removed, an app command called in-process. One copy of each, so
+ * that every test reads a file or waits for a child the same way. (testutil.h holds the
+ * numerical side: tensors, tolerances, gradient checks.)
  * Header-only (static functions); include after testutil.h. */
-#ifndef HG_TEST_UTIL_H
-#define HG_TEST_UTIL_H
+#ifndef HG_TEST_SYS_H
+#define HG_TEST_SYS_H
 #include <fcntl.h>
 #include <stdarg.h>
 #include <stdbool.h>
