@@ -5,13 +5,14 @@
  * converged; --resume keeps what converged on the same deck and runs the rest; bad command
  * lines. */
 #include "testutil.h"
+#include "test_sys.h"
 #include <sys/stat.h>
 #include <unistd.h>
 #include "apps/valve/cli.h"
 #include "apps/valve/fea_batch.h"
 #include "apps/valve/template.h"
 #include "apps/valve/util.h"
-#include "mesh/fea.h"
+#include "mesh/fea/fea.h"
 #include "mesh/io.h"
 
 static int run_cmd(int argc, const char **argv) { return cmd_fea(argc, (char **)argv); }
@@ -147,9 +148,7 @@ static void test_batch_on_the_coarse_template(void **state) {
     free(csv_after);
     free(csv_before);
     mesh_free(m);
-    char cmd[256];
-    snprintf(cmd, sizeof cmd, "rm -rf '%s'", root);
-    assert_int_equal(system(cmd), 0);
+    test_sh_ok("rm -rf '%s'", root);
 }
 
 static void test_batch_usage(void **state) {
@@ -174,9 +173,7 @@ static void test_batch_usage(void **state) {
     assert_int_equal(run_cmd(4, (const char *[]){"fea", b, "--out", out}), CLI_FAIL);
     assert_int_not_equal(access(out, F_OK), 0);   /* nothing written */
     mesh_free(m);
-    char cmd[256];
-    snprintf(cmd, sizeof cmd, "rm -rf '%s'", root);
-    assert_int_equal(system(cmd), 0);
+    test_sh_ok("rm -rf '%s'", root);
 }
 
 int main(void) {
