@@ -21,6 +21,7 @@
 #include "apps/valve/util.h"
 #include "mesh/topology.h"
 #include "nn/conv_internal.h" /* hg_conv_set_threads */
+#include "tensor/op.h" /* hg_node, the op table */
 #include "tensor/optim.h"
 #include <omp.h>
 
