@@ -14,6 +14,109 @@ static int check_volume(const char *op, const tensor *x, const char *what) {
     return 0;
 }
 
+/* ---- the per-(n, c) passes of instance norm ---------------------------------------------------
+ * Each (n, c) is S voxels, one thread's. The passes below are its loops, written once for
+ * both ops (instance_norm3d, and the fused instance_norm_lrelu3d) and cloned for AVX-512 where
+ * the CPU has it (the portable build is SSE2: these mixed float / double loops ran scalar, and
+ * instance norm took about as long as the U-Net's convolutions' forward). Sums run in
+ * NORM_LANES interleaved partial sums (lane j takes the terms i = j mod NORM_LANES) added in
+ * lane order at the end: independent chains that vectorise, in an order that depends on S
+ * alone, never on the thread count. No FMA contraction (-std=c11), so a clone and the portable
+ * code give the same bits. */
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+#define NORM_CLONES __attribute__((target_clones("avx512f", "default")))
+#else
+#define NORM_CLONES
+#endif
+#define NORM_LANES 16
+
+static double lanes_total(const double part[NORM_LANES]) {
+    double s = 0;
+    for (int j = 0; j < NORM_LANES; j++) s += part[j];
+    return s;
+}
+
+/* mean and 1 / sqrt(biased variance + eps) of the S values x, in double (two passes) */
+NORM_CLONES static void channel_stats(hg_dtype dt, const void *x, int64_t S, double eps,
+                                      double *mean, double *rstd) {
+    HG_DISPATCH(dt, {
+        const real *xp = x;
+        const int64_t body = S - S % NORM_LANES;
+        double part[NORM_LANES] = {0};
+        for (int64_t i = 0; i < body; i += NORM_LANES)
+            for (int j = 0; j < NORM_LANES; j++) part[j] += xp[i + j];
+        for (int64_t i = body; i < S; i++) part[i - body] += xp[i];
+        const double mu = lanes_total(part) / (double)S;
+        memset(part, 0, sizeof part);
+        for (int64_t i = 0; i < body; i += NORM_LANES)
+            for (int j = 0; j < NORM_LANES; j++) {
+                const double d = xp[i + j] - mu;
+                part[j] += d * d;
+            }
+        for (int64_t i = body; i < S; i++) {
+            const double d = xp[i] - mu;
+            part[i - body] += d * d;
+        }
+        *mean = mu;
+        *rstd = 1.0 / sqrt(lanes_total(part) / (double)S + eps);
+    });
+}
+
+/* y = (real)(a x + b), then with `lrelu` z = y > 0 ? y : slope y (written to out) */
+NORM_CLONES static void channel_affine(hg_dtype dt, const void *x, int64_t S, double a, double b,
+                                       bool lrelu, double slope, void *out) {
+    HG_DISPATCH(dt, {
+        const real *xp = x, sl = (real)slope;
+        real *op = out;
+        for (int64_t i = 0; i < S; i++) {
+            const real y = (real)(a * xp[i] + b);
+            op[i] = !lrelu || y > 0 ? y : sl * y;
+        }
+    });
+}
+
+/* The backward's two sums over the S voxels: s_g = sum gy, s_gx = sum gy xhat with
+ * xhat = (x - mu) r, where gy = gz, or with `lrelu` the leaky ReLU's gradient
+ * gy = y > 0 ? gz : slope gz at the fused forward's y = (real)(r x - mu r). */
+#define GRAD_SUMS_TERM(i, lane)                                                                 \
+    do {                                                                                        \
+        const real y = (real)(a * xp[i] + b), gy = !lrelu || y > 0 ? gp[i] : sl * gp[i];       \
+        pg[lane] += gy;                                                                         \
+        pgx[lane] += gy * ((xp[i] - mu) * r);                                                   \
+    } while (0)
+NORM_CLONES static void channel_grad_sums(hg_dtype dt, const void *x, const void *gz, int64_t S,
+                                          double mu, double r, bool lrelu, double slope,
+                                          double *s_g, double *s_gx) {
+    HG_DISPATCH(dt, {
+        const real *xp = x, *gp = gz, sl = (real)slope;
+        const double a = r, b = 0.0 - mu * a;
+        const int64_t body = S - S % NORM_LANES;
+        double pg[NORM_LANES] = {0}, pgx[NORM_LANES] = {0};
+        for (int64_t i = 0; i < body; i += NORM_LANES)
+            for (int j = 0; j < NORM_LANES; j++) GRAD_SUMS_TERM(i + j, j);
+        for (int64_t i = body; i < S; i++) GRAD_SUMS_TERM(i, i - body);
+        *s_g = lanes_total(pg);
+        *s_gx = lanes_total(pgx);
+    });
+}
+#undef GRAD_SUMS_TERM
+
+/* gx += r (g gy - mean_gxhat - xhat mean_gxhat_xhat), gy as in channel_grad_sums */
+NORM_CLONES static void channel_grad(hg_dtype dt, const void *x, const void *gz, int64_t S,
+                                     double mu, double r, double g, double mean_gxhat,
+                                     double mean_gxhat_xhat, bool lrelu, double slope, void *gx) {
+    HG_DISPATCH(dt, {
+        const real *xp = x, *gp = gz, sl = (real)slope;
+        real *gxp = gx;
+        const double a = r, b = 0.0 - mu * a;
+        for (int64_t i = 0; i < S; i++) {
+            const real y = (real)(a * xp[i] + b), gy = !lrelu || y > 0 ? gp[i] : sl * gp[i];
+            const double xhat = (xp[i] - mu) * r;
+            gxp[i] += (real)(r * (g * gy - mean_gxhat - xhat * mean_gxhat_xhat));
+        }
+    });
+}
+
 /* ---- instance_norm3d -------------------------------------------------------------------- */
 
 /* What the backward needs: per (n, c) the mean and 1/sqrt(var + eps) of the forward, and
@@ -60,18 +163,15 @@ tensor *hg_instance_norm3d(hg_ctx *c, tensor *x, tensor *gamma, tensor *beta, do
         for (int64_t nc = 0; nc < N * C; nc++) {
             const real *xp = xd + nc * S;
             real *yp = yd + nc * S;
-            double sum = 0;
-            for (int64_t i = 0; i < S; i++) sum += xp[i];
-            double mu = sum / (double)S, ss = 0;
-            for (int64_t i = 0; i < S; i++) { double d = xp[i] - mu; ss += d * d; }
-            double r = 1.0 / sqrt(ss / (double)S + eps);
+            double mu, r;
+            channel_stats(x->dtype, xp, S, eps, &mu, &r);
             if (!isfinite(mu) || !isfinite(r)) bad = 1;
             mean[nc] = mu;
             rstd[nc] = r;
             int64_t ch = nc % C;
             /* y = a x + b with a = gamma r, b = beta - mu a */
             double a = (gd ? gd[ch] : 1.0) * r, b = (bd ? bd[ch] : 0.0) - mu * a;
-            for (int64_t i = 0; i < S; i++) yp[i] = (real)(a * xp[i] + b);
+            channel_affine(x->dtype, xp, S, a, b, false, 0, yp);
         }
     });
     if (bad) { hg_fail("instance_norm3d: x has NaN or Inf values (or zero variance with eps 0)"); return NULL; }
@@ -109,21 +209,15 @@ void hg_instance_norm3d_backward(hg_ctx *c, hg_node *n) {
         for (int64_t nc = 0; nc < N * C; nc++) {
             const real *xp = xd + nc * S, *gp = gyd + nc * S;
             const double mu = sv->mean[nc], r = sv->rstd[nc];
-            double s_g = 0, s_gx = 0;
-            for (int64_t i = 0; i < S; i++) {
-                s_g += gp[i];
-                s_gx += gp[i] * ((xp[i] - mu) * r);
-            }
+            double s_g, s_gx;
+            channel_grad_sums(x->dtype, xp, gp, S, mu, r, false, 0, &s_g, &s_gx);
             sum_gy[nc] = s_g;
             sum_gy_xhat[nc] = s_gx;
             if (!gxd) continue;
             const double g = gd ? gd[nc % C] : 1.0;
             const double mean_gxhat = g * s_g / (double)S, mean_gxhat_xhat = g * s_gx / (double)S;
-            real *gxp = gxd + nc * S;
-            for (int64_t i = 0; i < S; i++) {
-                double xhat = (xp[i] - mu) * r;
-                gxp[i] += (real)(r * (g * gp[i] - mean_gxhat - xhat * mean_gxhat_xhat));
-            }
+            channel_grad(x->dtype, xp, gp, S, mu, r, g, mean_gxhat, mean_gxhat_xhat, false, 0,
+                         gxd + nc * S);
         }
         for (int64_t ch = 0; ch < C; ch++) {
             double a = 0, b = 0;
@@ -162,24 +256,17 @@ tensor *hg_instance_norm_lrelu3d(hg_ctx *c, tensor *x, double eps, double slope)
     HG_DISPATCH(x->dtype, {
         const real *xd = x->data;
         real *zd = z->data;
-        const real sl = (real)slope;
         _Pragma("omp parallel for schedule(dynamic, 1) reduction(|:bad)")
         for (int64_t nc = 0; nc < N * C; nc++) {
             const real *xp = xd + nc * S;
             real *zp = zd + nc * S;
-            double sum = 0;
-            for (int64_t i = 0; i < S; i++) sum += xp[i];
-            double mu = sum / (double)S, ss = 0;
-            for (int64_t i = 0; i < S; i++) { double d = xp[i] - mu; ss += d * d; }
-            double r = 1.0 / sqrt(ss / (double)S + eps);
+            double mu, r;
+            channel_stats(x->dtype, xp, S, eps, &mu, &r);
             if (!isfinite(mu) || !isfinite(r)) bad = 1;
             mean[nc] = mu;
             rstd[nc] = r;
             const double a = r, b = 0.0 - mu * a; /* instance_norm3d's y = a x + b, gamma 1, beta 0 */
-            for (int64_t i = 0; i < S; i++) {
-                const real y = (real)(a * xp[i] + b);
-                zp[i] = y > 0 ? y : sl * y;
-            }
+            channel_affine(x->dtype, xp, S, a, b, true, slope, zp);
         }
     });
     if (bad) { hg_fail("instance_norm_lrelu3d: x has NaN or Inf values (or zero variance with eps 0)"); return NULL; }
@@ -197,24 +284,14 @@ void hg_instance_norm_lrelu3d_backward(hg_ctx *c, hg_node *n) {
     HG_DISPATCH(x->dtype, {
         const real *xd = x->data, *gzd = n->out->grad->data;
         real *gxd = gx->data;
-        const real sl = (real)sv->slope;
         _Pragma("omp parallel for schedule(dynamic, 1)")
         for (int64_t nc = 0; nc < N * C; nc++) {
             const real *xp = xd + nc * S, *gp = gzd + nc * S;
-            const double mu = sv->mean[nc], r = sv->rstd[nc], a = r, b = 0.0 - mu * a;
-            double s_g = 0, s_gx = 0;
-            for (int64_t i = 0; i < S; i++) {
-                const real y = (real)(a * xp[i] + b), gy = y > 0 ? gp[i] : sl * gp[i];
-                s_g += gy;
-                s_gx += gy * ((xp[i] - mu) * r);
-            }
-            const double mean_gxhat = s_g / (double)S, mean_gxhat_xhat = s_gx / (double)S;
-            real *gxp = gxd + nc * S;
-            for (int64_t i = 0; i < S; i++) {
-                const real y = (real)(a * xp[i] + b), gy = y > 0 ? gp[i] : sl * gp[i];
-                double xhat = (xp[i] - mu) * r;
-                gxp[i] += (real)(r * ((double)gy - mean_gxhat - xhat * mean_gxhat_xhat));
-            }
+            const double mu = sv->mean[nc], r = sv->rstd[nc];
+            double s_g, s_gx;
+            channel_grad_sums(x->dtype, xp, gp, S, mu, r, true, sv->slope, &s_g, &s_gx);
+            channel_grad(x->dtype, xp, gp, S, mu, r, 1.0, s_g / (double)S, s_gx / (double)S, true,
+                         sv->slope, gxd + nc * S);
         }
     });
 }
