@@ -203,6 +203,14 @@ gather_tile(int NV, const float *xb, const int32_t *off, int64_t K, const float 
 __attribute__((target("avx512f"))) static void gather_tile3(const float *xb, const int32_t *off, int64_t K, const float *wp, float *yb, int64_t ys) { gather_tile(3, xb, off, K, wp, yb, ys); }
 __attribute__((target("avx512f"))) static void gather_tile2(const float *xb, const int32_t *off, int64_t K, const float *wp, float *yb, int64_t ys) { gather_tile(2, xb, off, K, wp, yb, ys); }
 __attribute__((target("avx512f"))) static void gather_tile1(const float *xb, const int32_t *off, int64_t K, const float *wp, float *yb, int64_t ys) { gather_tile(1, xb, off, K, wp, yb, ys); }
+/* The tile at the start of a run of `left` positions (a multiple of 16): 3 vectors, or what
+ * is left of the run. */
+static void gather_tile_at(const float *xb, const int32_t *off, int64_t K, const float *wp, float *yb,
+                           int64_t ys, int64_t left) {
+    if (left >= 48) gather_tile3(xb, off, K, wp, yb, ys);
+    else if (left >= 32) gather_tile2(xb, off, K, wp, yb, ys);
+    else gather_tile1(xb, off, K, wp, yb, ys);
+}
 
 /* dst (cout_p / B, Kg, B) <- w_g (cout_g, Kg): for one tap, B channels' weights side by side,
  * zeros for the padding channels cout_g..cout_p. A transpose; rows are read in order. (Where
@@ -338,12 +346,8 @@ int conv_gather_avx512(const conv_geom *g, const float *x, const float *w, float
                     for (int64_t q0 = 0; q0 < p.Lp; q0 += 48)
                         for (int64_t cb = channels_outer ? outer : 0;
                              cb < (channels_outer ? outer + 1 : n_cb); cb++) {
-                            int64_t nv = (p.Lp - q0) / 16 < 3 ? (p.Lp - q0) / 16 : 3;
-                            const float *wb = wp + cb * Kg * 8;
-                            float *yb = yplane + cb * 8 * p.Lp + q0;
-                            if (nv == 3) gather_tile3(xb + q0, off, Kg, wb, yb, p.Lp);
-                            else if (nv == 2) gather_tile2(xb + q0, off, Kg, wb, yb, p.Lp);
-                            else gather_tile1(xb + q0, off, Kg, wb, yb, p.Lp);
+                            gather_tile_at(xb + q0, off, Kg, wp + cb * Kg * 8, yplane + cb * 8 * p.Lp + q0,
+                                           p.Lp, p.Lp - q0);
                         }
                 /* keep the lanes ow < Wo of the plane */
                 for (int64_t co = 0; co < cout_g; co++)
@@ -469,12 +473,8 @@ int conv_input_grad_avx512(const conv_geom *g, const float *gy, const float *w, 
                     if (md >= pl->M[0] || i < 0 || i >= g->D) continue;
                     for (int64_t q0 = 0; q0 < pl->Lq; q0 += 48)
                         for (int64_t cb = 0; cb < n_cb; cb++) {
-                            int64_t nv = (pl->Lq - q0) / 16 < 3 ? (pl->Lq - q0) / 16 : 3;
-                            const float *wb = pl->wp + cb * pl->K * 8;
-                            float *yb = yplane + cb * 8 * p.Lp + q0;
-                            if (nv == 3) gather_tile3(xb + q0, pl->off, pl->K, wb, yb, p.Lp);
-                            else if (nv == 2) gather_tile2(xb + q0, pl->off, pl->K, wb, yb, p.Lp);
-                            else gather_tile1(xb + q0, pl->off, pl->K, wb, yb, p.Lp);
+                            gather_tile_at(xb + q0, pl->off, pl->K, pl->wp + cb * pl->K * 8,
+                                           yplane + cb * 8 * p.Lp + q0, p.Lp, pl->Lq - q0);
                         }
                     for (int64_t ci = 0; ci < cin_g; ci++)
                         for (int64_t mh = 0; mh < pl->M[1]; mh++) {
@@ -530,6 +530,21 @@ WGRAD_TILE(3)
 WGRAD_TILE(2)
 WGRAD_TILE(1)
 #undef WGRAD_TILE
+
+/* 4 channels x all K taps, 6 at a time: gw[j ldg + r] += ... (wgrad_tile's arguments) */
+static void wgrad_taps(const float *xb, const int32_t *off, int64_t K, const float *gyb, int64_t gs,
+                       int64_t planes, int64_t P, int64_t Lp, int64_t len, float *gw, int64_t ldg) {
+    for (int64_t r = 0; r < K; r += 6) {
+        switch (K - r < 6 ? K - r : 6) {
+        case 6: wgrad_tile6(xb, off + r, gyb, gs, planes, P, Lp, len, gw + r, ldg); break;
+        case 5: wgrad_tile5(xb, off + r, gyb, gs, planes, P, Lp, len, gw + r, ldg); break;
+        case 4: wgrad_tile4(xb, off + r, gyb, gs, planes, P, Lp, len, gw + r, ldg); break;
+        case 3: wgrad_tile3(xb, off + r, gyb, gs, planes, P, Lp, len, gw + r, ldg); break;
+        case 2: wgrad_tile2(xb, off + r, gyb, gs, planes, P, Lp, len, gw + r, ldg); break;
+        default: wgrad_tile1(xb, off + r, gyb, gs, planes, P, Lp, len, gw + r, ldg); break;
+        }
+    }
+}
 
 /* Channel-vectorised weight gradient, for small planes (see gather_channels_avx512): a tile is
  * 32 channels x 12 taps, accumulated over every output point with no dropped lanes and no
@@ -682,21 +697,9 @@ int conv_weight_grad_avx512(const conv_geom *g, const float *x, const float *gy,
                     for (int64_t q0 = 0; q0 < p.Lp; q0 += qlen) {
                         int64_t len = q0 + qlen <= p.Lp ? qlen : p.Lp - q0;
                         const float *xb = xp + d0 * p.P + q0;
-                        for (int64_t cb = 4 * cb_lo; cb < 4 * cb_hi; cb += 4) {
-                            const float *gyb = gyp + cb * gs + d0 * p.Lp + q0;
-                            for (int64_t r = 0; r < Kg; r += 6) {
-                                int64_t nr = Kg - r < 6 ? Kg - r : 6;
-                                float *gwb = gwg + cb * Kg + r;
-                                switch (nr) {
-                                case 6: wgrad_tile6(xb, off + r, gyb, gs, nd, p.P, p.Lp, len, gwb, Kg); break;
-                                case 5: wgrad_tile5(xb, off + r, gyb, gs, nd, p.P, p.Lp, len, gwb, Kg); break;
-                                case 4: wgrad_tile4(xb, off + r, gyb, gs, nd, p.P, p.Lp, len, gwb, Kg); break;
-                                case 3: wgrad_tile3(xb, off + r, gyb, gs, nd, p.P, p.Lp, len, gwb, Kg); break;
-                                case 2: wgrad_tile2(xb, off + r, gyb, gs, nd, p.P, p.Lp, len, gwb, Kg); break;
-                                default: wgrad_tile1(xb, off + r, gyb, gs, nd, p.P, p.Lp, len, gwb, Kg); break;
-                                }
-                            }
-                        }
+                        for (int64_t cb = 4 * cb_lo; cb < 4 * cb_hi; cb += 4)
+                            wgrad_taps(xb, off, Kg, gyp + cb * gs + d0 * p.Lp + q0, gs, nd, p.P, p.Lp,
+                                       len, gwg + cb * Kg, Kg);
                     }
                 }
             }
@@ -735,12 +738,7 @@ void conv_avx512_wino_products(const float *U8, const float *V, float *M, int64_
         for (int64_t cb = 0; cb < cout / 8; cb++) {
             const float *u = U8 + ((int64_t)xi * cout + cb * 8) * cin, *v = V + (int64_t)xi * cin * Tp;
             float *m = M + ((int64_t)xi * cout + cb * 8) * Tp;
-            for (int64_t q0 = 0; q0 < Tp; q0 += 48) {
-                int64_t nv = (Tp - q0) / 16 < 3 ? (Tp - q0) / 16 : 3;
-                if (nv == 3) gather_tile3(v + q0, off, cin, u, m + q0, Tp);
-                else if (nv == 2) gather_tile2(v + q0, off, cin, u, m + q0, Tp);
-                else gather_tile1(v + q0, off, cin, u, m + q0, Tp);
-            }
+            for (int64_t q0 = 0; q0 < Tp; q0 += 48) gather_tile_at(v + q0, off, cin, u, m + q0, Tp, Tp - q0);
         }
 }
 
@@ -754,17 +752,7 @@ void conv_avx512_wino_products_t(const float *Gy, const float *V, float *dU, int
         for (int64_t cb = 0; cb < cout / 4; cb++) {
             const float *gyb = Gy + ((int64_t)xi * cout + cb * 4) * Tp, *v = V + (int64_t)xi * cin * Tp;
             float *du = dU + ((int64_t)xi * cout + cb * 4) * cin;
-            for (int64_t r = 0; r < cin; r += 6) {
-                int64_t nr = cin - r < 6 ? cin - r : 6;
-                switch (nr) {
-                case 6: wgrad_tile6(v, off + r, gyb, Tp, 1, 0, 0, Tp, du + r, cin); break;
-                case 5: wgrad_tile5(v, off + r, gyb, Tp, 1, 0, 0, Tp, du + r, cin); break;
-                case 4: wgrad_tile4(v, off + r, gyb, Tp, 1, 0, 0, Tp, du + r, cin); break;
-                case 3: wgrad_tile3(v, off + r, gyb, Tp, 1, 0, 0, Tp, du + r, cin); break;
-                case 2: wgrad_tile2(v, off + r, gyb, Tp, 1, 0, 0, Tp, du + r, cin); break;
-                default: wgrad_tile1(v, off + r, gyb, Tp, 1, 0, 0, Tp, du + r, cin); break;
-                }
-            }
+            wgrad_taps(v, off, cin, gyb, Tp, 1, 0, 0, Tp, du, cin);
         }
 }
 
