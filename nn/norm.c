@@ -370,7 +370,14 @@ tensor *hg_upsample_nearest3d(hg_ctx *c, tensor *x, int scale) {
                 for (int64_t oh = 0; oh < Ho; oh++) {
                     const real *src = xd + ((k * D + od / s) * H + oh / s) * W;
                     real *dst = yd + ((k * Do + od) * Ho + oh) * Wo;
-                    for (int64_t ow = 0; ow < Wo; ow++) dst[ow] = src[ow / s];
+                    if (oh % s) { /* the row above, again */
+                        memcpy(dst, dst - Wo, sizeof(real) * (size_t)Wo);
+                        continue;
+                    }
+                    if (s == 2) /* the U-Net's case, without a division per voxel */
+                        for (int64_t w = 0; w < W; w++) dst[2 * w] = dst[2 * w + 1] = src[w];
+                    else
+                        for (int64_t ow = 0; ow < Wo; ow++) dst[ow] = src[ow / s];
                 }
     });
     sv->scale = scale;
