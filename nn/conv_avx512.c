@@ -129,7 +129,8 @@ bool conv_avx512_usable(const conv_geom *g, bool weight_grad) {
  * phase (a, b, c) at (i, j, l) holds padded position (sd i + a, sh j + b, sw l + c). Every
  * float of xp is written once (no memset of the whole block first), and the loops follow the
  * source rows in order, each row read once for its sw phases. */
-static void pad_input(const conv_geom *g, const padded *p, const float *x, float *xp, int nt) {
+__attribute__((target("avx512f"))) static void pad_input(const conv_geom *g, const padded *p,
+                                                          const float *x, float *xp, int nt) {
     const int64_t cin_g = g->cin / g->groups;
 #pragma omp parallel for num_threads(nt) schedule(static)
     for (int64_t ci = 0; ci < cin_g; ci++)
@@ -157,6 +158,8 @@ static void pad_input(const conv_geom *g, const padded *p, const float *x, float
                             for (int64_t l = 0; l < l0; l++) row[l] = 0;
                             if (g->sw == 1)
                                 memcpy(row + l0, src + l0, sizeof(float) * (size_t)(l1 - l0));
+                            else if (g->sw == 2) /* the U-Net's strides: a constant one vectorises */
+                                for (int64_t l = l0; l < l1; l++) row[l] = src[2 * l + c];
                             else
                                 for (int64_t l = l0; l < l1; l++) row[l] = src[g->sw * l + c];
                             for (int64_t l = l1; l < p->Wq; l++) row[l] = 0;
@@ -379,7 +382,7 @@ typedef struct phase_plan {
     int32_t *off;             /* K tap offsets into the padded gy */
 } phase_plan;
 
-int conv_input_grad_avx512(const conv_geom *g, const float *gy, const float *w, float *gx,
+__attribute__((target("avx512f"))) int conv_input_grad_avx512(const conv_geom *g, const float *gy, const float *w, float *gx,
                            arena *scratch) {
     const int64_t cin_g = g->cin / g->groups, cout_g = g->cout / g->groups;
     const int64_t k[3] = {g->kd, g->kh, g->kw}, st[3] = {g->sd, g->sh, g->sw};
@@ -482,7 +485,10 @@ int conv_input_grad_avx512(const conv_geom *g, const float *gy, const float *w, 
                             if (j < 0 || j >= g->H) continue;
                             const float *src = yplane + ci * p.Lp + mh * p.Wq;
                             float *dst = gxg + ((ci * g->D + i) * g->H + j) * g->W + pl->a[2] - g->pw;
-                            for (int64_t m = pl->m0; m < pl->m1; m++) dst[g->sw * m] += src[m];
+                            if (g->sw == 2)
+                                for (int64_t m = pl->m0; m < pl->m1; m++) dst[2 * m] += src[m];
+                            else
+                                for (int64_t m = pl->m0; m < pl->m1; m++) dst[g->sw * m] += src[m];
                         }
                 }
             }
