@@ -104,7 +104,10 @@ static inline bool conv_is_depthwise(const conv_geom *g) {
  * 0.9x, 256 -> 256 at 8^3 0.4x, at 4^3 0.2x): its
  * products run at the direct kernels' rate on 1/3.4 of the multiplies, but its transforms
  * (memory-bound, O(64) per tile and channel, the weight's once per call) cost more than the
- * multiplies saved. Exact to float32 rounding (tests/test_nn_conv.c). */
+ * multiplies saved. With the transforms' passes vectorised (2026-12-16, later) 32 -> 32 at
+ * 64^3 went to 1.0x forward, 0.9x backward (one thread, interleaved): still no gain, so still
+ * off; its input transform (writing V, 8x the input) is now the largest part.
+ * Exact to float32 rounding (tests/test_nn_conv.c). */
 static int winograd_state = -1; /* -1: not decided yet */
 static int64_t n_winograd;
 void hg_conv_use_winograd(bool on) { winograd_state = on; }

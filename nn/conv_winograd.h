@@ -24,6 +24,29 @@
  * between the threads (each product and each output is one thread's, so the result does not
  * depend on the thread count). */
 
+/* The 1-D transforms of n tiles at once, one array per transform point (pointer arguments:
+ * GCC honours restrict there, not on the block-scope pointers these loops had, which left the
+ * passes scalar -- most of the transforms' time):
+ *   bt:  (e0, e1, e2, e3) -> (e0 - e2, e1 + e2, e2 - e1, e1 - e3)     B^T, the input's
+ *   at:  (m0, m1, m2, m3) -> (m0 + m1 + m2, m1 - m2 - m3)             A^T, the output's
+ *   a:   (e0, e1)         -> (e0, e0 + e1, e0 - e1, -e1)              A, the output gradient's */
+static inline __attribute__((always_inline)) void CONV_FN(wino_bt)(
+    int64_t n, const real *restrict e0, const real *restrict e1, const real *restrict e2,
+    const real *restrict e3, real *restrict o0, real *restrict o1, real *restrict o2, real *restrict o3) {
+    for (int64_t i = 0; i < n; i++)
+        o0[i] = e0[i] - e2[i], o1[i] = e1[i] + e2[i], o2[i] = e2[i] - e1[i], o3[i] = e1[i] - e3[i];
+}
+static inline __attribute__((always_inline)) void CONV_FN(wino_at)(
+    int64_t n, const real *restrict m0, const real *restrict m1, const real *restrict m2,
+    const real *restrict m3, real *restrict o0, real *restrict o1) {
+    for (int64_t i = 0; i < n; i++) o0[i] = m0[i] + m1[i] + m2[i], o1[i] = m1[i] - m2[i] - m3[i];
+}
+static inline __attribute__((always_inline)) void CONV_FN(wino_a)(
+    int64_t n, const real *restrict e0, const real *restrict e1, real *restrict o0, real *restrict o1,
+    real *restrict o2, real *restrict o3) {
+    for (int64_t i = 0; i < n; i++) o0[i] = e0[i], o1[i] = e0[i] + e1[i], o2[i] = e0[i] - e1[i], o3[i] = -e1[i];
+}
+
 /* The whole-tile-row slab [r0, r1) of tile rows r = td nTh + th: V (64, cin_g, Tp) with
  * tile index t = (r - r0) nTw + tw, zero in the pad lanes [T, Tp). x_g (cin_g, D, H, W). */
 CONV_CLONES static void CONV_FN(wino_input)(const conv_geom *g, const real *xg, int64_t r0, int64_t r1, int64_t nTh,
@@ -61,21 +84,16 @@ CONV_CLONES static void CONV_FN(wino_input)(const conv_geom *g, const real *xg, 
             /* along h: rh (dd, b, c, tw); then along d: V[(a, b, c), ci, t0 + tw] */
             for (int dd = 0; dd < 4; dd++)
                 for (int c = 0; c < 4; c++) {
-                    const real *restrict q = rw + (dd * 16 + c) * nTw; /* hh at q + hh 4 nTw */
-                    real *restrict o = rh + (dd * 16 + c) * nTw;       /* b at o + b 4 nTw */
-                    for (int64_t tw = 0; tw < nTw; tw++) {
-                        const real e0 = q[tw], e1 = q[4 * nTw + tw], e2 = q[8 * nTw + tw], e3 = q[12 * nTw + tw];
-                        o[tw] = e0 - e2, o[4 * nTw + tw] = e1 + e2, o[8 * nTw + tw] = e2 - e1, o[12 * nTw + tw] = e1 - e3;
-                    }
+                    const real *q = rw + (dd * 16 + c) * nTw; /* hh at q + hh 4 nTw */
+                    real *o = rh + (dd * 16 + c) * nTw;       /* b at o + b 4 nTw */
+                    CONV_FN(wino_bt)(nTw, q, q + 4 * nTw, q + 8 * nTw, q + 12 * nTw, o, o + 4 * nTw, o + 8 * nTw,
+                                     o + 12 * nTw);
                 }
             for (int bc = 0; bc < 16; bc++) {
-                const real *restrict q = rh + bc * nTw; /* dd at q + dd 16 nTw */
-                real *restrict v0 = V + ((0 * 16 + bc) * cin_g + ci) * Tp + t0, *restrict v1 = V + ((1 * 16 + bc) * cin_g + ci) * Tp + t0;
-                real *restrict v2 = V + ((2 * 16 + bc) * cin_g + ci) * Tp + t0, *restrict v3 = V + ((3 * 16 + bc) * cin_g + ci) * Tp + t0;
-                for (int64_t tw = 0; tw < nTw; tw++) {
-                    const real e0 = q[tw], e1 = q[16 * nTw + tw], e2 = q[32 * nTw + tw], e3 = q[48 * nTw + tw];
-                    v0[tw] = e0 - e2, v1[tw] = e1 + e2, v2[tw] = e2 - e1, v3[tw] = e1 - e3;
-                }
+                const real *q = rh + bc * nTw; /* dd at q + dd 16 nTw */
+                real *v = V + (bc * cin_g + ci) * Tp + t0; /* a at v + a 16 cin_g Tp */
+                const int64_t vs = 16 * cin_g * Tp;
+                CONV_FN(wino_bt)(nTw, q, q + 16 * nTw, q + 32 * nTw, q + 48 * nTw, v, v + vs, v + 2 * vs, v + 3 * vs);
             }
         }
         for (int xi = 0; xi < 64; xi++)
@@ -97,23 +115,14 @@ CONV_CLONES static void CONV_FN(wino_output)(const conv_geom *g, const real *M, 
             const real *m = M + co * Tp + t0; /* xi at m + xi cout_g Tp */
             const int64_t xs = cout_g * Tp;
             for (int bc = 0; bc < 16; bc++) { /* along d */
-                const real *restrict m0 = m + bc * xs, *restrict m1 = m + (16 + bc) * xs, *restrict m2 = m + (32 + bc) * xs,
-                           *restrict m3 = m + (48 + bc) * xs;
-                real *restrict o0 = s1 + bc * nTw, *restrict o1 = s1 + (16 + bc) * nTw;
-                for (int64_t tw = 0; tw < nTw; tw++) {
-                    o0[tw] = m0[tw] + m1[tw] + m2[tw];
-                    o1[tw] = m1[tw] - m2[tw] - m3[tw];
-                }
+                CONV_FN(wino_at)(nTw, m + bc * xs, m + (16 + bc) * xs, m + (32 + bc) * xs, m + (48 + bc) * xs,
+                                 s1 + bc * nTw, s1 + (16 + bc) * nTw);
             }
             for (int i = 0; i < 2; i++)
                 for (int c = 0; c < 4; c++) { /* along h */
-                    const real *restrict q0 = s1 + (i * 16 + c) * nTw, *restrict q1 = q0 + 4 * nTw, *restrict q2 = q0 + 8 * nTw,
-                               *restrict q3 = q0 + 12 * nTw;
-                    real *restrict o0 = s2 + ((i * 2 + 0) * 4 + c) * nTw, *restrict o1 = s2 + ((i * 2 + 1) * 4 + c) * nTw;
-                    for (int64_t tw = 0; tw < nTw; tw++) {
-                        o0[tw] = q0[tw] + q1[tw] + q2[tw];
-                        o1[tw] = q1[tw] - q2[tw] - q3[tw];
-                    }
+                    const real *q0 = s1 + (i * 16 + c) * nTw;
+                    CONV_FN(wino_at)(nTw, q0, q0 + 4 * nTw, q0 + 8 * nTw, q0 + 12 * nTw,
+                                     s2 + ((i * 2 + 0) * 4 + c) * nTw, s2 + ((i * 2 + 1) * 4 + c) * nTw);
                 }
             for (int i = 0; i < 2; i++) {
                 const int64_t od = 2 * td + i;
@@ -273,22 +282,14 @@ CONV_CLONES static void CONV_FN(wino_grad_output)(const conv_geom *g, const real
                 }
             for (int i = 0; i < 2; i++)
                 for (int c = 0; c < 4; c++) { /* along h */
-                    const real *restrict q0 = s1 + ((i * 2 + 0) * 4 + c) * nTw, *restrict q1 = s1 + ((i * 2 + 1) * 4 + c) * nTw;
-                    real *restrict o = s2 + (i * 16 + c) * nTw; /* b at o + b 4 nTw */
-                    for (int64_t tw = 0; tw < nTw; tw++) {
-                        const real e0 = q0[tw], e1 = q1[tw];
-                        o[tw] = e0, o[4 * nTw + tw] = e0 + e1, o[8 * nTw + tw] = e0 - e1, o[12 * nTw + tw] = -e1;
-                    }
+                    real *o = s2 + (i * 16 + c) * nTw; /* b at o + b 4 nTw */
+                    CONV_FN(wino_a)(nTw, s1 + ((i * 2 + 0) * 4 + c) * nTw, s1 + ((i * 2 + 1) * 4 + c) * nTw, o,
+                                    o + 4 * nTw, o + 8 * nTw, o + 12 * nTw);
                 }
             real *dst = Gy + co * Tp + t0;
             for (int bc = 0; bc < 16; bc++) { /* along d */
-                const real *restrict q0 = s2 + bc * nTw, *restrict q1 = s2 + (16 + bc) * nTw;
-                real *restrict v0 = dst + bc * xs, *restrict v1 = dst + (16 + bc) * xs, *restrict v2 = dst + (32 + bc) * xs,
-                           *restrict v3 = dst + (48 + bc) * xs;
-                for (int64_t tw = 0; tw < nTw; tw++) {
-                    const real e0 = q0[tw], e1 = q1[tw];
-                    v0[tw] = e0, v1[tw] = e0 + e1, v2[tw] = e0 - e1, v3[tw] = -e1;
-                }
+                CONV_FN(wino_a)(nTw, s2 + bc * nTw, s2 + (16 + bc) * nTw, dst + bc * xs, dst + (16 + bc) * xs,
+                                dst + (32 + bc) * xs, dst + (48 + bc) * xs);
             }
         }
         for (int xi = 0; xi < 64; xi++)
