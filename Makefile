@@ -28,7 +28,8 @@ ifeq ($(FUZZ),1)
   B       := build-fuzz
   CFLAGS  := $(CFLAGS_COMMON) -O1 -Wno-pass-failed -fsanitize=fuzzer-no-link,address,undefined \
              -fno-omit-frame-pointer -fno-sanitize-recover=undefined
-  LDSAN   := -fsanitize=address,undefined
+  # (-fsanitize-link-c++-runtime: the clang C driver links the harnesses, mesh/image/dicom.cc is C++)
+  LDSAN   := -fsanitize=address,undefined -fsanitize-link-c++-runtime
 else ifeq ($(SAN),1)
   B       := build-san
   CFLAGS  := $(CFLAGS_COMMON) -O1 -fsanitize=address,undefined -fno-omit-frame-pointer \
@@ -54,12 +55,13 @@ ifeq ($(MPI),1)
   B       := $(B)-mpi
   CFLAGS  += -DVALVE_MPI
 endif
-# mesh/image/dicom.cc is C++ (DCMTK's API): compiled with the C flags but C++17, linked with -lstdc++.
+# mesh/image/dicom.cc is C++ (DCMTK's API): compiled with the C flags but C++17, linked with -lstdc++;
+# with hidden visibility, so that only its C interface (mesh/image/dicom.h) is visible outside it.
 CXX    ?= g++
 ifeq ($(FUZZ),1)
   CXX := clang++
 endif
-CXXFLAGS = $(filter-out -std=c11,$(CFLAGS)) -std=c++17
+CXXFLAGS = $(filter-out -std=c11,$(CFLAGS)) -std=c++17 -fvisibility=hidden -fvisibility-inlines-hidden
 DCMTK_LIBS = -ldcmjpls -ldcmjpeg -ldcmimage -ldcmimgle -ldcmdata -loflog -lofstd
 LDLIBS  = -lopenblas -lniftiio -lznz -lz -lpng -lcjson $(DCMTK_LIBS) -lstdc++ -lm
 LDFLAGS = -fopenmp $(LDSAN)
@@ -236,8 +238,11 @@ $(B)/libhexgrad.a: $(LIB_OBJ)
 $(B)/$(HG_OMP_SO): lib/omp_passive.c
 	@mkdir -p $(dir $@)
 	$(CC) $(CFLAGS) -shared -Wl,-soname,$(HG_OMP_SO) -o $@ $<
-$(B)/$(HG_SO): $(LIB_OBJ) $(B)/obj/lib/omp_restore.o $(B)/$(HG_OMP_SO)
+# lib/hexgrad.map: libhexgrad.so exports the hg_* names only (not the C++ standard library's
+# template instances that mesh/image/dicom.cc makes).
+$(B)/$(HG_SO): $(LIB_OBJ) $(B)/obj/lib/omp_restore.o $(B)/$(HG_OMP_SO) lib/hexgrad.map
 	$(CC) -shared -Wl,-soname,libhexgrad.so.$(HG_SOVERSION) -Wl,-rpath,'$$ORIGIN' -o $@ \
+	  -Wl,--version-script=lib/hexgrad.map \
 	  $(LIB_OBJ) $(B)/obj/lib/omp_restore.o -Wl,--no-undefined $(LDSAN) $(LDLIBS) \
 	  -Wl,--no-as-needed -lgomp $(B)/$(HG_OMP_SO)
 

@@ -10,8 +10,9 @@
 #   - idle OpenMP threads sleep in a program linking libhexgrad.so with OMP_WAIT_POLICY unset
 #     (libgomp's spin count, OMP_DISPLAY_ENV=verbose, is 0), the environment the program sees
 #     is its own, and a policy the user chose is kept;
-#   - the exported symbols and public types lacking the hg_ prefix are counted and listed
-#     (reported, not yet failed on: they are renamed later);
+#   - every symbol libhexgrad.a and libhexgrad.so export, and every type, tag, enum constant
+#     and macro the installed headers declare, has the hg_ (HG_) prefix: any other fails the
+#     check, the names printed (HG_INSTALL_CHECK_LIST=FILE also saves them);
 #   - make uninstall removes every installed file.
 # Any other failure fails the script.
 set -euo pipefail   # (no `| grep -q`: the writer's SIGPIPE would fail the pipeline)
@@ -117,24 +118,66 @@ env -u OMP_WAIT_POLICY LD_LIBRARY_PATH="$prefix/lib" "$work/omp" | grep '(unset)
   fail "the program sees an OMP_WAIT_POLICY it did not set"
 echo "install_check: OMP_WAIT_POLICY unset -> GOMP_SPINCOUNT 0 (passive), shared and static links; a user's choice is kept; the environment is restored"
 
-# ---- names: exported symbols and public types without the hg_ prefix (renamed later) ----
-nm -g --defined-only "$prefix/lib/libhexgrad.a" 2>/dev/null | awk 'NF == 3 {print $3}' | sort -u > "$work/syms"
-grep -v -e '^hg_' -e '^HG_' "$work/syms" > "$work/nonhg" || true
-n_syms=$(wc -l < "$work/syms"); n_non=$(wc -l < "$work/nonhg")
-n_cxx=$(grep -c '^_Z' "$work/nonhg" || true)
-echo "install_check: libhexgrad.a exports $n_syms symbols; $n_non lack the hg_ prefix ($n_cxx of them C++, from mesh/image/dicom.cc):"
-grep -v '^_Z' "$work/nonhg" | sed 's/_.*//' | sort | uniq -c | sort -rn | awk '{printf "  %s_* %d", $2, $1} END {print ""}'
-nm -D --defined-only "$prefix/lib/libhexgrad.so" | awk '{print $3}' | grep -v -e '^hg_' -e '^HG_' -e '^_init$' -e '^_fini$' |
-  wc -l | xargs printf 'install_check: libhexgrad.so exports %s dynamic symbols without hg_\n'
-find "$prefix/include/hexgrad" -name '*.h' -exec cat {} + |
-  grep -o -E '^typedef (struct|enum|union)?[^;({]*\b[A-Za-z_][A-Za-z0-9_]*;|^typedef .*\} *[A-Za-z_][A-Za-z0-9_]*;' |
-  grep -o -E '[A-Za-z_][A-Za-z0-9_]*;$' | tr -d ';' | grep -v '^hg_' | sort -u > "$work/types" || true
-find "$prefix/include/hexgrad" -name '*.h' -exec cat {} + |
-  grep -o -E '^\} *[A-Za-z_][A-Za-z0-9_]*;' | grep -o -E '[A-Za-z_][A-Za-z0-9_]*' | grep -v '^hg_' |
-  sort -u >> "$work/types" || true
-sort -u "$work/types" -o "$work/types"
-echo "install_check: $(wc -l < "$work/types") public types lack the hg_ prefix: $(tr '\n' ' ' < "$work/types")"
+# ---- names: every exported symbol, public type, enum constant and macro carries the hg_ prefix ----
+# libhexgrad.a: the symbols its objects define for other objects to see (global or weak, default
+# visibility). The one allowance: weak instances of the C++ standard library's templates that
+# mesh/image/dicom.o (DCMTK's API is C++) cannot hide, since libstdc++ declares namespace std visible;
+# vague linkage, so a program's own copy of the same instance wins and nothing can clash.
+readelf -sW "$prefix/lib/libhexgrad.a" |
+  awk '$1 ~ /^[0-9]+:$/ && ($5 == "GLOBAL" || $5 == "WEAK" || $5 == "UNIQUE") &&
+       ($6 == "DEFAULT" || $6 == "PROTECTED") && $7 != "UND" && $4 != "FILE" && $4 != "SECTION" {print $5, $8}' |
+  sort -u > "$work/syms"
+awk '$2 !~ /^hg_/ && !($1 == "WEAK" && $2 ~ /^_Z(T[VIS])?(N[KVR]*)?St/) {print $2}' "$work/syms" > "$work/nonhg"
+n_std=$(awk '$2 !~ /^hg_/ && $1 == "WEAK" && $2 ~ /^_Z(T[VIS])?(N[KVR]*)?St/' "$work/syms" | wc -l)
+# libhexgrad.so: its dynamic symbol table (lib/hexgrad.map keeps only hg_*)
+nm -D --defined-only "$prefix/lib/libhexgrad.so" | awk '{print $NF}' | grep -v '^hg_' | sed 's/^/libhexgrad.so: /' >> "$work/nonhg" || true
+# the installed headers as a compiler reads them: typedef names, struct/union/enum tags they
+# define, enum constants (lower case must start hg_, upper case HG_), macros (HG_ or HEXGRAD_)
+find "$prefix/include/hexgrad" -name '*.h' | sort | sed "s|^$prefix/include/||; s|.*|#include <&>|" > "$work/all.c"
+cc -std=c11 -E -dD -I"$prefix/include" "$work/all.c" |
+  awk -v inc="\"$prefix/include/hexgrad/" '/^# [0-9]+ "/ {keep = index($3, inc) == 1; next} keep' > "$work/pub.i"
+grep -v '^#' "$work/pub.i" | perl -0777 -ne '
+  s/"(?:\\.|[^"\\])*"//g; s/\x27(?:\\.|[^\x27\\])*\x27//g;
+  my @t = /([A-Za-z_]\w*|\S)/g; my (@names, $depth, $start);
+  $depth = 0; $start = 0;
+  for (my $i = 0; $i < @t; $i++) {
+    my $x = $t[$i];
+    if ($x =~ /^(struct|union|enum)$/ && $t[$i+1] =~ /^[A-Za-z_]\w*$/ &&
+        ($t[$i+2] eq "{" || ($t[$start] eq "typedef" && $depth == 0))) { push @names, "tag $t[$i+1]"; }
+    if ($x eq "enum") {                       # its constants
+      my $j = $i + 1; $j++ while $j < @t && $t[$j] ne "{" && $t[$j] ne ";" && $t[$j] ne ")";
+      if ($t[$j] eq "{") { my $d = 0;
+        for (; $j < @t; $j++) { my $y = $t[$j];
+          if ($y =~ /^[{(\[]$/) { $d++ } elsif ($y =~ /^[})\]]$/) { last if --$d == 0 }
+          elsif ($d == 1 && $y =~ /^[A-Za-z_]\w*$/ && $t[$j-1] =~ /^[{,]$/) { push @names, "enum-constant $y" } } }
+    }
+    if ($x eq "{" || $x eq "(" || $x eq "[") { $depth++ } elsif ($x eq "}" || $x eq ")" || $x eq "]") { $depth-- }
+    elsif ($x eq ";" && $depth == 0) {
+      if ($t[$start] eq "typedef") {           # typedef ... NAME;  typedef R (*NAME)(...);
+        my ($name, $d) = (undef, 0);
+        for (my $k = $start; $k < $i; $k++) { my $y = $t[$k];
+          if ($y =~ /^[{(\[]$/) { $d++ } elsif ($y =~ /^[})\]]$/) { $d-- }
+          elsif ($d == 1 && $y eq "*" && $t[$k-1] eq "(" && $t[$k+2] eq ")" && !defined $name) { $name = $t[$k+1] } }
+        if (!defined $name) { my $k = $i - 1; while ($t[$k] eq "]") { $k-- while $t[$k] ne "["; $k-- } $name = $t[$k] }
+        push @names, "type $name";
+      }
+      $start = $i + 1;
+    } elsif ($x eq "}" && $depth == 0) { $start = $i + 1 unless $t[$start] eq "typedef" }
+  }
+  my %seen; print "$_\n" for grep { !$seen{$_}++ } @names;
+' > "$work/decls"
+# (the #define lines of the hexgrad headers themselves, which cc -E -dD keeps in place)
+sed -n 's/^#define \([A-Za-z_][A-Za-z0-9_]*\).*/macro \1/p' "$work/pub.i" | sort -u >> "$work/decls"
+awk '($1 == "macro" || ($1 == "enum-constant" && $2 ~ /^[A-Z0-9_]+$/)) && $2 !~ /^(HG|HEXGRAD)_/ {print $1 ": " $2; next}
+     $1 != "macro" && !($1 == "enum-constant" && $2 ~ /^[A-Z0-9_]+$/) && $2 !~ /^hg_/ {print $1 ": " $2}' "$work/decls" >> "$work/nonhg"
+n_syms=$(wc -l < "$work/syms")
+echo "install_check: libhexgrad.a exports $n_syms symbols ($n_std of them weak C++ standard-library template instances from mesh/image/dicom.o); libhexgrad.so $(nm -D --defined-only "$prefix/lib/libhexgrad.so" | wc -l); the installed headers declare $(wc -l < "$work/decls") public names"
 if [ -n "${HG_INSTALL_CHECK_LIST:-}" ]; then cp "$work/nonhg" "$HG_INSTALL_CHECK_LIST"; fi
+if [ -s "$work/nonhg" ]; then
+  sed 's/^/  /' "$work/nonhg" >&2
+  fail "$(wc -l < "$work/nonhg") exported symbols or public names lack the hg_ (HG_) prefix (listed above)"
+fi
+echo "install_check: every exported symbol, public type, enum constant and macro has the hg_ / HG_ prefix"
 
 # ---- uninstall ----
 make -s uninstall PREFIX="$prefix" >/dev/null

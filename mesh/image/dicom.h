@@ -22,6 +22,8 @@
 #define HG_MESH_DICOM_H
 #ifdef __cplusplus
 extern "C" {  /* volume.h is C: its functions keep C linkage when included from C++ */
+/* dicom.cc is compiled with -fvisibility=hidden: what this header declares is visible */
+#pragma GCC visibility push(default)
 #endif
 #include "volume.h"
 
@@ -31,6 +33,7 @@ hg_volume *hg_volume_read_dicom(const char *path);
 int hg_volume_is_dicom(const char *path);
 
 #ifdef __cplusplus
+#pragma GCC visibility pop
 }
 #endif
 #endif
