@@ -7,15 +7,15 @@
 #include "tensor/geom3.h"
 
 int hg_mesh_block_check(const hg_mesh *m, const hg_mesh_block *b) {
-    if (!m || !b) return hg_fail("mesh_block: NULL mesh or block");
+    if (!m || !b) return hg_fail("hg_mesh_block: NULL mesh or block");
     if (b->nu < 2 || b->nv < 2 || b->layers < 1 || (b->periodic_u && b->nu < 3))
-        return hg_fail("mesh_block: bad grid %d x %d x %d layers%s (need nu, nv >= 2, layers >= 1, "
+        return hg_fail("hg_mesh_block: bad grid %d x %d x %d layers%s (need nu, nv >= 2, layers >= 1, "
                        "nu >= 3 when periodic)", b->nu, b->nv, b->layers,
                        b->periodic_u ? " (periodic in u)" : "");
-    if (m->type != HG_MESH_HEX8) return hg_fail("mesh_block: mesh is %s, not hex8", hg_mesh_elem_type_name(m->type));
+    if (m->type != HG_MESH_HEX8) return hg_fail("hg_mesh_block: mesh is %s, not hex8", hg_mesh_elem_type_name(m->type));
     if (b->node0 < 0 || b->elem0 < 0 || b->node0 + hg_mesh_block_n_nodes(b) > m->n_nodes ||
         b->elem0 + hg_mesh_block_n_elems(b) > m->n_elems)
-        return hg_fail("mesh_block: block (%lld nodes at %lld, %lld hexes at %lld) does not fit the "
+        return hg_fail("hg_mesh_block: block (%lld nodes at %lld, %lld hexes at %lld) does not fit the "
                        "mesh (%lld nodes, %lld hexes)", (long long)hg_mesh_block_n_nodes(b),
                        (long long)b->node0, (long long)hg_mesh_block_n_elems(b), (long long)b->elem0,
                        (long long)m->n_nodes, (long long)m->n_elems);
@@ -39,7 +39,7 @@ static void grid_tangents(int nu, int nv, bool periodic_u, const double *p, int 
 
 int hg_mesh_grid_normals(int nu, int nv, bool periodic_u, const double *p, double *n) {
     if (nu < 2 || nv < 2 || (periodic_u && nu < 3))
-        return hg_fail("mesh_grid_normals: bad grid %d x %d", nu, nv);
+        return hg_fail("hg_mesh_grid_normals: bad grid %d x %d", nu, nv);
     for (int j = 0; j < nv; j++)
         for (int i = 0; i < nu; i++) {
             double tu[3], tv[3], c[3];
@@ -47,7 +47,7 @@ int hg_mesh_grid_normals(int nu, int nv, bool periodic_u, const double *p, doubl
             hg_cross3(tu, tv, c);
             double len = sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2]);
             if (!(len > 0) || !isfinite(len))
-                return hg_fail("mesh_grid_normals: no normal at grid point (%d, %d): degenerate "
+                return hg_fail("hg_mesh_grid_normals: no normal at grid point (%d, %d): degenerate "
                                "or non-finite neighbours", i, j);
             double *o = n + 3 * ((int64_t)j * nu + i);
             o[0] = c[0] / len; o[1] = c[1] / len; o[2] = c[2] / len;
@@ -58,20 +58,20 @@ int hg_mesh_grid_normals(int nu, int nv, bool periodic_u, const double *p, doubl
 int hg_mesh_block_extrude(hg_mesh *m, hg_mesh_block *b, const double *base, const double *dir,
                           const double *frac) {
     if (hg_mesh_block_check(m, b)) return -1;
-    if (!base || !dir) return hg_fail("mesh_block_extrude: NULL base or direction grid");
+    if (!base || !dir) return hg_fail("hg_mesh_block_extrude: NULL base or direction grid");
     int nu = b->nu, nv = b->nv, L = b->layers;
     int64_t ng = (int64_t)nu * nv;
     for (int64_t k = 0; k < 3 * ng; k++)
         if (!isfinite(base[k]) || !isfinite(dir[k]))
-            return hg_fail("mesh_block_extrude: non-finite %s at grid point %lld",
+            return hg_fail("hg_mesh_block_extrude: non-finite %s at grid point %lld",
                            isfinite(base[k]) ? "direction" : "base point", (long long)(k / 3));
     if (frac) {
         if (frac[0] != 0.0 || frac[L] != 1.0)
-            return hg_fail("mesh_block_extrude: layer fractions must run from 0 to 1 (got %g .. %g)",
+            return hg_fail("hg_mesh_block_extrude: layer fractions must run from 0 to 1 (got %g .. %g)",
                            frac[0], frac[L]);
         for (int l = 0; l < L; l++)
             if (!(frac[l + 1] > frac[l]))
-                return hg_fail("mesh_block_extrude: layer fractions not increasing at layer %d", l);
+                return hg_fail("hg_mesh_block_extrude: layer fractions not increasing at layer %d", l);
     }
     /* Orientation: which way round the base quads must be walked for positive hexes. */
     int64_t votes = 0;
@@ -161,7 +161,7 @@ int hg_mesh_block_add_surface(hg_mesh *m, const hg_mesh_block *b, hg_mesh_block_
     int8_t *face = malloc((size_t)(n ? n : 1));
     if (!elem || !face) {
         free(elem); free(face);
-        return hg_fail("mesh_block_add_surface: out of memory");
+        return hg_fail("hg_mesh_block_add_surface: out of memory");
     }
     hg_mesh_block_side_faces(b, side, elem, face);
     int rc = hg_mesh_add_surface(m, name, elem, face, n);
@@ -174,7 +174,7 @@ int hg_mesh_block_add_side_nset(hg_mesh *m, const hg_mesh_block *b, hg_mesh_bloc
     int nu = b->nu, nv = b->nv, L = b->layers;
     int64_t cap = (int64_t)(nu > nv ? nu : nv) * (L + 1) + (int64_t)nu * nv;
     int64_t *ids = malloc((size_t)cap * sizeof *ids), n = 0;
-    if (!ids) return hg_fail("mesh_block_add_side_nset: out of memory");
+    if (!ids) return hg_fail("hg_mesh_block_add_side_nset: out of memory");
     switch (side) {
     case HG_MESH_SIDE_BASE:
     case HG_MESH_SIDE_TOP:
@@ -202,7 +202,7 @@ hg_mesh *hg_mesh_extrude_grid(int nu, int nv, bool periodic_u, int layers, const
                               const double *dir, const double *frac) {
     hg_mesh_block b = {.nu = nu, .nv = nv, .layers = layers, .periodic_u = periodic_u};
     if (nu < 2 || nv < 2 || layers < 1 || (periodic_u && nu < 3)) {
-        hg_fail("mesh_extrude_grid: bad grid %d x %d x %d layers", nu, nv, layers);
+        hg_fail("hg_mesh_extrude_grid: bad grid %d x %d x %d layers", nu, nv, layers);
         return NULL;
     }
     hg_mesh *m = hg_mesh_new(hg_mesh_block_n_nodes(&b), HG_MESH_HEX8, hg_mesh_block_n_elems(&b));
@@ -210,7 +210,7 @@ hg_mesh *hg_mesh_extrude_grid(int nu, int nv, bool periodic_u, int layers, const
     if (hg_mesh_block_extrude(m, &b, base, dir, frac)) goto fail;
     int64_t ne = m->n_elems;
     int64_t *all = malloc((size_t)ne * sizeof *all);
-    if (!all) { hg_fail("mesh_extrude_grid: out of memory"); goto fail; }
+    if (!all) { hg_fail("hg_mesh_extrude_grid: out of memory"); goto fail; }
     for (int64_t e = 0; e < ne; e++) all[e] = e;
     int rc = hg_mesh_add_elset(m, "block", all, ne);
     free(all);

@@ -740,7 +740,7 @@ static void write_ids(FILE *f, const int64_t *idx, int64_t n, const int64_t *fil
 }
 
 int hg_mesh_write_inp_stream(FILE *f, const hg_mesh *m, const char *path, const hg_mesh_inp_opts *opts) {
-    if (!f || !m || !path) return hg_fail("mesh_write_inp_stream: NULL file, mesh or path");
+    if (!f || !m || !path) return hg_fail("hg_mesh_write_inp_stream: NULL file, mesh or path");
     const char *ename = opts && opts->elem_name ? opts->elem_name
                         : m->elem_name[0] ? m->elem_name : default_elem_name(m->type);
     if (m->type == HG_MESH_POINTS || !ename) return hg_fail("%s: cannot write a point cloud as .inp", path);
@@ -793,7 +793,7 @@ int hg_mesh_write_inp_stream(FILE *f, const hg_mesh *m, const char *path, const 
 }
 
 int hg_mesh_write_inp(const hg_mesh *m, const char *path, const hg_mesh_inp_opts *opts) {
-    if (!m || !path) return hg_fail("mesh_write_inp: NULL mesh or path");
+    if (!m || !path) return hg_fail("hg_mesh_write_inp: NULL mesh or path");
     hg_afile out;
     if (!hg_afile_open(&out, path, "w")) return -1;
     if (hg_mesh_write_inp_stream(out.f, m, path, opts)) {

@@ -12,16 +12,16 @@ const char *hg_mesh_elem_type_name(hg_mesh_elem_type t) {
 
 hg_mesh *hg_mesh_new(int64_t n_nodes, hg_mesh_elem_type type, int64_t n_elems) {
     if (n_nodes < 0 || n_elems < 0 || (unsigned)type > HG_MESH_POINTS) {
-        hg_fail("mesh_new: bad sizes (%lld nodes, %lld elements) or type %d", (long long)n_nodes,
+        hg_fail("hg_mesh_new: bad sizes (%lld nodes, %lld elements) or type %d", (long long)n_nodes,
                 (long long)n_elems, (int)type);
         return NULL;
     }
     if (type == HG_MESH_POINTS && n_elems) {
-        hg_fail("mesh_new: a point cloud has no elements (%lld given)", (long long)n_elems);
+        hg_fail("hg_mesh_new: a point cloud has no elements (%lld given)", (long long)n_elems);
         return NULL;
     }
     hg_mesh *m = calloc(1, sizeof *m);
-    if (!m) { hg_fail("mesh_new: out of memory"); return NULL; }
+    if (!m) { hg_fail("hg_mesh_new: out of memory"); return NULL; }
     m->n_nodes = n_nodes;
     m->type = type;
     m->n_elems = n_elems;
@@ -31,7 +31,7 @@ hg_mesh *hg_mesh_new(int64_t n_nodes, hg_mesh_elem_type type, int64_t n_elems) {
     m->elems = calloc((size_t)(n_idx > 0 ? n_idx : 1), sizeof(int64_t));
     if (!m->nodes || !m->elems) {
         hg_mesh_free(m);
-        hg_fail("mesh_new: out of memory for %lld nodes, %lld elements", (long long)n_nodes,
+        hg_fail("hg_mesh_new: out of memory for %lld nodes, %lld elements", (long long)n_nodes,
                 (long long)n_elems);
         return NULL;
     }
@@ -89,7 +89,7 @@ hg_mesh *hg_mesh_clone(const hg_mesh *m) {
     }
     return c;
 oom:
-    hg_fail("mesh_clone: out of memory");
+    hg_fail("hg_mesh_clone: out of memory");
 fail:
     hg_mesh_free(c);
     return NULL;
@@ -149,18 +149,18 @@ static int faces_of(hg_mesh_elem_type t) {
 }
 
 int hg_mesh_add_surface(hg_mesh *m, const char *name, const int64_t *elem, const int8_t *face, int64_t n) {
-    if (!name || !*name) return hg_fail("mesh_add_surface: empty name");
-    if (n < 0 || (n && (!elem || !face))) return hg_fail("mesh_add_surface '%s': bad arrays", name);
+    if (!name || !*name) return hg_fail("hg_mesh_add_surface: empty name");
+    if (n < 0 || (n && (!elem || !face))) return hg_fail("hg_mesh_add_surface '%s': bad arrays", name);
     for (int64_t i = 0; i < n; i++) {
         if (elem[i] < 0 || elem[i] >= m->n_elems)
-            return hg_fail("mesh_add_surface '%s': element %lld out of range [0, %lld)", name,
+            return hg_fail("hg_mesh_add_surface '%s': element %lld out of range [0, %lld)", name,
                            (long long)elem[i], (long long)m->n_elems);
         if (face[i] < 1 || face[i] > faces_of(m->type))
-            return hg_fail("mesh_add_surface '%s': face %d not in 1..%d for %s", name, face[i],
+            return hg_fail("hg_mesh_add_surface '%s': face %d not in 1..%d for %s", name, face[i],
                            faces_of(m->type), hg_mesh_elem_type_name(m->type));
     }
     hg_mesh_surface *grown = realloc(m->surfaces, (size_t)(m->n_surfaces + 1) * sizeof *grown);
-    if (!grown) return hg_fail("mesh_add_surface: out of memory");
+    if (!grown) return hg_fail("hg_mesh_add_surface: out of memory");
     m->surfaces = grown;
     hg_mesh_surface *s = &grown[m->n_surfaces];
     s->name = dup_mem(name, strlen(name) + 1);
@@ -171,7 +171,7 @@ int hg_mesh_add_surface(hg_mesh *m, const char *name, const int64_t *elem, const
         free(s->name);
         free(s->elem);
         free(s->face);
-        return hg_fail("mesh_add_surface: out of memory");
+        return hg_fail("hg_mesh_add_surface: out of memory");
     }
     m->n_surfaces++;
     return 0;
@@ -184,7 +184,7 @@ const hg_mesh_surface *hg_mesh_find_surface(const hg_mesh *m, const char *name) 
 }
 
 int hg_mesh_bbox(const hg_mesh *m, double lo[3], double hi[3]) {
-    if (!m || m->n_nodes <= 0) return hg_fail("mesh_bbox: no nodes");
+    if (!m || m->n_nodes <= 0) return hg_fail("hg_mesh_bbox: no nodes");
     for (int d = 0; d < 3; d++) lo[d] = hi[d] = m->nodes[d];
     for (int64_t i = 1; i < m->n_nodes; i++)
         for (int d = 0; d < 3; d++) {

@@ -85,20 +85,20 @@ double hg_mesh_tet_scaled_jacobian(const double p[4][3]) {
 }
 
 int hg_mesh_quality(const hg_mesh *m, hg_mesh_quality_metric metric, double *out) {
-    if (!m) return hg_fail("mesh_quality: NULL mesh");
+    if (!m) return hg_fail("hg_mesh_quality: NULL mesh");
     if (metric != HG_MESH_Q_SCALED_JACOBIAN && metric != HG_MESH_Q_SKEW)
-        return hg_fail("mesh_quality: unknown metric %d", (int)metric);
+        return hg_fail("hg_mesh_quality: unknown metric %d", (int)metric);
     if (m->type == HG_MESH_TET4 && metric == HG_MESH_Q_SKEW)
-        return hg_fail("mesh_quality: skew is defined for hexes only (mesh is tet4)");
+        return hg_fail("hg_mesh_quality: skew is defined for hexes only (mesh is tet4)");
     if (m->type != HG_MESH_HEX8 && m->type != HG_MESH_TET4)
-        return hg_fail("mesh_quality: hex8 or tet4 mesh needed (got %s)", hg_mesh_elem_type_name(m->type));
+        return hg_fail("hg_mesh_quality: hex8 or tet4 mesh needed (got %s)", hg_mesh_elem_type_name(m->type));
     int npe = hg_mesh_nodes_per_elem(m->type);
     for (int64_t e = 0; e < m->n_elems; e++) {
         double p[8][3];
         for (int k = 0; k < npe; k++) {
             int64_t v = m->elems[e * npe + k];
             if (v < 0 || v >= m->n_nodes)
-                return hg_fail("mesh_quality: element %lld uses node %lld of %lld", (long long)e,
+                return hg_fail("hg_mesh_quality: element %lld uses node %lld of %lld", (long long)e,
                                (long long)v, (long long)m->n_nodes);
             memcpy(p[k], m->nodes + 3 * v, sizeof p[k]);
         }
@@ -135,7 +135,7 @@ hg_mesh_stats hg_mesh_stats_of(const double *values, const int64_t *ids, int64_t
 
 int hg_mesh_quality_summaries(const hg_mesh *m, hg_mesh_quality_metric metric, hg_mesh_quality_summary *rows) {
     double *q = malloc((size_t)(m->n_elems ? m->n_elems : 1) * sizeof *q);
-    if (!q) return hg_fail("mesh_quality_summaries: out of memory");
+    if (!q) return hg_fail("hg_mesh_quality_summaries: out of memory");
     if (hg_mesh_quality(m, metric, q)) {
         free(q);
         return -1;
@@ -155,7 +155,7 @@ int hg_mesh_quality_print(FILE *f, const hg_mesh *m) {
     hg_mesh_quality_summary *sj = malloc((size_t)n * sizeof *sj), *sk = malloc((size_t)n * sizeof *sk);
     int rc = -1;
     bool hex = m->type == HG_MESH_HEX8;
-    if (!sj || !sk) { hg_fail("mesh_quality_print: out of memory"); goto done; }
+    if (!sj || !sk) { hg_fail("hg_mesh_quality_print: out of memory"); goto done; }
     if (hg_mesh_quality_summaries(m, HG_MESH_Q_SCALED_JACOBIAN, sj) < 0) goto done;
     if (hex && hg_mesh_quality_summaries(m, HG_MESH_Q_SKEW, sk) < 0) goto done;
     fprintf(f, "%-16s %9s  %-22s %-22s %9s %9s\n", "set", "elements", "1-SJ mean (std)",

@@ -53,12 +53,12 @@ static int elem_edges(hg_mesh_elem_type t, const int (**e)[2]) {
 
 int64_t *hg_mesh_edges(const hg_mesh *m, int64_t *n_edges) {
     *n_edges = 0;
-    if (!m) { hg_fail("mesh_edges: NULL mesh"); return NULL; }
-    if (m->n_nodes >= ((int64_t)1 << 32)) { hg_fail("mesh_edges: too many nodes"); return NULL; }
+    if (!m) { hg_fail("hg_mesh_edges: NULL mesh"); return NULL; }
+    if (m->n_nodes >= ((int64_t)1 << 32)) { hg_fail("hg_mesh_edges: too many nodes"); return NULL; }
     const int (*le)[2];
     int ne = elem_edges(m->type, &le), npe = hg_mesh_nodes_per_elem(m->type);
     int64_t total = m->n_elems * ne;
-    uint64_t *keys = xmalloc((size_t)total * sizeof *keys, "mesh_edges");
+    uint64_t *keys = xmalloc((size_t)total * sizeof *keys, "hg_mesh_edges");
     if (!keys) return NULL;
     /* Pack (min, max) into one 64-bit key: sorting keys sorts rows lexicographically. */
     for (int64_t e = 0; e < m->n_elems; e++) {
@@ -72,7 +72,7 @@ int64_t *hg_mesh_edges(const hg_mesh *m, int64_t *n_edges) {
     int64_t n = 0;
     for (int64_t i = 0; i < total; i++)
         if (i == 0 || keys[i] != keys[i - 1]) keys[n++] = keys[i];
-    int64_t *out = xmalloc((size_t)n * 2 * sizeof *out, "mesh_edges");
+    int64_t *out = xmalloc((size_t)n * 2 * sizeof *out, "hg_mesh_edges");
     if (out) {
         for (int64_t i = 0; i < n; i++) {
             out[2 * i] = (int64_t)(keys[i] >> 32);
@@ -89,10 +89,10 @@ int64_t *hg_mesh_edges(const hg_mesh *m, int64_t *n_edges) {
 int64_t *hg_mesh_hex_to_tets(const hg_mesh *m, int64_t *n_tets) {
     *n_tets = 0;
     if (!m || m->type != HG_MESH_HEX8) {
-        hg_fail("mesh_hex_to_tets: a hex8 mesh is needed (got %s)", m ? hg_mesh_elem_type_name(m->type) : "NULL");
+        hg_fail("hg_mesh_hex_to_tets: a hex8 mesh is needed (got %s)", m ? hg_mesh_elem_type_name(m->type) : "NULL");
         return NULL;
     }
-    int64_t *t = xmalloc((size_t)m->n_elems * 24 * sizeof *t, "mesh_hex_to_tets");
+    int64_t *t = xmalloc((size_t)m->n_elems * 24 * sizeof *t, "hg_mesh_hex_to_tets");
     if (!t) return NULL;
     for (int64_t e = 0; e < m->n_elems; e++)
         for (int k = 0; k < 6; k++)
@@ -111,12 +111,12 @@ hg_mesh *hg_mesh_tetrahedralize(const hg_mesh *m) {
     memcpy(o->elems, t, (size_t)nt * 4 * sizeof(int64_t));
     free(t);
     if (m->node_ids) {
-        if (!(o->node_ids = xmalloc((size_t)m->n_nodes * sizeof(int64_t), "mesh_tetrahedralize"))) goto fail;
+        if (!(o->node_ids = xmalloc((size_t)m->n_nodes * sizeof(int64_t), "hg_mesh_tetrahedralize"))) goto fail;
         memcpy(o->node_ids, m->node_ids, (size_t)m->n_nodes * sizeof(int64_t));
     }
     for (int s = 0; s < m->n_elsets; s++) {
         const hg_mesh_set *es = &m->elsets[s];
-        int64_t *ids = xmalloc((size_t)es->n * 6 * sizeof *ids, "mesh_tetrahedralize");
+        int64_t *ids = xmalloc((size_t)es->n * 6 * sizeof *ids, "hg_mesh_tetrahedralize");
         if (!ids) goto fail;
         for (int64_t i = 0; i < es->n; i++)
             for (int k = 0; k < 6; k++) ids[6 * i + k] = 6 * es->ids[i] + k;
@@ -162,7 +162,7 @@ int hg_mesh_face_nodes(const hg_mesh *m, int64_t e, int face, int64_t nodes[4]) 
     int local[4];
     int n = hg_mesh_face_local(m->type, face, local);
     if (n < 0 || e < 0 || e >= m->n_elems) {
-        return hg_fail("mesh_face_nodes: no face %d of element %lld in a %s mesh of %lld elements",
+        return hg_fail("hg_mesh_face_nodes: no face %d of element %lld in a %s mesh of %lld elements",
                        face, (long long)e, hg_mesh_elem_type_name(m->type), (long long)m->n_elems);
     }
     const int64_t *c = m->elems + e * hg_mesh_nodes_per_elem(m->type);
@@ -211,17 +211,17 @@ void hg_mesh_surface_clear(hg_mesh_surface *s) {
 int hg_mesh_boundary_surface(const hg_mesh *m, const hg_mesh_set *elset, hg_mesh_surface *out) {
     memset(out, 0, sizeof *out);
     if (!m || (m->type != HG_MESH_HEX8 && m->type != HG_MESH_TET4))
-        return hg_fail("mesh_boundary_faces: a hex8 or tet4 mesh is needed (got %s)",
+        return hg_fail("hg_mesh_boundary_surface: a hex8 or tet4 mesh is needed (got %s)",
                        m ? hg_mesh_elem_type_name(m->type) : "NULL");
     int nf = hg_mesh_n_faces(m->type);
     int64_t ne = elset ? elset->n : m->n_elems;
-    face_rec *f = xmalloc((size_t)(ne * nf) * sizeof *f, "mesh_boundary_faces");
+    face_rec *f = xmalloc((size_t)(ne * nf) * sizeof *f, "hg_mesh_boundary_surface");
     if (!f) return -1;
     for (int64_t i = 0; i < ne; i++) {
         int64_t e = elset ? elset->ids[i] : i;
         if (e < 0 || e >= m->n_elems) {
             free(f);
-            return hg_fail("mesh_boundary_faces: element %lld out of range", (long long)e);
+            return hg_fail("hg_mesh_boundary_surface: element %lld out of range", (long long)e);
         }
         for (int k = 0; k < nf; k++) {
             face_rec *r = &f[i * nf + k];
@@ -243,8 +243,8 @@ int hg_mesh_boundary_surface(const hg_mesh *m, const hg_mesh_set *elset, hg_mesh
         i = j;
     }
     qsort(f, (size_t)kept, sizeof *f, cmp_face_pos);
-    out->elem = xmalloc((size_t)kept * sizeof *out->elem, "mesh_boundary_faces");
-    out->face = xmalloc((size_t)kept, "mesh_boundary_faces");
+    out->elem = xmalloc((size_t)kept * sizeof *out->elem, "hg_mesh_boundary_surface");
+    out->face = xmalloc((size_t)kept, "hg_mesh_boundary_surface");
     if (!out->elem || !out->face) {
         free(f);
         hg_mesh_surface_clear(out);
@@ -268,26 +268,26 @@ int hg_mesh_add_boundary_surface(hg_mesh *m, const char *name, const hg_mesh_set
 
 hg_mesh *hg_mesh_extract_surface(const hg_mesh *m, const hg_mesh_surface *s, int64_t **vol_nodes) {
     if (vol_nodes) *vol_nodes = NULL;
-    if (!m || !s) { hg_fail("mesh_extract_surface: NULL mesh or surface"); return NULL; }
+    if (!m || !s) { hg_fail("hg_mesh_extract_surface: NULL mesh or surface"); return NULL; }
     if (m->type != HG_MESH_HEX8 && m->type != HG_MESH_TET4) {
-        hg_fail("mesh_extract_surface '%s': a hex8 or tet4 mesh is needed (got %s)",
+        hg_fail("hg_mesh_extract_surface '%s': a hex8 or tet4 mesh is needed (got %s)",
                 s->name ? s->name : "", hg_mesh_elem_type_name(m->type));
         return NULL;
     }
     int nv = m->type == HG_MESH_HEX8 ? 4 : 3;
-    int64_t *map = xmalloc((size_t)m->n_nodes * sizeof *map, "mesh_extract_surface");
-    int64_t *back = xmalloc((size_t)(s->n * nv) * sizeof *back, "mesh_extract_surface");
+    int64_t *map = xmalloc((size_t)m->n_nodes * sizeof *map, "hg_mesh_extract_surface");
+    int64_t *back = xmalloc((size_t)(s->n * nv) * sizeof *back, "hg_mesh_extract_surface");
     hg_mesh *o = NULL;
     if (!map || !back) goto done;
     for (int64_t i = 0; i < m->n_nodes; i++) map[i] = -1;
     int64_t nn = 0;
-    int64_t (*fn)[4] = xmalloc((size_t)s->n * sizeof *fn, "mesh_extract_surface");
+    int64_t (*fn)[4] = xmalloc((size_t)s->n * sizeof *fn, "hg_mesh_extract_surface");
     if (!fn) goto done;
     for (int64_t f = 0; f < s->n; f++) {
         if (hg_mesh_face_nodes(m, s->elem[f], s->face[f], fn[f]) < 0) {
             char why[256];
             snprintf(why, sizeof why, "%s", hg_error());
-            hg_fail("mesh_extract_surface '%s': face %lld: %s", s->name ? s->name : "", (long long)f, why);
+            hg_fail("hg_mesh_extract_surface '%s': face %lld: %s", s->name ? s->name : "", (long long)f, why);
             free(fn);
             goto done;
         }
@@ -333,19 +333,19 @@ static int64_t *marked(const unsigned char *mark, int64_t n_all, int64_t *n, con
 int64_t *hg_mesh_elset_nodes(const hg_mesh *m, const hg_mesh_set *elset, int64_t *n) {
     *n = 0;
     unsigned char *mark = calloc((size_t)(m->n_nodes ? m->n_nodes : 1), 1);
-    if (!mark) { hg_fail("mesh_elset_nodes: out of memory"); return NULL; }
+    if (!mark) { hg_fail("hg_mesh_elset_nodes: out of memory"); return NULL; }
     int npe = hg_mesh_nodes_per_elem(m->type);
     int64_t ne = elset ? elset->n : m->n_elems;
     for (int64_t i = 0; i < ne; i++) {
         int64_t e = elset ? elset->ids[i] : i;
         if (e < 0 || e >= m->n_elems) {
             free(mark);
-            hg_fail("mesh_elset_nodes: element %lld out of range", (long long)e);
+            hg_fail("hg_mesh_elset_nodes: element %lld out of range", (long long)e);
             return NULL;
         }
         for (int k = 0; k < npe; k++) mark[m->elems[e * npe + k]] = 1;
     }
-    int64_t *ids = marked(mark, m->n_nodes, n, "mesh_elset_nodes");
+    int64_t *ids = marked(mark, m->n_nodes, n, "hg_mesh_elset_nodes");
     free(mark);
     return ids;
 }
@@ -353,14 +353,14 @@ int64_t *hg_mesh_elset_nodes(const hg_mesh *m, const hg_mesh_set *elset, int64_t
 int64_t *hg_mesh_surface_nodes(const hg_mesh *m, const hg_mesh_surface *s, int64_t *n) {
     *n = 0;
     unsigned char *mark = calloc((size_t)(m->n_nodes ? m->n_nodes : 1), 1);
-    if (!mark) { hg_fail("mesh_surface_nodes: out of memory"); return NULL; }
+    if (!mark) { hg_fail("hg_mesh_surface_nodes: out of memory"); return NULL; }
     for (int64_t f = 0; f < s->n; f++) {
         int64_t nodes[4];
         int nv = hg_mesh_face_nodes(m, s->elem[f], s->face[f], nodes);
         if (nv < 0) { free(mark); return NULL; }
         for (int k = 0; k < nv; k++) mark[nodes[k]] = 1;
     }
-    int64_t *ids = marked(mark, m->n_nodes, n, "mesh_surface_nodes");
+    int64_t *ids = marked(mark, m->n_nodes, n, "hg_mesh_surface_nodes");
     free(mark);
     return ids;
 }
@@ -369,7 +369,7 @@ int hg_mesh_elset_labels(const hg_mesh *m, const char *const *names, int n_names
     for (int64_t e = 0; e < m->n_elems; e++) out[e] = -1;
     for (int s = 0; s < n_names; s++) {
         const hg_mesh_set *es = hg_mesh_find_elset(m, names[s]);
-        if (!es) return hg_fail("mesh_elset_labels: no element set '%s'", names[s]);
+        if (!es) return hg_fail("hg_mesh_elset_labels: no element set '%s'", names[s]);
         for (int64_t i = 0; i < es->n; i++)
             if (out[es->ids[i]] < 0) out[es->ids[i]] = s;
     }
@@ -380,7 +380,7 @@ int hg_mesh_elset_labels(const hg_mesh *m, const char *const *names, int n_names
 
 /* Restrict an id list through map (old -> new, -1 dropped); *n_out the kept count. */
 static int64_t *remap_ids(const int64_t *ids, int64_t n, const int64_t *map, int64_t *n_out) {
-    int64_t *o = xmalloc((size_t)n * sizeof *o, "mesh_submesh");
+    int64_t *o = xmalloc((size_t)n * sizeof *o, "hg_mesh_submesh");
     if (!o) return NULL;
     int64_t c = 0;
     for (int64_t i = 0; i < n; i++)
@@ -391,12 +391,12 @@ static int64_t *remap_ids(const int64_t *ids, int64_t n, const int64_t *map, int
 
 hg_mesh *hg_mesh_submesh(const hg_mesh *m, const hg_mesh_set *elset, int64_t **vol_nodes) {
     if (vol_nodes) *vol_nodes = NULL;
-    if (!m || !elset) { hg_fail("mesh_submesh: NULL mesh or element set"); return NULL; }
+    if (!m || !elset) { hg_fail("hg_mesh_submesh: NULL mesh or element set"); return NULL; }
     int npe = hg_mesh_nodes_per_elem(m->type);
-    int64_t *el = xmalloc((size_t)elset->n * sizeof *el, "mesh_submesh");
-    int64_t *emap = xmalloc((size_t)m->n_elems * sizeof *emap, "mesh_submesh");
-    int64_t *nmap = xmalloc((size_t)m->n_nodes * sizeof *nmap, "mesh_submesh");
-    int64_t *back = xmalloc((size_t)(elset->n * npe) * sizeof *back, "mesh_submesh");
+    int64_t *el = xmalloc((size_t)elset->n * sizeof *el, "hg_mesh_submesh");
+    int64_t *emap = xmalloc((size_t)m->n_elems * sizeof *emap, "hg_mesh_submesh");
+    int64_t *nmap = xmalloc((size_t)m->n_nodes * sizeof *nmap, "hg_mesh_submesh");
+    int64_t *back = xmalloc((size_t)(elset->n * npe) * sizeof *back, "hg_mesh_submesh");
     hg_mesh *o = NULL;
     if (!el || !emap || !nmap || !back) goto done;
     memcpy(el, elset->ids, (size_t)elset->n * sizeof *el);
@@ -404,7 +404,7 @@ hg_mesh *hg_mesh_submesh(const hg_mesh *m, const hg_mesh_set *elset, int64_t **v
     int64_t ne = 0;
     for (int64_t i = 0; i < elset->n; i++) {
         if (el[i] < 0 || el[i] >= m->n_elems) {
-            hg_fail("mesh_submesh '%s': element %lld out of range", elset->name ? elset->name : "",
+            hg_fail("hg_mesh_submesh '%s': element %lld out of range", elset->name ? elset->name : "",
                     (long long)el[i]);
             goto done;
         }
@@ -423,8 +423,8 @@ hg_mesh *hg_mesh_submesh(const hg_mesh *m, const hg_mesh_set *elset, int64_t **v
     o = hg_mesh_new(nn, m->type, ne);
     if (!o) goto done;
     memcpy(o->elem_name, m->elem_name, sizeof o->elem_name);
-    o->node_ids = xmalloc((size_t)nn * sizeof(int64_t), "mesh_submesh");
-    o->elem_ids = xmalloc((size_t)ne * sizeof(int64_t), "mesh_submesh");
+    o->node_ids = xmalloc((size_t)nn * sizeof(int64_t), "hg_mesh_submesh");
+    o->elem_ids = xmalloc((size_t)ne * sizeof(int64_t), "hg_mesh_submesh");
     if (!o->node_ids || !o->elem_ids) goto fail;
     for (int64_t i = 0; i < nn; i++) {
         memcpy(o->nodes + 3 * i, m->nodes + 3 * back[i], 3 * sizeof(double));
@@ -452,8 +452,8 @@ hg_mesh *hg_mesh_submesh(const hg_mesh *m, const hg_mesh_set *elset, int64_t **v
     }
     for (int s = 0; s < m->n_surfaces; s++) {
         const hg_mesh_surface *sf = &m->surfaces[s];
-        int64_t *e2 = xmalloc((size_t)sf->n * sizeof *e2, "mesh_submesh");
-        int8_t *f2 = xmalloc((size_t)sf->n, "mesh_submesh");
+        int64_t *e2 = xmalloc((size_t)sf->n * sizeof *e2, "hg_mesh_submesh");
+        int8_t *f2 = xmalloc((size_t)sf->n, "hg_mesh_submesh");
         int64_t c = 0;
         int rc = -1;
         if (e2 && f2) {

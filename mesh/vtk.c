@@ -1233,7 +1233,7 @@ static bool ends_with(const char *s, const char *suffix) {
 }
 
 hg_mesh *hg_mesh_read(const char *path) {
-    if (!path) { hg_fail("mesh_read: NULL path"); return NULL; }
+    if (!path) { hg_fail("hg_mesh_read: NULL path"); return NULL; }
     if (ends_with(path, ".inp")) return hg_mesh_read_inp(path);
     if (ends_with(path, ".vtk")) return hg_mesh_read_vtk(path);
     if (ends_with(path, ".vtu") || ends_with(path, ".vtp")) return hg_mesh_read_vtu(path);
@@ -1242,7 +1242,7 @@ hg_mesh *hg_mesh_read(const char *path) {
 }
 
 int hg_mesh_write(const hg_mesh *m, const char *path, const hg_mesh_vtk_opts *opts) {
-    if (!path) return hg_fail("mesh_write: NULL path");
+    if (!path) return hg_fail("hg_mesh_write: NULL path");
     if (ends_with(path, ".inp")) return hg_mesh_write_inp(m, path, NULL);
     if (ends_with(path, ".vtk")) return hg_mesh_write_vtk(m, path, opts);
     if (ends_with(path, ".vtu")) return hg_mesh_write_vtu(m, path, opts);

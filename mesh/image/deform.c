@@ -9,16 +9,16 @@
 
 hg_bspline_field *hg_bspline_field_new(const double lo[3], const double hi[3], double spacing) {
     if (!(spacing > 0) || !isfinite(spacing)) {
-        hg_fail("bspline_field_new: spacing %g mm, expected > 0", spacing);
+        hg_fail("hg_bspline_field_new: spacing %g mm, expected > 0", spacing);
         return NULL;
     }
     hg_bspline_field *f = calloc(1, sizeof *f);
-    if (!f) { hg_fail("bspline_field_new: out of memory"); return NULL; }
+    if (!f) { hg_fail("hg_bspline_field_new: out of memory"); return NULL; }
     int64_t total = 3;
     for (int d = 0; d < 3; d++) {
         if (!(hi[d] >= lo[d]) || !isfinite(lo[d]) || !isfinite(hi[d])) {
             free(f);
-            hg_fail("bspline_field_new: box axis %d is [%g, %g]", d, lo[d], hi[d]);
+            hg_fail("hg_bspline_field_new: box axis %d is [%g, %g]", d, lo[d], hi[d]);
             return NULL;
         }
         f->origin[d] = lo[d] - spacing;
@@ -27,12 +27,12 @@ hg_bspline_field *hg_bspline_field_new(const double lo[3], const double hi[3], d
     }
     if (total > ((int64_t)1 << 28)) {
         free(f);
-        hg_fail("bspline_field_new: %lld coefficients is too many (spacing %g mm)", (long long)total, spacing);
+        hg_fail("hg_bspline_field_new: %lld coefficients is too many (spacing %g mm)", (long long)total, spacing);
         return NULL;
     }
     f->spacing = spacing;
     f->coef = calloc((size_t)total, sizeof(double));
-    if (!f->coef) { free(f); hg_fail("bspline_field_new: out of memory"); return NULL; }
+    if (!f->coef) { free(f); hg_fail("hg_bspline_field_new: out of memory"); return NULL; }
     return f;
 }
 
@@ -110,9 +110,9 @@ double hg_bspline_field_max_jacobian_norm(const hg_bspline_field *f, int per_cel
 }
 
 double hg_bspline_field_randomize(hg_bspline_field *f, hg_rng *r, double amplitude, double max_lipschitz) {
-    if (!f || !r) return hg_fail("bspline_field_randomize: no field or generator");
+    if (!f || !r) return hg_fail("hg_bspline_field_randomize: no field or generator");
     if (!(amplitude >= 0) || !(max_lipschitz > 0 && max_lipschitz < 1))
-        return hg_fail("bspline_field_randomize: amplitude %g mm and max_lipschitz %g, expected >= 0 and in (0, 1)",
+        return hg_fail("hg_bspline_field_randomize: amplitude %g mm and max_lipschitz %g, expected >= 0 and in (0, 1)",
                        amplitude, max_lipschitz);
     int64_t total = f->n[0] * f->n[1] * f->n[2] * 3;
     for (int64_t t = 0; t < total; t++) f->coef[t] = amplitude * hg_rng_normal(r);
@@ -121,7 +121,7 @@ double hg_bspline_field_randomize(hg_bspline_field *f, hg_rng *r, double amplitu
 
 double hg_bspline_field_limit_lipschitz(hg_bspline_field *f, double max_lipschitz) {
     if (!f || !(max_lipschitz > 0 && max_lipschitz < 1))
-        return hg_fail("bspline_field_limit_lipschitz: no field, or max_lipschitz %g not in (0, 1)", max_lipschitz);
+        return hg_fail("hg_bspline_field_limit_lipschitz: no field, or max_lipschitz %g not in (0, 1)", max_lipschitz);
     int64_t total = f->n[0] * f->n[1] * f->n[2] * 3;
     double L = hg_bspline_field_max_jacobian_norm(f, 4), scale = 1;
     if (L > max_lipschitz) {
@@ -219,7 +219,7 @@ int hg_bspline_field_invert(const hg_bspline_field *f, const double p[3], double
         }
     }
     memcpy(y, cur, sizeof cur);
-    return hg_fail("bspline_field_invert: no convergence to %g mm in %d steps at (%g, %g, %g)", tol, max_iter,
+    return hg_fail("hg_bspline_field_invert: no convergence to %g mm in %d steps at (%g, %g, %g)", tol, max_iter,
                    p[0], p[1], p[2]);
 }
 
@@ -232,7 +232,7 @@ int hg_bspline_field_invert_points(const hg_bspline_field *f, int64_t n, const d
         if (hg_bspline_field_invert(f, p, y, tol, max_iter) < 0) bad = 1;
         memcpy(out + 3 * t, y, sizeof y);
     }
-    if (bad) return hg_fail("bspline_field_invert_points: some points did not converge to %g mm in %d steps", tol, max_iter);
+    if (bad) return hg_fail("hg_bspline_field_invert_points: some points did not converge to %g mm in %d steps", tol, max_iter);
     return 0;
 }
 
@@ -246,7 +246,7 @@ void hg_bspline_field_apply_points(const hg_bspline_field *f, int64_t n, const d
 }
 
 int hg_volume_warp(const hg_volume *src, hg_volume *dst, const hg_bspline_field *f, double outside) {
-    if (!src || !dst || !f || !src->data || !dst->data) return hg_fail("volume_warp: missing volume or field");
+    if (!src || !dst || !f || !src->data || !dst->data) return hg_fail("hg_volume_warp: missing volume or field");
     /* (nz, ny, nx) voxels of dst */
     #pragma omp parallel for collapse(2) schedule(static)
     for (int64_t k = 0; k < dst->nz; k++)
@@ -265,7 +265,7 @@ hg_bspline_field *hg_deform_image_and_points(const hg_volume *src, hg_volume *ds
                                              double *pts_out, hg_rng *r, double spacing, double amplitude,
                                              double max_lipschitz, double outside) {
     if (!src || !dst || !src->data || !dst->data || (n > 0 && (!pts || !pts_out)) || !r) {
-        hg_fail("deform_image_and_points: missing volume, points or generator");
+        hg_fail("hg_deform_image_and_points: missing volume, points or generator");
         return NULL;
     }
     /* world bounding box of src's voxel centres */

@@ -245,7 +245,7 @@ extern "C" int hg_volume_is_dicom(const char *path) {
 }
 
 extern "C" hg_volume *hg_volume_read_dicom(const char *path) {
-    if (!path) return hg_fail("volume_read_dicom: no path"), nullptr;
+    if (!path) return hg_fail("hg_volume_read_dicom: no path"), nullptr;
     try {
         dcmtk_init();
         std::vector<std::string> files;

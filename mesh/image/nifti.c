@@ -345,7 +345,7 @@ static unsigned char *gzip_bytes(const unsigned char *const *parts, const size_t
 }
 
 int hg_volume_write_nifti(const hg_volume *v, const char *path) {
-    if (!v || !path) return hg_fail("volume_write_nifti: NULL volume or path");
+    if (!v || !path) return hg_fail("hg_volume_write_nifti: NULL volume or path");
     size_t plen = strlen(path);
     bool gz = plen > 7 && !strcmp(path + plen - 7, ".nii.gz");
     if (!gz && !(plen > 4 && !strcmp(path + plen - 4, ".nii")))

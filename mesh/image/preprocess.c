@@ -16,8 +16,8 @@ hg_prep_opts hg_prep_default_opts(void) {
 }
 
 int hg_prep_window(hg_volume *v, double lo, double hi) {
-    if (!v || !v->data) return hg_fail("prep_window: no volume");
-    if (!(hi > lo)) return hg_fail("prep_window: window [%g, %g] is empty", lo, hi);
+    if (!v || !v->data) return hg_fail("hg_prep_window: no volume");
+    if (!(hi > lo)) return hg_fail("hg_prep_window: window [%g, %g] is empty", lo, hi);
     int64_t n = v->nx * v->ny * v->nz;
     const double inv = 1.0 / (hi - lo);
     #pragma omp parallel for schedule(static)
@@ -35,7 +35,7 @@ int hg_prep_landmark_frame(const double lm[3][3], const double center[3], double
     double c[3], d1[3], d2[3], n[3], e[3];
     for (int q = 0; q < 3; q++) {
         if (!isfinite(lm[0][q]) || !isfinite(lm[1][q]) || !isfinite(lm[2][q]))
-            return hg_fail("prep_landmark_frame: landmark coordinates are not finite");
+            return hg_fail("hg_prep_landmark_frame: landmark coordinates are not finite");
         c[q] = (lm[0][q] + lm[1][q] + lm[2][q]) / 3;
         d1[q] = lm[1][q] - lm[0][q];
         d2[q] = lm[2][q] - lm[0][q];
@@ -43,14 +43,14 @@ int hg_prep_landmark_frame(const double lm[3][3], const double center[3], double
     hg_cross3(d1, d2, n);
     double scale = norm3(d1) * norm3(d2), nn = norm3(n);
     if (!(nn > 1e-6 * scale) || !(scale > 0))
-        return hg_fail("prep_landmark_frame: the three landmarks are collinear (or coincide)");
+        return hg_fail("hg_prep_landmark_frame: the three landmarks are collinear (or coincide)");
     for (int q = 0; q < 3; q++) n[q] /= nn;
     /* in-plane direction of the first landmark from the centroid */
     double r0[3] = {lm[0][0] - c[0], lm[0][1] - c[1], lm[0][2] - c[2]};
     double along = r0[0] * n[0] + r0[1] * n[1] + r0[2] * n[2];
     for (int q = 0; q < 3; q++) e[q] = r0[q] - along * n[q];
     double ne = norm3(e);
-    if (!(ne > 1e-9 * sqrt(scale))) return hg_fail("prep_landmark_frame: the first landmark sits at the centroid");
+    if (!(ne > 1e-9 * sqrt(scale))) return hg_fail("hg_prep_landmark_frame: the first landmark sits at the centroid");
     for (int q = 0; q < 3; q++) e[q] /= ne;
     /* scanner basis (e, n x e, n) -> aligned basis (a, z x a, z), a = (cos az, sin az, 0) */
     double f[3], a[3] = {cos(azimuth_rad), sin(azimuth_rad), 0}, z[3] = {0, 0, 1}, b[3];
@@ -79,7 +79,7 @@ int hg_prep_alignment(const double lm[3][3], const hg_prep_opts *o, double scann
         snprintf(msg, sizeof msg, "%s", hg_error());
         return hg_fail("reference landmarks: %s", msg);
     }
-    if (hg_affine4_invert(ref_to_canon, canon_to_ref)) return hg_fail("prep_alignment: singular reference frame");
+    if (hg_affine4_invert(ref_to_canon, canon_to_ref)) return hg_fail("hg_prep_alignment: singular reference frame");
     hg_affine4_mul(canon_to_ref, scan_to_canon, scanner_to_aligned);
     return 0;
 }
@@ -118,15 +118,15 @@ static double sample_trilinear(const hg_volume *v, const double ijk[3], int *ins
 hg_volume *hg_prep_resample(const hg_volume *in, const int64_t size[3], const double voxel_to_world[4][4],
                             double window_lo, double window_hi, int antialias, double *inside_fraction) {
     if (!in || !in->data || in->nx <= 0 || in->ny <= 0 || in->nz <= 0) {
-        hg_fail("prep_resample: empty input volume");
+        hg_fail("hg_prep_resample: empty input volume");
         return NULL;
     }
     if (!(window_hi > window_lo)) {
-        hg_fail("prep_resample: window [%g, %g] is empty", window_lo, window_hi);
+        hg_fail("hg_prep_resample: window [%g, %g] is empty", window_lo, window_hi);
         return NULL;
     }
     double in_inv[4][4], v2in[4][4];
-    if (hg_affine4_invert(in->affine, in_inv)) { hg_fail("prep_resample: the input's affine is singular"); return NULL; }
+    if (hg_affine4_invert(in->affine, in_inv)) { hg_fail("hg_prep_resample: the input's affine is singular"); return NULL; }
     hg_volume *out = hg_volume_new(size[0], size[1], size[2]);
     if (!out) return NULL;
     memcpy(out->affine, voxel_to_world, sizeof out->affine);
@@ -199,22 +199,22 @@ done:
 hg_volume *hg_prep_ct(const hg_volume *in, const double lm[3][3], const hg_prep_opts *o,
                       double voxel_to_scanner[4][4], double aligned_to_scanner[4][4]) {
     if (!in || !in->data || in->nx <= 0 || in->ny <= 0 || in->nz <= 0) {
-        hg_fail("prep_ct: empty input volume");
+        hg_fail("hg_prep_ct: empty input volume");
         return NULL;
     }
-    if (!o) { hg_fail("prep_ct: no options"); return NULL; }
+    if (!o) { hg_fail("hg_prep_ct: no options"); return NULL; }
     if (!(o->window_hi > o->window_lo)) {
-        hg_fail("prep_ct: window [%g, %g] is empty", o->window_lo, o->window_hi);
+        hg_fail("hg_prep_ct: window [%g, %g] is empty", o->window_lo, o->window_hi);
         return NULL;
     }
     if (o->size < 1 || o->size > 1024 || !(o->spacing > 0)) {
-        hg_fail("prep_ct: output size %d and spacing %g mm, expected 1..1024 and > 0", o->size, o->spacing);
+        hg_fail("hg_prep_ct: output size %d and spacing %g mm, expected 1..1024 and > 0", o->size, o->spacing);
         return NULL;
     }
     double s2a[4][4], a2s[4][4], in_inv[4][4];
     if (hg_prep_alignment(lm, o, s2a)) return NULL;
-    if (hg_affine4_invert(s2a, a2s)) { hg_fail("prep_ct: singular landmark frame"); return NULL; }
-    if (hg_affine4_invert(in->affine, in_inv)) { hg_fail("prep_ct: the input's affine is singular"); return NULL; }
+    if (hg_affine4_invert(s2a, a2s)) { hg_fail("hg_prep_ct: singular landmark frame"); return NULL; }
+    if (hg_affine4_invert(in->affine, in_inv)) { hg_fail("hg_prep_ct: the input's affine is singular"); return NULL; }
     /* the cube in the aligned frame, then in the scanner */
     double v2a[4][4] = {{0}}, v2s[4][4];
     for (int d = 0; d < 3; d++) {

@@ -14,9 +14,9 @@ static int check_volume(const hg_volume *v, const char *who) {
 
 /* ---- supersampling ------------------------------------------------------------------- */
 int hg_render_supersample(hg_volume *v, int ss, hg_render_point_fn f, void *user) {
-    if (check_volume(v, "render_supersample")) return -1;
-    if (ss < 1 || ss > 16) return hg_fail("render_supersample: ss = %d, expected 1..16", ss);
-    if (!f) return hg_fail("render_supersample: no point function");
+    if (check_volume(v, "hg_render_supersample")) return -1;
+    if (ss < 1 || ss > 16) return hg_fail("hg_render_supersample: ss = %d, expected 1..16", ss);
+    if (!f) return hg_fail("hg_render_supersample: no point function");
     const int64_t nx = v->nx, ny = v->ny, nz = v->nz;
     const double inv_n = 1.0 / (ss * ss * ss);
     /* (nz, ny, nx) voxels; sub-sample offsets (s + 1/2)/ss - 1/2 in index units */
@@ -169,12 +169,12 @@ static void cell_range(const hg_hex_locator *L, const double lo[3], const double
 hg_hex_locator *hg_hex_locator_new(const hg_mesh *m, const hg_mesh_set *elset) {
     int64_t n;
     const int64_t *ids;
-    if (select_elems(m, elset, "hex_locator_new", &n, &ids)) return NULL;
+    if (select_elems(m, elset, "hg_hex_locator_new", &n, &ids)) return NULL;
     hg_hex_locator *L = calloc(1, sizeof *L);
-    if (!L) { hg_fail("hex_locator_new: out of memory"); return NULL; }
+    if (!L) { hg_fail("hg_hex_locator_new: out of memory"); return NULL; }
     L->m = m;
     L->bb = malloc(sizeof(double[6]) * (size_t)(m->n_elems > 0 ? m->n_elems : 1));
-    if (!L->bb) { hg_hex_locator_free(L); hg_fail("hex_locator_new: out of memory"); return NULL; }
+    if (!L->bb) { hg_hex_locator_free(L); hg_fail("hg_hex_locator_new: out of memory"); return NULL; }
     double glo[3] = {INFINITY, INFINITY, INFINITY}, ghi[3] = {-INFINITY, -INFINITY, -INFINITY};
     double mean_size = 0;
     for (int64_t t = 0; t < n; t++) {
@@ -209,7 +209,7 @@ hg_hex_locator *hg_hex_locator_new(const hg_mesh *m, const hg_mesh_set *elset) {
         ncell *= L->g[d];
     }
     L->start = calloc((size_t)ncell + 1, sizeof(int64_t));
-    if (!L->start) { hg_hex_locator_free(L); hg_fail("hex_locator_new: out of memory"); return NULL; }
+    if (!L->start) { hg_hex_locator_free(L); hg_fail("hg_hex_locator_new: out of memory"); return NULL; }
     /* two passes: count per cell, then fill (elements in ascending order within a cell) */
     for (int pass = 0; pass < 2; pass++) {
         int64_t *fill = NULL;
@@ -218,7 +218,7 @@ hg_hex_locator *hg_hex_locator_new(const hg_mesh *m, const hg_mesh_set *elset) {
             L->elems = malloc(sizeof(int64_t) * (size_t)(L->start[ncell] > 0 ? L->start[ncell] : 1));
             fill = malloc(sizeof(int64_t) * (size_t)ncell);
             if (!L->elems || !fill) {
-                free(fill); hg_hex_locator_free(L); hg_fail("hex_locator_new: out of memory"); return NULL;
+                free(fill); hg_hex_locator_free(L); hg_fail("hg_hex_locator_new: out of memory"); return NULL;
             }
             memcpy(fill, L->start, sizeof(int64_t) * (size_t)ncell);
         }
@@ -275,12 +275,12 @@ int64_t hg_hex_locator_find(const hg_hex_locator *L, const double p[3], double x
 
 /* ---- rasterising hex meshes ---------------------------------------------------------- */
 int hg_render_hex_labels(hg_volume *v, const hg_mesh *m, const hg_mesh_set *elset, float value) {
-    if (check_volume(v, "render_hex_labels")) return -1;
+    if (check_volume(v, "hg_render_hex_labels")) return -1;
     int64_t n;
     const int64_t *ids;
-    if (select_elems(m, elset, "render_hex_labels", &n, &ids)) return -1;
+    if (select_elems(m, elset, "hg_render_hex_labels", &n, &ids)) return -1;
     double inv[4][4];
-    if (hg_affine4_invert(v->affine, inv)) return hg_fail("render_hex_labels: singular affine");
+    if (hg_affine4_invert(v->affine, inv)) return hg_fail("hg_render_hex_labels: singular affine");
     /* Elements in parallel: two elements may claim a voxel on their common face; both write
      * the same value, with an atomic store so that it is no data race. */
     #pragma omp parallel for schedule(dynamic, 16)
@@ -357,7 +357,7 @@ static double inside_fn(const double xyz[3], void *user) {
 }
 
 int hg_render_hex_fraction(hg_volume *v, const hg_mesh *m, const hg_mesh_set *elset, int ss) {
-    if (check_volume(v, "render_hex_fraction")) return -1;
+    if (check_volume(v, "hg_render_hex_fraction")) return -1;
     hg_hex_locator *L = hg_hex_locator_new(m, elset);
     if (!L) return -1;
     int rc = hg_render_supersample(v, ss, inside_fn, L);
@@ -391,19 +391,19 @@ static void blur_axis(hg_volume *v, int axis, const double *w, int r, float *tmp
 }
 
 int hg_volume_gaussian_blur_voxels(hg_volume *v, const double sigma_vox[3]) {
-    if (check_volume(v, "volume_gaussian_blur")) return -1;
+    if (check_volume(v, "hg_volume_gaussian_blur")) return -1;
     for (int axis = 0; axis < 3; axis++)
         if (!(sigma_vox[axis] >= 0) || !isfinite(sigma_vox[axis]))
-            return hg_fail("volume_gaussian_blur: sigma %g voxels on axis %d, expected >= 0", sigma_vox[axis], axis);
+            return hg_fail("hg_volume_gaussian_blur: sigma %g voxels on axis %d, expected >= 0", sigma_vox[axis], axis);
     int64_t nvox = v->nx * v->ny * v->nz;
     float *tmp = NULL;
     for (int axis = 0; axis < 3; axis++) {
         double s = sigma_vox[axis];
         int r = 4 * s > 256 ? 256 : (int)ceil(4 * s); /* capped before the cast */
         if (s == 0 || r < 1) continue;
-        if (!tmp && !(tmp = malloc(sizeof(float) * (size_t)nvox))) return hg_fail("volume_gaussian_blur: out of memory");
+        if (!tmp && !(tmp = malloc(sizeof(float) * (size_t)nvox))) return hg_fail("hg_volume_gaussian_blur: out of memory");
         double *wbuf = malloc(sizeof(double) * (size_t)(2 * r + 1)), *w = wbuf + r, sum = 0;
-        if (!wbuf) { free(tmp); return hg_fail("volume_gaussian_blur: out of memory"); }
+        if (!wbuf) { free(tmp); return hg_fail("hg_volume_gaussian_blur: out of memory"); }
         for (int t = -r; t <= r; t++) sum += (w[t] = exp(-0.5 * t * t / (s * s)));
         for (int t = -r; t <= r; t++) w[t] /= sum;
         blur_axis(v, axis, w, r, tmp);
@@ -414,14 +414,14 @@ int hg_volume_gaussian_blur_voxels(hg_volume *v, const double sigma_vox[3]) {
 }
 
 int hg_volume_gaussian_blur(hg_volume *v, double sigma_mm) {
-    if (check_volume(v, "volume_gaussian_blur")) return -1;
+    if (check_volume(v, "hg_volume_gaussian_blur")) return -1;
     if (!(sigma_mm >= 0) || !isfinite(sigma_mm))
-        return hg_fail("volume_gaussian_blur: sigma %g mm, expected >= 0", sigma_mm);
+        return hg_fail("hg_volume_gaussian_blur: sigma %g mm, expected >= 0", sigma_mm);
     double s[3];
     for (int axis = 0; axis < 3; axis++) {
         double spacing = sqrt(v->affine[0][axis] * v->affine[0][axis] + v->affine[1][axis] * v->affine[1][axis] +
                               v->affine[2][axis] * v->affine[2][axis]);
-        if (!(spacing > 0)) return hg_fail("volume_gaussian_blur: zero voxel spacing on axis %d", axis);
+        if (!(spacing > 0)) return hg_fail("hg_volume_gaussian_blur: zero voxel spacing on axis %d", axis);
         s[axis] = sigma_mm / spacing;
     }
     return hg_volume_gaussian_blur_voxels(v, s);

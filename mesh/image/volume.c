@@ -8,14 +8,14 @@
 
 hg_volume *hg_volume_new(int64_t nx, int64_t ny, int64_t nz) {
     if (nx <= 0 || ny <= 0 || nz <= 0 || nx > (1 << 20) || ny > (1 << 20) || nz > (1 << 20)) {
-        hg_fail("volume_new: bad size %lld x %lld x %lld", (long long)nx, (long long)ny, (long long)nz);
+        hg_fail("hg_volume_new: bad size %lld x %lld x %lld", (long long)nx, (long long)ny, (long long)nz);
         return NULL;
     }
     hg_volume *v = calloc(1, sizeof *v);
     if (v) v->data = calloc((size_t)(nx * ny * nz), sizeof(float));
     if (!v || !v->data) {
         free(v);
-        hg_fail("volume_new: out of memory for %lld x %lld x %lld", (long long)nx, (long long)ny,
+        hg_fail("hg_volume_new: out of memory for %lld x %lld x %lld", (long long)nx, (long long)ny,
                 (long long)nz);
         return NULL;
     }
@@ -53,7 +53,7 @@ int hg_volume_world_to_voxel(const hg_volume *v, const double xyz[3], double ijk
     double scale = fabs(a[0][0]) + fabs(a[1][1]) + fabs(a[2][2]) + fabs(a[0][1]) + fabs(a[0][2]) +
                    fabs(a[1][0]) + fabs(a[1][2]) + fabs(a[2][0]) + fabs(a[2][1]);
     if (!(fabs(det) > 1e-12 * scale * scale * scale))
-        return hg_fail("volume_world_to_voxel: singular affine (det %g)", det);
+        return hg_fail("hg_volume_world_to_voxel: singular affine (det %g)", det);
     double adj[9];
     hg_adj3(m, adj);
     for (int r = 0; r < 3; r++) ijk[r] = (adj[3 * r] * b[0] + adj[3 * r + 1] * b[1] + adj[3 * r + 2] * b[2]) / det;
