@@ -96,9 +96,52 @@ static void remove_all_temporaries(void) {
     }
 }
 
+/* ---- child processes the cleanup ends ----------------------------------------------------
+ * Slots of (owner, target, signal), claimed with a compare-and-swap on `owner`: the handler
+ * reads them without a lock. The owner's pid is kept because a forked child inherits the
+ * table: it must end its own children, not its siblings. */
+enum { N_CHILD_SLOTS = 64 };
+static struct { _Atomic int owner, target, sig; } child_slots[N_CHILD_SLOTS];
+
+int hg_signal_child_add(int target, int sig) {
+    int me = (int)getpid();
+    for (int k = 0; k < N_CHILD_SLOTS; k++) {
+        int owner = atomic_load(&child_slots[k].owner);
+        if (owner && owner != me) { /* inherited from the parent: not ours, the slot is free */
+            if (!atomic_compare_exchange_strong(&child_slots[k].owner, &owner, 0)) continue;
+            owner = 0;
+        }
+        if (owner) continue;
+        atomic_store(&child_slots[k].target, 0);   /* not live until target is set */
+        if (!atomic_compare_exchange_strong(&child_slots[k].owner, &owner, me)) continue;
+        atomic_store(&child_slots[k].sig, sig);
+        atomic_store(&child_slots[k].target, target);
+        return 0;
+    }
+    return hg_fail("more than %d child processes to end on a signal", N_CHILD_SLOTS);
+}
+
+void hg_signal_child_remove(int target) {
+    int me = (int)getpid();
+    for (int k = 0; k < N_CHILD_SLOTS; k++)
+        if (atomic_load(&child_slots[k].owner) == me && atomic_load(&child_slots[k].target) == target) {
+            atomic_store(&child_slots[k].target, 0);
+            atomic_store(&child_slots[k].owner, 0);
+        }
+}
+
+static void end_children(void) {
+    int me = (int)getpid();
+    for (int k = 0; k < N_CHILD_SLOTS; k++) {
+        int target = atomic_load(&child_slots[k].target);
+        if (target && atomic_load(&child_slots[k].owner) == me) kill(target, atomic_load(&child_slots[k].sig));
+    }
+}
+
 /* Inside the handler the signal is blocked: raised again, it ends the process (default
  * action) as soon as the handler returns. Outside, it ends it at once. */
 static void die_of(int sig) {
+    end_children();
     remove_all_temporaries();
     signal(sig, SIG_DFL);
     raise(sig);

@@ -15,7 +15,10 @@
  *
  * Signals: hg_cleanup_on_signals() makes SIGTERM, SIGINT and SIGHUP remove every temporary of
  * the process (files being written, files of an open set, temporary folders, output folders
- * just created and still empty), then end the process by the same signal. */
+ * just created and still empty), and end the child processes registered with
+ * hg_signal_child_add (e.g. a solver run in its own process group, which neither the
+ * terminal's Ctrl-C nor a kill of this process reaches), then end the process by the same
+ * signal. */
 #ifndef HG_ATOMIC_FILE_H
 #define HG_ATOMIC_FILE_H
 #include <stdbool.h>
@@ -69,5 +72,10 @@ void hg_remove_tree(const char *path);
 /* Install the SIGTERM / SIGINT / SIGHUP handler (see above) and ignore SIGXFSZ (a file-size
  * limit then fails the write with a message instead of killing the process). 0 or -1. */
 int hg_cleanup_on_signals(void);
+/* A child process for that cleanup to end: kill(target, sig), target as for kill(2) (a pid, or
+ * -pgid for a process group); remove it when it has been waited for. A forked child starts
+ * with none of its parent's. 0, or -1 when 64 are registered already. */
+int hg_signal_child_add(int target, int sig);
+void hg_signal_child_remove(int target);
 
 #endif

@@ -1,11 +1,13 @@
 /* tensor/atomic_file.h: exclusive temporaries, refusal of non-regular targets, output sets
  * (all renamed at commit, none on abort), temporary folders, logs, and the signal cleanup
- * (a child process killed with SIGTERM leaves no temporary). */
+ * (a child process killed with SIGTERM leaves no temporary, and ends the child processes it
+ * registered, but not those its parent registered). */
 #include "testutil.h"
 #include "tensor/atomic_file.h"
 #include "tensor/error.h"
 #include <dirent.h>
 #include <signal.h>
+#include <sys/prctl.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -204,12 +206,84 @@ static void test_sigterm_removes_temporaries(void **state) {
     closedir(d);
 }
 
+/* Whether pid (a child of ours, or an orphan we reap as subreaper) ends within 3 s; its
+ * status into *st. */
+static bool ends(pid_t pid, int *st) {
+    for (int k = 0; k < 300; k++) {
+        if (waitpid(pid, st, WNOHANG) == pid) return true;
+        usleep(10000);
+    }
+    return false;
+}
+
+/* pid exists and is not a zombie (a killed child not yet reaped still answers kill(pid, 0)) */
+static bool running(pid_t pid) {
+    char path[64], buf[512];
+    snprintf(path, sizeof path, "/proc/%d/stat", (int)pid);
+    FILE *f = fopen(path, "r");
+    if (!f) return false;
+    size_t n = fread(buf, 1, sizeof buf - 1, f);
+    fclose(f);
+    buf[n] = 0;
+    const char *close_paren = strrchr(buf, ')');   /* "pid (comm) S ..." */
+    return close_paren && close_paren[1] == ' ' && close_paren[2] != 'Z' && close_paren[2] != 'X';
+}
+
+/* P (with the cleanup) starts G in G's own process group, as fea_run_ccx starts ccx, and
+ * registers it; then forks Q, which inherits P's table. SIGTERM to Q must leave G alone (not
+ * Q's child); SIGTERM to P must end G. The test process is the subreaper of the orphaned G. */
+static void test_sigterm_ends_registered_children(void **state) {
+    assert_int_equal(prctl(PR_SET_CHILD_SUBREAPER, 1), 0);
+    int go[2];
+    assert_int_equal(pipe(go), 0);
+    pid_t p = fork();
+    assert_true(p >= 0);
+    if (p == 0) {
+        close(go[0]);
+        if (hg_cleanup_on_signals()) _exit(3);
+        pid_t g = fork();
+        if (g == 0) { setpgid(0, 0); for (;;) pause(); }
+        setpgid(g, g);
+        if (g < 0 || hg_signal_child_add(-g, SIGKILL)) _exit(4);
+        pid_t q = fork();
+        if (q == 0) { for (;;) pause(); }
+        pid_t ids[2] = {g, q};
+        if (write(go[1], ids, sizeof ids) != sizeof ids) _exit(5);
+        for (;;) pause();
+    }
+    close(go[1]);
+    pid_t ids[2];
+    assert_int_equal(read(go[0], ids, sizeof ids), (ssize_t)sizeof ids);
+    close(go[0]);
+    pid_t g = ids[0], q = ids[1];
+    int st_p = 0, st_g = 0, st_q = 0;
+    kill(q, SIGTERM);   /* Q: its inherited copy of P's table is not its own */
+    usleep(300000);
+    bool g_kept = running(g);
+    kill(p, SIGTERM);
+    bool p_ended = ends(p, &st_p), g_ended = ends(g, &st_g);
+    /* whatever happened, nothing of this test outlives it (a paused P would hold the test
+     * runner's output pipe open) */
+    kill(p, SIGKILL);
+    kill(-g, SIGKILL);
+    kill(q, SIGKILL);
+    ends(p, &st_p);
+    ends(q, &st_q);
+    ends(g, &st_g);
+    assert_int_equal(prctl(PR_SET_CHILD_SUBREAPER, 0), 0);
+    if (!g_kept) fail_msg("SIGTERM to a forked child ended its parent's registered child");
+    assert_true(p_ended && WIFSIGNALED(st_p) && WTERMSIG(st_p) == SIGTERM);
+    if (!g_ended) fail_msg("the registered child in its own process group outlived SIGTERM to its parent");
+    assert_true(WIFSIGNALED(st_g) && WTERMSIG(st_g) == SIGKILL);
+}
+
 int main(void) {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_exclusive_and_regular_only),
         cmocka_unit_test(test_output_sets),
         cmocka_unit_test(test_tmpdir),
         cmocka_unit_test(test_sigterm_removes_temporaries),
+        cmocka_unit_test(test_sigterm_ends_registered_children),
     };
     return cmocka_run_group_tests(tests, setup, teardown);
 }

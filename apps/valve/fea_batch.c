@@ -8,6 +8,7 @@
 #include "tensor/error.h"
 #include <fcntl.h>
 #include <libgen.h>
+#include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -403,6 +404,8 @@ int valve_fea_batch(const char *const *paths, int n, const char *out, const char
                 finished++;
                 continue;
             }
+            /* a kill of this process ends the analyses too (each child then ends its ccx) */
+            hg_signal_child_add(c->pid, SIGTERM);
             running++;
         }
         if (!running) continue;
@@ -412,6 +415,7 @@ int valve_fea_batch(const char *const *paths, int n, const char *out, const char
         for (int i = 0; i < n; i++) {
             fea_case *c = &cs[i];
             if (c->pid != pid) continue;
+            hg_signal_child_remove(pid);
             running--;
             finished++;
             c->pid = 0;

@@ -1,5 +1,6 @@
 /* Running CalculiX (mesh/fea/fea.h): finding ccx, a run in its own process under a time limit. */
 #include "mesh/fea/fea.h"
+#include "tensor/atomic_file.h"
 #include <errno.h>
 #include <fcntl.h>
 #include <signal.h>
@@ -99,11 +100,16 @@ int hg_fea_run_ccx(const char *dir, const char *job, double time_limit, hg_fea_r
         _exit(127);
     }
     setpgid(pid, pid);   /* also from the parent: no race with the kill below */
+    /* ... and so neither Ctrl-C nor a kill of this process reaches it: a fatal signal's cleanup
+     * (hg_cleanup_on_signals) ends the group instead of leaving ccx running */
+    if (hg_signal_child_add(-pid, SIGKILL))
+        fprintf(stderr, "warning: %s: ccx (pid %d) would outlive a kill of this process\n", hg_error(), (int)pid);
     int status = 0;
     for (;;) {
         pid_t w = waitpid(pid, &status, WNOHANG);
         if (w == pid) break;
         if (w < 0 && errno != EINTR) {
+            hg_signal_child_remove(-pid);
             res->seconds = now_seconds() - t0;
             return hg_fail("ccx: waitpid failed: %s", strerror(errno));
         }
@@ -117,6 +123,7 @@ int hg_fea_run_ccx(const char *dir, const char *job, double time_limit, hg_fea_r
         struct timespec nap = {0, 20 * 1000 * 1000};
         nanosleep(&nap, NULL);
     }
+    hg_signal_child_remove(-pid);
     res->seconds = now_seconds() - t0;
     file_tail(log, 12, res->log_tail, sizeof res->log_tail);
     if (WIFEXITED(status)) res->exit_status = WEXITSTATUS(status);
