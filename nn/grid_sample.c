@@ -113,17 +113,120 @@ static inline void resolve(const gs_args *a, double ix, double iy, double iz, tr
         isfinite(q_[0]) && isfinite(q_[1]) && isfinite(q_[2]);                                \
     })
 
+/* The AVX-512 forward (float32, zeros padding, up to 4 channels), on by default where the CPU has it;
+ * hg_grid_sample_use_simd(false) forces the scalar path (tests compare the two). */
+static int simd_state = -1; /* -1: not decided yet */
+void hg_grid_sample_use_simd(bool on) {
+#if defined(__x86_64__) && defined(__GNUC__)
+    simd_state = on && __builtin_cpu_supports("avx512f");
+#else
+    (void)on;
+    simd_state = 0;
+#endif
+}
+
+#if defined(__x86_64__) && defined(__GNUC__)
+#include <immintrin.h>
+#define GS_SIMD 1
+/* pix of 8 float coordinates along an axis of `size` voxels (UNNORMALIZE in float), clamped
+ * to [-2, size + 1] as clamp_outside does. */
+__attribute__((target("avx512f"))) static inline __m512d pix8(__m256 c, int64_t size, bool align) {
+    const __m256 one = _mm256_set1_ps(1), two = _mm256_set1_ps(2);
+    const __m256 f = align ? _mm256_mul_ps(_mm256_div_ps(_mm256_add_ps(c, one), two), _mm256_set1_ps((float)(size - 1)))
+                           : _mm256_div_ps(_mm256_sub_ps(_mm256_mul_ps(_mm256_add_ps(c, one), _mm256_set1_ps((float)size)), one), two);
+    return _mm512_min_pd(_mm512_max_pd(_mm512_cvtps_pd(f), _mm512_set1_pd(-2.0)), _mm512_set1_pd((double)size + 1));
+}
+/* floor(v) as a double (floor_int's arithmetic: truncate, one less where that rounded up),
+ * and the two planes' "in [0, size)" masks. */
+__attribute__((target("avx512f"))) static inline __m512d floor8(__m512d v, int64_t size, __mmask8 in[2]) {
+    const __m512d t = _mm512_cvtepi32_pd(_mm512_cvttpd_epi32(v)), one = _mm512_set1_pd(1);
+    const __m512d f = _mm512_mask_sub_pd(t, _mm512_cmp_pd_mask(v, t, _CMP_LT_OQ), t, one);
+    const __m512d zero = _mm512_setzero_pd(), sz = _mm512_set1_pd((double)size), f1 = _mm512_add_pd(f, one);
+    in[0] = _mm512_cmp_pd_mask(f, zero, _CMP_GE_OQ) & _mm512_cmp_pd_mask(f, sz, _CMP_LT_OQ);
+    in[1] = _mm512_cmp_pd_mask(f1, zero, _CMP_GE_OQ) & _mm512_cmp_pd_mask(f1, sz, _CMP_LT_OQ);
+    return f;
+}
+/* Points np0..np0+7 of batch item n (float32, zeros padding), lane by lane the scalar path's
+ * operations in its order (so the same bits): resolve, then per channel the sum over the
+ * inside corners k = 0..7 of w_k v_k, w_k = (wz wy) wx. Returns false, writing nothing, if a
+ * coordinate is not finite (the scalar path reports it). Needs D H W < 2^30 (int32 offsets). */
+__attribute__((target("avx512f"))) static bool forward8_f32(const gs_args *a, const float *vn, const float *q8, float *on) {
+    const __m256i idx3 = _mm256_setr_epi32(0, 3, 6, 9, 12, 15, 18, 21);
+    const __m256 cx = _mm256_i32gather_ps(q8, idx3, 4), cy = _mm256_i32gather_ps(q8 + 1, idx3, 4),
+                 cz = _mm256_i32gather_ps(q8 + 2, idx3, 4);
+    /* c - c is 0 exactly when c is finite */
+    const __m256 fin = _mm256_and_ps(_mm256_and_ps(_mm256_cmp_ps(_mm256_sub_ps(cx, cx), _mm256_setzero_ps(), _CMP_EQ_OQ),
+                                                   _mm256_cmp_ps(_mm256_sub_ps(cy, cy), _mm256_setzero_ps(), _CMP_EQ_OQ)),
+                                     _mm256_cmp_ps(_mm256_sub_ps(cz, cz), _mm256_setzero_ps(), _CMP_EQ_OQ));
+    if (_mm256_movemask_ps(fin) != 0xff) return false;
+    const bool al = a->align_corners;
+    const __m512d ix = pix8(cx, a->W, al), iy = pix8(cy, a->H, al), iz = pix8(cz, a->D, al);
+    __mmask8 bx[2], by[2], bz[2];
+    const __m512d x0 = floor8(ix, a->W, bx), y0 = floor8(iy, a->H, by), z0 = floor8(iz, a->D, bz);
+    const __m512d one = _mm512_set1_pd(1);
+    const __m512d fx = _mm512_sub_pd(ix, x0), fy = _mm512_sub_pd(iy, y0), fz = _mm512_sub_pd(iz, z0);
+    const __m512d wx[2] = {_mm512_sub_pd(one, fx), fx}, wy[2] = {_mm512_sub_pd(one, fy), fy},
+                  wz[2] = {_mm512_sub_pd(one, fz), fz};
+    const __m256i W = _mm256_set1_epi32((int)a->W), HW = _mm256_set1_epi32((int)(a->H * a->W));
+    const __m256i base = _mm256_add_epi32(
+        _mm256_mullo_epi32(_mm256_add_epi32(_mm256_mullo_epi32(_mm512_cvttpd_epi32(z0), _mm256_set1_epi32((int)a->H)),
+                                            _mm512_cvttpd_epi32(y0)), W),
+        _mm512_cvttpd_epi32(x0));
+    __m512d w[8];
+    __m512i off[8];
+    __mmask8 inside[8];
+    for (int k = 0; k < 8; k++) {
+        const int dx = k & 1, dy = k >> 1 & 1, dz = k >> 2;
+        w[k] = _mm512_mul_pd(_mm512_mul_pd(wz[dz], wy[dy]), wx[dx]);
+        __m256i o = base;
+        if (dz) o = _mm256_add_epi32(o, HW);
+        if (dy) o = _mm256_add_epi32(o, W);
+        if (dx) o = _mm256_add_epi32(o, _mm256_set1_epi32(1));
+        off[k] = _mm512_castsi256_si512(o);
+        inside[k] = bx[dx] & by[dy] & bz[dz];
+    }
+    const int64_t DHW = a->D * a->H * a->W;
+    for (int64_t ch = 0; ch < a->C; ch++) {
+        const float *vc = vn + ch * DHW;
+        __m512d acc = _mm512_setzero_pd();
+        for (int k = 0; k < 8; k++) {
+            /* lanes 8-15 of the 16-lane gather are masked off */
+            const __m512 g = _mm512_mask_i32gather_ps(_mm512_setzero_ps(), inside[k], off[k], vc, 4);
+            const __m512d vk = _mm512_cvtps_pd(_mm512_castps512_ps256(g));
+            acc = _mm512_mask_add_pd(acc, inside[k], acc, _mm512_mul_pd(w[k], vk));
+        }
+        float r[8];
+        _mm256_storeu_ps(r, _mm512_cvtpd_ps(acc));
+        for (int l = 0; l < 8; l++) on[l * a->out_sP + ch * a->out_sC] = r[l];
+    }
+    return true;
+}
+#endif
+
 /* vol (N,C,D,H,W), pts (N,P,3) -> out at the strides of `a`. Returns false if a coordinate
- * is not finite. OpenMP over the N*P points: each writes only its own outputs. */
+ * is not finite. OpenMP over blocks of 8 of the N*P points: each writes only its own outputs;
+ * a block within one batch item goes to forward8_f32 where it applies. */
 static bool sample_forward(const gs_args *a, const tensor *vol, const tensor *pts, tensor *out) {
     const int64_t NP = a->N * a->P, DHW = a->D * a->H * a->W, C = a->C;
+    if (simd_state < 0) hg_grid_sample_use_simd(true);
+    /* a displacement field's few channels (the scaling and squaring's); at many channels
+     * (sample_points of 224 features) the scalar loop is faster than 8-lane gathers */
+    const bool simd = simd_state == 1 && vol->dtype == HG_F32 && a->pad == HG_PAD_ZEROS && C <= 4 &&
+                      DHW < ((int64_t)1 << 30);
     int bad = 0;
     HG_DISPATCH(vol->dtype, {
         const real *v = vol->data, *q = pts->data;
         real *o = out->data;
         _Pragma("omp parallel for schedule(static) reduction(|:bad)")
-        for (int64_t np = 0; np < NP; np++) {
+        for (int64_t blk = 0; blk < (NP + 7) / 8; blk++)
+        for (int64_t np = blk * 8; np < NP && np < blk * 8 + 8; np++) {
             const int64_t n = np / a->P, p = np % a->P;
+#ifdef GS_SIMD
+            if (simd && np == blk * 8 && np + 8 <= NP && (np + 7) / a->P == n &&
+                forward8_f32(a, (const float *)v + n * C * DHW, (const float *)q + np * 3,
+                             (float *)o + n * a->out_sN + p * a->out_sP))
+                break; /* the whole block done */
+#endif
             tri_point t;
             if (!RESOLVE_POINT(real, a, q, n, p, &t)) bad = 1;
             const real *vn = v + n * C * DHW;

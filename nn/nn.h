@@ -43,6 +43,8 @@ tensor *hg_grid_sample3d(hg_ctx *c, tensor *input, tensor *grid, bool align_corn
 /* Sample a volume at a list of points: vol (N,C,D,H,W), pts (N,P,3) in grid coordinates ->
  * (N,P,C). Same maths as grid_sample with a (N,1,1,P,3) grid, laid out for per-point use. */
 tensor *hg_sample_points3d(hg_ctx *c, tensor *vol, tensor *pts, bool align_corners, hg_padding pad);
+/* Tests: false forces the scalar forward where the AVX-512 one would run (the same bits). */
+void hg_grid_sample_use_simd(bool on);
 /* theta (N,3,4) -> grid (N,D,H,W,3) as torch.nn.functional.affine_grid; gradient to theta. */
 tensor *hg_affine_grid3d(hg_ctx *c, tensor *theta, int64_t D, int64_t H, int64_t W, bool align_corners);
 /* The identity grid (1,D,H,W,3), a constant. */
