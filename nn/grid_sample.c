@@ -113,8 +113,9 @@ static inline void resolve(const gs_args *a, double ix, double iy, double iz, tr
         isfinite(q_[0]) && isfinite(q_[1]) && isfinite(q_[2]);                                \
     })
 
-/* The AVX-512 forward (float32, zeros padding, up to 4 channels), on by default where the CPU has it;
- * hg_grid_sample_use_simd(false) forces the scalar path (tests compare the two). */
+/* The AVX-512 forward and backward (float32, zeros padding, up to 4 channels), on by default
+ * where the CPU has it; hg_grid_sample_use_simd(false) forces the scalar path (tests compare
+ * the two). */
 static int simd_state = -1; /* -1: not decided yet */
 void hg_grid_sample_use_simd(bool on) {
 #if defined(__x86_64__) && defined(__GNUC__)
@@ -123,6 +124,14 @@ void hg_grid_sample_use_simd(bool on) {
     (void)on;
     simd_state = 0;
 #endif
+}
+
+/* Where the vector paths run: a displacement field's few channels (the scaling and
+ * squaring's); at many channels (sample_points of 224 features) 8-lane gathers are slower. */
+static bool simd_on(const tensor *vol, const gs_args *a) {
+    if (simd_state < 0) hg_grid_sample_use_simd(true);
+    return simd_state == 1 && vol->dtype == HG_F32 && a->pad == HG_PAD_ZEROS && a->C <= 4 &&
+           a->D * a->H * a->W < ((int64_t)1 << 30);
 }
 
 #if defined(__x86_64__) && defined(__GNUC__)
@@ -146,11 +155,17 @@ __attribute__((target("avx512f"))) static inline __m512d floor8(__m512d v, int64
     in[1] = _mm512_cmp_pd_mask(f1, zero, _CMP_GE_OQ) & _mm512_cmp_pd_mask(f1, sz, _CMP_LT_OQ);
     return f;
 }
-/* Points np0..np0+7 of batch item n (float32, zeros padding), lane by lane the scalar path's
- * operations in its order (so the same bits): resolve, then per channel the sum over the
- * inside corners k = 0..7 of w_k v_k, w_k = (wz wy) wx. Returns false, writing nothing, if a
- * coordinate is not finite (the scalar path reports it). Needs D H W < 2^30 (int32 offsets). */
-__attribute__((target("avx512f"))) static bool forward8_f32(const gs_args *a, const float *vn, const float *q8, float *on) {
+/* resolve() for 8 points, zeros padding, lane by lane the scalar operations in their order
+ * (so the same bits); corner k's offsets as int32 in the low 8 lanes of off[k]. */
+typedef struct tri8 {
+    __m512d w[8], wx[2], wy[2], wz[2];
+    __m512i off[8];
+    __mmask8 inside[8];
+} tri8;
+
+/* Points q8[0..24) (x, y, z each) resolved into t; false if a coordinate is not finite
+ * (the caller runs the scalar path, which reports it). Needs D H W < 2^30. */
+__attribute__((target("avx512f"))) static bool resolve8(const gs_args *a, const float *q8, tri8 *t) {
     const __m256i idx3 = _mm256_setr_epi32(0, 3, 6, 9, 12, 15, 18, 21);
     const __m256 cx = _mm256_i32gather_ps(q8, idx3, 4), cy = _mm256_i32gather_ps(q8 + 1, idx3, 4),
                  cz = _mm256_i32gather_ps(q8 + 2, idx3, 4);
@@ -165,39 +180,106 @@ __attribute__((target("avx512f"))) static bool forward8_f32(const gs_args *a, co
     const __m512d x0 = floor8(ix, a->W, bx), y0 = floor8(iy, a->H, by), z0 = floor8(iz, a->D, bz);
     const __m512d one = _mm512_set1_pd(1);
     const __m512d fx = _mm512_sub_pd(ix, x0), fy = _mm512_sub_pd(iy, y0), fz = _mm512_sub_pd(iz, z0);
-    const __m512d wx[2] = {_mm512_sub_pd(one, fx), fx}, wy[2] = {_mm512_sub_pd(one, fy), fy},
-                  wz[2] = {_mm512_sub_pd(one, fz), fz};
+    t->wx[0] = _mm512_sub_pd(one, fx), t->wx[1] = fx;
+    t->wy[0] = _mm512_sub_pd(one, fy), t->wy[1] = fy;
+    t->wz[0] = _mm512_sub_pd(one, fz), t->wz[1] = fz;
     const __m256i W = _mm256_set1_epi32((int)a->W), HW = _mm256_set1_epi32((int)(a->H * a->W));
     const __m256i base = _mm256_add_epi32(
         _mm256_mullo_epi32(_mm256_add_epi32(_mm256_mullo_epi32(_mm512_cvttpd_epi32(z0), _mm256_set1_epi32((int)a->H)),
                                             _mm512_cvttpd_epi32(y0)), W),
         _mm512_cvttpd_epi32(x0));
-    __m512d w[8];
-    __m512i off[8];
-    __mmask8 inside[8];
     for (int k = 0; k < 8; k++) {
         const int dx = k & 1, dy = k >> 1 & 1, dz = k >> 2;
-        w[k] = _mm512_mul_pd(_mm512_mul_pd(wz[dz], wy[dy]), wx[dx]);
+        t->w[k] = _mm512_mul_pd(_mm512_mul_pd(t->wz[dz], t->wy[dy]), t->wx[dx]);
         __m256i o = base;
         if (dz) o = _mm256_add_epi32(o, HW);
         if (dy) o = _mm256_add_epi32(o, W);
         if (dx) o = _mm256_add_epi32(o, _mm256_set1_epi32(1));
-        off[k] = _mm512_castsi256_si512(o);
-        inside[k] = bx[dx] & by[dy] & bz[dz];
+        t->off[k] = _mm512_castsi256_si512(o);
+        t->inside[k] = bx[dx] & by[dy] & bz[dz];
     }
+    return true;
+}
+
+/* v_k of 8 points in channel vc, as doubles (0 where corner k is outside; lanes 8-15 of the
+ * 16-lane gather masked off). */
+__attribute__((target("avx512f"))) static inline __m512d corner8(const tri8 *t, int k, const float *vc) {
+    const __m512 g = _mm512_mask_i32gather_ps(_mm512_setzero_ps(), t->inside[k], t->off[k], vc, 4);
+    return _mm512_cvtps_pd(_mm512_castps512_ps256(g));
+}
+
+/* sample_forward for points q8 (8 of batch item n, float32, zeros padding): per channel the
+ * sum over the inside corners k = 0..7 of w_k v_k, in k order. False as resolve8. */
+__attribute__((target("avx512f"))) static bool forward8_f32(const gs_args *a, const float *vn, const float *q8, float *on) {
+    tri8 t;
+    if (!resolve8(a, q8, &t)) return false;
     const int64_t DHW = a->D * a->H * a->W;
     for (int64_t ch = 0; ch < a->C; ch++) {
         const float *vc = vn + ch * DHW;
         __m512d acc = _mm512_setzero_pd();
-        for (int k = 0; k < 8; k++) {
-            /* lanes 8-15 of the 16-lane gather are masked off */
-            const __m512 g = _mm512_mask_i32gather_ps(_mm512_setzero_ps(), inside[k], off[k], vc, 4);
-            const __m512d vk = _mm512_cvtps_pd(_mm512_castps512_ps256(g));
-            acc = _mm512_mask_add_pd(acc, inside[k], acc, _mm512_mul_pd(w[k], vk));
-        }
+        for (int k = 0; k < 8; k++)
+            acc = _mm512_mask_add_pd(acc, t.inside[k], acc, _mm512_mul_pd(t.w[k], corner8(&t, k, vc)));
         float r[8];
         _mm256_storeu_ps(r, _mm512_cvtpd_ps(acc));
         for (int l = 0; l < 8; l++) on[l * a->out_sP + ch * a->out_sC] = r[l];
+    }
+    return true;
+}
+
+/* sample_backward for points q8 (8 of batch item n, float32, zeros padding, C <= 4): the
+ * grid gradient (gq8, or NULL) summed per lane in the scalar order (channel, corner), and the
+ * scatter into gvn (or NULL) done point by point in the scalar order (point, channel, corner)
+ * from products computed 8 at a time. False as resolve8. */
+__attribute__((target("avx512f"))) static bool backward8_f32(const gs_args *a, const float *vn, const float *q8,
+                                                             const float *gon, float *gvn, float *gq8) {
+    tri8 t;
+    if (!resolve8(a, q8, &t)) return false;
+    const int64_t DHW = a->D * a->H * a->W;
+    __m512d dwx[8], dwy[8], dwz[8];
+    for (int k = 0; k < 8; k++) {
+        const int dx = k & 1, dy = k >> 1 & 1, dz = k >> 2;
+        dwx[k] = _mm512_mul_pd(_mm512_mul_pd(_mm512_set1_pd(dx ? 1 : -1), t.wy[dy]), t.wz[dz]);
+        dwy[k] = _mm512_mul_pd(_mm512_mul_pd(_mm512_set1_pd(dy ? 1 : -1), t.wx[dx]), t.wz[dz]);
+        dwz[k] = _mm512_mul_pd(_mm512_mul_pd(_mm512_set1_pd(dz ? 1 : -1), t.wx[dx]), t.wy[dy]);
+    }
+    __m512d gix = _mm512_setzero_pd(), giy = gix, giz = gix;
+    float prod[4][8][8]; /* (channel, corner, lane): (float)(w_k g) */
+    for (int64_t ch = 0; ch < a->C; ch++) {
+        float g8[8];
+        for (int l = 0; l < 8; l++) g8[l] = gon[l * a->out_sP + ch * a->out_sC];
+        const __m512d g = _mm512_cvtps_pd(_mm256_loadu_ps(g8));
+        const float *vc = vn + ch * DHW;
+        for (int k = 0; k < 8; k++) {
+            if (gvn) _mm256_storeu_ps(prod[ch][k], _mm512_cvtpd_ps(_mm512_mul_pd(t.w[k], g)));
+            if (gq8) {
+                const __m512d vg = _mm512_mul_pd(corner8(&t, k, vc), g);
+                const __mmask8 m = t.inside[k];
+                gix = _mm512_mask_add_pd(gix, m, gix, _mm512_mul_pd(vg, dwx[k]));
+                giy = _mm512_mask_add_pd(giy, m, giy, _mm512_mul_pd(vg, dwy[k]));
+                giz = _mm512_mask_add_pd(giz, m, giz, _mm512_mul_pd(vg, dwz[k]));
+            }
+        }
+    }
+    if (gvn) {
+        int32_t off[8][8];
+        for (int k = 0; k < 8; k++) _mm256_storeu_si256((__m256i *)off[k], _mm512_castsi512_si256(t.off[k]));
+        for (int l = 0; l < 8; l++)
+            for (int64_t ch = 0; ch < a->C; ch++) {
+                float *gvc = gvn + ch * DHW;
+                for (int k = 0; k < 8; k++)
+                    if (t.inside[k] >> l & 1) gvc[off[k][l]] += prod[ch][k][l];
+            }
+    }
+    if (gq8) {
+        float rx[8], ry[8], rz[8];
+        _mm256_storeu_ps(rx, _mm512_cvtpd_ps(_mm512_mul_pd(_mm512_set1_pd(a->mult_x), gix)));
+        _mm256_storeu_ps(ry, _mm512_cvtpd_ps(_mm512_mul_pd(_mm512_set1_pd(a->mult_y), giy)));
+        _mm256_storeu_ps(rz, _mm512_cvtpd_ps(_mm512_mul_pd(_mm512_set1_pd(a->mult_z), giz)));
+        for (int l = 0; l < 8; l++) {
+            gq8[l * 3 + 0] += rx[l];
+            gq8[l * 3 + 1] += ry[l];
+            gq8[l * 3 + 2] += rz[l];
+        }
     }
     return true;
 }
@@ -208,11 +290,7 @@ __attribute__((target("avx512f"))) static bool forward8_f32(const gs_args *a, co
  * a block within one batch item goes to forward8_f32 where it applies. */
 static bool sample_forward(const gs_args *a, const tensor *vol, const tensor *pts, tensor *out) {
     const int64_t NP = a->N * a->P, DHW = a->D * a->H * a->W, C = a->C;
-    if (simd_state < 0) hg_grid_sample_use_simd(true);
-    /* a displacement field's few channels (the scaling and squaring's); at many channels
-     * (sample_points of 224 features) the scalar loop is faster than 8-lane gathers */
-    const bool simd = simd_state == 1 && vol->dtype == HG_F32 && a->pad == HG_PAD_ZEROS && C <= 4 &&
-                      DHW < ((int64_t)1 << 30);
+    const bool simd = simd_on(vol, a);
     int bad = 0;
     HG_DISPATCH(vol->dtype, {
         const real *v = vol->data, *q = pts->data;
@@ -270,6 +348,7 @@ static void sample_backward(hg_ctx *c, const gs_args *a, const tensor *vol, cons
     const int64_t NP = a->N * a->P, DHW = a->D * a->H * a->W, C = a->C;
     const int64_t vol_numel = a->N * C * DHW;
     int n_chunks = NP >= 4096 ? GS_CHUNKS : 1; /* a function of the sizes alone */
+    const bool simd = simd_on(vol, a);
     size_t mark = arena_mark(c->scratch);
     void *priv = NULL;
     if (gvol && n_chunks > 1) {
@@ -289,6 +368,16 @@ static void sample_backward(hg_ctx *c, const gs_args *a, const tensor *vol, cons
                 const int64_t np0 = NP * chunk / n_chunks, np1 = NP * (chunk + 1) / n_chunks;
                 for (int64_t np = np0; np < np1; np++) {
                     const int64_t n = np / a->P, p = np % a->P;
+#ifdef GS_SIMD
+                    if (simd && np + 8 <= np1 && (np + 7) / a->P == n &&
+                        backward8_f32(a, (const float *)v + n * C * DHW, (const float *)q + np * 3,
+                                      (const float *)go + n * a->out_sN + p * a->out_sP,
+                                      acc_v ? (float *)acc_v + n * C * DHW : NULL,
+                                      gq ? (float *)gq + np * 3 : NULL)) {
+                        np += 7; /* the 8 points done */
+                        continue;
+                    }
+#endif
                     tri_point t;
                     RESOLVE_POINT(real, a, q, n, p, &t);
                     const real *vn = v + n * C * DHW, *gon = go + n * a->out_sN + p * a->out_sP;

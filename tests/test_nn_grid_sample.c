@@ -332,38 +332,55 @@ static void test_backward_thread_invariant(void **state) {
     }
 }
 
-/* The AVX-512 forward (float32, zeros padding) against the scalar path, bit for bit: blocks of
- * 8 points with cells inside, straddling and beyond the border, exact cell faces and +-1,
- * batch items whose point count is not a multiple of 8, a NaN (reported, as the scalar path
- * does), both layouts and both align modes. */
-static void test_simd_forward_is_scalar(void **state) {
-    arena *a = OK_PTR(arena_new("t", 1 << 26));
+/* The AVX-512 forward and backward (float32, zeros padding) against the scalar path, bit for
+ * bit (outputs, the volume's and the points' gradients): blocks of 8 points with cells inside,
+ * straddling and beyond the border, exact cell faces and +-1, batch items whose point count
+ * is not a multiple of 8, more than 4096 points (the backward's chunks), a NaN (reported, as
+ * the scalar path does), both layouts, both align modes, 1 and 3 channels. */
+static void test_simd_is_scalar(void **state) {
+    arena *a = OK_PTR(arena_new("t", 1 << 27));
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
     hg_rng r; hg_rng_seed(&r, 5);
-    tensor *vol = rand_tensor(a, &r, HG_F32, HG_SHAPE(2, 3, 5, 6, 7), -1, 1);
-    tensor *grid = rand_tensor(a, &r, HG_F32, HG_SHAPE(2, 3, 4, 5, 3), -1.4, 1.4);
-    float *g = grid->data;
     const float special[] = {-1, 1, 0, -1.4f, 1.4f, 0.5f, -0.6f, 1.0f / 3};
-    for (int i = 0; i < 60; i++) g[i * 7 % grid->numel] = special[i % 8];
-    tensor *pts = rand_tensor(a, &r, HG_F32, HG_SHAPE(2, 61, 3), -1.2, 1.2);
-    for (int al = 0; al < 2; al++)
-        for (int which = 0; which < 2; which++) {
-            tensor *y[2];
-            for (int simd = 0; simd < 2; simd++) {
-                hg_grid_sample_use_simd(simd);
-                y[simd] = OK_PTR(which ? hg_sample_points3d(c, vol, pts, al, HG_PAD_ZEROS)
-                                       : hg_grid_sample3d(c, vol, grid, al, HG_PAD_ZEROS));
+    for (int chans = 1; chans <= 3; chans += 2) {
+        tensor *vol = rand_tensor(a, &r, HG_F32, HG_SHAPE(2, chans, 5, 6, 7), -1, 1);
+        tensor *grid = rand_tensor(a, &r, HG_F32, HG_SHAPE(2, 9, 21, 13, 3), -1.4, 1.4); /* 2457 points each */
+        float *g = grid->data;
+        for (int i = 0; i < 300; i++) g[i * 7 % grid->numel] = special[i % 8];
+        tensor *pts = rand_tensor(a, &r, HG_F32, HG_SHAPE(2, 61, 3), -1.2, 1.2);
+        assert_int_equal(tensor_requires_grad(a, vol), 0);
+        assert_int_equal(tensor_requires_grad(a, grid), 0);
+        assert_int_equal(tensor_requires_grad(a, pts), 0);
+        for (int al = 0; al < 2; al++)
+            for (int which = 0; which < 2; which++) {
+                tensor *at = which ? pts : grid, *y[2], *gv[2], *gp[2];
+                for (int simd = 0; simd < 2; simd++) {
+                    hg_grid_sample_use_simd(simd);
+                    tensor_zero_grad(vol);
+                    tensor_zero_grad(at);
+                    y[simd] = OK_PTR(which ? hg_sample_points3d(c, vol, pts, al, HG_PAD_ZEROS)
+                                           : hg_grid_sample3d(c, vol, grid, al, HG_PAD_ZEROS));
+                    hg_rng sr; hg_rng_seed(&sr, 9);
+                    tensor *seed = rand_tensor(c->step, &sr, HG_F32, y[simd]->ndim, y[simd]->shape, -1, 1);
+                    assert_int_equal(hg_backward_with(c, y[simd], seed), 0);
+                    gv[simd] = OK_PTR(tensor_copy(a, vol->grad));
+                    gp[simd] = OK_PTR(tensor_copy(a, at->grad));
+                }
+                assert_memory_equal(y[0]->data, y[1]->data, sizeof(float) * (size_t)y[0]->numel);
+                assert_memory_equal(gv[0]->data, gv[1]->data, sizeof(float) * (size_t)gv[0]->numel);
+                assert_memory_equal(gp[0]->data, gp[1]->data, sizeof(float) * (size_t)gp[0]->numel);
+                double sum = 0, gsum = 0;
+                for (int64_t i = 0; i < y[1]->numel; i++) sum += fabs(tensor_get(y[1], i));
+                for (int64_t i = 0; i < gp[1]->numel; i++) gsum += fabs(tensor_get(gp[1], i));
+                assert_true(sum > 1 && gsum > 1); /* not all zero */
+                hg_ctx_reset(c);
             }
-            assert_int_equal(y[0]->numel, y[1]->numel);
-            assert_memory_equal(y[0]->data, y[1]->data, sizeof(float) * (size_t)y[0]->numel);
-            double sum = 0;
-            for (int64_t i = 0; i < y[1]->numel; i++) sum += fabs(tensor_get(y[1], i));
-            assert_true(sum > 1); /* not all zero */
-        }
-    g[20] = NAN;
-    hg_grid_sample_use_simd(true);
-    assert_null(hg_grid_sample3d(c, vol, grid, true, HG_PAD_ZEROS));
-    assert_non_null(strstr(hg_error(), "grid_sample3d"));
+        g[20] = NAN;
+        hg_grid_sample_use_simd(true);
+        assert_null(hg_grid_sample3d(c, vol, grid, true, HG_PAD_ZEROS));
+        assert_non_null(strstr(hg_error(), "grid_sample3d"));
+        hg_ctx_reset(c);
+    }
     hg_ctx_free(c);
     arena_free(a);
 }
@@ -372,7 +389,7 @@ int main(void) {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_grid_sample_gradcheck_all_modes),
         cmocka_unit_test(test_backward_thread_invariant),
-        cmocka_unit_test(test_simd_forward_is_scalar),
+        cmocka_unit_test(test_simd_is_scalar),
         cmocka_unit_test(test_sample_points_gradcheck_all_modes),
         cmocka_unit_test(test_sample_points_is_grid_sample),
         cmocka_unit_test(test_boundary_points_like_pytorch),
