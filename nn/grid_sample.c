@@ -291,6 +291,7 @@ __attribute__((target("avx512f"))) static bool backward8_f32(const gs_args *a, c
 static bool sample_forward(const gs_args *a, const tensor *vol, const tensor *pts, tensor *out) {
     const int64_t NP = a->N * a->P, DHW = a->D * a->H * a->W, C = a->C;
     const bool simd = simd_on(vol, a);
+    (void)simd; /* unused where there is no vector path */
     int bad = 0;
     HG_DISPATCH(vol->dtype, {
         const real *v = vol->data, *q = pts->data;
@@ -349,6 +350,7 @@ static void sample_backward(hg_ctx *c, const gs_args *a, const tensor *vol, cons
     const int64_t vol_numel = a->N * C * DHW;
     int n_chunks = NP >= 4096 ? GS_CHUNKS : 1; /* a function of the sizes alone */
     const bool simd = simd_on(vol, a);
+    (void)simd; /* unused where there is no vector path */
     size_t mark = arena_mark(c->scratch);
     void *priv = NULL;
     if (gvol && n_chunks > 1) {
