@@ -72,7 +72,7 @@ int main(void) {
         char name[64];
         snprintf(name, sizeof name, "%s_base", valve_components[k]);
         int64_t *map = NULL;
-        cs.gt[k] = mesh_extract_surface(pc.gt, mesh_find_surface(pc.gt, name), &map);
+        cs.gt[k] = hg_mesh_extract_surface(pc.gt, hg_mesh_find_surface(pc.gt, name), &map);
         free(map);
     }
     /* ours on OpenMP's thread count, conv kernels included; the peer gets the same */
@@ -91,15 +91,15 @@ int main(void) {
         const double half = (cfg.image_size - 1) / 2.0;
         hg_unet_out u;
         valve_forward f = {0};
-        tensor *gt[VALVE_N_COMP], *loss = NULL;
+        hg_tensor *gt[VALVE_N_COMP], *loss = NULL;
         int rc = hg_unet_forward(c, &m.unet, valve_image_tensor(c, cs.image), &r, &u);
         hg_node *end_unet = c->tape;
         double t1 = valve_now();
-        tensor *d = rc ? NULL : hg_scaling_squaring(c, hg_bspline_dense(c, &m.bspline, hg_bspline_control_points(c, &m.bspline, u.field)),
+        hg_tensor *d = rc ? NULL : hg_scaling_squaring(c, hg_bspline_dense(c, &m.bspline, hg_bspline_control_points(c, &m.bspline, u.field)),
                                                    cfg.squarings, m.bspline.image_grid);
         hg_node *end_bspline = c->tape;
         double t2 = valve_now();
-        tensor *disp = hg_reshape(c, hg_sample_points3d(c, d, tp->x0_norm, true, HG_PAD_ZEROS), HG_SHAPE(tp->n_nodes, 3));
+        hg_tensor *disp = hg_reshape(c, hg_sample_points3d(c, d, tp->x0_norm, true, HG_PAD_ZEROS), HG_SHAPE(tp->n_nodes, 3));
         f.field = hg_scale(c, d, half);
         f.X = hg_add(c, tp->x0_vox, hg_scale(c, disp, half));
         hg_node *end_nodes = c->tape;
@@ -164,7 +164,7 @@ int main(void) {
     } else {
         printf("torch_train_step_s: unavailable (needs /usr/bin/python3 with torch and ../shared/peers or HG_PEERS_DIR)\n");
     }
-    for (int k = 0; k < VALVE_N_COMP; k++) mesh_free(cs.gt[k]);
+    for (int k = 0; k < VALVE_N_COMP; k++) hg_mesh_free(cs.gt[k]);
     hg_ctx_free(c);
     hg_adam_free(adam);
     valve_model_free(&m);

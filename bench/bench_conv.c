@@ -70,24 +70,24 @@ static double layer_flops(const layer *l) {
 typedef struct timing { double fwd, bwd; } timing;
 
 /* Best of `reps` forward and backward times of one layer. */
-static timing time_layer(hg_ctx *c, arena *ar, hg_rng *r, const layer *l, int reps) {
-    size_t mark = arena_mark(ar);
-    tensor *x = tensor_new(ar, HG_F32, HG_SHAPE(1, l->cin, l->size, l->size, l->size));
-    tensor *w = tensor_new(ar, HG_F32, HG_SHAPE(l->cout, l->cin, l->k, l->k, l->k));
+static timing time_layer(hg_ctx *c, hg_arena *ar, hg_rng *r, const layer *l, int reps) {
+    size_t mark = hg_arena_mark(ar);
+    hg_tensor *x = hg_tensor_new(ar, HG_F32, HG_SHAPE(1, l->cin, l->size, l->size, l->size));
+    hg_tensor *w = hg_tensor_new(ar, HG_F32, HG_SHAPE(l->cout, l->cin, l->k, l->k, l->k));
     if (!x || !w) die("alloc");
-    tensor_uniform(x, r, -1, 1);
+    hg_tensor_uniform(x, r, -1, 1);
     hg_init_kaiming_uniform(w, r, (int64_t)l->cin * l->k * l->k * l->k);
-    if (tensor_requires_grad(ar, w) || (l->input_grad && tensor_requires_grad(ar, x))) die("grad");
+    if (hg_tensor_requires_grad(ar, w) || (l->input_grad && hg_tensor_requires_grad(ar, x))) die("grad");
     hg_conv_args a = HG_CONV_ARGS(l->stride, l->k / 2);
     timing best = {1e30, 1e30};
     for (int i = 0; i < reps; i++) {
         double t0 = now();
-        tensor *y = hg_conv3d(c, x, w, NULL, a);
+        hg_tensor *y = hg_conv3d(c, x, w, NULL, a);
         double t1 = now();
         if (!y) die("conv3d");
-        tensor *seed = tensor_new(c->step, HG_F32, y->ndim, y->shape);
+        hg_tensor *seed = hg_tensor_new(c->step, HG_F32, y->ndim, y->shape);
         if (!seed) die("seed");
-        tensor_fill(seed, 1e-3);
+        hg_tensor_fill(seed, 1e-3);
         double t2 = now();
         if (hg_backward_with(c, y, seed)) die("backward");
         double t3 = now();
@@ -95,13 +95,13 @@ static timing time_layer(hg_ctx *c, arena *ar, hg_rng *r, const layer *l, int re
         best.bwd = fmin(best.bwd, t3 - t2);
         hg_ctx_reset(c);
     }
-    arena_release(ar, mark);
+    hg_arena_release(ar, mark);
     return best;
 }
 
 int main(void) {
     hg_ctx *c = hg_ctx_new(0, 0);
-    arena *ar = arena_new("bench", (size_t)1 << 32);
+    hg_arena *ar = hg_arena_new("bench", (size_t)1 << 32);
     if (!c || !ar) die("context");
     hg_rng r;
     hg_rng_seed(&r, 1);
@@ -157,7 +157,7 @@ int main(void) {
 
     /* The B-spline field. */
     {
-        size_t mark = arena_mark(ar);
+        size_t mark = hg_arena_mark(ar);
         double k1[32] = {0}, tmp[32];
         int L = 8;
         for (int i = 0; i < 8; i++) k1[i] = 1;
@@ -168,24 +168,24 @@ int main(void) {
             L += 7;
             memcpy(k1, tmp, sizeof tmp);
         }
-        tensor *w = tensor_new(ar, HG_F32, HG_SHAPE(3, 1, L, L, L));
+        hg_tensor *w = hg_tensor_new(ar, HG_F32, HG_SHAPE(3, 1, L, L, L));
         for (int ch = 0; ch < 3; ch++)
             for (int i = 0; i < L; i++)
                 for (int j = 0; j < L; j++)
                     for (int l = 0; l < L; l++)
-                        tensor_set(w, ((ch * L + i) * L + j) * L + l, k1[i] * k1[j] * k1[l]);
-        tensor *x = tensor_new(ar, HG_F32, HG_SHAPE(1, 3, 10, 10, 10));
-        tensor_uniform(x, &r, -1, 1);
-        if (tensor_requires_grad(ar, x)) die("grad");
+                        hg_tensor_set(w, ((ch * L + i) * L + j) * L + l, k1[i] * k1[j] * k1[l]);
+        hg_tensor *x = hg_tensor_new(ar, HG_F32, HG_SHAPE(1, 3, 10, 10, 10));
+        hg_tensor_uniform(x, &r, -1, 1);
+        if (hg_tensor_requires_grad(ar, x)) die("grad");
         hg_conv_args a = {{8, 8, 8}, {14, 14, 14}, {0, 0, 0}, 3};
         double bf = 1e30, bb = 1e30;
         for (int i = 0; i < 2; i++) {
             double t0 = now();
-            tensor *y = hg_conv_transpose3d(c, x, w, NULL, a);
+            hg_tensor *y = hg_conv_transpose3d(c, x, w, NULL, a);
             double t1 = now();
             if (!y) die("conv_transpose3d");
-            tensor *seed = tensor_new(c->step, HG_F32, y->ndim, y->shape);
-            tensor_fill(seed, 1e-3);
+            hg_tensor *seed = hg_tensor_new(c->step, HG_F32, y->ndim, y->shape);
+            hg_tensor_fill(seed, 1e-3);
             double t2 = now();
             if (hg_backward_with(c, y, seed)) die("backward");
             double t3 = now();
@@ -199,7 +199,7 @@ int main(void) {
         printf("conv_transpose3d_bspline_bwd_ms: %.1f ms\n", bb * 1e3);
         printf("conv_transpose3d_bspline_fwd_gflops: %.1f GFLOP/s\n", f / bf * 1e-9);
         printf("conv_transpose3d_bspline_bwd_gflops: %.1f GFLOP/s\n", f / bb * 1e-9);
-        arena_release(ar, mark);
+        hg_arena_release(ar, mark);
     }
 
     /* The whole U-Net's conv work, forward + backward, each layer once per appearance: on one
@@ -234,7 +234,7 @@ int main(void) {
     omp_set_num_threads(threads);
     hg_conv_set_threads(0);
     wall_clock = false;
-    arena_free(ar);
+    hg_arena_free(ar);
     hg_ctx_free(c);
     return 0;
 }

@@ -27,18 +27,18 @@ static double median(double *v, int n) {
     return v[n / 2];
 }
 
-static int bench_chamfer(hg_ctx *c, arena *a, hg_rng *r, int64_t n, int reps, double *ms) {
-    tensor *x = tensor_new(a, HG_F32, HG_SHAPE(n, 3)), *y = tensor_new(a, HG_F32, HG_SHAPE(n, 3));
+static int bench_chamfer(hg_ctx *c, hg_arena *a, hg_rng *r, int64_t n, int reps, double *ms) {
+    hg_tensor *x = hg_tensor_new(a, HG_F32, HG_SHAPE(n, 3)), *y = hg_tensor_new(a, HG_F32, HG_SHAPE(n, 3));
     if (!x || !y) return -1;
-    tensor_uniform(x, r, -0.6, 0.6);
-    tensor_uniform(y, r, -0.6, 0.6);
-    if (tensor_requires_grad(a, x) || tensor_requires_grad(a, y)) return -1;
+    hg_tensor_uniform(x, r, -0.6, 0.6);
+    hg_tensor_uniform(y, r, -0.6, 0.6);
+    if (hg_tensor_requires_grad(a, x) || hg_tensor_requires_grad(a, y)) return -1;
     double t[16];
     for (int k = 0; k < reps; k++) {
-        tensor_zero_grad(x);
-        tensor_zero_grad(y);
+        hg_tensor_zero_grad(x);
+        hg_tensor_zero_grad(y);
         double t0 = now_ms();
-        tensor *L = hg_chamfer(c, x, y, NULL);
+        hg_tensor *L = hg_chamfer(c, x, y, NULL);
         if (!L || hg_backward(c, L)) return -1;
         t[k] = now_ms() - t0;
         hg_ctx_reset(c);
@@ -50,11 +50,11 @@ static int bench_chamfer(hg_ctx *c, arena *a, hg_rng *r, int64_t n, int reps, do
 }
 
 /* the peer's template: a 27 x 27 x 26 node grid in [-0.6, 0.6]^3, its first 9,792 hexes */
-static int bench_arap(hg_ctx *c, arena *a, hg_rng *r, int reps, double *ms) {
+static int bench_arap(hg_ctx *c, hg_arena *a, hg_rng *r, int reps, double *ms) {
     const int nx = 27, ny = 27, nz = 26;
     const int64_t V = (int64_t)nx * ny * nz, H = 9792;
-    double *g = arena_alloc(a, sizeof(double) * 3 * (size_t)V);
-    int64_t *hex = arena_alloc(a, sizeof(int64_t) * 8 * (size_t)H), *tets = arena_alloc(a, sizeof(int64_t) * 24 * (size_t)H);
+    double *g = hg_arena_alloc(a, sizeof(double) * 3 * (size_t)V);
+    int64_t *hex = hg_arena_alloc(a, sizeof(int64_t) * 8 * (size_t)H), *tets = hg_arena_alloc(a, sizeof(int64_t) * 24 * (size_t)H);
     if (!g || !hex || !tets) return -1;
 #define NID(i, j, k) (((int64_t)(i) * ny + (j)) * nz + (k))
     for (int i = 0; i < nx; i++)
@@ -74,15 +74,15 @@ static int bench_arap(hg_ctx *c, arena *a, hg_rng *r, int reps, double *ms) {
 #undef NID
     hg_hex_to_tets(hex, H, tets);
     hg_tet_rest *rest = hg_tet_rest_new(a, g, V, tets, 6 * H);
-    tensor *X = tensor_new(a, HG_F32, HG_SHAPE(V, 3));
+    hg_tensor *X = hg_tensor_new(a, HG_F32, HG_SHAPE(V, 3));
     if (!rest || !X) return -1;
-    for (int64_t i = 0; i < 3 * V; i++) tensor_set(X, i, g[i] + 0.005 * hg_rng_normal(r));
-    if (tensor_requires_grad(a, X)) return -1;
+    for (int64_t i = 0; i < 3 * V; i++) hg_tensor_set(X, i, g[i] + 0.005 * hg_rng_normal(r));
+    if (hg_tensor_requires_grad(a, X)) return -1;
     double t[32];
     for (int k = 0; k < reps; k++) {
-        tensor_zero_grad(X);
+        hg_tensor_zero_grad(X);
         double t0 = now_ms();
-        tensor *L = hg_arap(c, X, rest);
+        hg_tensor *L = hg_arap(c, X, rest);
         if (!L || hg_backward(c, L)) return -1;
         t[k] = now_ms() - t0;
         hg_ctx_reset(c);
@@ -95,7 +95,7 @@ static int bench_arap(hg_ctx *c, arena *a, hg_rng *r, int reps, double *ms) {
 
 int main(void) {
     hg_ctx *c = hg_ctx_new(0, 0);
-    arena *a = arena_new("bench", (size_t)1 << 32);
+    hg_arena *a = hg_arena_new("bench", (size_t)1 << 32);
     hg_rng r;
     hg_rng_seed(&r, 1);
     double ms;
@@ -107,11 +107,11 @@ int main(void) {
     if (bench_arap(c, a, &r, 21, &ms)) goto fail;
     printf("arap_58752_fwd_bwd_ms: %.2f ms\n", ms);
     hg_ctx_free(c);
-    arena_free(a);
+    hg_arena_free(a);
     return 0;
 fail:
     fprintf(stderr, "bench_losses: %s\n", hg_error());
     hg_ctx_free(c);
-    arena_free(a);
+    hg_arena_free(a);
     return 1;
 }

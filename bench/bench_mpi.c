@@ -77,7 +77,7 @@ int main(int argc, char **argv) {
         char name[64];
         snprintf(name, sizeof name, "%s_base", valve_components[k]);
         int64_t *map = NULL;
-        cs.gt[k] = mesh_extract_surface(pc.gt, mesh_find_surface(pc.gt, name), &map);
+        cs.gt[k] = hg_mesh_extract_surface(pc.gt, hg_mesh_find_surface(pc.gt, name), &map);
         free(map);
     }
     double ts[STEPS], tr[STEPS];
@@ -85,7 +85,7 @@ int main(int argc, char **argv) {
         valve_dist_barrier();
         double t0 = valve_now();
         valve_forward f;
-        tensor *gt[VALVE_N_COMP], *loss;
+        hg_tensor *gt[VALVE_N_COMP], *loss;
         if (valve_model_forward(c, &m, valve_image_tensor(c, cs.image), &r, &f) ||
             valve_gt_points(c, &cs, &cfg, &r, tpl.world_to_voxel, gt) || !(loss = valve_loss(c, &m, &f, gt, &r, NULL)) ||
             hg_backward(c, loss))
@@ -111,7 +111,7 @@ int main(int argc, char **argv) {
         printf("mpi_step_allreduce_s: %.4f s\n", step_ar);
         printf("mpi_allreduce_share: %.1f %%\n", 100 * a / step);
     }
-    for (int k = 0; k < VALVE_N_COMP; k++) mesh_free(cs.gt[k]);
+    for (int k = 0; k < VALVE_N_COMP; k++) hg_mesh_free(cs.gt[k]);
     hg_ctx_free(c);
     hg_adam_free(adam);
     valve_model_free(&m);

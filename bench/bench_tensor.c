@@ -22,17 +22,17 @@ static int fail(const char *what) {
 
 int main(void) {
     enum { N = 2048, RUNS = 5 };
-    arena *a = arena_new("bench", (size_t)1 << 30);
+    hg_arena *a = hg_arena_new("bench", (size_t)1 << 30);
     hg_ctx *c = hg_ctx_new(0, 0);
     if (!a || !c) return fail("setup");
     hg_rng r;
     hg_rng_seed(&r, 1);
-    tensor *A = tensor_new(a, HG_F32, HG_SHAPE(N, N)), *B = tensor_new(a, HG_F32, HG_SHAPE(N, N));
-    tensor *C = tensor_zeros(a, HG_F32, HG_SHAPE(N, N));
+    hg_tensor *A = hg_tensor_new(a, HG_F32, HG_SHAPE(N, N)), *B = hg_tensor_new(a, HG_F32, HG_SHAPE(N, N));
+    hg_tensor *C = hg_tensor_zeros(a, HG_F32, HG_SHAPE(N, N));
     if (!A || !B || !C) return fail("alloc");
-    tensor_uniform(A, &r, -1, 1);
-    tensor_uniform(B, &r, -1, 1);
-    if (tensor_requires_grad(a, A) || tensor_requires_grad(a, B)) return fail("requires_grad");
+    hg_tensor_uniform(A, &r, -1, 1);
+    hg_tensor_uniform(B, &r, -1, 1);
+    if (hg_tensor_requires_grad(a, A) || hg_tensor_requires_grad(a, B)) return fail("requires_grad");
 
     /* warm-up: page in C and the step arena's output block, let OpenBLAS start */
     cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, N, N, N, 1, A->data, N, B->data, N, 0, C->data, N);
@@ -45,7 +45,7 @@ int main(void) {
             bool engine = (which + run) % 2;
             double t0 = now();
             if (engine) {
-                tensor *y = hg_matmul(c, A, B);
+                hg_tensor *y = hg_matmul(c, A, B);
                 if (!y || !y->node) return fail("hg_matmul did not record its node");
             } else {
                 cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, N, N, N, 1, A->data, N, B->data,
@@ -63,19 +63,19 @@ int main(void) {
     printf("engine_matmul_ratio: %.3f\n", best_raw / best_eng);
 
     /* elementwise (no recording): (2048, 2048) + (2048, 2048), and (2048, 2048) + (2048) broadcast; bytes = 2 reads + 1 write */
-    tensor *x = hg_detach(c, A), *bias = tensor_new(a, HG_F32, HG_SHAPE(N));
+    hg_tensor *x = hg_detach(c, A), *bias = hg_tensor_new(a, HG_F32, HG_SHAPE(N));
     if (!x || !bias) return fail("alloc");
-    tensor_uniform(bias, &r, -1, 1);
+    hg_tensor_uniform(bias, &r, -1, 1);
     double best_add = 1e30, best_bc = 1e30;
     for (int run = 0; run < RUNS; run++) {
-        size_t mark = arena_mark(c->step);
+        size_t mark = hg_arena_mark(c->step);
         double t0 = now();
-        tensor *s = hg_add(c, x, B);
+        hg_tensor *s = hg_add(c, x, B);
         double t1 = now();
-        tensor *bc = hg_add(c, x, bias);
+        hg_tensor *bc = hg_add(c, x, bias);
         double t2 = now();
         if (!s || !bc) return fail("hg_add");
-        arena_release(c->step, mark);
+        hg_arena_release(c->step, mark);
         if (t1 - t0 < best_add) best_add = t1 - t0;
         if (t2 - t1 < best_bc) best_bc = t2 - t1;
     }
@@ -83,6 +83,6 @@ int main(void) {
     printf("elementwise_add_gbps: %.2f GB/s\n", bytes / best_add * 1e-9);
     printf("elementwise_bcast_add_gbps: %.2f GB/s\n", bytes / best_bc * 1e-9);
     hg_ctx_free(c);
-    arena_free(a);
+    hg_arena_free(a);
     return 0;
 }

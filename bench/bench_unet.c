@@ -58,7 +58,7 @@ typedef struct setup {
     hg_params *p;
     hg_unet m;
     hg_ctx *c;
-    tensor *x;
+    hg_tensor *x;
     hg_rng rng;
 } setup;
 
@@ -73,23 +73,23 @@ static setup make_setup(void) {
     return s;
 }
 
-static tensor *make_input(setup *s) {
-    tensor *x = tensor_new(s->c->step, HG_F32, HG_SHAPE(1, 1, S, S, S));
+static hg_tensor *make_input(setup *s) {
+    hg_tensor *x = hg_tensor_new(s->c->step, HG_F32, HG_SHAPE(1, 1, S, S, S));
     if (!x) die("input");
-    tensor_uniform(x, &s->rng, 0, 1);
+    hg_tensor_uniform(x, &s->rng, 0, 1);
     return x;
 }
 
 /* One training step; returns forward and backward seconds. */
 static void step(setup *s, hg_adam *opt, double *t_fwd, double *t_bwd) {
     hg_ctx_reset(s->c);
-    tensor *x = make_input(s);
+    hg_tensor *x = make_input(s);
     double t0 = now();
     hg_unet_out o;
     if (hg_unet_forward(s->c, &s->m, x, &s->rng, &o)) die("forward");
     double t1 = now();
     /* loss = mean(field^2), as torch_unet_only.py */
-    tensor *loss = hg_mean(s->c, hg_mul(s->c, o.field, o.field));
+    hg_tensor *loss = hg_mean(s->c, hg_mul(s->c, o.field, o.field));
     hg_params_zero_grad(s->p);
     if (hg_backward(s->c, loss)) die("backward");
     double t2 = now();
@@ -162,7 +162,7 @@ int main(void) {
     size_t infer_peak = 0;
     for (int r = 0; r < REPS + 1; r++) {
         hg_ctx_reset(s.c);
-        tensor *x = make_input(&s);
+        hg_tensor *x = make_input(&s);
         double t0 = now();
         hg_unet_out o;
         if (hg_unet_infer(s.c, &s.m, x, false, &o)) die("infer");

@@ -12,7 +12,7 @@
 #include "tensor/error.h"
 
 /* u(x) = A exp(-|x - c|^2 / (2 s^2)) d: folds where A d . grad g < -1, i.e. A / s > 1.65 */
-static void push(mesh *m, const double c[3], const double d[3], double A, double s) {
+static void push(hg_mesh *m, const double c[3], const double d[3], double A, double s) {
     for (int64_t v = 0; v < m->n_nodes; v++) {
         double *p = m->nodes + 3 * v, r2 = 0;
         for (int i = 0; i < 3; i++) r2 += (p[i] - c[i]) * (p[i] - c[i]);
@@ -22,8 +22,8 @@ static void push(mesh *m, const double c[3], const double d[3], double A, double
 }
 
 /* the node of a component nearest to the centroid of its nodes (on the curved sheet) */
-static void centroid(const mesh *m, const char *elset, double c[3]) {
-    const mesh_set *s = mesh_find_elset(m, elset);
+static void centroid(const hg_mesh *m, const char *elset, double c[3]) {
+    const hg_mesh_set *s = hg_mesh_find_elset(m, elset);
     double g[3] = {0, 0, 0}, best = INFINITY;
     for (int64_t i = 0; i < s->n; i++)
         for (int k = 0; k < 8; k++)
@@ -43,9 +43,9 @@ static int cmp(const void *a, const void *b) {
 int main(void) {
     valve_template_params p;
     valve_template_defaults(&p);
-    mesh *tpl = valve_template_build(&p, 0.0);
+    hg_mesh *tpl = valve_template_build(&p, 0.0);
     if (!tpl) { fprintf(stderr, "bench_untangle: %s\n", hg_error()); return 1; }
-    mesh *folded = mesh_clone(tpl);
+    hg_mesh *folded = hg_mesh_clone(tpl);
     double axis[3] = {p.center_x, p.center_y, 0};
     for (int k = 1; k <= 3; k++) {
         char name[16];
@@ -63,21 +63,21 @@ int main(void) {
     double best[3];
     hg_untangle_stats st = {0};
     for (int run = 0; run < 3; run++) {
-        mesh *m = mesh_clone(folded);
+        hg_mesh *m = hg_mesh_clone(folded);
         int rc = valve_untangle(m, tpl, VALVE_MIN_QUALITY_DEFAULT, &st, NULL);
         if (rc) {
             fprintf(stderr, "bench_untangle: %s\n", rc < 0 ? hg_error() : "some elements stayed below 0.2");
             return 1;
         }
         best[run] = st.seconds;
-        mesh_free(m);
+        hg_mesh_free(m);
     }
     qsort(best, 3, sizeof *best, cmp);
     printf("untangle_9792_s: %.3f s\n", best[1]);
     printf("untangle_9792_inverted_before: %lld elements\n", (long long)st.inverted_before);
     printf("untangle_9792_worst_after: %.3f scaled Jacobian (worst before %.3f)\n", st.worst_after, st.worst_before);
     printf("untangle_9792_nodes_moved: %lld nodes (max shift %.3f mm)\n", (long long)st.moved, st.max_shift);
-    mesh_free(folded);
-    mesh_free(tpl);
+    hg_mesh_free(folded);
+    hg_mesh_free(tpl);
     return 0;
 }

@@ -22,7 +22,7 @@ static const double PI = 3.14159265358979323846;
 
 /* What the loss needs besides the node positions: constants, made once. */
 typedef struct fit_problem {
-    tensor *target;        /* (N_TARGET, 3) points on the ellipsoid */
+    hg_tensor *target;     /* (N_TARGET, 3) points on the ellipsoid */
     const int64_t *faces;  /* (n_faces, 4) boundary quads of the box */
     int64_t n_faces;
     const hg_tet_rest *rest; /* the box's tets at rest, for ARAP */
@@ -31,26 +31,26 @@ typedef struct fit_problem {
 
 /* X (V, 3) -> shape (). The sampling generator is seeded from the problem on every call, so
  * that the loss is a deterministic function of X (hg_gradcheck refuses one that is not). */
-static tensor *fit_loss(hg_ctx *c, tensor *X, const fit_problem *p) {
+static hg_tensor *fit_loss(hg_ctx *c, hg_tensor *X, const fit_problem *p) {
     hg_rng rng;
     hg_rng_seed(&rng, p->seed);
-    tensor *pts = hg_sample_surface(c, X, p->faces, p->n_faces, 4, N_SAMPLES, &rng, NULL);
-    tensor *cham = hg_chamfer(c, pts, p->target, NULL);
+    hg_tensor *pts = hg_sample_surface(c, X, p->faces, p->n_faces, 4, N_SAMPLES, &rng, NULL);
+    hg_tensor *cham = hg_chamfer(c, pts, p->target, NULL);
     return hg_add(c, cham, hg_scale(c, hg_arap(c, X, p->rest), W_ARAP));
 }
-static tensor *fit_loss_of(hg_ctx *c, tensor *const *in, void *user) {
+static hg_tensor *fit_loss_of(hg_ctx *c, hg_tensor *const *in, void *user) {
     return fit_loss(c, in[0], user);
 }
 
 /* The Chamfer term alone, for the report. */
-static double chamfer_of(hg_ctx *c, tensor *X, const fit_problem *p) {
+static double chamfer_of(hg_ctx *c, hg_tensor *X, const fit_problem *p) {
     hg_rng rng;
     hg_rng_seed(&rng, p->seed);
     bool was = hg_set_grad_enabled(c, false);
-    tensor *cham = hg_chamfer(c, hg_sample_surface(c, X, p->faces, p->n_faces, 4, N_SAMPLES, &rng, NULL),
-                              p->target, NULL);
+    hg_tensor *cham = hg_chamfer(c, hg_sample_surface(c, X, p->faces, p->n_faces, 4, N_SAMPLES, &rng, NULL),
+                                 p->target, NULL);
     hg_set_grad_enabled(c, was);
-    double v = cham ? tensor_item(cham) : NAN;
+    double v = cham ? hg_tensor_item(cham) : NAN;
     hg_ctx_reset(c);
     return v;
 }
@@ -66,10 +66,10 @@ int main(int argc, char **argv) {
     if (steps < 1) { fprintf(stderr, "fit_ellipsoid: steps must be a positive integer\n"); return 2; }
 
     hg_ctx *c = hg_ctx_new(0, 0);
-    arena *keep = arena_new("problem", (size_t)1 << 26);
+    hg_arena *keep = hg_arena_new("problem", (size_t)1 << 26);
     if (!c || !keep) return fail("set-up");
     /* the box [-1, 1]^3 in CELLS^3 hexes, its boundary quads and its tets */
-    mesh *box = hg_mesh_box(CELLS, CELLS, CELLS, (const double[]){2, 2, 2}, (const double[]){-1, -1, -1});
+    hg_mesh *box = hg_mesh_box(CELLS, CELLS, CELLS, (const double[]){2, 2, 2}, (const double[]){-1, -1, -1});
     if (!box) return fail("hg_mesh_box");
     fit_problem prob = {.seed = 1};
     int64_t n_tets;
@@ -80,28 +80,28 @@ int main(int argc, char **argv) {
     /* target: points on the ellipsoid, directions uniform on the sphere */
     hg_rng rng;
     hg_rng_seed(&rng, 2026);
-    if (!(prob.target = tensor_new(keep, HG_F64, HG_SHAPE(N_TARGET, 3)))) return fail("target");
+    if (!(prob.target = hg_tensor_new(keep, HG_F64, HG_SHAPE(N_TARGET, 3)))) return fail("target");
     for (int i = 0; i < N_TARGET; i++) {
         double z = 2 * hg_rng_uniform(&rng) - 1, phi = 2 * PI * hg_rng_uniform(&rng), r = sqrt(1 - z * z);
         const double d[3] = {r * cos(phi), r * sin(phi), z};
-        for (int k = 0; k < 3; k++) tensor_set(prob.target, 3 * i + k, AXES[k] * d[k]);
+        for (int k = 0; k < 3; k++) hg_tensor_set(prob.target, 3 * i + k, AXES[k] * d[k]);
     }
 
     /* the model's parameters: the node positions, starting at the box */
     hg_params *params = hg_params_new(HG_F64, 0);
-    tensor *X = params ? hg_param_new(params, "nodes", HG_SHAPE(box->n_nodes, 3)) : NULL;
-    tensor *X0 = hg_mesh_nodes_to_tensor(keep, box, HG_F64);
+    hg_tensor *X = params ? hg_param_new(params, "nodes", HG_SHAPE(box->n_nodes, 3)) : NULL;
+    hg_tensor *X0 = hg_mesh_nodes_to_tensor(keep, box, HG_F64);
     if (!X || !X0) return fail("parameters");
-    for (int64_t i = 0; i < X->numel; i++) tensor_set(X, i, tensor_get(X0, i));
+    for (int64_t i = 0; i < X->numel; i++) hg_tensor_set(X, i, hg_tensor_get(X0, i));
     double cham_start = chamfer_of(c, X, &prob);
 
     hg_adam *opt = hg_adam_new(params, 0.01);
     if (!opt) return fail("optimizer");
     for (int step = 0; step < steps; step++) {
         prob.seed = 1000 + (uint64_t)step;   /* fresh surface samples each step */
-        tensor *loss = fit_loss(c, X, &prob);
+        hg_tensor *loss = fit_loss(c, X, &prob);
         if (!loss || hg_backward(c, loss) || hg_adam_step(opt)) return fail("step");
-        if (step % 100 == 0 || step == steps - 1) printf("step %4d  loss %.6f\n", step, tensor_item(loss));
+        if (step % 100 == 0 || step == steps - 1) printf("step %4d  loss %.6f\n", step, hg_tensor_item(loss));
         hg_params_zero_grad(params);
         hg_ctx_reset(c);
     }
@@ -121,14 +121,14 @@ int main(int argc, char **argv) {
     /* the fitted mesh: quality, then the file */
     if (hg_mesh_nodes_from_tensor(box, X)) return fail("nodes");
     printf("quality of the fitted mesh:\n");
-    if (mesh_quality_print(stdout, box)) return fail("quality");
+    if (hg_mesh_quality_print(stdout, box)) return fail("quality");
     double *sj = malloc((size_t)box->n_elems * sizeof *sj);
-    if (!sj || mesh_quality(box, MESH_Q_SCALED_JACOBIAN, sj)) return fail("quality");
+    if (!sj || hg_mesh_quality(box, HG_MESH_Q_SCALED_JACOBIAN, sj)) return fail("quality");
     int64_t inverted = 0;
     for (int64_t e = 0; e < box->n_elems; e++) inverted += sj[e] <= 0;
-    mesh_array quality = {"scaled_jacobian", 1, sj};
-    mesh_vtk_opts vo = {.binary = true, .n_cell = 1, .cell = &quality};
-    int wrote = mesh_write_vtu(box, out_path, &vo);
+    hg_mesh_array quality = {"scaled_jacobian", 1, sj};
+    hg_mesh_vtk_opts vo = {.binary = true, .n_cell = 1, .cell = &quality};
+    int wrote = hg_mesh_write_vtu(box, out_path, &vo);
     if (wrote) fail(out_path);
     else printf("wrote %s (%lld nodes, %lld hexes)\n", out_path, (long long)box->n_nodes, (long long)box->n_elems);
 
@@ -137,8 +137,8 @@ int main(int argc, char **argv) {
     free(sj);
     hg_adam_free(opt);
     hg_params_free(params);
-    mesh_free(box);
-    arena_free(keep);
+    hg_mesh_free(box);
+    hg_arena_free(keep);
     hg_ctx_free(c);
     return ok ? 0 : 1;
 }

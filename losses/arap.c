@@ -25,7 +25,7 @@ void hg_hex_to_tets(const int64_t *hexes, int64_t n_hex, int64_t *tets) {
 
 /* ---- rest shape ------------------------------------------------------------------------- */
 
-hg_tet_rest *hg_tet_rest_new(arena *a, const double *rest_nodes, int64_t n_nodes,
+hg_tet_rest *hg_tet_rest_new(hg_arena *a, const double *rest_nodes, int64_t n_nodes,
                              const int64_t *tets, int64_t n_tets) {
     if (!a || !rest_nodes || !tets) { hg_fail("hg_tet_rest_new: NULL argument"); return NULL; }
     if (n_nodes < 4 || n_tets < 1) {
@@ -33,16 +33,16 @@ hg_tet_rest *hg_tet_rest_new(arena *a, const double *rest_nodes, int64_t n_nodes
                 (long long)n_tets);
         return NULL;
     }
-    hg_tet_rest *r = arena_calloc(a, sizeof *r);
+    hg_tet_rest *r = hg_arena_calloc(a, sizeof *r);
     if (!r) return NULL;
     r->n_nodes = n_nodes;
     r->n_tets = n_tets;
-    r->tets = arena_alloc(a, sizeof(int64_t) * 4 * (size_t)n_tets);
-    r->dm_inv = arena_alloc(a, sizeof(double) * 9 * (size_t)n_tets);
-    r->dm_inv_f32 = arena_alloc(a, sizeof(float) * 9 * (size_t)n_tets);
-    r->volume = arena_alloc(a, sizeof(double) * (size_t)n_tets);
-    r->node_start = arena_calloc(a, sizeof(int64_t) * ((size_t)n_nodes + 1));
-    r->node_inc = arena_alloc(a, sizeof(int64_t) * 4 * (size_t)n_tets);
+    r->tets = hg_arena_alloc(a, sizeof(int64_t) * 4 * (size_t)n_tets);
+    r->dm_inv = hg_arena_alloc(a, sizeof(double) * 9 * (size_t)n_tets);
+    r->dm_inv_f32 = hg_arena_alloc(a, sizeof(float) * 9 * (size_t)n_tets);
+    r->volume = hg_arena_alloc(a, sizeof(double) * (size_t)n_tets);
+    r->node_start = hg_arena_calloc(a, sizeof(int64_t) * ((size_t)n_nodes + 1));
+    r->node_inc = hg_arena_alloc(a, sizeof(int64_t) * 4 * (size_t)n_tets);
     if (!r->tets || !r->dm_inv || !r->dm_inv_f32 || !r->volume || !r->node_start || !r->node_inc) return NULL;
     for (int64_t t = 0; t < n_tets; t++) {
         const int64_t *tv = tets + 4 * t;
@@ -113,11 +113,11 @@ int64_t hg_tet_rest_update(hg_tet_rest *r, const double *nodes, const unsigned c
 typedef struct defgrad_node { const hg_tet_rest *rest; } defgrad_node;
 
 /* X (V,3) -> F (T,3,3) */
-tensor *hg_deformation_gradient(hg_ctx *c, tensor *X, const hg_tet_rest *rest) {
+hg_tensor *hg_deformation_gradient(hg_ctx *c, hg_tensor *X, const hg_tet_rest *rest) {
     if (!X) return NULL;
     if (hg_tet_check_nodes("hg_deformation_gradient", X, rest)) return NULL;
     int64_t T = rest->n_tets;
-    tensor *F = hg_out(c, X->dtype, HG_SHAPE(T, 3, 3));
+    hg_tensor *F = hg_out(c, X->dtype, HG_SHAPE(T, 3, 3));
     if (!F) return NULL;
     HG_DISPATCH(X->dtype, {
         const real *x = X->data;
@@ -142,12 +142,12 @@ tensor *hg_deformation_gradient(hg_ctx *c, tensor *X, const hg_tet_rest *rest) {
 
 void hg_deformation_gradient_backward(hg_ctx *c, hg_node *n) {
     const hg_tet_rest *rest = ((const defgrad_node *)n->params)->rest;
-    tensor *X = n->in[0], *gX = hg_grad(c, X);
+    hg_tensor *X = n->in[0], *gX = hg_grad(c, X);
     if (!gX) return;
     int64_t T = rest->n_tets;
-    size_t mark = arena_mark(c->scratch);
+    size_t mark = hg_arena_mark(c->scratch);
     HG_DISPATCH(X->dtype, {
-        real *corner = arena_alloc(c->scratch, sizeof(real) * 12 * (size_t)T);
+        real *corner = hg_arena_alloc(c->scratch, sizeof(real) * 12 * (size_t)T);
         if (!corner) return;
         const real *g = n->out->grad->data;
         _Pragma("omp parallel for schedule(static) if (T > 4096)")
@@ -160,7 +160,7 @@ void hg_deformation_gradient_backward(hg_ctx *c, hg_node *n) {
         real *gx = gX->data;
         GATHER_NODES(real, rest, corner, gx);
     });
-    arena_release(c->scratch, mark);
+    hg_arena_release(c->scratch, mark);
 }
 
 /* ---- ARAP, fused (Eq. 7) ---------------------------------------------------------------- */
@@ -224,17 +224,17 @@ typedef struct arap_node {
 ARAP_BLOCK(arap_block_f32, float, SVD3_W32, svd3_kernel_f32)
 ARAP_BLOCK(arap_block_f64, double, SVD3_W64, svd3_kernel_f64)
 
-tensor *hg_arap(hg_ctx *c, tensor *X, const hg_tet_rest *rest) {
+hg_tensor *hg_arap(hg_ctx *c, hg_tensor *X, const hg_tet_rest *rest) {
     if (!X) return NULL;
     if (hg_tet_check_nodes("hg_arap", X, rest)) return NULL;
     int64_t T = rest->n_tets;
     bool keep = c->grad_enabled && X->requires_grad;
-    tensor *out = hg_out(c, X->dtype, 0, NULL);
+    hg_tensor *out = hg_out(c, X->dtype, 0, NULL);
     void *G = keep ? hg_alloc(c, hg_dtype_size(X->dtype) * 9 * (size_t)T) : NULL;
     if (!out || (keep && !G)) return NULL;
     double total = X->dtype == HG_F32 ? arap_block_f32(T, X->data, rest->tets, rest->dm_inv_f32, G)
                                       : arap_block_f64(T, X->data, rest->tets, rest->dm_inv, G);
-    tensor_set(out, 0, total / (double)T);
+    hg_tensor_set(out, 0, total / (double)T);
     arap_node *p = NULL;
     if (keep) {
         p = hg_alloc(c, sizeof *p);
@@ -248,13 +248,13 @@ tensor *hg_arap(hg_ctx *c, tensor *X, const hg_tet_rest *rest) {
  * = df/dF_t saved by the forward, dL/dF_t = gL G_t / T, then through Ds to the corners (gDs =
  * gF Dm^-T) and gathered per node. */
 void hg_tet_mean_backward(hg_ctx *c, hg_node *n, const hg_tet_rest *rest, const void *G_saved) {
-    tensor *X = n->in[0], *gX = hg_grad(c, X);
+    hg_tensor *X = n->in[0], *gX = hg_grad(c, X);
     if (!gX) return;
     int64_t T = rest->n_tets;
-    double scale = tensor_get(n->out->grad, 0) / (double)T;
-    size_t mark = arena_mark(c->scratch);
+    double scale = hg_tensor_get(n->out->grad, 0) / (double)T;
+    size_t mark = hg_arena_mark(c->scratch);
     HG_DISPATCH(X->dtype, {
-        real *corner = arena_alloc(c->scratch, sizeof(real) * 12 * (size_t)T);
+        real *corner = hg_arena_alloc(c->scratch, sizeof(real) * 12 * (size_t)T);
         if (!corner) return;
         const real *G = G_saved;
         _Pragma("omp parallel for schedule(static) if (T > 4096)")
@@ -267,7 +267,7 @@ void hg_tet_mean_backward(hg_ctx *c, hg_node *n, const hg_tet_rest *rest, const 
         real *gx = gX->data;
         GATHER_NODES(real, rest, corner, gx);
     });
-    arena_release(c->scratch, mark);
+    hg_arena_release(c->scratch, mark);
 }
 
 /* L = (1/T) sum_t min_R ||F_t - R||^2: at the minimiser dL/dF_t = 2 (F_t - R_t) / T (the
@@ -282,48 +282,48 @@ void hg_arap_backward(hg_ctx *c, hg_node *n) {
 
 typedef struct warap_node { bool alpha_grad; double alpha_c, alpha_o; } warap_node;
 
-static int check_scalar(const char *op, const char *what, const tensor *t, hg_dtype dt) {
+static int check_scalar(const char *op, const char *what, const hg_tensor *t, hg_dtype dt) {
     if (t->numel != 1) return hg_fail("%s: %s must have one element, has %lld", op, what, (long long)t->numel);
     if (t->dtype != dt) return hg_fail("%s: %s is %s, the others %s", op, what, hg_dtype_name(t->dtype), hg_dtype_name(dt));
-    if (!isfinite(tensor_item(t))) return hg_fail("%s: %s is not finite", op, what);
+    if (!isfinite(hg_tensor_item(t))) return hg_fail("%s: %s is not finite", op, what);
     return 0;
 }
 
 /* alpha_closed = 1 - e^{a_c} / (e^{a_c} + e^{a_o}) = e^{a_o} / (e^{a_c} + e^{a_o}) = sigmoid(a_o - a_c),
  * alpha_open = sigmoid(a_c - a_o) = 1 - alpha_closed. */
-tensor *hg_warap(hg_ctx *c, tensor *arap_closed, tensor *arap_open, tensor *acc_closed,
-                 tensor *acc_open, bool alpha_grad) {
+hg_tensor *hg_warap(hg_ctx *c, hg_tensor *arap_closed, hg_tensor *arap_open, hg_tensor *acc_closed,
+                    hg_tensor *acc_open, bool alpha_grad) {
     if (!arap_closed || !arap_open || !acc_closed || !acc_open) return NULL;
     hg_dtype dt = arap_closed->dtype;
     if (check_scalar("hg_warap", "arap_closed", arap_closed, dt) || check_scalar("hg_warap", "arap_open", arap_open, dt) ||
         check_scalar("hg_warap", "acc_closed", acc_closed, dt) || check_scalar("hg_warap", "acc_open", acc_open, dt))
         return NULL;
-    double ac = tensor_item(acc_closed), ao = tensor_item(acc_open);
+    double ac = hg_tensor_item(acc_closed), ao = hg_tensor_item(acc_open);
     double z = ao - ac;
     double alpha_c = z >= 0 ? 1 / (1 + exp(-z)) : exp(z) / (1 + exp(z)); /* stable sigmoid */
     double alpha_o = 1 - alpha_c;
-    tensor *out = hg_out(c, dt, 0, NULL);
+    hg_tensor *out = hg_out(c, dt, 0, NULL);
     if (!out) return NULL;
-    tensor_set(out, 0, alpha_c * tensor_item(arap_closed) + alpha_o * tensor_item(arap_open));
+    hg_tensor_set(out, 0, alpha_c * hg_tensor_item(arap_closed) + alpha_o * hg_tensor_item(arap_open));
     warap_node *p = hg_alloc(c, sizeof *p);
     if (!p) return NULL;
     *p = (warap_node){alpha_grad, alpha_c, alpha_o};
     /* detached alphas: the acc inputs are not part of the graph at all */
     return hg_record(c, HG_OP_WARAP, out, alpha_grad ? 4 : 2,
-                     (tensor *[]){arap_closed, arap_open, acc_closed, acc_open}, p);
+                     (hg_tensor *[]){arap_closed, arap_open, acc_closed, acc_open}, p);
 }
 
 /* dL/d arap_i = alpha_i; with z = a_o - a_c, d alpha_c/dz = alpha_c alpha_o, so
  * dL/d a_o = alpha_c alpha_o (arap_c - arap_o) = -dL/d a_c. */
 void hg_warap_backward(hg_ctx *c, hg_node *n) {
     const warap_node *p = n->params;
-    double g = tensor_get(n->out->grad, 0);
-    tensor *g_ac = hg_grad(c, n->in[0]), *g_ao = hg_grad(c, n->in[1]);
-    if (g_ac) tensor_set(g_ac, 0, tensor_get(g_ac, 0) + g * p->alpha_c);
-    if (g_ao) tensor_set(g_ao, 0, tensor_get(g_ao, 0) + g * p->alpha_o);
+    double g = hg_tensor_get(n->out->grad, 0);
+    hg_tensor *g_ac = hg_grad(c, n->in[0]), *g_ao = hg_grad(c, n->in[1]);
+    if (g_ac) hg_tensor_set(g_ac, 0, hg_tensor_get(g_ac, 0) + g * p->alpha_c);
+    if (g_ao) hg_tensor_set(g_ao, 0, hg_tensor_get(g_ao, 0) + g * p->alpha_o);
     if (n->n_in < 4) return;
-    double dz = g * p->alpha_c * p->alpha_o * (tensor_item(n->in[0]) - tensor_item(n->in[1]));
-    tensor *g_cc = hg_grad(c, n->in[2]), *g_co = hg_grad(c, n->in[3]);
-    if (g_cc) tensor_set(g_cc, 0, tensor_get(g_cc, 0) - dz);
-    if (g_co) tensor_set(g_co, 0, tensor_get(g_co, 0) + dz);
+    double dz = g * p->alpha_c * p->alpha_o * (hg_tensor_item(n->in[0]) - hg_tensor_item(n->in[1]));
+    hg_tensor *g_cc = hg_grad(c, n->in[2]), *g_co = hg_grad(c, n->in[3]);
+    if (g_cc) hg_tensor_set(g_cc, 0, hg_tensor_get(g_cc, 0) - dz);
+    if (g_co) hg_tensor_set(g_co, 0, hg_tensor_get(g_co, 0) + dz);
 }

@@ -17,12 +17,12 @@ typedef struct chamfer_node {
     int64_t *nn_x, *nn_y;   /* (N, P1), (N, P2); nn_y NULL if single_directional */
 } chamfer_node;
 
-static int cloud_shape(const char *what, const tensor *t, int64_t *N, int64_t *P) {
+static int cloud_shape(const char *what, const hg_tensor *t, int64_t *N, int64_t *P) {
     char sh[96];
     if (t->ndim == 2 && t->shape[1] == 3) { *N = 1; *P = t->shape[0]; }
     else if (t->ndim == 3 && t->shape[2] == 3) { *N = t->shape[0]; *P = t->shape[1]; }
-    else return hg_fail("hg_chamfer: %s must be (N, P, 3) or (P, 3), got %s", what, tensor_shape_str(t, sh, sizeof sh));
-    if (*P < 1 || *N < 1) return hg_fail("hg_chamfer: %s is an empty point cloud %s", what, tensor_shape_str(t, sh, sizeof sh));
+    else return hg_fail("hg_chamfer: %s must be (N, P, 3) or (P, 3), got %s", what, hg_tensor_shape_str(t, sh, sizeof sh));
+    if (*P < 1 || *N < 1) return hg_fail("hg_chamfer: %s is an empty point cloud %s", what, hg_tensor_shape_str(t, sh, sizeof sh));
     HG_DISPATCH(t->dtype, {
         const real *d = t->data;
         for (int64_t i = 0; i < t->numel; i++)
@@ -33,14 +33,14 @@ static int cloud_shape(const char *what, const tensor *t, int64_t *N, int64_t *P
 }
 
 /* copy cloud n of t (dtype) into double (P, 3) */
-static void to_double(const tensor *t, int64_t n, int64_t P, double *out) {
+static void to_double(const hg_tensor *t, int64_t n, int64_t P, double *out) {
     HG_DISPATCH(t->dtype, {
         const real *d = (const real *)t->data + 3 * P * n;
         for (int64_t i = 0; i < 3 * P; i++) out[i] = d[i];
     });
 }
 
-tensor *hg_chamfer(hg_ctx *c, tensor *x, tensor *y, const hg_chamfer_opts *opts) {
+hg_tensor *hg_chamfer(hg_ctx *c, hg_tensor *x, hg_tensor *y, const hg_chamfer_opts *opts) {
     if (!x || !y) return NULL;
     hg_chamfer_opts o = opts ? *opts : (hg_chamfer_opts){0};
     int64_t N, P1, N2, P2;
@@ -51,15 +51,15 @@ tensor *hg_chamfer(hg_ctx *c, tensor *x, tensor *y, const hg_chamfer_opts *opts)
     if ((unsigned)o.batch_reduction > HG_REDUCE_NONE) { hg_fail("hg_chamfer: unknown batch_reduction %d", (int)o.batch_reduction); return NULL; }
 
     bool keep = c->grad_enabled && (x->requires_grad || y->requires_grad);
-    arena *where = keep ? c->step : c->scratch;
-    size_t mark = arena_mark(c->scratch);
-    int64_t *nn_x = arena_alloc(where, sizeof(int64_t) * (size_t)(N * P1));
-    int64_t *nn_y = o.single_directional ? NULL : arena_alloc(where, sizeof(int64_t) * (size_t)(N * P2));
-    double *xd = arena_alloc(c->scratch, sizeof(double) * 3 * (size_t)P1);
-    double *yd = arena_alloc(c->scratch, sizeof(double) * 3 * (size_t)P2);
-    double *dx = arena_alloc(c->scratch, sizeof(double) * (size_t)P1);
-    double *dy = arena_alloc(c->scratch, sizeof(double) * (size_t)P2);
-    tensor *out = o.batch_reduction == HG_REDUCE_NONE ? hg_out(c, x->dtype, HG_SHAPE(N)) : hg_out(c, x->dtype, 0, NULL);
+    hg_arena *where = keep ? c->step : c->scratch;
+    size_t mark = hg_arena_mark(c->scratch);
+    int64_t *nn_x = hg_arena_alloc(where, sizeof(int64_t) * (size_t)(N * P1));
+    int64_t *nn_y = o.single_directional ? NULL : hg_arena_alloc(where, sizeof(int64_t) * (size_t)(N * P2));
+    double *xd = hg_arena_alloc(c->scratch, sizeof(double) * 3 * (size_t)P1);
+    double *yd = hg_arena_alloc(c->scratch, sizeof(double) * 3 * (size_t)P2);
+    double *dx = hg_arena_alloc(c->scratch, sizeof(double) * (size_t)P1);
+    double *dy = hg_arena_alloc(c->scratch, sizeof(double) * (size_t)P2);
+    hg_tensor *out = o.batch_reduction == HG_REDUCE_NONE ? hg_out(c, x->dtype, HG_SHAPE(N)) : hg_out(c, x->dtype, 0, NULL);
     if (!nn_x || (!o.single_directional && !nn_y) || !xd || !yd || !dx || !dy || !out) goto fail;
 
     double total = 0;
@@ -74,21 +74,21 @@ tensor *hg_chamfer(hg_ctx *c, tensor *x, tensor *y, const hg_chamfer_opts *opts)
         if (!o.single_directional)
             for (int64_t j = 0; j < P2; j++) cy += o.euclidean ? sqrt(dy[j]) : dy[j];
         if (o.point_reduction == HG_REDUCE_MEAN) { cx /= (double)P1; cy /= (double)P2; }
-        if (o.batch_reduction == HG_REDUCE_NONE) tensor_set(out, n, cx + cy);
+        if (o.batch_reduction == HG_REDUCE_NONE) hg_tensor_set(out, n, cx + cy);
         total += cx + cy;
     }
     if (o.batch_reduction == HG_REDUCE_MEAN) total /= (double)N;
-    if (o.batch_reduction != HG_REDUCE_NONE) tensor_set(out, 0, total);
+    if (o.batch_reduction != HG_REDUCE_NONE) hg_tensor_set(out, 0, total);
     if (o.nn_x) memcpy(o.nn_x, nn_x, sizeof(int64_t) * (size_t)(N * P1));
     if (o.nn_y && nn_y) memcpy(o.nn_y, nn_y, sizeof(int64_t) * (size_t)(N * P2));
-    arena_release(c->scratch, mark);
+    hg_arena_release(c->scratch, mark);
     if (!keep) return out;
     chamfer_node *p = hg_alloc(c, sizeof *p);
     if (!p) return NULL;
     *p = (chamfer_node){o, N, P1, P2, nn_x, nn_y};
-    return hg_record(c, HG_OP_CHAMFER, out, 2, (tensor *[]){x, y}, p);
+    return hg_record(c, HG_OP_CHAMFER, out, 2, (hg_tensor *[]){x, y}, p);
 fail:
-    arena_release(c->scratch, mark);
+    hg_arena_release(c->scratch, mark);
     return NULL;
 }
 
@@ -133,13 +133,13 @@ static inline double chamfer_factor(double e0, double e1, double e2, double w, b
 
 void hg_chamfer_backward(hg_ctx *c, hg_node *n) {
     const chamfer_node *p = n->params;
-    tensor *x = n->in[0], *y = n->in[1];
-    tensor *gx = hg_grad(c, x), *gy = hg_grad(c, y);
+    hg_tensor *x = n->in[0], *y = n->in[1];
+    hg_tensor *gx = hg_grad(c, x), *gy = hg_grad(c, y);
     int64_t N = p->N, P1 = p->P1, P2 = p->P2;
     bool euclid = p->o.euclidean;
     HG_DISPATCH(x->dtype, {
         for (int64_t b = 0; b < N; b++) {
-            double g = p->o.batch_reduction == HG_REDUCE_NONE ? tensor_get(n->out->grad, b) : tensor_get(n->out->grad, 0);
+            double g = p->o.batch_reduction == HG_REDUCE_NONE ? hg_tensor_get(n->out->grad, b) : hg_tensor_get(n->out->grad, 0);
             if (p->o.batch_reduction == HG_REDUCE_MEAN) g /= (double)N;
             const real *xb = (const real *)x->data + 3 * P1 * b, *yb = (const real *)y->data + 3 * P2 * b;
             real *gxb = gx ? (real *)gx->data + 3 * P1 * b : NULL, *gyb = gy ? (real *)gy->data + 3 * P2 * b : NULL;
@@ -155,13 +155,13 @@ void hg_chamfer_backward(hg_ctx *c, hg_node *n) {
 
 /* ---- Hausdorff (metric) ----------------------------------------------------------------- */
 
-int hg_hausdorff(arena *scratch, const double *a, int64_t n, const double *b, int64_t m,
+int hg_hausdorff(hg_arena *scratch, const double *a, int64_t n, const double *b, int64_t m,
                  double *ab, double *ba) {
     if (n < 1 || m < 1) return hg_fail("hg_hausdorff: empty point set (%lld and %lld points)", (long long)n, (long long)m);
-    size_t mark = arena_mark(scratch);
-    double *da = arena_alloc(scratch, sizeof(double) * (size_t)n), *db = arena_alloc(scratch, sizeof(double) * (size_t)m);
+    size_t mark = hg_arena_mark(scratch);
+    double *da = hg_arena_alloc(scratch, sizeof(double) * (size_t)n), *db = hg_arena_alloc(scratch, sizeof(double) * (size_t)m);
     if (!da || !db || hg_nearest2(scratch, a, n, b, m, NULL, da, NULL, db)) {
-        arena_release(scratch, mark);
+        hg_arena_release(scratch, mark);
         return -1;
     }
     double hab = 0, hba = 0;
@@ -169,6 +169,6 @@ int hg_hausdorff(arena *scratch, const double *a, int64_t n, const double *b, in
     for (int64_t j = 0; j < m; j++) hba = fmax(hba, db[j]);
     if (ab) *ab = sqrt(hab);
     if (ba) *ba = sqrt(hba);
-    arena_release(scratch, mark);
+    hg_arena_release(scratch, mark);
     return 0;
 }

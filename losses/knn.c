@@ -197,25 +197,25 @@ static void nn_query_run(const nn_job *j, int64_t k0, int64_t k1) {
 /* Solve 1 or 2 jobs in one parallel region: the trees (and query orders) are built one per
  * thread, then all queries are shared out in runs of NN_CHUNK. One region instead of one per
  * job and phase: on a shared machine every region end waits for the slowest thread. */
-static int nn_run(const char *op, arena *scratch, nn_job *jobs, int nj) {
+static int nn_run(const char *op, hg_arena *scratch, nn_job *jobs, int nj) {
     int64_t work = 0;
     for (int k = 0; k < nj; k++) {
         if (nn_check(op, &jobs[k])) return -1;
         work += jobs[k].m;
     }
-    size_t mark = arena_mark(scratch);
+    size_t mark = hg_arena_mark(scratch);
     for (int k = 0; k < nj; k++) {
         nn_job *j = &jobs[k];
         size_t m1 = (size_t)(j->m ? j->m : 1);
         j->t = (kd_tree){.n = j->n};
-        j->t.p = arena_alloc(scratch, sizeof(double) * 3 * (size_t)j->n);
-        j->t.id = arena_alloc(scratch, sizeof(int64_t) * (size_t)j->n);
-        j->t.axis = arena_alloc(scratch, (size_t)j->n);
-        j->order = arena_alloc(scratch, sizeof(int64_t) * m1);
-        j->tmp = arena_alloc(scratch, sizeof(int64_t) * m1);
-        j->key = arena_alloc(scratch, sizeof(uint64_t) * 2 * m1);
+        j->t.p = hg_arena_alloc(scratch, sizeof(double) * 3 * (size_t)j->n);
+        j->t.id = hg_arena_alloc(scratch, sizeof(int64_t) * (size_t)j->n);
+        j->t.axis = hg_arena_alloc(scratch, (size_t)j->n);
+        j->order = hg_arena_alloc(scratch, sizeof(int64_t) * m1);
+        j->tmp = hg_arena_alloc(scratch, sizeof(int64_t) * m1);
+        j->key = hg_arena_alloc(scratch, sizeof(uint64_t) * 2 * m1);
         if (!j->t.p || !j->t.id || !j->t.axis || !j->order || !j->tmp || !j->key) {
-            arena_release(scratch, mark);
+            hg_arena_release(scratch, mark);
             return -1;
         }
     }
@@ -240,17 +240,17 @@ static int nn_run(const char *op, arena *scratch, nn_job *jobs, int nj) {
             nn_query_run(&jobs[k], c0, c1);
         }
     }
-    arena_release(scratch, mark);
+    hg_arena_release(scratch, mark);
     return 0;
 }
 
-int hg_nearest(arena *scratch, const double *p, int64_t n, const double *q, int64_t m,
+int hg_nearest(hg_arena *scratch, const double *p, int64_t n, const double *q, int64_t m,
                int64_t *idx, double *d2) {
     nn_job j = {.p = p, .q = q, .n = n, .m = m, .idx = idx, .d2 = d2};
     return nn_run("hg_nearest", scratch, &j, 1);
 }
 
-int hg_nearest2(arena *scratch, const double *a, int64_t na, const double *b, int64_t nb,
+int hg_nearest2(hg_arena *scratch, const double *a, int64_t na, const double *b, int64_t nb,
                 int64_t *idx_ab, double *d2_ab, int64_t *idx_ba, double *d2_ba) {
     nn_job j[2] = {{.p = b, .q = a, .n = nb, .m = na, .idx = idx_ab, .d2 = d2_ab},
                    {.p = a, .q = b, .n = na, .m = nb, .idx = idx_ba, .d2 = d2_ba}};

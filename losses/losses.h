@@ -35,14 +35,14 @@
  *   gF = U [ (skew(U^T gU) / E) diag(S) + diag(S) (skew(V^T gV) / E) + diag(gS) ] V^T,
  *   skew(X) = X - X^T, E_jk = S_k^2 - S_j^2 (guarded, see above).
  * Returns 0, or -1 (hg_error) on bad input: wrong shape, NaN or Inf entries. */
-int hg_svd3(hg_ctx *c, tensor *F, tensor **U, tensor **S, tensor **V);
+int hg_svd3(hg_ctx *c, hg_tensor *F, hg_tensor **U, hg_tensor **S, hg_tensor **V);
 
 /* Polar decomposition F = R S_mat with R = U V^T (a rotation) and S_mat = V diag(S) V^T
  * (symmetric; indefinite when det F < 0). Returns R (..., 3, 3); if S_mat is not NULL the
  * stretch is returned there too. The backward is the SVD one specialised to R, where the
  * 1/(s_k^2 - s_j^2) terms cancel to 1/(s_j + s_k): exact at repeated singular values
  * (F = I), guarded only where s_j + s_k -> 0 (a reflection with |s2| = s1). */
-tensor *hg_polar3(hg_ctx *c, tensor *F, tensor **S_mat);
+hg_tensor *hg_polar3(hg_ctx *c, hg_tensor *F, hg_tensor **S_mat);
 
 /* The raw kernels (one matrix, row-major): A = U diag(s) V^T as described above. */
 void hg_svd3_f64(const double A[9], double U[9], double s[3], double V[9]);
@@ -69,7 +69,7 @@ typedef struct hg_tet_rest {
 /* Allocate in arena `a` (a persistent one: the rest shape outlives steps). rest_nodes
  * (n_nodes, 3). Fails on an index out of range or a degenerate rest tet
  * (|det Dm| <= 1e-12 * (longest edge)^3). */
-hg_tet_rest *hg_tet_rest_new(arena *a, const double *rest_nodes, int64_t n_nodes,
+hg_tet_rest *hg_tet_rest_new(hg_arena *a, const double *rest_nodes, int64_t n_nodes,
                              const int64_t *tets, int64_t n_tets);
 
 /* Take the rest shape of the tets flagged in which (n_tets bytes; NULL: all) from other node
@@ -78,13 +78,13 @@ hg_tet_rest *hg_tet_rest_new(arena *a, const double *rest_nodes, int64_t n_nodes
 int64_t hg_tet_rest_update(hg_tet_rest *r, const double *nodes, const unsigned char *which);
 
 /* Eq. 6: X (V, 3) deformed node positions -> F (T, 3, 3), F = Ds Dm^-1. */
-tensor *hg_deformation_gradient(hg_ctx *c, tensor *X, const hg_tet_rest *rest);
+hg_tensor *hg_deformation_gradient(hg_ctx *c, hg_tensor *X, const hg_tet_rest *rest);
 
 /* Eq. 7 fused: mean over tets of ||F - R||_F^2 with R the rotation of the polar decomposition
  * of F (signed SVD: inverted tets are measured against a rotation). X (V, 3) -> shape ().
  * Backward 2 (F - R) through F (envelope theorem: R minimises ||F - R|| over rotations).
  * Fails on non-finite X. */
-tensor *hg_arap(hg_ctx *c, tensor *X, const hg_tet_rest *rest);
+hg_tensor *hg_arap(hg_ctx *c, hg_tensor *X, const hg_tet_rest *rest);
 
 /* Eq. 8: alpha_i = 1 - softmax_i(L_acc,i) over {closed, open};
  *   L = alpha_closed * arap_closed + alpha_open * arap_open.
@@ -92,8 +92,8 @@ tensor *hg_arap(hg_ctx *c, tensor *X, const hg_tet_rest *rest);
  * between each template's surface points and the prediction's. alpha_grad = true lets the
  * gradient flow through the alphas into acc_* (the paper's code does this: its weights are
  * not detached); false treats the alphas as constants. */
-tensor *hg_warap(hg_ctx *c, tensor *arap_closed, tensor *arap_open, tensor *acc_closed,
-                 tensor *acc_open, bool alpha_grad);
+hg_tensor *hg_warap(hg_ctx *c, hg_tensor *arap_closed, hg_tensor *arap_open, hg_tensor *acc_closed,
+                    hg_tensor *acc_open, bool alpha_grad);
 
 /* ---- validity.c: the foldover-free validity energy (Garanzha et al. 2021) ----------- */
 /* Per tet, F = Ds Dm^-1 relative to the rest shape (hg_tet_rest), D = det F:
@@ -111,7 +111,7 @@ static inline hg_validity_opts hg_validity_defaults(void) { return (hg_validity_
 /* Mean over the rest shape's tets of f: X (V, 3) -> shape (). Backward through F to the
  * nodes (f's gradient is written under the forward in validity.c). o NULL: defaults. Fails on
  * non-finite X, eps <= 0, theta outside [0, 1]. */
-tensor *hg_validity(hg_ctx *c, tensor *X, const hg_tet_rest *rest, const hg_validity_opts *o);
+hg_tensor *hg_validity(hg_ctx *c, hg_tensor *X, const hg_tet_rest *rest, const hg_validity_opts *o);
 /* One tet: f(F) (F row-major), and G = df/dF if G != NULL. chi(D, eps) as above, computed
  * without cancellation for D < 0. */
 double hg_validity_tet(const double F[9], double eps, double theta, double G[9]);
@@ -184,11 +184,11 @@ int hg_untangle_hex(const double *rest, double *x, int64_t V, const int64_t *hex
  * squared distance (double). Ties go to the smallest index, so the answer equals brute force
  * exactly. Builds a k-d tree in the scratch arena `scratch` (released before return),
  * queries in parallel. n >= 1; both arrays finite. idx or d2 may be NULL. Returns 0 or -1. */
-int hg_nearest(arena *scratch, const double *p, int64_t n, const double *q, int64_t m,
+int hg_nearest(hg_arena *scratch, const double *p, int64_t n, const double *q, int64_t m,
                int64_t *idx, double *d2);
 /* Both directions at once (a's nearest in b, b's nearest in a), in one parallel region:
  * the two trees are built concurrently. Any output may be NULL. Returns 0 or -1. */
-int hg_nearest2(arena *scratch, const double *a, int64_t na, const double *b, int64_t nb,
+int hg_nearest2(hg_arena *scratch, const double *a, int64_t na, const double *b, int64_t nb,
                 int64_t *idx_ab, double *d2_ab, int64_t *idx_ba, double *d2_ba);
 /* The same by brute force (for tests and tiny sets). */
 void hg_nearest_brute(const double *p, int64_t n, const double *q, int64_t m, int64_t *idx,
@@ -213,12 +213,12 @@ typedef struct hg_chamfer_opts {
  *   out = batch_red(cham_x + cham_y)   (cham_x alone if single_directional).
  * Gradients flow to both x and y (at d = 0 the euclidean gradient is taken as 0). Empty
  * clouds, NaN/Inf points, mismatched shapes or dtypes -> NULL with a message. o may be NULL. */
-tensor *hg_chamfer(hg_ctx *c, tensor *x, tensor *y, const hg_chamfer_opts *o);
+hg_tensor *hg_chamfer(hg_ctx *c, hg_tensor *x, hg_tensor *y, const hg_chamfer_opts *o);
 
 /* Directed Hausdorff distances (metric, no gradient, double): ab = max_a min_b |a - b|,
  * ba = max_b min_a |b - a|; the symmetric one is the max of both. a (n, 3), b (m, 3) in
  * double. Returns 0 or -1 (empty or non-finite sets). */
-int hg_hausdorff(arena *scratch, const double *a, int64_t n, const double *b, int64_t m,
+int hg_hausdorff(hg_arena *scratch, const double *a, int64_t n, const double *b, int64_t m,
                  double *ab, double *ba);
 
 /* ---- sample.c: points on surfaces ------------------------------------------------------- */
@@ -228,8 +228,8 @@ int hg_hausdorff(arena *scratch, const double *a, int64_t n, const double *b, in
  * then p = w0 v0 + w1 v1 + w2 v2 with w0 = 1 - sqrt(u), w1 = sqrt(u)(1 - v), w2 = sqrt(u) v,
  * u, v uniform from rng. Differentiable w.r.t. verts. face_of (n_samples, optional) receives
  * the index of the face each point came from. Fails when the total area is 0. */
-tensor *hg_sample_surface(hg_ctx *c, tensor *verts, const int64_t *faces, int64_t n_faces,
-                          int verts_per_face, int64_t n_samples, hg_rng *rng, int64_t *face_of);
+hg_tensor *hg_sample_surface(hg_ctx *c, hg_tensor *verts, const int64_t *faces, int64_t n_faces,
+                             int verts_per_face, int64_t n_samples, hg_rng *rng, int64_t *face_of);
 
 /* ---- regularizers.c: baseline regularizers -------------------------------------------- */
 /* Bending energy (Rueckert 1999) of a dense field u (N, C, D, H, W), unit grid spacing:
@@ -237,7 +237,7 @@ tensor *hg_sample_surface(hg_ctx *c, tensor *verts, const int64_t *faces, int64_
  *   u_xx^2 + u_yy^2 + u_zz^2 + 2 (u_xy^2 + u_xz^2 + u_yz^2),
  * with u_xx = u[i+1] - 2 u[i] + u[i-1] and u_xy = (u[i+1,j+1] - u[i+1,j-1] - u[i-1,j+1]
  * + u[i-1,j-1]) / 4 (central differences). D, H, W >= 3. Output shape (). */
-tensor *hg_bending_energy(hg_ctx *c, tensor *u);
+hg_tensor *hg_bending_energy(hg_ctx *c, hg_tensor *u);
 
 /* The authors' bending form (eval_helper.py, get_squared_2nd_deriv_displacement_field):
  * sqrt of the sum over n, c and every voxel of
@@ -246,25 +246,25 @@ tensor *hg_bending_energy(hg_ctx *c, tensor *u);
  * F.conv3d; d_z is along D, d_y along H, d_x along W), plus 1e-6 under the root when the sum
  * is exactly 0. Unnormalized (a norm, not a mean): scale u as the authors' grid-unit fields.
  * u (N, C, D, H, W), D, H, W >= 3. Output shape (). */
-tensor *hg_bending_sobel(hg_ctx *c, tensor *u);
+hg_tensor *hg_bending_sobel(hg_ctx *c, hg_tensor *u);
 /* The authors' edge "correspondence" loss (eval_helper.py, get_mesh_correspondence_edge_loss):
  * mean over the edges (E, 2) of (l0_e / max l0 - l_e / max l)^2, l the edge lengths of verts
  * (V, 3), l0 those of rest (V, 3, a constant). Gradient through the max to its first argmax.
  * Output shape (). */
-tensor *hg_edge_correspondence(hg_ctx *c, tensor *verts, tensor *rest, const int64_t *edges, int64_t n_edges);
+hg_tensor *hg_edge_correspondence(hg_ctx *c, hg_tensor *verts, hg_tensor *rest, const int64_t *edges, int64_t n_edges);
 
 /* PyTorch3D mesh losses for one triangle mesh verts (V, 3), faces (F, 3). Output shape ().
  * edge loss: mean over unique edges of (|v_a - v_b| - target_length)^2. */
-tensor *hg_mesh_edge_loss(hg_ctx *c, tensor *verts, const int64_t *faces, int64_t n_faces,
-                          double target_length);
+hg_tensor *hg_mesh_edge_loss(hg_ctx *c, hg_tensor *verts, const int64_t *faces, int64_t n_faces,
+                             double target_length);
 /* normal consistency: for every pair of faces sharing an edge (v0, v1) (v0 < v1) with
  * opposite vertices a, b: 1 - cos(n0, n1), n0 = (v1 - v0) x (a - v0), n1 = -(v1 - v0) x (b - v0),
  * cos = n0.n1 / (max(|n0|, 1e-8) max(|n1|, 1e-8)) (torch.cosine_similarity's eps); an edge
  * shared by k faces gives all k (k - 1) / 2 pairs; mean over pairs; 0 without pairs. The
  * sign convention makes the value independent of the faces' winding. */
-tensor *hg_mesh_normal_consistency(hg_ctx *c, tensor *verts, const int64_t *faces, int64_t n_faces);
+hg_tensor *hg_mesh_normal_consistency(hg_ctx *c, hg_tensor *verts, const int64_t *faces, int64_t n_faces);
 /* uniform Laplacian smoothing: mean over vertices of |(1/deg_i) sum_{j in N(i)} v_j - v_i|
  * (an isolated vertex contributes |v_i|, as PyTorch3D's L with L_ii = -1). */
-tensor *hg_mesh_laplacian_smoothing(hg_ctx *c, tensor *verts, const int64_t *faces, int64_t n_faces);
+hg_tensor *hg_mesh_laplacian_smoothing(hg_ctx *c, hg_tensor *verts, const int64_t *faces, int64_t n_faces);
 
 #endif

@@ -14,11 +14,11 @@
 
 typedef struct bending_node { double scale; } bending_node;
 
-static int bending_check(const tensor *u) {
+static int bending_check(const hg_tensor *u) {
     char sh[96];
     if (u->ndim != 5 || u->shape[2] < 3 || u->shape[3] < 3 || u->shape[4] < 3)
         return hg_fail("hg_bending_energy: u must be (N, C, D, H, W) with D, H, W >= 3, got %s",
-                       tensor_shape_str(u, sh, sizeof sh));
+                       hg_tensor_shape_str(u, sh, sizeof sh));
     if (u->numel == 0) return hg_fail("hg_bending_energy: empty field");
     return 0;
 }
@@ -37,7 +37,7 @@ static int bending_check(const tensor *u) {
         t[5] = ((double)p_[sH + 1] - p_[sH - 1] - p_[-(sH) + 1] + p_[-(sH) - 1]) / 4;       \
     } while (0)
 
-tensor *hg_bending_energy(hg_ctx *c, tensor *u) {
+hg_tensor *hg_bending_energy(hg_ctx *c, hg_tensor *u) {
     if (!u) return NULL;
     if (bending_check(u)) return NULL;
     int64_t NC = u->shape[0] * u->shape[1], D = u->shape[2], H = u->shape[3], W = u->shape[4];
@@ -57,9 +57,9 @@ tensor *hg_bending_energy(hg_ctx *c, tensor *u) {
                 }
         });
     });
-    tensor *out = hg_out(c, u->dtype, 0, NULL);
+    hg_tensor *out = hg_out(c, u->dtype, 0, NULL);
     if (!out) return NULL;
-    tensor_set(out, 0, total * scale);
+    hg_tensor_set(out, 0, total * scale);
     bending_node *p = hg_alloc(c, sizeof *p);
     if (!p) return NULL;
     p->scale = scale;
@@ -70,9 +70,9 @@ tensor *hg_bending_energy(hg_ctx *c, tensor *u) {
  * each t is a fixed stencil of u, so its derivative is scattered back along that stencil
  * (serially within a channel, channels in parallel). */
 void hg_bending_energy_backward(hg_ctx *c, hg_node *n) {
-    tensor *u = n->in[0], *gu = hg_grad(c, u);
+    hg_tensor *u = n->in[0], *gu = hg_grad(c, u);
     if (!gu) return;
-    double s = ((const bending_node *)n->params)->scale * tensor_get(n->out->grad, 0);
+    double s = ((const bending_node *)n->params)->scale * hg_tensor_get(n->out->grad, 0);
     int64_t NC = u->shape[0] * u->shape[1], D = u->shape[2], H = u->shape[3], W = u->shape[4];
     int64_t sD = H * W, sH = W;
     HG_DISPATCH(u->dtype, {
@@ -113,23 +113,23 @@ static int edge_ref_cmp(const void *x, const void *y) {
     return p->face < q->face ? -1 : p->face > q->face;
 }
 
-static int mesh_check(const char *op, const tensor *verts, const int64_t *faces, int64_t n_faces) {
+static int mesh_check(const char *op, const hg_tensor *verts, const int64_t *faces, int64_t n_faces) {
     char sh[96];
     if (verts->ndim != 2 || verts->shape[1] != 3)
-        return hg_fail("%s: verts must be (V, 3), got %s", op, tensor_shape_str(verts, sh, sizeof sh));
+        return hg_fail("%s: verts must be (V, 3), got %s", op, hg_tensor_shape_str(verts, sh, sizeof sh));
     if (!faces || n_faces < 1) return hg_fail("%s: no faces", op);
     int64_t V = verts->shape[0];
     for (int64_t i = 0; i < 3 * n_faces; i++)
         if (faces[i] < 0 || faces[i] >= V)
             return hg_fail("%s: face %lld has vertex %lld outside [0, %lld)", op, (long long)(i / 3), (long long)faces[i], (long long)V);
     for (int64_t i = 0; i < verts->numel; i++)
-        if (!isfinite(tensor_get(verts, i))) return hg_fail("%s: vertex %lld is not finite", op, (long long)(i / 3));
+        if (!isfinite(hg_tensor_get(verts, i))) return hg_fail("%s: vertex %lld is not finite", op, (long long)(i / 3));
     return 0;
 }
 
 /* (3F) sorted edge incidences in `a` */
-static edge_ref *edge_refs(arena *a, const int64_t *faces, int64_t n_faces) {
-    edge_ref *r = arena_alloc(a, sizeof *r * 3 * (size_t)n_faces);
+static edge_ref *edge_refs(hg_arena *a, const int64_t *faces, int64_t n_faces) {
+    edge_ref *r = hg_arena_alloc(a, sizeof *r * 3 * (size_t)n_faces);
     if (!r) return NULL;
     for (int64_t f = 0; f < n_faces; f++)
         for (int k = 0; k < 3; k++) {
@@ -156,28 +156,28 @@ static int64_t unique_edges(const edge_ref *r, int64_t n_ref, int64_t *edges) {
 
 typedef struct edge_node { int64_t E; int64_t *edges; double target; } edge_node;
 
-tensor *hg_mesh_edge_loss(hg_ctx *c, tensor *verts, const int64_t *faces, int64_t n_faces,
-                          double target_length) {
+hg_tensor *hg_mesh_edge_loss(hg_ctx *c, hg_tensor *verts, const int64_t *faces, int64_t n_faces,
+                             double target_length) {
     if (!verts) return NULL;
     if (mesh_check("hg_mesh_edge_loss", verts, faces, n_faces)) return NULL;
-    size_t mark = arena_mark(c->scratch);
+    size_t mark = hg_arena_mark(c->scratch);
     edge_ref *r = edge_refs(c->scratch, faces, n_faces);
-    int64_t *edges = arena_alloc(c->step, sizeof(int64_t) * 6 * (size_t)n_faces);
-    tensor *out = hg_out(c, verts->dtype, 0, NULL);
-    if (!r || !edges || !out) { arena_release(c->scratch, mark); return NULL; }
+    int64_t *edges = hg_arena_alloc(c->step, sizeof(int64_t) * 6 * (size_t)n_faces);
+    hg_tensor *out = hg_out(c, verts->dtype, 0, NULL);
+    if (!r || !edges || !out) { hg_arena_release(c->scratch, mark); return NULL; }
     int64_t E = unique_edges(r, 3 * n_faces, edges);
-    arena_release(c->scratch, mark);
+    hg_arena_release(c->scratch, mark);
     double total = 0;
     for (int64_t e = 0; e < E; e++) {
         double d2 = 0;
         for (int k = 0; k < 3; k++) {
-            double d = tensor_get(verts, 3 * edges[2 * e] + k) - tensor_get(verts, 3 * edges[2 * e + 1] + k);
+            double d = hg_tensor_get(verts, 3 * edges[2 * e] + k) - hg_tensor_get(verts, 3 * edges[2 * e + 1] + k);
             d2 += d * d;
         }
         double l = sqrt(d2) - target_length;
         total += l * l;
     }
-    tensor_set(out, 0, total / (double)E);
+    hg_tensor_set(out, 0, total / (double)E);
     edge_node *p = hg_alloc(c, sizeof *p);
     if (!p) return NULL;
     *p = (edge_node){E, edges, target_length};
@@ -188,21 +188,21 @@ tensor *hg_mesh_edge_loss(hg_ctx *c, tensor *verts, const int64_t *faces, int64_
  * (taken as 0 at |d| = 0 when t = 0, where (|d| - t)^2 = |d|^2 has gradient 2 d / E = 0). */
 void hg_mesh_edge_loss_backward(hg_ctx *c, hg_node *n) {
     const edge_node *p = n->params;
-    tensor *verts = n->in[0], *gv = hg_grad(c, verts);
+    hg_tensor *verts = n->in[0], *gv = hg_grad(c, verts);
     if (!gv) return;
-    double g = tensor_get(n->out->grad, 0) / (double)p->E;
+    double g = hg_tensor_get(n->out->grad, 0) / (double)p->E;
     for (int64_t e = 0; e < p->E; e++) {
         int64_t a = p->edges[2 * e], b = p->edges[2 * e + 1];
         double d[3], d2 = 0;
         for (int k = 0; k < 3; k++) {
-            d[k] = tensor_get(verts, 3 * a + k) - tensor_get(verts, 3 * b + k);
+            d[k] = hg_tensor_get(verts, 3 * a + k) - hg_tensor_get(verts, 3 * b + k);
             d2 += d[k] * d[k];
         }
         double len = sqrt(d2);
         double f = p->target == 0 ? 2 * g : (len > 0 ? 2 * g * (len - p->target) / len : 0);
         for (int k = 0; k < 3; k++) {
-            tensor_set(gv, 3 * a + k, tensor_get(gv, 3 * a + k) + f * d[k]);
-            tensor_set(gv, 3 * b + k, tensor_get(gv, 3 * b + k) - f * d[k]);
+            hg_tensor_set(gv, 3 * a + k, hg_tensor_get(gv, 3 * a + k) + f * d[k]);
+            hg_tensor_set(gv, 3 * b + k, hg_tensor_get(gv, 3 * b + k) - f * d[k]);
         }
     }
 }
@@ -251,38 +251,38 @@ static double nc_term(const double *v0, const double *v1, const double *a, const
     return 1 - cosv;
 }
 
-tensor *hg_mesh_normal_consistency(hg_ctx *c, tensor *verts, const int64_t *faces, int64_t n_faces) {
+hg_tensor *hg_mesh_normal_consistency(hg_ctx *c, hg_tensor *verts, const int64_t *faces, int64_t n_faces) {
     if (!verts) return NULL;
     if (mesh_check("hg_mesh_normal_consistency", verts, faces, n_faces)) return NULL;
-    size_t mark = arena_mark(c->scratch);
+    size_t mark = hg_arena_mark(c->scratch);
     int64_t n_ref = 3 * n_faces;
     edge_ref *r = edge_refs(c->scratch, faces, n_faces);
-    tensor *out = hg_out(c, verts->dtype, 0, NULL);
-    if (!r || !out) { arena_release(c->scratch, mark); return NULL; }
+    hg_tensor *out = hg_out(c, verts->dtype, 0, NULL);
+    if (!r || !out) { hg_arena_release(c->scratch, mark); return NULL; }
     /* count pairs: an edge with k faces gives k (k - 1) / 2 */
     int64_t n_pairs = 0;
     for (int64_t i = 0, j; i < n_ref; i = j) {
         for (j = i + 1; j < n_ref && r[j].a == r[i].a && r[j].b == r[i].b; j++) {}
         n_pairs += (j - i) * (j - i - 1) / 2;
     }
-    nc_pair *pairs = arena_alloc(c->step, sizeof *pairs * (size_t)(n_pairs ? n_pairs : 1));
-    if (!pairs) { arena_release(c->scratch, mark); return NULL; }
+    nc_pair *pairs = hg_arena_alloc(c->step, sizeof *pairs * (size_t)(n_pairs ? n_pairs : 1));
+    if (!pairs) { hg_arena_release(c->scratch, mark); return NULL; }
     int64_t m = 0;
     for (int64_t i = 0, j; i < n_ref; i = j) {
         for (j = i + 1; j < n_ref && r[j].a == r[i].a && r[j].b == r[i].b; j++) {}
         for (int64_t s = i; s < j; s++)
             for (int64_t t = s + 1; t < j; t++) pairs[m++] = (nc_pair){r[i].a, r[i].b, r[s].opp, r[t].opp};
     }
-    arena_release(c->scratch, mark);
+    hg_arena_release(c->scratch, mark);
     double total = 0;
     const int64_t V = verts->shape[0];
-    double *vd = arena_alloc(c->scratch, sizeof(double) * 3 * (size_t)V);
+    double *vd = hg_arena_alloc(c->scratch, sizeof(double) * 3 * (size_t)V);
     if (!vd) return NULL;
-    for (int64_t i = 0; i < 3 * V; i++) vd[i] = tensor_get(verts, i);
+    for (int64_t i = 0; i < 3 * V; i++) vd[i] = hg_tensor_get(verts, i);
     for (int64_t k = 0; k < n_pairs; k++)
         total += nc_term(vd + 3 * pairs[k].v0, vd + 3 * pairs[k].v1, vd + 3 * pairs[k].a, vd + 3 * pairs[k].b, 0, NULL);
-    arena_release(c->scratch, mark);
-    tensor_set(out, 0, n_pairs ? total / (double)n_pairs : 0);
+    hg_arena_release(c->scratch, mark);
+    hg_tensor_set(out, 0, n_pairs ? total / (double)n_pairs : 0);
     nc_node *p = hg_alloc(c, sizeof *p);
     if (!p) return NULL;
     *p = (nc_node){n_pairs, pairs};
@@ -291,23 +291,23 @@ tensor *hg_mesh_normal_consistency(hg_ctx *c, tensor *verts, const int64_t *face
 
 void hg_mesh_normal_consistency_backward(hg_ctx *c, hg_node *n) {
     const nc_node *p = n->params;
-    tensor *verts = n->in[0], *gv = hg_grad(c, verts);
+    hg_tensor *verts = n->in[0], *gv = hg_grad(c, verts);
     if (!gv || p->n == 0) return;
-    double g = tensor_get(n->out->grad, 0) / (double)p->n;
+    double g = hg_tensor_get(n->out->grad, 0) / (double)p->n;
     const int64_t V = verts->shape[0];
-    size_t mark = arena_mark(c->scratch);
-    double *vd = arena_alloc(c->scratch, sizeof(double) * 3 * (size_t)V);
+    size_t mark = hg_arena_mark(c->scratch);
+    double *vd = hg_arena_alloc(c->scratch, sizeof(double) * 3 * (size_t)V);
     if (!vd) return;
-    for (int64_t i = 0; i < 3 * V; i++) vd[i] = tensor_get(verts, i);
+    for (int64_t i = 0; i < 3 * V; i++) vd[i] = hg_tensor_get(verts, i);
     for (int64_t k = 0; k < p->n; k++) {
         const nc_pair *q = p->pairs + k;
         double grad[4][3] = {{0}};
         nc_term(vd + 3 * q->v0, vd + 3 * q->v1, vd + 3 * q->a, vd + 3 * q->b, g, grad);
         const int64_t id[4] = {q->v0, q->v1, q->a, q->b};
         for (int j = 0; j < 4; j++)
-            for (int d = 0; d < 3; d++) tensor_set(gv, 3 * id[j] + d, tensor_get(gv, 3 * id[j] + d) + grad[j][d]);
+            for (int d = 0; d < 3; d++) hg_tensor_set(gv, 3 * id[j] + d, hg_tensor_get(gv, 3 * id[j] + d) + grad[j][d]);
     }
-    arena_release(c->scratch, mark);
+    hg_arena_release(c->scratch, mark);
 }
 
 /* ---- uniform Laplacian smoothing --------------------------------------------------------- */
@@ -318,19 +318,19 @@ typedef struct lap_node {
     double *lv;             /* (V, 3) L v */
 } lap_node;
 
-tensor *hg_mesh_laplacian_smoothing(hg_ctx *c, tensor *verts, const int64_t *faces, int64_t n_faces) {
+hg_tensor *hg_mesh_laplacian_smoothing(hg_ctx *c, hg_tensor *verts, const int64_t *faces, int64_t n_faces) {
     if (!verts) return NULL;
     if (mesh_check("hg_mesh_laplacian_smoothing", verts, faces, n_faces)) return NULL;
     const int64_t V = verts->shape[0];
-    size_t mark = arena_mark(c->scratch);
+    size_t mark = hg_arena_mark(c->scratch);
     edge_ref *r = edge_refs(c->scratch, faces, n_faces);
-    int64_t *edges = arena_alloc(c->scratch, sizeof(int64_t) * 6 * (size_t)n_faces);
-    int64_t *start = arena_calloc(c->step, sizeof(int64_t) * ((size_t)V + 1));
-    int64_t *nbr = arena_alloc(c->step, sizeof(int64_t) * 6 * (size_t)n_faces);
-    int64_t *fill = arena_alloc(c->scratch, sizeof(int64_t) * (size_t)V);
-    double *lv = arena_alloc(c->step, sizeof(double) * 3 * (size_t)V);
-    tensor *out = hg_out(c, verts->dtype, 0, NULL);
-    if (!r || !edges || !start || !nbr || !fill || !lv || !out) { arena_release(c->scratch, mark); return NULL; }
+    int64_t *edges = hg_arena_alloc(c->scratch, sizeof(int64_t) * 6 * (size_t)n_faces);
+    int64_t *start = hg_arena_calloc(c->step, sizeof(int64_t) * ((size_t)V + 1));
+    int64_t *nbr = hg_arena_alloc(c->step, sizeof(int64_t) * 6 * (size_t)n_faces);
+    int64_t *fill = hg_arena_alloc(c->scratch, sizeof(int64_t) * (size_t)V);
+    double *lv = hg_arena_alloc(c->step, sizeof(double) * 3 * (size_t)V);
+    hg_tensor *out = hg_out(c, verts->dtype, 0, NULL);
+    if (!r || !edges || !start || !nbr || !fill || !lv || !out) { hg_arena_release(c->scratch, mark); return NULL; }
     int64_t E = unique_edges(r, 3 * n_faces, edges);
     for (int64_t e = 0; e < E; e++) { start[edges[2 * e] + 1]++; start[edges[2 * e + 1] + 1]++; }
     for (int64_t v = 0; v < V; v++) start[v + 1] += start[v];
@@ -339,21 +339,21 @@ tensor *hg_mesh_laplacian_smoothing(hg_ctx *c, tensor *verts, const int64_t *fac
         nbr[fill[edges[2 * e]]++] = edges[2 * e + 1];
         nbr[fill[edges[2 * e + 1]]++] = edges[2 * e];
     }
-    arena_release(c->scratch, mark);
+    hg_arena_release(c->scratch, mark);
     double total = 0;
     for (int64_t v = 0; v < V; v++) {
         int64_t deg = start[v + 1] - start[v];
         double m[3] = {0, 0, 0};
         for (int64_t e = start[v]; e < start[v + 1]; e++)
-            for (int k = 0; k < 3; k++) m[k] += tensor_get(verts, 3 * nbr[e] + k);
+            for (int k = 0; k < 3; k++) m[k] += hg_tensor_get(verts, 3 * nbr[e] + k);
         double n2 = 0;
         for (int k = 0; k < 3; k++) {
-            lv[3 * v + k] = (deg ? m[k] / (double)deg : 0) - tensor_get(verts, 3 * v + k);
+            lv[3 * v + k] = (deg ? m[k] / (double)deg : 0) - hg_tensor_get(verts, 3 * v + k);
             n2 += lv[3 * v + k] * lv[3 * v + k];
         }
         total += sqrt(n2);
     }
-    tensor_set(out, 0, total / (double)V);
+    hg_tensor_set(out, 0, total / (double)V);
     lap_node *p = hg_alloc(c, sizeof *p);
     if (!p) return NULL;
     *p = (lap_node){V, start, nbr, lv};
@@ -364,19 +364,19 @@ tensor *hg_mesh_laplacian_smoothing(hg_ctx *c, tensor *verts, const int64_t *fac
  * (0 at l_i = 0): g v_i -= h_i, and g v_j += h_i / deg_i for each neighbour j of i. */
 void hg_mesh_laplacian_smoothing_backward(hg_ctx *c, hg_node *n) {
     const lap_node *p = n->params;
-    tensor *gv = hg_grad(c, n->in[0]);
+    hg_tensor *gv = hg_grad(c, n->in[0]);
     if (!gv) return;
-    double g = tensor_get(n->out->grad, 0) / (double)p->V;
+    double g = hg_tensor_get(n->out->grad, 0) / (double)p->V;
     for (int64_t v = 0; v < p->V; v++) {
         const double *l = p->lv + 3 * v;
         double len = sqrt(l[0] * l[0] + l[1] * l[1] + l[2] * l[2]);
         if (!(len > 0)) continue;
         double h[3] = {g * l[0] / len, g * l[1] / len, g * l[2] / len};
         int64_t deg = p->start[v + 1] - p->start[v];
-        for (int k = 0; k < 3; k++) tensor_set(gv, 3 * v + k, tensor_get(gv, 3 * v + k) - h[k]);
+        for (int k = 0; k < 3; k++) hg_tensor_set(gv, 3 * v + k, hg_tensor_get(gv, 3 * v + k) - h[k]);
         for (int64_t e = p->start[v]; e < p->start[v + 1]; e++)
             for (int k = 0; k < 3; k++)
-                tensor_set(gv, 3 * p->nbr[e] + k, tensor_get(gv, 3 * p->nbr[e] + k) + h[k] / (double)deg);
+                hg_tensor_set(gv, 3 * p->nbr[e] + k, hg_tensor_get(gv, 3 * p->nbr[e] + k) + h[k] / (double)deg);
     }
 }
 
@@ -388,7 +388,7 @@ void hg_mesh_laplacian_smoothing_backward(hg_ctx *c, hg_node *n) {
  * (out = x, y, z; cross-correlation as F.conv3d): with s = (-1, 0, 1), t = (1, 2, 1) over
  * kernel axes (d0, d1, d2) = (D, H, W): x = 1 (d0) t (d1) s (d2), y = 1 (d0) s (d1) t (d2),
  * z = s (d0) t (d1) 1 (d2). */
-static tensor *sobel_kernels(hg_ctx *c, hg_dtype dt) {
+static hg_tensor *sobel_kernels(hg_ctx *c, hg_dtype dt) {
     static const double s[3] = {-1, 0, 1}, t[3] = {1, 2, 1};
     double k[81];
     for (int a = 0; a < 3; a++)
@@ -398,40 +398,40 @@ static tensor *sobel_kernels(hg_ctx *c, hg_dtype dt) {
                 k[1 * 27 + 9 * a + 3 * i + j] = s[i] * t[j];
                 k[2 * 27 + 9 * a + 3 * i + j] = s[a] * t[i];
             }
-    return tensor_from(c->step, dt, 5, (int64_t[]){3, 1, 3, 3, 3}, k);
+    return hg_tensor_from(c->step, dt, 5, (int64_t[]){3, 1, 3, 3, 3}, k);
 }
 
-tensor *hg_bending_sobel(hg_ctx *c, tensor *u) {
+hg_tensor *hg_bending_sobel(hg_ctx *c, hg_tensor *u) {
     if (!u) return NULL;
     if (bending_check(u)) return NULL;
     int64_t nc = u->shape[0] * u->shape[1], D = u->shape[2], H = u->shape[3], W = u->shape[4];
-    tensor *K = sobel_kernels(c, u->dtype);
+    hg_tensor *K = sobel_kernels(c, u->dtype);
     /* first derivatives g[nc, a] = sobel_a * u[nc], then h[nc, a, b] = sobel_b * g[nc, a] */
-    tensor *g = hg_conv3d(c, hg_reshape(c, u, 5, (int64_t[]){nc, 1, D, H, W}), K, NULL, HG_CONV_ARGS(1, 1));
-    tensor *h = hg_conv3d(c, hg_reshape(c, g, 5, (int64_t[]){nc * 3, 1, D, H, W}), K, NULL, HG_CONV_ARGS(1, 1));
+    hg_tensor *g = hg_conv3d(c, hg_reshape(c, u, 5, (int64_t[]){nc, 1, D, H, W}), K, NULL, HG_CONV_ARGS(1, 1));
+    hg_tensor *h = hg_conv3d(c, hg_reshape(c, g, 5, (int64_t[]){nc * 3, 1, D, H, W}), K, NULL, HG_CONV_ARGS(1, 1));
     h = hg_reshape(c, h, 4, (int64_t[]){nc, 3, 3, D * H * W});
     /* xx + yy + zz + 2 (xy + xz + yz): the (a, b) pairs with a <= b, off-diagonal twice */
     static const double pair_w[9] = {1, 2, 2, 0, 1, 2, 0, 0, 1};
-    tensor *w = tensor_from(c->step, u->dtype, 3, (int64_t[]){3, 3, 1}, pair_w);
-    tensor *s = hg_sum(c, hg_mul(c, hg_mul(c, h, h), w));
+    hg_tensor *w = hg_tensor_from(c->step, u->dtype, 3, (int64_t[]){3, 3, 1}, pair_w);
+    hg_tensor *s = hg_sum(c, hg_mul(c, hg_mul(c, h, h), w));
     if (!s) return NULL;
-    if (tensor_item(s) == 0) s = hg_add_scalar(c, s, 1e-6); /* as theirs: sqrt(0 + eps) */
+    if (hg_tensor_item(s) == 0) s = hg_add_scalar(c, s, 1e-6); /* as theirs: sqrt(0 + eps) */
     return hg_sqrt(c, s);
 }
 
 /* |X[a] - X[b]| for the edges (E, 2): (E). */
-static tensor *edge_lengths(hg_ctx *c, tensor *X, const int64_t *ia, const int64_t *ib, int64_t n) {
-    tensor *d = hg_sub(c, hg_index_select(c, X, 0, ia, n), hg_index_select(c, X, 0, ib, n));
+static hg_tensor *edge_lengths(hg_ctx *c, hg_tensor *X, const int64_t *ia, const int64_t *ib, int64_t n) {
+    hg_tensor *d = hg_sub(c, hg_index_select(c, X, 0, ia, n), hg_index_select(c, X, 0, ib, n));
     return hg_sqrt(c, hg_sum_axis(c, hg_mul(c, d, d), 1, false));
 }
 
-tensor *hg_edge_correspondence(hg_ctx *c, tensor *verts, tensor *rest, const int64_t *edges, int64_t n_edges) {
+hg_tensor *hg_edge_correspondence(hg_ctx *c, hg_tensor *verts, hg_tensor *rest, const int64_t *edges, int64_t n_edges) {
     if (!verts || !rest) return NULL;
     char a[96], b[96];
     if (verts->ndim != 2 || verts->shape[1] != 3 || rest->ndim != 2 || rest->shape[0] != verts->shape[0] ||
         rest->shape[1] != 3) {
-        hg_fail("hg_edge_correspondence: verts %s and rest %s must both be (V, 3)", tensor_shape_str(verts, a, sizeof a),
-                tensor_shape_str(rest, b, sizeof b));
+        hg_fail("hg_edge_correspondence: verts %s and rest %s must both be (V, 3)", hg_tensor_shape_str(verts, a, sizeof a),
+                hg_tensor_shape_str(rest, b, sizeof b));
         return NULL;
     }
     if (n_edges < 1 || !edges) { hg_fail("hg_edge_correspondence: no edges"); return NULL; }
@@ -447,12 +447,12 @@ tensor *hg_edge_correspondence(hg_ctx *c, tensor *verts, tensor *rest, const int
         }
     }
     bool was = hg_set_grad_enabled(c, false); /* the rest shape is a constant */
-    tensor *l0 = edge_lengths(c, rest, ia, ib, n_edges);
-    tensor *r = l0 ? hg_div(c, l0, hg_max_axis(c, l0, 0, false)) : NULL;
+    hg_tensor *l0 = edge_lengths(c, rest, ia, ib, n_edges);
+    hg_tensor *r = l0 ? hg_div(c, l0, hg_max_axis(c, l0, 0, false)) : NULL;
     hg_set_grad_enabled(c, was);
-    tensor *l = edge_lengths(c, verts, ia, ib, n_edges);
+    hg_tensor *l = edge_lengths(c, verts, ia, ib, n_edges);
     free(ia);
     if (!r || !l) return NULL;
-    tensor *d = hg_sub(c, r, hg_div(c, l, hg_max_axis(c, l, 0, false)));
+    hg_tensor *d = hg_sub(c, r, hg_div(c, l, hg_max_axis(c, l, 0, false)));
     return hg_scale(c, hg_sum(c, hg_mul(c, d, d)), 1.0 / (double)n_edges);
 }

@@ -20,12 +20,12 @@ static double tri_area(const double *a, const double *b, const double *c) {
     return 0.5 * sqrt(x * x + y * y + z * z);
 }
 
-tensor *hg_sample_surface(hg_ctx *c, tensor *verts, const int64_t *faces, int64_t n_faces,
-                          int verts_per_face, int64_t n_samples, hg_rng *rng, int64_t *face_of) {
+hg_tensor *hg_sample_surface(hg_ctx *c, hg_tensor *verts, const int64_t *faces, int64_t n_faces,
+                             int verts_per_face, int64_t n_samples, hg_rng *rng, int64_t *face_of) {
     if (!verts) return NULL;
     char sh[96];
     if (verts->ndim != 2 || verts->shape[1] != 3) {
-        hg_fail("hg_sample_surface: verts must be (V, 3), got %s", tensor_shape_str(verts, sh, sizeof sh));
+        hg_fail("hg_sample_surface: verts must be (V, 3), got %s", hg_tensor_shape_str(verts, sh, sizeof sh));
         return NULL;
     }
     if (verts_per_face != 3 && verts_per_face != 4) { hg_fail("hg_sample_surface: faces must be triangles (3) or quads (4), got %d", verts_per_face); return NULL; }
@@ -39,21 +39,21 @@ tensor *hg_sample_surface(hg_ctx *c, tensor *verts, const int64_t *faces, int64_
             return NULL;
         }
     for (int64_t i = 0; i < verts->numel; i++)
-        if (!isfinite(tensor_get(verts, i))) { hg_fail("hg_sample_surface: vertex %lld is not finite", (long long)(i / 3)); return NULL; }
+        if (!isfinite(hg_tensor_get(verts, i))) { hg_fail("hg_sample_surface: vertex %lld is not finite", (long long)(i / 3)); return NULL; }
 
     /* triangles: a quad (0,1,2,3) is (0,1,2) + (0,2,3) */
     int per = verts_per_face == 3 ? 1 : 2;
     int64_t n_tri = n_faces * per;
-    size_t mark = arena_mark(c->scratch);
+    size_t mark = hg_arena_mark(c->scratch);
     bool keep = c->grad_enabled && verts->requires_grad;
-    arena *where = keep ? c->step : c->scratch;
-    double *cdf = arena_alloc(c->scratch, sizeof(double) * (size_t)n_tri);
-    double *vd = arena_alloc(c->scratch, sizeof(double) * 3 * (size_t)V);
-    int64_t *tri = arena_alloc(where, sizeof(int64_t) * 3 * (size_t)(n_samples ? n_samples : 1));
-    double *w = arena_alloc(where, sizeof(double) * 3 * (size_t)(n_samples ? n_samples : 1));
-    tensor *out = hg_out(c, verts->dtype, HG_SHAPE(n_samples, 3));
-    if (!cdf || !vd || !tri || !w || !out) { arena_release(c->scratch, mark); return NULL; }
-    for (int64_t i = 0; i < 3 * V; i++) vd[i] = tensor_get(verts, i);
+    hg_arena *where = keep ? c->step : c->scratch;
+    double *cdf = hg_arena_alloc(c->scratch, sizeof(double) * (size_t)n_tri);
+    double *vd = hg_arena_alloc(c->scratch, sizeof(double) * 3 * (size_t)V);
+    int64_t *tri = hg_arena_alloc(where, sizeof(int64_t) * 3 * (size_t)(n_samples ? n_samples : 1));
+    double *w = hg_arena_alloc(where, sizeof(double) * 3 * (size_t)(n_samples ? n_samples : 1));
+    hg_tensor *out = hg_out(c, verts->dtype, HG_SHAPE(n_samples, 3));
+    if (!cdf || !vd || !tri || !w || !out) { hg_arena_release(c->scratch, mark); return NULL; }
+    for (int64_t i = 0; i < 3 * V; i++) vd[i] = hg_tensor_get(verts, i);
     double total = 0;
     for (int64_t t = 0; t < n_tri; t++) {
         const int64_t *f = faces + (t / per) * verts_per_face;
@@ -61,7 +61,7 @@ tensor *hg_sample_surface(hg_ctx *c, tensor *verts, const int64_t *faces, int64_
         total += tri_area(vd + 3 * a, vd + 3 * b, vd + 3 * cc);
         cdf[t] = total;
     }
-    if (!(total > 0)) { hg_fail("hg_sample_surface: the surface has zero area"); arena_release(c->scratch, mark); return NULL; }
+    if (!(total > 0)) { hg_fail("hg_sample_surface: the surface has zero area"); hg_arena_release(c->scratch, mark); return NULL; }
     for (int64_t s = 0; s < n_samples; s++) {
         /* face: first t with cdf[t] > r (binary search; zero-area triangles are never hit) */
         double r = hg_rng_uniform(rng) * total;
@@ -78,10 +78,10 @@ tensor *hg_sample_surface(hg_ctx *c, tensor *verts, const int64_t *faces, int64_
         double su = sqrt(hg_rng_uniform(rng)), v = hg_rng_uniform(rng);
         w[3 * s] = 1 - su; w[3 * s + 1] = su * (1 - v); w[3 * s + 2] = su * v;
         for (int d = 0; d < 3; d++)
-            tensor_set(out, 3 * s + d, w[3 * s] * vd[3 * tri[3 * s] + d] + w[3 * s + 1] * vd[3 * tri[3 * s + 1] + d] +
+            hg_tensor_set(out, 3 * s + d, w[3 * s] * vd[3 * tri[3 * s] + d] + w[3 * s + 1] * vd[3 * tri[3 * s + 1] + d] +
                                            w[3 * s + 2] * vd[3 * tri[3 * s + 2] + d]);
     }
-    arena_release(c->scratch, mark);
+    hg_arena_release(c->scratch, mark);
     if (!keep) return out;
     sample_node *p = hg_alloc(c, sizeof *p);
     if (!p) return NULL;
@@ -92,7 +92,7 @@ tensor *hg_sample_surface(hg_ctx *c, tensor *verts, const int64_t *faces, int64_
 /* p_s = sum_k w_sk v_{tri_sk}  =>  g v_{tri_sk} += w_sk g p_s */
 void hg_sample_surface_backward(hg_ctx *c, hg_node *n) {
     const sample_node *p = n->params;
-    tensor *gv = hg_grad(c, n->in[0]);
+    hg_tensor *gv = hg_grad(c, n->in[0]);
     if (!gv) return;
     HG_DISPATCH(gv->dtype, {
         const real *g = n->out->grad->data;

@@ -41,10 +41,10 @@ SVD3_BATCH(svd3_batch_f64, double, SVD3_W64, svd3_kernel_f64)
 
 /* ---- shared checks ------------------------------------------------------------------- */
 
-static int64_t check_mat3(const char *op, const tensor *F) {
+static int64_t check_mat3(const char *op, const hg_tensor *F) {
     char sh[96];
     if (F->ndim < 2 || F->shape[F->ndim - 1] != 3 || F->shape[F->ndim - 2] != 3) {
-        hg_fail("%s: F must have shape (..., 3, 3), got %s", op, tensor_shape_str(F, sh, sizeof sh));
+        hg_fail("%s: F must have shape (..., 3, 3), got %s", op, hg_tensor_shape_str(F, sh, sizeof sh));
         return -1;
     }
     int64_t B = F->numel / 9;
@@ -73,10 +73,10 @@ static inline double guarded_inv(double x, double eps) {
  * (gU, gS, gV), so each node adds its own term and together they give the whole rule. */
 typedef struct svd3_node {
     int which;              /* 0: this node's output is U, 1: S, 2: V */
-    const tensor *U, *S, *V;
+    const hg_tensor *U, *S, *V;
 } svd3_node;
 
-int hg_svd3(hg_ctx *c, tensor *F, tensor **U, tensor **S, tensor **V) {
+int hg_svd3(hg_ctx *c, hg_tensor *F, hg_tensor **U, hg_tensor **S, hg_tensor **V) {
     if (U) *U = NULL;
     if (S) *S = NULL;
     if (V) *V = NULL;
@@ -87,13 +87,13 @@ int hg_svd3(hg_ctx *c, tensor *F, tensor **U, tensor **S, tensor **V) {
     int64_t sshape[HG_MAX_DIMS];
     for (int i = 0; i < F->ndim - 1; i++) sshape[i] = F->shape[i];
     sshape[F->ndim - 2] = 3;
-    tensor *u = hg_out(c, F->dtype, F->ndim, F->shape), *v = hg_out(c, F->dtype, F->ndim, F->shape);
-    tensor *s = hg_out(c, F->dtype, F->ndim - 1, sshape);
+    hg_tensor *u = hg_out(c, F->dtype, F->ndim, F->shape), *v = hg_out(c, F->dtype, F->ndim, F->shape);
+    hg_tensor *s = hg_out(c, F->dtype, F->ndim - 1, sshape);
     if (!u || !v || !s) return -1;
     if (F->dtype == HG_F32) svd3_batch_f32(B, F->data, u->data, s->data, v->data);
     else svd3_batch_f64(B, F->data, u->data, s->data, v->data);
 
-    tensor *outs[3] = {u, s, v};
+    hg_tensor *outs[3] = {u, s, v};
     for (int w = 0; w < 3; w++) {
         svd3_node *p = NULL;
         if (c->grad_enabled && F->requires_grad) {
@@ -115,7 +115,7 @@ int hg_svd3(hg_ctx *c, tensor *F, tensor **U, tensor **S, tensor **V) {
  *   and gF = U gP V^T. */
 void hg_svd3_backward(hg_ctx *c, hg_node *n) {
     const svd3_node *p = n->params;
-    tensor *F = n->in[0], *gF = hg_grad(c, F);
+    hg_tensor *F = n->in[0], *gF = hg_grad(c, F);
     if (!gF) return;
     int64_t B = F->numel / 9;
     int which = p->which;
@@ -167,23 +167,23 @@ _Pragma("omp parallel for schedule(static) if (B > 4096)")
 
 typedef struct polar3_node {
     int which;              /* 0: this node's output is R, 1: S_mat */
-    const tensor *R;
+    const hg_tensor *R;
     const void *U, *s, *V;  /* the SVD, in F's dtype: (B,9), (B,3), (B,9) */
 } polar3_node;
 
-tensor *hg_polar3(hg_ctx *c, tensor *F, tensor **S_mat) {
+hg_tensor *hg_polar3(hg_ctx *c, hg_tensor *F, hg_tensor **S_mat) {
     if (S_mat) *S_mat = NULL;
     if (!F) return NULL;
     int64_t B = check_mat3("hg_polar3", F);
     if (B < 0) return NULL;
     bool keep = c->grad_enabled && F->requires_grad;
-    size_t es = hg_dtype_size(F->dtype), mark = arena_mark(c->scratch);
-    arena *where = keep ? c->step : c->scratch;
-    void *U = arena_alloc(where, (size_t)B * 9 * es), *V = arena_alloc(where, (size_t)B * 9 * es);
-    void *s = arena_alloc(where, (size_t)B * 3 * es);
-    tensor *R = hg_out(c, F->dtype, F->ndim, F->shape);
-    tensor *Sm = S_mat ? hg_out(c, F->dtype, F->ndim, F->shape) : NULL;
-    if (!U || !V || !s || !R || (S_mat && !Sm)) { arena_release(c->scratch, mark); return NULL; }
+    size_t es = hg_dtype_size(F->dtype), mark = hg_arena_mark(c->scratch);
+    hg_arena *where = keep ? c->step : c->scratch;
+    void *U = hg_arena_alloc(where, (size_t)B * 9 * es), *V = hg_arena_alloc(where, (size_t)B * 9 * es);
+    void *s = hg_arena_alloc(where, (size_t)B * 3 * es);
+    hg_tensor *R = hg_out(c, F->dtype, F->ndim, F->shape);
+    hg_tensor *Sm = S_mat ? hg_out(c, F->dtype, F->ndim, F->shape) : NULL;
+    if (!U || !V || !s || !R || (S_mat && !Sm)) { hg_arena_release(c->scratch, mark); return NULL; }
     if (F->dtype == HG_F32) svd3_batch_f32(B, F->data, U, s, V);
     else svd3_batch_f64(B, F->data, U, s, V);
     /* R = U V^T, S_mat = V diag(s) V^T */
@@ -203,11 +203,11 @@ _Pragma("omp parallel for schedule(static) if (B > 4096)")
         }
     });
     if (!keep) {
-        arena_release(c->scratch, mark);
+        hg_arena_release(c->scratch, mark);
         if (S_mat) *S_mat = Sm;
         return R;
     }
-    tensor *outs[2] = {R, Sm};
+    hg_tensor *outs[2] = {R, Sm};
     for (int w = 0; w < (Sm ? 2 : 1); w++) {
         polar3_node *p = hg_alloc(c, sizeof *p);
         if (!p) return NULL;
@@ -226,7 +226,7 @@ _Pragma("omp parallel for schedule(static) if (B > 4096)")
  * S_mat = V diag(s) V^T = R^T F, so dS = dR^T F + R^T dF: gF += R gS, and gR += F gS^T. */
 void hg_polar3_backward(hg_ctx *c, hg_node *n) {
     const polar3_node *p = n->params;
-    tensor *F = n->in[0], *gF = hg_grad(c, F);
+    hg_tensor *F = n->in[0], *gF = hg_grad(c, F);
     if (!gF) return;
     int64_t B = F->numel / 9;
     int which = p->which;

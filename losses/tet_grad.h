@@ -7,12 +7,12 @@
 #include "../tensor/op.h"
 #include <math.h>
 
-static inline int hg_tet_check_nodes(const char *op, const tensor *X, const hg_tet_rest *rest) {
+static inline int hg_tet_check_nodes(const char *op, const hg_tensor *X, const hg_tet_rest *rest) {
     char sh[96];
     if (!rest) return hg_fail("%s: rest shape is NULL", op);
     if (X->ndim != 2 || X->shape[1] != 3 || X->shape[0] != rest->n_nodes)
         return hg_fail("%s: X must be (%lld, 3) like the rest shape, got %s", op,
-                       (long long)rest->n_nodes, tensor_shape_str(X, sh, sizeof sh));
+                       (long long)rest->n_nodes, hg_tensor_shape_str(X, sh, sizeof sh));
     HG_DISPATCH(X->dtype, {
         const real *x = X->data;
         for (int64_t i = 0; i < X->numel; i++)

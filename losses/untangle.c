@@ -306,7 +306,7 @@ int hg_untangle_hex(const double *rest, double *x, int64_t V, const int64_t *hex
     if (check_args(rest, x, V, hexes, H, quads, n_quads, o)) return -1;
     hg_untangle_stats stats = {0};
     untangler u = {.o = o, .V = V, .H = H, .T = HG_VALIDITY_TETS_PER_HEX * H, .hexes = hexes};
-    arena *mem = arena_new("untangle", 256 * (size_t)u.T + 16 * (size_t)V + (1 << 16));  /* the rest shape */
+    hg_arena *mem = hg_arena_new("untangle", 256 * (size_t)u.T + 16 * (size_t)V + (1 << 16)); /* the rest shape */
     int64_t *tets = malloc(sizeof(int64_t) * 4 * (size_t)u.T);
     double *raw = malloc(sizeof(double) * 3 * (size_t)V), *best = malloc(sizeof(double) * 3 * (size_t)V);
     u.q = malloc(sizeof(double) * (size_t)H);
@@ -464,7 +464,7 @@ int hg_untangle_hex(const double *rest, double *x, int64_t V, const int64_t *hex
 done:
     stats.seconds = now_s() - t0;
     if (st) *st = stats;
-    arena_free(mem);
+    hg_arena_free(mem);
     free(tets); free(raw); free(best); free(u.q); free(u.w); free(u.hex_start); free(u.hex_of); free(u.normal);
     free(u.var_of); free(u.free_nodes); free(u.active_hex); free(u.gfull); free(flag);
     return rc;

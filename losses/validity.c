@@ -82,14 +82,14 @@ static int check_opts(const hg_validity_opts *o) {
 }
 
 /* X (V,3) -> () mean over tets of f(F_t) */
-tensor *hg_validity(hg_ctx *c, tensor *X, const hg_tet_rest *rest, const hg_validity_opts *o) {
+hg_tensor *hg_validity(hg_ctx *c, hg_tensor *X, const hg_tet_rest *rest, const hg_validity_opts *o) {
     if (!X) return NULL;
     hg_validity_opts d = hg_validity_defaults();
     if (!o) o = &d;
     if (check_opts(o) || hg_tet_check_nodes("hg_validity", X, rest)) return NULL;
     int64_t T = rest->n_tets;
     bool keep = c->grad_enabled && X->requires_grad;
-    tensor *out = hg_out(c, X->dtype, 0, NULL);
+    hg_tensor *out = hg_out(c, X->dtype, 0, NULL);
     void *Gv = keep ? hg_alloc(c, hg_dtype_size(X->dtype) * 9 * (size_t)T) : NULL;
     if (!out || (keep && !Gv)) return NULL;
     double total = 0, eps = o->eps, theta = o->theta;
@@ -111,7 +111,7 @@ tensor *hg_validity(hg_ctx *c, tensor *X, const hg_tet_rest *rest, const hg_vali
                 for (int k = 0; k < 9; k++) G[9 * t + k] = (real)g[k];
         });
     });
-    tensor_set(out, 0, total / (double)T);
+    hg_tensor_set(out, 0, total / (double)T);
     validity_node *p = NULL;
     if (keep) {
         p = hg_alloc(c, sizeof *p);

@@ -208,7 +208,7 @@ typedef struct deck {
     i64vec node_ids, node_lines;
     double *xyz; int64_t xyz_cap;
     i64vec elem_ids, elem_lines, conn;
-    int family;             /* -1 none yet, else mesh_elem_type */
+    int family;             /* -1 none yet, else hg_mesh_elem_type */
     char elem_name[16];
     raw_set *sets; int n_sets;
     raw_surface *surfs; int n_surfs;
@@ -277,11 +277,11 @@ static void free_deck(deck *d) {
 
 /* Element type name -> family, -1 if unknown. */
 static int elem_family(const char *type) {
-    static const struct { const char *name; mesh_elem_type t; } table[] = {
-        {"C3D8", MESH_HEX8}, {"C3D8R", MESH_HEX8}, {"C3D8I", MESH_HEX8}, {"C3D8H", MESH_HEX8},
-        {"C3D8RH", MESH_HEX8}, {"C3D8IH", MESH_HEX8}, {"C3D4", MESH_TET4}, {"C3D4H", MESH_TET4},
-        {"S4", MESH_QUAD4}, {"S4R", MESH_QUAD4}, {"M3D4", MESH_QUAD4}, {"M3D4R", MESH_QUAD4},
-        {"S3", MESH_TRI3}, {"S3R", MESH_TRI3}, {"M3D3", MESH_TRI3},
+    static const struct { const char *name; hg_mesh_elem_type t; } table[] = {
+        {"C3D8", HG_MESH_HEX8}, {"C3D8R", HG_MESH_HEX8}, {"C3D8I", HG_MESH_HEX8}, {"C3D8H", HG_MESH_HEX8},
+        {"C3D8RH", HG_MESH_HEX8}, {"C3D8IH", HG_MESH_HEX8}, {"C3D4", HG_MESH_TET4}, {"C3D4H", HG_MESH_TET4},
+        {"S4", HG_MESH_QUAD4}, {"S4R", HG_MESH_QUAD4}, {"M3D4", HG_MESH_QUAD4}, {"M3D4R", HG_MESH_QUAD4},
+        {"S3", HG_MESH_TRI3}, {"S3R", HG_MESH_TRI3}, {"M3D3", HG_MESH_TRI3},
     };
     for (size_t i = 0; i < sizeof table / sizeof *table; i++)
         if (!strcasecmp(type, table[i].name)) return (int)table[i].t;
@@ -337,8 +337,8 @@ static int read_elements(reader *r, deck *d, const keyword *k, int64_t kw_line) 
     if (d->family >= 0 && d->family != fam)
         return hg_fail("%s:%lld: element type %s mixes %s with %s elements read before; one "
                        "element family per mesh", r->path, (long long)kw_line, type,
-                       mesh_elem_type_name((mesh_elem_type)fam),
-                       mesh_elem_type_name((mesh_elem_type)d->family));
+                       hg_mesh_elem_type_name((hg_mesh_elem_type)fam),
+                       hg_mesh_elem_type_name((hg_mesh_elem_type)d->family));
     if (d->family < 0) {
         d->family = fam;
         snprintf(d->elem_name, sizeof d->elem_name, "%s", type);
@@ -347,7 +347,7 @@ static int read_elements(reader *r, deck *d, const keyword *k, int64_t kw_line) 
     raw_set *es = NULL;
     const char *elset = param(k, "ELSET");
     if (elset && *elset && !(es = get_set(d, elset, true))) return -1;
-    int npe = mesh_nodes_per_elem((mesh_elem_type)fam);
+    int npe = hg_mesh_nodes_per_elem((hg_mesh_elem_type)fam);
     char *line;
     while ((line = peek_line(r)) && !is_keyword(line)) {
         next_line(r);
@@ -512,15 +512,15 @@ static int64_t lookup(const id_index *t, int64_t n, int64_t id) {
 
 /* ---- assembling the mesh ---- */
 
-static mesh *assemble(const reader *r, deck *d) {
+static hg_mesh *assemble(const reader *r, deck *d) {
     const char *path = r->path;
     int64_t nn = d->node_ids.n, ne = d->elem_ids.n;
     if (nn == 0) { hg_fail("%s: no *NODE data", path); return NULL; }
-    mesh_elem_type type = d->family < 0 ? MESH_POINTS : (mesh_elem_type)d->family;
-    int npe = mesh_nodes_per_elem(type);
+    hg_mesh_elem_type type = d->family < 0 ? HG_MESH_POINTS : (hg_mesh_elem_type)d->family;
+    int npe = hg_mesh_nodes_per_elem(type);
     id_index *nl = build_lookup(d->node_ids.v, nn);
     id_index *el = build_lookup(d->elem_ids.v, ne);
-    mesh *m = NULL;
+    hg_mesh *m = NULL;
     int8_t *faces = NULL;
     if (!nl || !el) goto fail;
     for (int64_t i = 1; i < nn; i++)
@@ -539,7 +539,7 @@ static mesh *assemble(const reader *r, deck *d) {
                     (long long)d->elem_lines.v[el[i].index < el[i - 1].index ? el[i].index : el[i - 1].index]);
             goto fail;
         }
-    m = mesh_new(nn, type, ne);
+    m = hg_mesh_new(nn, type, ne);
     if (!m) goto fail;
     memcpy(m->nodes, d->xyz, (size_t)nn * 3 * sizeof(double));
     memcpy(m->elem_name, d->elem_name, sizeof m->elem_name);
@@ -570,8 +570,8 @@ static mesh *assemble(const reader *r, deck *d) {
                 const char *ref = rs->refs[-id - 1];
                 /* A set of the same kind; for an nset also an element set (its nodes), as
                  * *NSET, NSET=n, ELSET=e says. */
-                const mesh_set *src = rs->is_elset ? mesh_find_elset(m, ref) : mesh_find_nset(m, ref);
-                const mesh_set *src_el = rs->is_elset || src ? NULL : mesh_find_elset(m, ref);
+                const hg_mesh_set *src = rs->is_elset ? hg_mesh_find_elset(m, ref) : hg_mesh_find_nset(m, ref);
+                const hg_mesh_set *src_el = rs->is_elset || src ? NULL : hg_mesh_find_elset(m, ref);
                 if (src && !members_fit(d, src->n, r->size)) {
                     hg_fail("%s:%lld: *%s %s: with set '%s' the sets hold more members than the file's %lld "
                             "bytes can define", path, (long long)rs->lines.v[i], rs->is_elset ? "ELSET" : "NSET",
@@ -584,7 +584,7 @@ static mesh *assemble(const reader *r, deck *d) {
                         if (push(&out, src->ids[j])) { free(out.v); goto fail; }
                 } else if (src_el) {
                     int64_t cnt;
-                    int64_t *nodes = mesh_elset_nodes(m, src_el, &cnt);
+                    int64_t *nodes = hg_mesh_elset_nodes(m, src_el, &cnt);
                     if (!nodes) { free(out.v); goto fail; }
                     if (!members_fit(d, cnt, r->size)) {
                         hg_fail("%s:%lld: *NSET %s: with the nodes of '%s' the sets hold more members than the "
@@ -616,25 +616,25 @@ static mesh *assemble(const reader *r, deck *d) {
             }
             if (push(&out, v)) { free(out.v); goto fail; }
         }
-        int rc = rs->is_elset ? mesh_add_elset(m, rs->name, out.v, out.n)
-                              : mesh_add_nset(m, rs->name, out.v, out.n);
+        int rc = rs->is_elset ? hg_mesh_add_elset(m, rs->name, out.v, out.n)
+                              : hg_mesh_add_nset(m, rs->name, out.v, out.n);
         free(out.v);
         if (rc) goto fail;
     }
     for (int s = 0; s < d->n_surfs; s++) {
         raw_surface *rs = &d->surfs[s];
         i64vec e_out = {0}, f_out = {0};
-        int nf = type == MESH_HEX8 ? 6 : type == MESH_TET4 ? 4 : 2;
+        int nf = type == HG_MESH_HEX8 ? 6 : type == HG_MESH_TET4 ? 4 : 2;
         for (int64_t i = 0; i < rs->elem.n; i++) {
             int face = (int)rs->face.v[i];
             if (face > nf) {
                 hg_fail("%s:%lld: face S%d does not exist on %s elements", path,
-                        (long long)rs->lines.v[i], face, mesh_elem_type_name(type));
+                        (long long)rs->lines.v[i], face, hg_mesh_elem_type_name(type));
                 goto surf_fail;
             }
             int64_t id = rs->elem.v[i];
             if (id < 0) {
-                const mesh_set *src = mesh_find_elset(m, rs->refs[-id - 1]);
+                const hg_mesh_set *src = hg_mesh_find_elset(m, rs->refs[-id - 1]);
                 if (!src) {
                     hg_fail("%s:%lld: *SURFACE %s refers to undefined element set '%s'", path,
                             (long long)rs->lines.v[i], rs->name, rs->refs[-id - 1]);
@@ -661,7 +661,7 @@ static mesh *assemble(const reader *r, deck *d) {
         faces = malloc((size_t)(e_out.n ? e_out.n : 1));
         if (!faces) { hg_fail("%s: out of memory", path); goto surf_fail; }
         for (int64_t i = 0; i < e_out.n; i++) faces[i] = (int8_t)f_out.v[i];
-        if (mesh_add_surface(m, rs->name, e_out.v, faces, e_out.n)) goto surf_fail;
+        if (hg_mesh_add_surface(m, rs->name, e_out.v, faces, e_out.n)) goto surf_fail;
         free(faces);
         faces = NULL;
         free(e_out.v);
@@ -679,16 +679,16 @@ fail:
     free(nl);
     free(el);
     free(faces);
-    mesh_free(m);
+    hg_mesh_free(m);
     return NULL;
 }
 
-mesh *mesh_read_inp(const char *path) {
+hg_mesh *hg_mesh_read_inp(const char *path) {
     reader r;
     deck d;
     memset(&d, 0, sizeof d);
     d.family = -1;
-    mesh *m = NULL;
+    hg_mesh *m = NULL;
     if (read_lines(&r, path)) goto done;
     char *line;
     while ((line = next_line(&r))) {
@@ -721,12 +721,12 @@ done:
 
 /* ---- writer ---- */
 
-static const char *default_elem_name(mesh_elem_type t) {
+static const char *default_elem_name(hg_mesh_elem_type t) {
     switch (t) {
-    case MESH_HEX8: return "C3D8I";
-    case MESH_TET4: return "C3D4";
-    case MESH_QUAD4: return "S4";
-    case MESH_TRI3: return "S3";
+    case HG_MESH_HEX8: return "C3D8I";
+    case HG_MESH_TET4: return "C3D4";
+    case HG_MESH_QUAD4: return "S4";
+    case HG_MESH_TRI3: return "S3";
     default: return NULL;
     }
 }
@@ -739,14 +739,14 @@ static void write_ids(FILE *f, const int64_t *idx, int64_t n, const int64_t *fil
     }
 }
 
-int mesh_write_inp_stream(FILE *f, const mesh *m, const char *path, const mesh_inp_opts *opts) {
+int hg_mesh_write_inp_stream(FILE *f, const hg_mesh *m, const char *path, const hg_mesh_inp_opts *opts) {
     if (!f || !m || !path) return hg_fail("mesh_write_inp_stream: NULL file, mesh or path");
     const char *ename = opts && opts->elem_name ? opts->elem_name
                         : m->elem_name[0] ? m->elem_name : default_elem_name(m->type);
-    if (m->type == MESH_POINTS || !ename) return hg_fail("%s: cannot write a point cloud as .inp", path);
+    if (m->type == HG_MESH_POINTS || !ename) return hg_fail("%s: cannot write a point cloud as .inp", path);
     if (elem_family(ename) != (int)m->type)
-        return hg_fail("%s: element type %s does not fit a %s mesh", path, ename, mesh_elem_type_name(m->type));
-    int npe = mesh_nodes_per_elem(m->type);
+        return hg_fail("%s: element type %s does not fit a %s mesh", path, ename, hg_mesh_elem_type_name(m->type));
+    int npe = hg_mesh_nodes_per_elem(m->type);
     for (int64_t i = 0; i < 3 * m->n_nodes; i++)
         if (!isfinite(m->nodes[i]))
             return hg_fail("%s: node %lld has a non-finite coordinate, not written", path, (long long)(i / 3));
@@ -759,7 +759,7 @@ int mesh_write_inp_stream(FILE *f, const mesh *m, const char *path, const mesh_i
     for (int64_t i = 0; i < m->n_nodes; i++)
         fprintf(f, "%lld, %.17g, %.17g, %.17g\n", (long long)(m->node_ids ? m->node_ids[i] : i + 1),
                 m->nodes[3 * i], m->nodes[3 * i + 1], m->nodes[3 * i + 2]);
-    bool has_eall = mesh_find_elset(m, "EALL") != NULL;
+    bool has_eall = hg_mesh_find_elset(m, "EALL") != NULL;
     fprintf(f, "*ELEMENT, TYPE=%s%s\n", ename, has_eall ? "" : ", ELSET=EALL");
     for (int64_t e = 0; e < m->n_elems; e++) {
         fprintf(f, "%lld", (long long)(m->elem_ids ? m->elem_ids[e] : e + 1));
@@ -778,9 +778,9 @@ int mesh_write_inp_stream(FILE *f, const mesh *m, const char *path, const mesh_i
             fprintf(f, "*NSET, NSET=%s\n", m->nsets[s].name);
             write_ids(f, m->nsets[s].ids, m->nsets[s].n, m->node_ids);
         }
-        bool shell = m->type == MESH_QUAD4 || m->type == MESH_TRI3;
+        bool shell = m->type == HG_MESH_QUAD4 || m->type == HG_MESH_TRI3;
         for (int s = 0; s < m->n_surfaces; s++) {
-            const mesh_surface *sf = &m->surfaces[s];
+            const hg_mesh_surface *sf = &m->surfaces[s];
             fprintf(f, "*SURFACE, TYPE=ELEMENT, NAME=%s\n", sf->name);
             for (int64_t i = 0; i < sf->n; i++) {
                 long long id = (long long)(m->elem_ids ? m->elem_ids[sf->elem[i]] : sf->elem[i] + 1);
@@ -792,11 +792,11 @@ int mesh_write_inp_stream(FILE *f, const mesh *m, const char *path, const mesh_i
     return 0;
 }
 
-int mesh_write_inp(const mesh *m, const char *path, const mesh_inp_opts *opts) {
+int hg_mesh_write_inp(const hg_mesh *m, const char *path, const hg_mesh_inp_opts *opts) {
     if (!m || !path) return hg_fail("mesh_write_inp: NULL mesh or path");
     hg_afile out;
     if (!hg_afile_open(&out, path, "w")) return -1;
-    if (mesh_write_inp_stream(out.f, m, path, opts)) {
+    if (hg_mesh_write_inp_stream(out.f, m, path, opts)) {
         hg_afile_abort(&out);
         return -1;
     }

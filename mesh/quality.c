@@ -36,7 +36,7 @@ static const int hex_corner[8][4] = {
     {4, 7, 5, 0}, {5, 4, 6, 1}, {6, 5, 7, 2}, {7, 6, 4, 3},
 };
 
-double mesh_hex_scaled_jacobian(const double p[8][3]) {
+double hg_mesh_hex_scaled_jacobian(const double p[8][3]) {
     vec3 x1, x2, x3;
     hex_axes(p, &x1, &x2, &x3);
     /* Centre: the Jacobian of the trilinear map at (0,0,0), normalized. */
@@ -55,7 +55,7 @@ double mesh_hex_scaled_jacobian(const double p[8][3]) {
     return min_sj > 0 ? fmin(min_sj, VERDICT_DBL_MAX) : fmax(min_sj, -VERDICT_DBL_MAX);
 }
 
-double mesh_hex_skew(const double p[8][3]) {
+double hg_mesh_hex_skew(const double p[8][3]) {
     vec3 x[3];
     hex_axes(p, &x[0], &x[1], &x[2]);
     for (int k = 0; k < 3; k++) {
@@ -67,7 +67,7 @@ double mesh_hex_skew(const double p[8][3]) {
     return s > 0 ? fmin(s, VERDICT_DBL_MAX) : 0;
 }
 
-double mesh_tet_scaled_jacobian(const double p[4][3]) {
+double hg_mesh_tet_scaled_jacobian(const double p[4][3]) {
     vec3 e01 = sub(p[1], p[0]), e12 = sub(p[2], p[1]), e20 = sub(p[0], p[2]);
     vec3 e03 = sub(p[3], p[0]), e13 = sub(p[3], p[1]), e23 = sub(p[3], p[2]);
     double jac = dot(e03, cross(e20, e01)); /* = 6 V, positive for a right-handed tet */
@@ -84,15 +84,15 @@ double mesh_tet_scaled_jacobian(const double p[4][3]) {
     return sqrt(2.0) * jac / lp;
 }
 
-int mesh_quality(const mesh *m, mesh_quality_metric metric, double *out) {
+int hg_mesh_quality(const hg_mesh *m, hg_mesh_quality_metric metric, double *out) {
     if (!m) return hg_fail("mesh_quality: NULL mesh");
-    if (metric != MESH_Q_SCALED_JACOBIAN && metric != MESH_Q_SKEW)
+    if (metric != HG_MESH_Q_SCALED_JACOBIAN && metric != HG_MESH_Q_SKEW)
         return hg_fail("mesh_quality: unknown metric %d", (int)metric);
-    if (m->type == MESH_TET4 && metric == MESH_Q_SKEW)
+    if (m->type == HG_MESH_TET4 && metric == HG_MESH_Q_SKEW)
         return hg_fail("mesh_quality: skew is defined for hexes only (mesh is tet4)");
-    if (m->type != MESH_HEX8 && m->type != MESH_TET4)
-        return hg_fail("mesh_quality: hex8 or tet4 mesh needed (got %s)", mesh_elem_type_name(m->type));
-    int npe = mesh_nodes_per_elem(m->type);
+    if (m->type != HG_MESH_HEX8 && m->type != HG_MESH_TET4)
+        return hg_fail("mesh_quality: hex8 or tet4 mesh needed (got %s)", hg_mesh_elem_type_name(m->type));
+    int npe = hg_mesh_nodes_per_elem(m->type);
     for (int64_t e = 0; e < m->n_elems; e++) {
         double p[8][3];
         for (int k = 0; k < npe; k++) {
@@ -102,15 +102,15 @@ int mesh_quality(const mesh *m, mesh_quality_metric metric, double *out) {
                                (long long)v, (long long)m->n_nodes);
             memcpy(p[k], m->nodes + 3 * v, sizeof p[k]);
         }
-        if (m->type == MESH_TET4) out[e] = mesh_tet_scaled_jacobian((const double(*)[3])p);
-        else if (metric == MESH_Q_SKEW) out[e] = mesh_hex_skew((const double(*)[3])p);
-        else out[e] = mesh_hex_scaled_jacobian((const double(*)[3])p);
+        if (m->type == HG_MESH_TET4) out[e] = hg_mesh_tet_scaled_jacobian((const double(*)[3])p);
+        else if (metric == HG_MESH_Q_SKEW) out[e] = hg_mesh_hex_skew((const double(*)[3])p);
+        else out[e] = hg_mesh_hex_scaled_jacobian((const double(*)[3])p);
     }
     return 0;
 }
 
-mesh_stats mesh_stats_of(const double *values, const int64_t *ids, int64_t n) {
-    mesh_stats s = {0};
+hg_mesh_stats hg_mesh_stats_of(const double *values, const int64_t *ids, int64_t n) {
+    hg_mesh_stats s = {0};
     if (n <= 0) return s;
     s.min = DBL_MAX, s.max = -DBL_MAX;
     double sum = 0;
@@ -133,35 +133,35 @@ mesh_stats mesh_stats_of(const double *values, const int64_t *ids, int64_t n) {
     return s;
 }
 
-int mesh_quality_summaries(const mesh *m, mesh_quality_metric metric, mesh_quality_summary *rows) {
+int hg_mesh_quality_summaries(const hg_mesh *m, hg_mesh_quality_metric metric, hg_mesh_quality_summary *rows) {
     double *q = malloc((size_t)(m->n_elems ? m->n_elems : 1) * sizeof *q);
     if (!q) return hg_fail("mesh_quality_summaries: out of memory");
-    if (mesh_quality(m, metric, q)) {
+    if (hg_mesh_quality(m, metric, q)) {
         free(q);
         return -1;
     }
     rows[0].name = "all";
-    rows[0].stats = mesh_stats_of(q, NULL, m->n_elems);
+    rows[0].stats = hg_mesh_stats_of(q, NULL, m->n_elems);
     for (int s = 0; s < m->n_elsets; s++) {
         rows[1 + s].name = m->elsets[s].name;
-        rows[1 + s].stats = mesh_stats_of(q, m->elsets[s].ids, m->elsets[s].n);
+        rows[1 + s].stats = hg_mesh_stats_of(q, m->elsets[s].ids, m->elsets[s].n);
     }
     free(q);
     return 1 + m->n_elsets;
 }
 
-int mesh_quality_print(FILE *f, const mesh *m) {
+int hg_mesh_quality_print(FILE *f, const hg_mesh *m) {
     int n = 1 + m->n_elsets;
-    mesh_quality_summary *sj = malloc((size_t)n * sizeof *sj), *sk = malloc((size_t)n * sizeof *sk);
+    hg_mesh_quality_summary *sj = malloc((size_t)n * sizeof *sj), *sk = malloc((size_t)n * sizeof *sk);
     int rc = -1;
-    bool hex = m->type == MESH_HEX8;
+    bool hex = m->type == HG_MESH_HEX8;
     if (!sj || !sk) { hg_fail("mesh_quality_print: out of memory"); goto done; }
-    if (mesh_quality_summaries(m, MESH_Q_SCALED_JACOBIAN, sj) < 0) goto done;
-    if (hex && mesh_quality_summaries(m, MESH_Q_SKEW, sk) < 0) goto done;
+    if (hg_mesh_quality_summaries(m, HG_MESH_Q_SCALED_JACOBIAN, sj) < 0) goto done;
+    if (hex && hg_mesh_quality_summaries(m, HG_MESH_Q_SKEW, sk) < 0) goto done;
     fprintf(f, "%-16s %9s  %-22s %-22s %9s %9s\n", "set", "elements", "1-SJ mean (std)",
             hex ? "skew mean (std)" : "", "SJ min", "inverted");
     for (int r = 0; r < n; r++) {
-        const mesh_stats *a = &sj[r].stats;
+        const hg_mesh_stats *a = &sj[r].stats;
         char c1[64], c2[64] = "";
         /* 1 - SJ has the same std as SJ; its mean is 1 - mean(SJ). */
         snprintf(c1, sizeof c1, "%.4f (%.4f)", 1 - a->mean, a->std);

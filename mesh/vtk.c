@@ -19,12 +19,12 @@ enum { VTK_VERTEX = 1, VTK_POLY_VERTEX = 2, VTK_LINE = 3, VTK_POLY_LINE = 4, VTK
        VTK_TRIANGLE_STRIP = 6, VTK_POLYGON = 7, VTK_PIXEL = 8, VTK_QUAD = 9, VTK_TETRA = 10,
        VTK_VOXEL = 11, VTK_HEXAHEDRON = 12 };
 
-static int vtk_cell_type(mesh_elem_type t) {
+static int vtk_cell_type(hg_mesh_elem_type t) {
     switch (t) {
-    case MESH_HEX8: return VTK_HEXAHEDRON;
-    case MESH_TET4: return VTK_TETRA;
-    case MESH_QUAD4: return VTK_QUAD;
-    case MESH_TRI3: return VTK_TRIANGLE;
+    case HG_MESH_HEX8: return VTK_HEXAHEDRON;
+    case HG_MESH_TET4: return VTK_TETRA;
+    case HG_MESH_QUAD4: return VTK_QUAD;
+    case HG_MESH_TRI3: return VTK_TRIANGLE;
     default: return VTK_VERTEX;
     }
 }
@@ -45,9 +45,9 @@ static int out_close(out_file *o, bool ok) {
     return hg_afile_commit(o);
 }
 
-static int check_mesh(const mesh *m, const mesh_vtk_opts *opts, const char *path) {
+static int check_mesh(const hg_mesh *m, const hg_mesh_vtk_opts *opts, const char *path) {
     if (!m || !path) return hg_fail("VTK writer: NULL mesh or path");
-    int npe = mesh_nodes_per_elem(m->type);
+    int npe = hg_mesh_nodes_per_elem(m->type);
     for (int64_t i = 0; i < m->n_elems * npe; i++)
         if (m->elems[i] < 0 || m->elems[i] >= m->n_nodes)
             return hg_fail("%s: element %lld uses node %lld of %lld, not written", path,
@@ -82,7 +82,7 @@ static void components_free(components *c) {
     c->lab = NULL, c->used = NULL;
 }
 
-static int components_make(const mesh *m, components *c) {
+static int components_make(const hg_mesh *m, components *c) {
     c->lab = malloc((size_t)(m->n_elems ? m->n_elems : 1) * sizeof *c->lab);
     c->used = calloc((size_t)(m->n_elsets ? m->n_elsets : 1), sizeof *c->used);
     c->n_used = 0;
@@ -102,7 +102,7 @@ static int components_make(const mesh *m, components *c) {
 
 /* A set name as an array name: printable ASCII without blanks or XML/VTK-legacy specials
  * (the legacy format separates words by blanks; VTK itself escapes them as %XX). */
-static int check_component_names(const mesh *m, const char *path) {
+static int check_component_names(const hg_mesh *m, const char *path) {
     for (int s = 0; s < m->n_elsets; s++) {
         const char *n = m->elsets[s].name;
         if (!n || !*n || strlen(n) > 200) return hg_fail("%s: element set %d has no usable name", path, s);
@@ -163,13 +163,13 @@ static void vtu_array(FILE *f, const char *name, arr_type t, int ncomp, const vo
     fprintf(f, "        </DataArray>\n");
 }
 
-int mesh_write_vtu(const mesh *m, const char *path, const mesh_vtk_opts *opts) {
+int hg_mesh_write_vtu(const hg_mesh *m, const char *path, const hg_mesh_vtk_opts *opts) {
     if (check_mesh(m, opts, path)) return -1;
     bool binary = opts && opts->binary;
-    bool points = m->type == MESH_POINTS;
+    bool points = m->type == HG_MESH_POINTS;
     bool want_lab = opts && opts->elset_labels && !points;
     if (want_lab && check_component_names(m, path)) return -1;
-    int npe = points ? 1 : mesh_nodes_per_elem(m->type);
+    int npe = points ? 1 : hg_mesh_nodes_per_elem(m->type);
     int64_t nc = points ? m->n_nodes : m->n_elems;
     int64_t n_conn = nc * npe;
     int64_t *conn = malloc((size_t)(n_conn > 0 ? n_conn : 1) * sizeof *conn);
@@ -239,9 +239,9 @@ static void legacy_data(FILE *f, const char *name, int ncomp, const double *v, i
         for (int c = 0; c < ncomp; c++) fprintf(f, "%.17g%s", v[i * ncomp + c], c == ncomp - 1 ? "\n" : " ");
 }
 
-int mesh_write_vtk(const mesh *m, const char *path, const mesh_vtk_opts *opts) {
+int hg_mesh_write_vtk(const hg_mesh *m, const char *path, const hg_mesh_vtk_opts *opts) {
     if (check_mesh(m, opts, path)) return -1;
-    bool want_lab = opts && opts->elset_labels && m->type != MESH_POINTS;
+    bool want_lab = opts && opts->elset_labels && m->type != HG_MESH_POINTS;
     if (want_lab && check_component_names(m, path)) return -1;
     components comp = {0};
     if (want_lab && components_make(m, &comp)) return -1;
@@ -249,10 +249,10 @@ int mesh_write_vtk(const mesh *m, const char *path, const mesh_vtk_opts *opts) {
     out_file o;
     if (out_open(&o, path)) { components_free(&comp); return -1; }
     FILE *f = o.f;
-    bool poly = m->type != MESH_HEX8 && m->type != MESH_TET4;
-    bool points = m->type == MESH_POINTS;
+    bool poly = m->type != HG_MESH_HEX8 && m->type != HG_MESH_TET4;
+    bool points = m->type == HG_MESH_POINTS;
     fprintf(f, "# vtk DataFile Version 4.2\nhexgrad %s mesh SPACE=RAS\nASCII\nDATASET %s\n",
-            mesh_elem_type_name(m->type), poly ? "POLYDATA" : "UNSTRUCTURED_GRID");
+            hg_mesh_elem_type_name(m->type), poly ? "POLYDATA" : "UNSTRUCTURED_GRID");
     if (lab && comp.n_used) { /* the legend of the component array (dataset field data) */
         fprintf(f, "FIELD FieldData %d\n", comp.n_used);
         for (int s = 0; s < m->n_elsets; s++)
@@ -261,7 +261,7 @@ int mesh_write_vtk(const mesh *m, const char *path, const mesh_vtk_opts *opts) {
     fprintf(f, "POINTS %lld double\n", (long long)m->n_nodes);
     for (int64_t i = 0; i < m->n_nodes; i++)
         fprintf(f, "%.17g %.17g %.17g\n", m->nodes[3 * i], m->nodes[3 * i + 1], m->nodes[3 * i + 2]);
-    int npe = points ? 1 : mesh_nodes_per_elem(m->type);
+    int npe = points ? 1 : hg_mesh_nodes_per_elem(m->type);
     int64_t nc = points ? m->n_nodes : m->n_elems;
     fprintf(f, "%s %lld %lld\n", points ? "VERTICES" : poly ? "POLYGONS" : "CELLS", (long long)nc,
             (long long)(nc * (npe + 1)));
@@ -318,7 +318,7 @@ static void cells_free(cells *c) {
 /* Choose the highest-dimensional cells: one solid type; triangles/quads/polygons (quads and
  * polygons triangulated when mixed); else a point cloud. Lines and vertices are dropped
  * when there are faces or solids. */
-static mesh *cells_to_mesh(const char *path, double *xyz, int64_t n_points, const cells *c) {
+static hg_mesh *cells_to_mesh(const char *path, double *xyz, int64_t n_points, const cells *c) {
     int64_t n_hex = 0, n_tet = 0, n_tri = 0, n_quad = 0, n_poly = 0, n_strip_tris = 0, n_other3d = 0;
     for (int64_t i = 0; i < c->n; i++) {
         int64_t nv = c->offs[i + 1] - c->offs[i];
@@ -343,7 +343,7 @@ static mesh *cells_to_mesh(const char *path, double *xyz, int64_t n_points, cons
         hg_fail("%s: cell %lld of VTK type %d has %lld points", path, (long long)i, c->type[i], (long long)nv);
         return NULL;
     }
-    mesh *m = NULL;
+    hg_mesh *m = NULL;
     if (n_hex || n_tet || n_other3d) {
         if (n_other3d || (n_hex && n_tet)) {
             hg_fail("%s: mixed or unsupported volume cells (%lld hexahedra, %lld tetrahedra, %lld "
@@ -352,7 +352,7 @@ static mesh *cells_to_mesh(const char *path, double *xyz, int64_t n_points, cons
             return NULL;
         }
         int want = n_hex ? VTK_HEXAHEDRON : VTK_TETRA, npe = n_hex ? 8 : 4;
-        m = mesh_new(n_points, n_hex ? MESH_HEX8 : MESH_TET4, n_hex + n_tet);
+        m = hg_mesh_new(n_points, n_hex ? HG_MESH_HEX8 : HG_MESH_TET4, n_hex + n_tet);
         if (!m) return NULL;
         int64_t e = 0;
         for (int64_t i = 0; i < c->n; i++)
@@ -367,7 +367,7 @@ static mesh *cells_to_mesh(const char *path, double *xyz, int64_t n_points, cons
                 c->type[i] == VTK_TRIANGLE_STRIP)
                 nt += quads ? 1 : nv - 2;
         }
-        m = mesh_new(n_points, quads ? MESH_QUAD4 : MESH_TRI3, nt);
+        m = hg_mesh_new(n_points, quads ? HG_MESH_QUAD4 : HG_MESH_TRI3, nt);
         if (!m) return NULL;
         int64_t e = 0;
         for (int64_t i = 0; i < c->n; i++) {
@@ -388,14 +388,14 @@ static mesh *cells_to_mesh(const char *path, double *xyz, int64_t n_points, cons
             }
         }
     } else {
-        m = mesh_new(n_points, MESH_POINTS, 0);
+        m = hg_mesh_new(n_points, HG_MESH_POINTS, 0);
         if (!m) return NULL;
     }
     memcpy(m->nodes, xyz, (size_t)n_points * 3 * sizeof(double));
     for (int64_t i = 0; i < 3 * n_points; i++)
         if (!isfinite(m->nodes[i])) {
             hg_fail("%s: point %lld has a non-finite coordinate", path, (long long)(i / 3));
-            mesh_free(m);
+            hg_mesh_free(m);
             return NULL;
         }
     return m;
@@ -433,7 +433,7 @@ static int legend_add(legend *g, const char *path, const char *array, double v) 
 
 /* Element sets from the component index of each cell (n_cells of them, comp[c] = -1: none).
  * Only when the cells are the mesh's elements one to one (nothing dropped or split). */
-static int components_to_sets(mesh *m, const char *path, const legend *g, const double *comp, int64_t n_cells) {
+static int components_to_sets(hg_mesh *m, const char *path, const legend *g, const double *comp, int64_t n_cells) {
     if (!g->n || m->n_elems != n_cells) return 0;
     for (int64_t c = 0; c < n_cells; c++) {
         int64_t v = as_index(comp[c]);
@@ -449,7 +449,7 @@ static int components_to_sets(mesh *m, const char *path, const legend *g, const 
         int64_t n = 0;
         for (int64_t c = 0; c < n_cells; c++)
             if (comp[c] == (double)g->id[k]) ids[n++] = c;
-        if (mesh_add_elset(m, g->name[k], ids, n)) {
+        if (hg_mesh_add_elset(m, g->name[k], ids, n)) {
             free(ids);
             return hg_fail("%s: component %s: %s", path, g->name[k], hg_error());
         }
@@ -732,12 +732,12 @@ static int legacy_component(legacy *L, const char *kw, int64_t n_cells, double *
     return 0;
 }
 
-mesh *mesh_read_vtk(const char *path) {
+hg_mesh *hg_mesh_read_vtk(const char *path) {
     size_t size;
     char *buf = hg_read_file(path, (size_t)1 << 40, &size);
     if (!buf) return NULL;
     legacy L = {path, buf, buf, buf + size, false, NULL};
-    mesh *m = NULL;
+    hg_mesh *m = NULL;
     double *xyz = NULL;
     int64_t n_points = -1;
     cells c = {0};
@@ -832,7 +832,7 @@ mesh *mesh_read_vtk(const char *path) {
         if (!comp) hg_fail("%s: out of memory", path);
         if (!comp || legacy_component(&L, w, c.n, comp, &found) ||
             (found && components_to_sets(m, path, &g, comp, c.n))) {
-            mesh_free(m);
+            hg_mesh_free(m);
             m = NULL;
         }
     }
@@ -1108,7 +1108,7 @@ done:
 
 /* The component legend (dataset <FieldData> before the piece: DataArrays named
  * COMPONENT_PREFIX NAME) and the piece's "component" cell array -> element sets of m. */
-static int xml_components(xml *X, const char *piece, mesh *m, int64_t n_cells) {
+static int xml_components(xml *X, const char *piece, hg_mesh *m, int64_t n_cells) {
     const char *fd = strstr(X->buf, "<FieldData");
     if (!fd || fd > piece) return 0;
     const char *fd_end = strstr(fd, "</FieldData>");
@@ -1137,12 +1137,12 @@ done:
     return rc;
 }
 
-mesh *mesh_read_vtu(const char *path) {
+hg_mesh *hg_mesh_read_vtu(const char *path) {
     size_t size;
     char *buf = hg_read_file(path, (size_t)1 << 40, &size);
     if (!buf) return NULL;
     xml X = {path, buf, buf + size, 4, NULL, false, ""};
-    mesh *m = NULL;
+    hg_mesh *m = NULL;
     double *xyz = NULL;
     cells c = {0};
     /* Text throughout (XML allows no control characters but tab, LF, CR), but for raw
@@ -1215,7 +1215,7 @@ mesh *mesh_read_vtu(const char *path) {
     }
     m = cells_to_mesh(path, xyz, np, &c);
     if (m && ugrid && xml_components(&X, piece, m, c.n)) {
-        mesh_free(m);
+        hg_mesh_free(m);
         m = NULL;
     }
 done:
@@ -1232,19 +1232,19 @@ static bool ends_with(const char *s, const char *suffix) {
     return n >= k && !strcasecmp(s + n - k, suffix);
 }
 
-mesh *mesh_read(const char *path) {
+hg_mesh *hg_mesh_read(const char *path) {
     if (!path) { hg_fail("mesh_read: NULL path"); return NULL; }
-    if (ends_with(path, ".inp")) return mesh_read_inp(path);
-    if (ends_with(path, ".vtk")) return mesh_read_vtk(path);
-    if (ends_with(path, ".vtu") || ends_with(path, ".vtp")) return mesh_read_vtu(path);
+    if (ends_with(path, ".inp")) return hg_mesh_read_inp(path);
+    if (ends_with(path, ".vtk")) return hg_mesh_read_vtk(path);
+    if (ends_with(path, ".vtu") || ends_with(path, ".vtp")) return hg_mesh_read_vtu(path);
     hg_fail("%s: unknown mesh format (.inp, .vtk, .vtu, .vtp are read)", path);
     return NULL;
 }
 
-int mesh_write(const mesh *m, const char *path, const mesh_vtk_opts *opts) {
+int hg_mesh_write(const hg_mesh *m, const char *path, const hg_mesh_vtk_opts *opts) {
     if (!path) return hg_fail("mesh_write: NULL path");
-    if (ends_with(path, ".inp")) return mesh_write_inp(m, path, NULL);
-    if (ends_with(path, ".vtk")) return mesh_write_vtk(m, path, opts);
-    if (ends_with(path, ".vtu")) return mesh_write_vtu(m, path, opts);
+    if (ends_with(path, ".inp")) return hg_mesh_write_inp(m, path, NULL);
+    if (ends_with(path, ".vtk")) return hg_mesh_write_vtk(m, path, opts);
+    if (ends_with(path, ".vtu")) return hg_mesh_write_vtu(m, path, opts);
     return hg_fail("%s: unknown mesh format (.inp, .vtk, .vtu are written)", path);
 }

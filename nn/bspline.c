@@ -22,7 +22,7 @@ int hg_bspline_kernel1d(int sigma, int order, double *out) {
     return len;
 }
 
-int hg_bspline_init(hg_bspline *b, arena *a, hg_dtype dt, const int64_t size[3],
+int hg_bspline_init(hg_bspline *b, hg_arena *a, hg_dtype dt, const int64_t size[3],
                     const int sigma[3], int order) {
     memset(b, 0, sizeof *b);
     if (order < 0 || order > 5) return hg_fail("bspline: order %d (0 to 5 supported)", order);
@@ -41,7 +41,7 @@ int hg_bspline_init(hg_bspline *b, arena *a, hg_dtype dt, const int64_t size[3],
         b->crop[ax] = (full - size[ax]) / 2;
     }
     b->order = order;
-    b->kernel = tensor_new(a, dt, HG_SHAPE(3, 1, klen[0], klen[1], klen[2]));
+    b->kernel = hg_tensor_new(a, dt, HG_SHAPE(3, 1, klen[0], klen[1], klen[2]));
     if (!b->kernel) return -1;
     int64_t per = (int64_t)klen[0] * klen[1] * klen[2];
     for (int i = 0; i < klen[0]; i++)
@@ -49,7 +49,7 @@ int hg_bspline_init(hg_bspline *b, arena *a, hg_dtype dt, const int64_t size[3],
             for (int k = 0; k < klen[2]; k++) {
                 double v = k1[0][i] * k1[1][j] * k1[2][k];
                 for (int ch = 0; ch < 3; ch++)
-                    tensor_set(b->kernel, ch * per + ((int64_t)i * klen[1] + j) * klen[2] + k, v);
+                    hg_tensor_set(b->kernel, ch * per + ((int64_t)i * klen[1] + j) * klen[2] + k, v);
             }
     /* The grids are constants: build them with a context lent arena a. */
     hg_ctx *tmp = hg_ctx_in(a);
@@ -60,37 +60,37 @@ int hg_bspline_init(hg_bspline *b, arena *a, hg_dtype dt, const int64_t size[3],
     return b->cp_grid && b->image_grid ? 0 : -1;
 }
 
-tensor *hg_bspline_control_points(hg_ctx *c, const hg_bspline *b, tensor *field) {
+hg_tensor *hg_bspline_control_points(hg_ctx *c, const hg_bspline *b, hg_tensor *field) {
     if (!field) return NULL;
     if (field->ndim != 5 || field->shape[1] != 3)
         return hg_fail("bspline: field must be (N,3,D,H,W)"), NULL;
-    tensor *grid = b->cp_grid;
+    hg_tensor *grid = b->cp_grid;
     if (field->shape[0] != 1) {
         grid = hg_expand(c, grid, HG_SHAPE(field->shape[0], b->cp[0], b->cp[1], b->cp[2], 3));
     }
     return hg_grid_sample3d(c, field, grid, true, HG_PAD_ZEROS);
 }
 
-tensor *hg_bspline_dense(hg_ctx *c, const hg_bspline *b, tensor *cp) {
+hg_tensor *hg_bspline_dense(hg_ctx *c, const hg_bspline *b, hg_tensor *cp) {
     if (!cp) return NULL;
     hg_conv_args args = {.groups = 3};
     for (int ax = 0; ax < 3; ax++) {
         args.stride[ax] = b->sigma[ax];
         args.pad[ax] = (int)(b->kernel->shape[2 + ax] - 1) / 2;
     }
-    tensor *flow = hg_conv_transpose3d(c, cp, b->kernel, NULL, args);
+    hg_tensor *flow = hg_conv_transpose3d(c, cp, b->kernel, NULL, args);
     for (int ax = 0; ax < 3 && flow; ax++)
         flow = hg_slice(c, flow, 2 + ax, b->crop[ax], b->crop[ax] + b->size[ax]);
     return flow;
 }
 
-tensor *hg_scaling_squaring(hg_ctx *c, tensor *flow, int steps, const tensor *grid) {
+hg_tensor *hg_scaling_squaring(hg_ctx *c, hg_tensor *flow, int steps, const hg_tensor *grid) {
     if (!flow || !grid) return NULL;
     if (steps < 0 || steps > 30) return hg_fail("scaling and squaring: %d steps", steps), NULL;
-    tensor *d = hg_scale(c, flow, 1.0 / (double)(1 << steps));
+    hg_tensor *d = hg_scale(c, flow, 1.0 / (double)(1 << steps));
     static const int to_grid[5] = {0, 2, 3, 4, 1}; /* (N,3,D,H,W) -> (N,D,H,W,3) */
     for (int s = 0; s < steps && d; s++) {
-        tensor *where = hg_add(c, hg_permute(c, d, to_grid), (tensor *)grid);
+        hg_tensor *where = hg_add(c, hg_permute(c, d, to_grid), (hg_tensor *)grid);
         d = hg_add(c, d, hg_grid_sample3d(c, d, where, true, HG_PAD_ZEROS));
     }
     return d;

@@ -19,9 +19,9 @@ typedef struct hg_bspline {
     int order;           /* 3 = cubic */
     int64_t cp[3];       /* control points per axis */
     int64_t crop[3];     /* first voxel of the image inside the transposed-conv output */
-    tensor *kernel;      /* (3, 1, kD, kH, kW), one copy per channel (groups = 3) */
-    tensor *cp_grid;     /* (1, cpD, cpH, cpW, 3) identity grid of the control points */
-    tensor *image_grid;  /* (1, D, H, W, 3) identity grid of the image */
+    hg_tensor *kernel;   /* (3, 1, kD, kH, kW), one copy per channel (groups = 3) */
+    hg_tensor *cp_grid;  /* (1, cpD, cpH, cpW, 3) identity grid of the control points */
+    hg_tensor *image_grid; /* (1, D, H, W, 3) identity grid of the image */
 } hg_bspline;
 
 /* 1-D kernel: a box of `sigma` ones convolved with itself `order` times, each time divided by
@@ -30,14 +30,14 @@ typedef struct hg_bspline {
 int hg_bspline_kernel1d(int sigma, int order, double *out);
 
 /* Precompute kernel and grids (in arena a, constants) for a D x H x W field. */
-int hg_bspline_init(hg_bspline *b, arena *a, hg_dtype dt, const int64_t size[3],
+int hg_bspline_init(hg_bspline *b, hg_arena *a, hg_dtype dt, const int64_t size[3],
                     const int sigma[3], int order);
 /* field (N,3,D,H,W) -> control points (N,3,cpD,cpH,cpW). */
-tensor *hg_bspline_control_points(hg_ctx *c, const hg_bspline *b, tensor *field);
+hg_tensor *hg_bspline_control_points(hg_ctx *c, const hg_bspline *b, hg_tensor *field);
 /* control points (N,3,cpD,cpH,cpW) -> dense flow (N,3,D,H,W). */
-tensor *hg_bspline_dense(hg_ctx *c, const hg_bspline *b, tensor *cp);
+hg_tensor *hg_bspline_dense(hg_ctx *c, const hg_bspline *b, hg_tensor *cp);
 /* flow (N,3,D,H,W) -> displacement of the diffeomorphism after `steps` squarings
  * (0 = the flow itself). grid: (1,D,H,W,3) identity grid, align_corners = true. */
-tensor *hg_scaling_squaring(hg_ctx *c, tensor *flow, int steps, const tensor *grid);
+hg_tensor *hg_scaling_squaring(hg_ctx *c, hg_tensor *flow, int steps, const hg_tensor *grid);
 
 #endif

@@ -507,12 +507,12 @@ int hg_checkpoint_save(const char *path, const hg_checkpoint *ck) {
     int rc = -1;
     char name[512];
     for (int i = 0; i < p->n; i++) {
-        const tensor *v = p->items[i].value;
+        const hg_tensor *v = p->items[i].value;
         if (hg_st_add(w, p->items[i].name, dt, v->ndim, v->shape, v->data)) goto done;
     }
     for (int i = 0; o && i < p->n; i++) {
         const hg_param *it = &p->items[i];
-        const tensor *v = it->value;
+        const hg_tensor *v = it->value;
         snprintf(name, sizeof name, "adam.m.%s", it->name);
         if (hg_st_add(w, name, dt, v->ndim, v->shape, (const char *)o->m + (size_t)it->offset * es)) goto done;
         snprintf(name, sizeof name, "adam.v.%s", it->name);
@@ -628,7 +628,7 @@ static void HG_PRINTF(2, 3) problem(problems *pr, const char *fmt, ...) {
 }
 
 /* Does file tensor t fit model tensor v? Records a problem if not. */
-static bool fits(problems *pr, const hg_st_tensor *t, const tensor *v, const char *name, unsigned flags) {
+static bool fits(problems *pr, const hg_st_tensor *t, const hg_tensor *v, const char *name, unsigned flags) {
     bool ok = true;
     if (t->ndim != v->ndim || memcmp(t->shape, v->shape, sizeof(int64_t) * (size_t)v->ndim)) {
         char a[128], b[128];

@@ -1,6 +1,6 @@
 /* conv3d and conv_transpose3d (PyTorch semantics), forward and backward.
  *
- * Both are one correlation geometry `conv_geom` (conv_internal.h) and its adjoints:
+ * Both are one correlation geometry `hg_conv_geom` (conv_internal.h) and its adjoints:
  *   conv3d            y  = gather(x, w)     gx += scatter(gy, w)   gw += weight_grad(x, gy)
  *   conv_transpose3d  y  = scatter(x, w)    gx += gather(gy, w)    gw += weight_grad(gy, x)
  * where for the transposed conv the correlation runs from its output space (the "x" of the
@@ -39,9 +39,9 @@ typedef struct conv_params {
     bool has_bias;
 } conv_params;
 
-static inline int64_t conv_kvol(const conv_geom *g) { return g->kd * g->kh * g->kw; }
+static inline int64_t conv_kvol(const hg_conv_geom *g) { return g->kd * g->kh * g->kw; }
 
-static inline bool conv_is_pointwise(const conv_geom *g) {
+static inline bool conv_is_pointwise(const hg_conv_geom *g) {
     return conv_kvol(g) == 1 && g->sd == 1 && g->sh == 1 && g->sw == 1 && g->pd == 0 &&
            g->ph == 0 && g->pw == 0 && g->D == g->Do && g->H == g->Ho && g->W == g->Wo;
 }
@@ -64,7 +64,7 @@ static inline void conv_valid_range(int64_t Wo, int64_t W, int64_t s, int64_t p,
 /* Output rows per im2col tile: the column tile (Kg x rows Wo) is kept to about half of a
  * 1 MiB L2 so that the GEMM reads what im2col just wrote from cache. */
 #define CONV_TILE_BYTES (512 * 1024)
-static inline int64_t conv_tile_rows(const conv_geom *g, int64_t Kg, size_t es) {
+static inline int64_t conv_tile_rows(const hg_conv_geom *g, int64_t Kg, size_t es) {
     int64_t per_row = Kg * g->Wo * (int64_t)es, rows = g->Do * g->Ho;
     int64_t tr = CONV_TILE_BYTES / (per_row > 0 ? per_row : 1);
     if (tr < 1) tr = 1;
@@ -92,7 +92,7 @@ static inline void gemm_f64(bool ta, bool tb, int64_t M, int64_t N, int64_t K, c
 #define CONV_CLONES
 #endif
 
-static inline bool conv_is_depthwise(const conv_geom *g) {
+static inline bool conv_is_depthwise(const hg_conv_geom *g) {
     return g->cin == g->groups && g->cout == g->groups;
 }
 
@@ -111,9 +111,9 @@ static inline bool conv_is_depthwise(const conv_geom *g) {
 static int winograd_state = -1; /* -1: not decided yet */
 static int64_t n_winograd;
 void hg_conv_use_winograd(bool on) { winograd_state = on; }
-int64_t conv_winograd_calls(void) { return n_winograd; }
+int64_t hg_conv_winograd_calls(void) { return n_winograd; }
 static void conv_winograd_count(void) { n_winograd++; }
-static bool conv_winograd_applies(const conv_geom *g) {
+static bool conv_winograd_applies(const hg_conv_geom *g) {
     if (winograd_state < 0) {
         const char *e = getenv("HG_CONV_WINOGRAD");
         winograd_state = e && strcmp(e, "1") == 0;
@@ -149,8 +149,8 @@ static bool conv_winograd_applies(const conv_geom *g) {
 #undef GEMM
 
 /* ---- dtype dispatch of the three kernels ----------------------------------------------- */
-static int run_gather(const conv_geom *g, hg_dtype dt, const void *x, const void *w, void *y,
-                      double beta, arena *s) {
+static int run_gather(const hg_conv_geom *g, hg_dtype dt, const void *x, const void *w, void *y,
+                      double beta, hg_arena *s) {
     if (conv_is_depthwise(g)) {
         if (dt == HG_F32) dw_gather_f32(g, x, w, y, (float)beta);
         else dw_gather_f64(g, x, w, y, beta);
@@ -158,12 +158,12 @@ static int run_gather(const conv_geom *g, hg_dtype dt, const void *x, const void
     }
     if (conv_winograd_applies(g))
         return dt == HG_F32 ? wino_gather_f32(g, x, w, y, (float)beta, s) : wino_gather_f64(g, x, w, y, beta, s);
-    if (dt == HG_F32 && conv_avx512_usable(g, false))
-        return conv_gather_avx512(g, x, w, y, (float)beta, s);
+    if (dt == HG_F32 && hg_conv_avx512_usable(g, false))
+        return hg_conv_gather_avx512(g, x, w, y, (float)beta, s);
     return dt == HG_F32 ? gather_f32(g, x, w, y, (float)beta, s) : gather_f64(g, x, w, y, beta, s);
 }
-static int run_weight_grad(const conv_geom *g, hg_dtype dt, const void *x, const void *gy,
-                           void *gw, arena *s) {
+static int run_weight_grad(const hg_conv_geom *g, hg_dtype dt, const void *x, const void *gy,
+                           void *gw, hg_arena *s) {
     if (conv_is_depthwise(g)) {
         if (dt == HG_F32) dw_weight_grad_f32(g, x, gy, gw);
         else dw_weight_grad_f64(g, x, gy, gw);
@@ -171,7 +171,7 @@ static int run_weight_grad(const conv_geom *g, hg_dtype dt, const void *x, const
     }
     if (conv_winograd_applies(g))
         return dt == HG_F32 ? wino_weight_grad_f32(g, x, gy, gw, s) : wino_weight_grad_f64(g, x, gy, gw, s);
-    if (dt == HG_F32 && conv_avx512_usable(g, true)) return conv_weight_grad_avx512(g, x, gy, gw, s);
+    if (dt == HG_F32 && hg_conv_avx512_usable(g, true)) return hg_conv_weight_grad_avx512(g, x, gy, gw, s);
     return dt == HG_F32 ? weight_grad_f32(g, x, gy, gw, s) : weight_grad_f64(g, x, gy, gw, s);
 }
 
@@ -185,8 +185,8 @@ static int run_weight_grad(const conv_geom *g, hg_dtype dt, const void *x, const
  * [0, Do + T_a - 1); it lands at gx[s m + a - p]. Per group, the channel roles swap (gy's
  * cout channels in, cin out). Stride 1 with p <= K - 1 is one phase whose output is gx itself
  * (padding K - 1 - p): accumulated in place. Otherwise each phase goes through a temporary. */
-static int run_input_grad(const conv_geom *g, hg_dtype dt, const void *gy, const void *w,
-                          void *gx, arena *s) {
+static int run_input_grad(const hg_conv_geom *g, hg_dtype dt, const void *gy, const void *w,
+                          void *gx, hg_arena *s) {
     const size_t es = hg_dtype_size(dt);
     const int64_t k[3] = {g->kd, g->kh, g->kw}, st[3] = {g->sd, g->sh, g->sw};
     const int64_t pad[3] = {g->pd, g->ph, g->pw}, osz[3] = {g->Do, g->Ho, g->Wo};
@@ -198,8 +198,8 @@ static int run_input_grad(const conv_geom *g, hg_dtype dt, const void *gy, const
     }
     bool in_place = true, strided = false;
     for (int i = 0; i < 3; i++) in_place &= st[i] == 1 && pad[i] <= k[i] - 1, strided |= st[i] > 1;
-    if (strided && dt == HG_F32 && conv_avx512_usable(g, false))
-        return conv_input_grad_avx512(g, gy, w, gx, s);
+    if (strided && dt == HG_F32 && hg_conv_avx512_usable(g, false))
+        return hg_conv_input_grad_avx512(g, gy, w, gx, s);
     int64_t a[3];
     for (a[0] = 0; a[0] < g->sd; a[0]++)
         for (a[1] = 0; a[1] < g->sh; a[1]++)
@@ -212,7 +212,7 @@ static int run_input_grad(const conv_geom *g, hg_dtype dt, const void *gy, const
                     empty |= T[i] < 1;
                 }
                 if (empty) continue; /* a kernel shorter than the stride: no tap reaches it */
-                conv_geom ph = {
+                hg_conv_geom ph = {
                     .N = g->N, .groups = g->groups,
                     .cin = g->cout, .D = g->Do, .H = g->Ho, .W = g->Wo,
                     .cout = g->cin, .kd = T[0], .kh = T[1], .kw = T[2],
@@ -225,10 +225,10 @@ static int run_input_grad(const conv_geom *g, hg_dtype dt, const void *gy, const
                     ph.pd = T[0] - 1, ph.ph = T[1] - 1, ph.pw = T[2] - 1;
                     ph.Do = M[0], ph.Ho = M[1], ph.Wo = M[2];
                 }
-                size_t mark = arena_mark(s);
-                void *wf = arena_alloc(s, es * (size_t)(g->cin * cout_g * T[0] * T[1] * T[2]));
+                size_t mark = hg_arena_mark(s);
+                void *wf = hg_arena_alloc(s, es * (size_t)(g->cin * cout_g * T[0] * T[1] * T[2]));
                 int64_t tn = in_place ? 0 : g->N * g->cin * M[0] * M[1] * M[2];
-                void *t = in_place ? gx : arena_alloc(s, es * (size_t)tn);
+                void *t = in_place ? gx : hg_arena_alloc(s, es * (size_t)tn);
                 if (!wf || !t) return -1;
                 if (dt == HG_F32) phase_weight_f32(g, a, T, w, wf);
                 else phase_weight_f64(g, a, T, w, wf);
@@ -237,7 +237,7 @@ static int run_input_grad(const conv_geom *g, hg_dtype dt, const void *gy, const
                     if (dt == HG_F32) add_phase_f32(g, a, M, t, gx);
                     else add_phase_f64(g, a, M, t, gx);
                 }
-                arena_release(s, mark);
+                hg_arena_release(s, mark);
             }
     return 0;
 }
@@ -262,15 +262,15 @@ static bool args_ok(const char *op, const hg_conv_args *a, bool transposed) {
 }
 
 /* Checks shared by both ops: 5-D x and w, matching dtypes, bias (C) of the right size. */
-static bool tensors_ok(const char *op, const tensor *x, const tensor *w, const tensor *bias,
+static bool tensors_ok(const char *op, const hg_tensor *x, const hg_tensor *w, const hg_tensor *bias,
                        int64_t cout, int groups) {
     char s1[96], s2[96];
     if (x->ndim != 5) {
-        hg_fail("%s: input must be 5-D (N, C, D, H, W), got %s", op, tensor_shape_str(x, s1, sizeof s1));
+        hg_fail("%s: input must be 5-D (N, C, D, H, W), got %s", op, hg_tensor_shape_str(x, s1, sizeof s1));
         return false;
     }
     if (w->ndim != 5) {
-        hg_fail("%s: weight must be 5-D, got %s", op, tensor_shape_str(w, s1, sizeof s1));
+        hg_fail("%s: weight must be 5-D, got %s", op, hg_tensor_shape_str(w, s1, sizeof s1));
         return false;
     }
     if (w->dtype != x->dtype || (bias && bias->dtype != x->dtype)) {
@@ -280,7 +280,7 @@ static bool tensors_ok(const char *op, const tensor *x, const tensor *w, const t
     }
     if (x->shape[1] < 1 || cout < 1) {
         hg_fail("%s: needs at least one input and one output channel (input %s, weight %s)", op,
-                tensor_shape_str(x, s1, sizeof s1), tensor_shape_str(w, s2, sizeof s2));
+                hg_tensor_shape_str(x, s1, sizeof s1), hg_tensor_shape_str(w, s2, sizeof s2));
         return false;
     }
     if (x->shape[1] % groups) {
@@ -293,12 +293,12 @@ static bool tensors_ok(const char *op, const tensor *x, const tensor *w, const t
     }
     if (bias && (bias->ndim != 1 || bias->shape[0] != cout)) {
         hg_fail("%s: bias must have shape (%lld), got %s", op, (long long)cout,
-                tensor_shape_str(bias, s2, sizeof s2));
+                hg_tensor_shape_str(bias, s2, sizeof s2));
         return false;
     }
     for (int i = 2; i < 5; i++)
         if (w->shape[i] < 1) {
-            hg_fail("%s: empty kernel %s", op, tensor_shape_str(w, s1, sizeof s1));
+            hg_fail("%s: empty kernel %s", op, hg_tensor_shape_str(w, s1, sizeof s1));
             return false;
         }
     return true;
@@ -311,9 +311,9 @@ static conv_params *make_params(hg_ctx *c, hg_conv_args a, bool transposed, bool
 }
 
 /* The correlation of conv3d(x, w): x space -> y space. */
-static conv_geom conv3d_geom(const tensor *x, const tensor *w, const hg_conv_args *a,
-                             const int64_t out_sp[3]) {
-    return (conv_geom){
+static hg_conv_geom conv3d_geom(const hg_tensor *x, const hg_tensor *w, const hg_conv_args *a,
+                                const int64_t out_sp[3]) {
+    return (hg_conv_geom){
         .N = x->shape[0], .groups = a->groups,
         .cin = x->shape[1], .D = x->shape[2], .H = x->shape[3], .W = x->shape[4],
         .cout = w->shape[0], .Do = out_sp[0], .Ho = out_sp[1], .Wo = out_sp[2],
@@ -325,9 +325,9 @@ static conv_geom conv3d_geom(const tensor *x, const tensor *w, const hg_conv_arg
 
 /* The correlation whose adjoint is conv_transpose3d(x, w) -> y: it maps y space (cout
  * channels) to x space (cin channels) with weight w (cin, cout_g, k) read as (cout', cin'_g, k). */
-static conv_geom convT_geom(const tensor *x, const tensor *w, const hg_conv_args *a,
-                            const int64_t out_sp[3], int64_t cout) {
-    return (conv_geom){
+static hg_conv_geom convT_geom(const hg_tensor *x, const hg_tensor *w, const hg_conv_args *a,
+                               const int64_t out_sp[3], int64_t cout) {
+    return (hg_conv_geom){
         .N = x->shape[0], .groups = a->groups,
         .cin = cout, .D = out_sp[0], .H = out_sp[1], .W = out_sp[2],
         .cout = x->shape[1], .Do = x->shape[2], .Ho = x->shape[3], .Wo = x->shape[4],
@@ -337,12 +337,12 @@ static conv_geom convT_geom(const tensor *x, const tensor *w, const hg_conv_args
     };
 }
 
-static void add_bias(hg_dtype dt, tensor *y, const tensor *b) {
+static void add_bias(hg_dtype dt, hg_tensor *y, const hg_tensor *b) {
     int64_t S = y->shape[2] * y->shape[3] * y->shape[4];
     if (dt == HG_F32) add_bias_f32(y->data, b->data, y->shape[0], y->shape[1], S);
     else add_bias_f64(y->data, b->data, y->shape[0], y->shape[1], S);
 }
-static void bias_grad(hg_dtype dt, const tensor *gy, tensor *gb) {
+static void bias_grad(hg_dtype dt, const hg_tensor *gy, hg_tensor *gb) {
     int64_t S = gy->shape[2] * gy->shape[3] * gy->shape[4];
     if (dt == HG_F32) bias_grad_f32(gy->data, gb->data, gy->shape[0], gy->shape[1], S);
     else bias_grad_f64(gy->data, gb->data, gy->shape[0], gy->shape[1], S);
@@ -350,7 +350,7 @@ static void bias_grad(hg_dtype dt, const tensor *gy, tensor *gb) {
 
 /* ---- conv3d ------------------------------------------------------------------------------ */
 /* x (N,Cin,D,H,W), w (Cout,Cin/g,kD,kH,kW), bias (Cout) or NULL -> y (N,Cout,Do,Ho,Wo) */
-tensor *hg_conv3d(hg_ctx *c, tensor *x, tensor *w, tensor *bias, hg_conv_args a) {
+hg_tensor *hg_conv3d(hg_ctx *c, hg_tensor *x, hg_tensor *w, hg_tensor *bias, hg_conv_args a) {
     static const char *op = "conv3d";
     if (!x || !w) return NULL;
     if (a.groups == 0) a.groups = 1;
@@ -358,8 +358,8 @@ tensor *hg_conv3d(hg_ctx *c, tensor *x, tensor *w, tensor *bias, hg_conv_args a)
     if (w->shape[1] * a.groups != x->shape[1]) {
         char s1[96], s2[96];
         hg_fail("%s: weight %s expects %lld input channels (groups %d), input is %s", op,
-                tensor_shape_str(w, s1, sizeof s1), (long long)(w->shape[1] * a.groups), a.groups,
-                tensor_shape_str(x, s2, sizeof s2));
+                hg_tensor_shape_str(w, s1, sizeof s1), (long long)(w->shape[1] * a.groups), a.groups,
+                hg_tensor_shape_str(x, s2, sizeof s2));
         return NULL;
     }
     int64_t sp[3];
@@ -368,41 +368,41 @@ tensor *hg_conv3d(hg_ctx *c, tensor *x, tensor *w, tensor *bias, hg_conv_args a)
         if (span < 0) {
             char s1[96], s2[96];
             hg_fail("%s: kernel %s larger than padded input %s (pad %d)", op,
-                    tensor_shape_str(w, s1, sizeof s1), tensor_shape_str(x, s2, sizeof s2), a.pad[i]);
+                    hg_tensor_shape_str(w, s1, sizeof s1), hg_tensor_shape_str(x, s2, sizeof s2), a.pad[i]);
             return NULL;
         }
         sp[i] = span / a.stride[i] + 1;
     }
-    tensor *y = hg_out(c, x->dtype, HG_SHAPE(x->shape[0], w->shape[0], sp[0], sp[1], sp[2]));
+    hg_tensor *y = hg_out(c, x->dtype, HG_SHAPE(x->shape[0], w->shape[0], sp[0], sp[1], sp[2]));
     if (!y) return NULL;
-    conv_geom g = conv3d_geom(x, w, &a, sp);
+    hg_conv_geom g = conv3d_geom(x, w, &a, sp);
     if (y->numel && x->numel && run_gather(&g, x->dtype, x->data, w->data, y->data, 0.0, c->scratch))
         return NULL;
     if (y->numel && !x->numel) memset(y->data, 0, hg_dtype_size(y->dtype) * (size_t)y->numel);
     if (bias) add_bias(x->dtype, y, bias);
     conv_params *p = make_params(c, a, false, bias != NULL);
     if (!p) return NULL;
-    tensor *in[3] = {x, w, bias};
+    hg_tensor *in[3] = {x, w, bias};
     return hg_record(c, HG_OP_CONV3D, y, bias ? 3 : 2, in, p);
 }
 
 /* y = gather(x, w) + b:  gx = scatter(gy, w),  gw = gy @ col(x)^T,  gb = sum of gy. */
 void hg_conv3d_backward(hg_ctx *c, hg_node *n) {
     const conv_params *p = n->params;
-    tensor *x = n->in[0], *w = n->in[1], *gy = n->out->grad;
-    conv_geom g = conv3d_geom(x, w, &p->args, &n->out->shape[2]);
-    tensor *gx = hg_grad(c, x), *gw = hg_grad(c, w);
+    hg_tensor *x = n->in[0], *w = n->in[1], *gy = n->out->grad;
+    hg_conv_geom g = conv3d_geom(x, w, &p->args, &n->out->shape[2]);
+    hg_tensor *gx = hg_grad(c, x), *gw = hg_grad(c, w);
     if (gx && run_input_grad(&g, x->dtype, gy->data, w->data, gx->data, c->scratch)) return;
     if (gw && run_weight_grad(&g, x->dtype, x->data, gy->data, gw->data, c->scratch)) return;
     if (p->has_bias) {
-        tensor *gb = hg_grad(c, n->in[2]);
+        hg_tensor *gb = hg_grad(c, n->in[2]);
         if (gb) bias_grad(x->dtype, gy, gb);
     }
 }
 
 /* ---- conv_transpose3d ---------------------------------------------------------------------- */
 /* x (N,Cin,D,H,W), w (Cin,Cout/g,kD,kH,kW), bias (Cout) or NULL -> y (N,Cout,Do,Ho,Wo) */
-tensor *hg_conv_transpose3d(hg_ctx *c, tensor *x, tensor *w, tensor *bias, hg_conv_args a) {
+hg_tensor *hg_conv_transpose3d(hg_ctx *c, hg_tensor *x, hg_tensor *w, hg_tensor *bias, hg_conv_args a) {
     static const char *op = "conv_transpose3d";
     if (!x || !w) return NULL;
     if (a.groups == 0) a.groups = 1;
@@ -412,8 +412,8 @@ tensor *hg_conv_transpose3d(hg_ctx *c, tensor *x, tensor *w, tensor *bias, hg_co
     if (w->shape[0] != x->shape[1]) {
         char s1[96], s2[96];
         hg_fail("%s: weight %s expects %lld input channels, input is %s", op,
-                tensor_shape_str(w, s1, sizeof s1), (long long)w->shape[0],
-                tensor_shape_str(x, s2, sizeof s2));
+                hg_tensor_shape_str(w, s1, sizeof s1), (long long)w->shape[0],
+                hg_tensor_shape_str(x, s2, sizeof s2));
         return NULL;
     }
     int64_t sp[3];
@@ -422,19 +422,19 @@ tensor *hg_conv_transpose3d(hg_ctx *c, tensor *x, tensor *w, tensor *bias, hg_co
         if (sp[i] < 1) {
             char s1[96], s2[96];
             hg_fail("%s: output size %lld along axis %d for input %s, weight %s, pad %d", op,
-                    (long long)sp[i], 2 + i, tensor_shape_str(x, s1, sizeof s1),
-                    tensor_shape_str(w, s2, sizeof s2), a.pad[i]);
+                    (long long)sp[i], 2 + i, hg_tensor_shape_str(x, s1, sizeof s1),
+                    hg_tensor_shape_str(w, s2, sizeof s2), a.pad[i]);
             return NULL;
         }
     }
-    tensor *y = tensor_zeros(c->step, x->dtype, HG_SHAPE(x->shape[0], cout, sp[0], sp[1], sp[2]));
+    hg_tensor *y = hg_tensor_zeros(c->step, x->dtype, HG_SHAPE(x->shape[0], cout, sp[0], sp[1], sp[2]));
     if (!y) return NULL;
-    conv_geom g = convT_geom(x, w, &a, sp, cout);
+    hg_conv_geom g = convT_geom(x, w, &a, sp, cout);
     if (x->numel && run_input_grad(&g, x->dtype, x->data, w->data, y->data, c->scratch)) return NULL;
     if (bias) add_bias(x->dtype, y, bias);
     conv_params *p = make_params(c, a, true, bias != NULL);
     if (!p) return NULL;
-    tensor *in[3] = {x, w, bias};
+    hg_tensor *in[3] = {x, w, bias};
     return hg_record(c, HG_OP_CONV_TRANSPOSE3D, y, bias ? 3 : 2, in, p);
 }
 
@@ -443,13 +443,13 @@ tensor *hg_conv_transpose3d(hg_ctx *c, tensor *x, tensor *w, tensor *bias, hg_co
  * gb = sum of gy. */
 void hg_conv_transpose3d_backward(hg_ctx *c, hg_node *n) {
     const conv_params *p = n->params;
-    tensor *x = n->in[0], *w = n->in[1], *gy = n->out->grad, *y = n->out;
-    conv_geom g = convT_geom(x, w, &p->args, &y->shape[2], y->shape[1]);
-    tensor *gx = hg_grad(c, x), *gw = hg_grad(c, w);
+    hg_tensor *x = n->in[0], *w = n->in[1], *gy = n->out->grad, *y = n->out;
+    hg_conv_geom g = convT_geom(x, w, &p->args, &y->shape[2], y->shape[1]);
+    hg_tensor *gx = hg_grad(c, x), *gw = hg_grad(c, w);
     if (gx && run_gather(&g, x->dtype, gy->data, w->data, gx->data, 1.0, c->scratch)) return;
     if (gw && run_weight_grad(&g, x->dtype, gy->data, x->data, gw->data, c->scratch)) return;
     if (p->has_bias) {
-        tensor *gb = hg_grad(c, n->in[2]);
+        hg_tensor *gb = hg_grad(c, n->in[2]);
         if (gb) bias_grad(x->dtype, gy, gb);
     }
 }

@@ -1,6 +1,6 @@
 /* AVX-512 direct convolution kernels for float32: the forward of any conv with a kernel larger
  * than 1x1x1 (strided or not), the input gradient (stride 1: a stride-1 correlation with the
- * flipped weight, through gather; strided: conv_input_grad_avx512, phase by phase) and the
+ * flipped weight, through gather; strided: hg_conv_input_grad_avx512, phase by phase) and the
  * weight gradient. Chosen at run time when the CPU has AVX-512F; conv.c falls back to im2col
  * + OpenBLAS otherwise.
  *
@@ -25,7 +25,7 @@
  *             vector 4 + 6 loads for 24 FMAs), over blocks of ~2048 positions.
  * Small planes (4^3, 8^3: most lanes would be dropped) with >= 32 channels use twins that
  * vectorise over 16 output channels instead (gather_channels_avx512, weight_grad_channels_avx512).
- * Threads (OpenMP; 1 unless HG_CONV_THREADS says more, see conv_threads): gather splits output
+ * Threads (OpenMP; 1 unless HG_CONV_THREADS says more, see hg_conv_threads): gather splits output
  * planes, weight_grad chunks of 4-channel blocks; OpenBLAS is not involved. */
 #include "nn/conv_internal.h"
 #include <omp.h>
@@ -42,7 +42,7 @@
 static int simd_state = -1; /* -1: not decided yet */
 static int64_t n_calls;     /* kernels run, for tests that must know which path ran */
 
-int64_t conv_avx512_calls(void) { return n_calls; }
+int64_t hg_conv_avx512_calls(void) { return n_calls; }
 
 void hg_conv_use_simd(bool on) {
 #if HAVE_AVX512_BUILD
@@ -72,7 +72,7 @@ static int n_threads = -1;
 
 void hg_conv_set_threads(int n) { n_threads = n > 0 ? n : -1; }
 
-int conv_threads(double flops) {
+int hg_conv_threads(double flops) {
     if (flops < 4e6) return 1; /* small work does not pay for the fork */
     if (n_threads > 0) return n_threads;
     const char *e = getenv("HG_CONV_THREADS");
@@ -92,7 +92,7 @@ typedef struct padded {
     int64_t size;               /* floats in xp, with a tail for the dropped lanes' reads */
 } padded;
 
-static padded padded_layout(const conv_geom *g) {
+static padded padded_layout(const hg_conv_geom *g) {
     padded p;
     p.Dq = (g->D + 2 * g->pd + g->sd - 1) / g->sd;
     p.Hq = (g->H + 2 * g->ph + g->sh - 1) / g->sh;
@@ -107,7 +107,7 @@ static padded padded_layout(const conv_geom *g) {
     return p;
 }
 
-bool conv_avx512_usable(const conv_geom *g, bool weight_grad) {
+bool hg_conv_avx512_usable(const hg_conv_geom *g, bool weight_grad) {
     if (!simd_on()) return false;
     (void)weight_grad;
     int64_t cin_g = g->cin / g->groups, cout_g = g->cout / g->groups;
@@ -129,7 +129,7 @@ bool conv_avx512_usable(const conv_geom *g, bool weight_grad) {
  * phase (a, b, c) at (i, j, l) holds padded position (sd i + a, sh j + b, sw l + c). Every
  * float of xp is written once (no memset of the whole block first), and the loops follow the
  * source rows in order, each row read once for its sw phases. */
-__attribute__((target("avx512f"))) static void pad_input(const conv_geom *g, const padded *p,
+__attribute__((target("avx512f"))) static void pad_input(const hg_conv_geom *g, const padded *p,
                                                           const float *x, float *xp, int nt) {
     const int64_t cin_g = g->cin / g->groups;
 #pragma omp parallel for num_threads(nt) schedule(static)
@@ -171,7 +171,7 @@ __attribute__((target("avx512f"))) static void pad_input(const conv_geom *g, con
 }
 
 /* off[r] for r = (ci, kd, kh, kw) in weight order: phase (kd mod sd, ...) at (kd / sd, ...). */
-static void tap_offsets(const conv_geom *g, const padded *p, int32_t *off) {
+static void tap_offsets(const hg_conv_geom *g, const padded *p, int32_t *off) {
     int64_t cin_g = g->cin / g->groups, r = 0;
     for (int64_t ci = 0; ci < cin_g; ci++)
         for (int64_t kd = 0; kd < g->kd; kd++)
@@ -265,24 +265,24 @@ __attribute__((target("avx512f"))) static void cv_tile12(const float *const *xj,
 
 /* Is the flattened-plane layout wasteful enough (and are there channels enough) to vectorise
  * over channels instead? */
-static bool use_channel_vectors(const conv_geom *g, const padded *p) {
+static bool use_channel_vectors(const hg_conv_geom *g, const padded *p) {
     return g->cout / g->groups >= 32 && (double)g->Ho * g->Wo < 0.85 * (double)p->Lp;
 }
 
-static int gather_channels_avx512(const conv_geom *g, const padded *p, const float *x,
-                                  const float *w, float *y, float beta, arena *scratch) {
+static int gather_channels_avx512(const hg_conv_geom *g, const padded *p, const float *x,
+                                  const float *w, float *y, float beta, hg_arena *scratch) {
     const int64_t cin_g = g->cin / g->groups, cout_g = g->cout / g->groups;
     const int64_t Kg = cin_g * g->kd * g->kh * g->kw;
     const int64_t S_in = g->D * g->H * g->W, S_out = g->Do * g->Ho * g->Wo;
     const int64_t cout_p = (cout_g + 31) / 32 * 32, n_cb = cout_p / 32;
     const int64_t n_tiles = (S_out + CV_NP - 1) / CV_NP;
-    const int nt = conv_threads(2.0 * Kg * cout_p * S_out);
-    size_t mark = arena_mark(scratch);
-    float *xp = arena_alloc(scratch, sizeof(float) * (size_t)p->size);
-    float *wq = arena_alloc(scratch, sizeof(float) * (size_t)(cout_p * Kg));
-    int32_t *off = arena_alloc(scratch, sizeof(int32_t) * (size_t)Kg);
-    int64_t *base = arena_alloc(scratch, sizeof(int64_t) * (size_t)(n_tiles * CV_NP));
-    float *tmps = arena_alloc(scratch, sizeof(float) * (size_t)(nt * CV_NP * 32));
+    const int nt = hg_conv_threads(2.0 * Kg * cout_p * S_out);
+    size_t mark = hg_arena_mark(scratch);
+    float *xp = hg_arena_alloc(scratch, sizeof(float) * (size_t)p->size);
+    float *wq = hg_arena_alloc(scratch, sizeof(float) * (size_t)(cout_p * Kg));
+    int32_t *off = hg_arena_alloc(scratch, sizeof(int32_t) * (size_t)Kg);
+    int64_t *base = hg_arena_alloc(scratch, sizeof(int64_t) * (size_t)(n_tiles * CV_NP));
+    float *tmps = hg_arena_alloc(scratch, sizeof(float) * (size_t)(nt * CV_NP * 32));
     if (!xp || !wq || !off || !base || !tmps) return -1;
     n_calls++;
     tap_offsets(g, p, off);
@@ -311,25 +311,25 @@ static int gather_channels_avx512(const conv_geom *g, const padded *p, const flo
                 }
         }
     }
-    arena_release(scratch, mark);
+    hg_arena_release(scratch, mark);
     return 0;
 }
 
-int conv_gather_avx512(const conv_geom *g, const float *x, const float *w, float *y, float beta,
-                       arena *scratch) {
+int hg_conv_gather_avx512(const hg_conv_geom *g, const float *x, const float *w, float *y, float beta,
+                          hg_arena *scratch) {
     const int64_t cin_g = g->cin / g->groups, cout_g = g->cout / g->groups;
     const int64_t Kg = cin_g * g->kd * g->kh * g->kw;
     const int64_t S_in = g->D * g->H * g->W, S_out = g->Do * g->Ho * g->Wo;
     const padded p = padded_layout(g);
     if (use_channel_vectors(g, &p)) return gather_channels_avx512(g, &p, x, w, y, beta, scratch);
-    size_t mark = arena_mark(scratch);
-    float *xp = arena_alloc(scratch, sizeof(float) * (size_t)p.size);
+    size_t mark = hg_arena_mark(scratch);
+    float *xp = hg_arena_alloc(scratch, sizeof(float) * (size_t)p.size);
     /* channels padded to a multiple of 8 with zero weights (computed, never stored) */
     const int64_t cout_p = (cout_g + 7) / 8 * 8, n_cb = cout_p / 8;
-    float *wp = arena_alloc(scratch, sizeof(float) * (size_t)(cout_p * Kg));
-    const int nt = conv_threads(2.0 * Kg * cout_p * p.Lp * g->Do);
-    float *yplanes = arena_alloc(scratch, sizeof(float) * (size_t)(nt * cout_p * p.Lp));
-    int32_t *off = arena_alloc(scratch, sizeof(int32_t) * (size_t)Kg);
+    float *wp = hg_arena_alloc(scratch, sizeof(float) * (size_t)(cout_p * Kg));
+    const int nt = hg_conv_threads(2.0 * Kg * cout_p * p.Lp * g->Do);
+    float *yplanes = hg_arena_alloc(scratch, sizeof(float) * (size_t)(nt * cout_p * p.Lp));
+    int32_t *off = hg_arena_alloc(scratch, sizeof(int32_t) * (size_t)Kg);
     if (!xp || !wp || !yplanes || !off) return -1;
     n_calls++;
     tap_offsets(g, &p, off);
@@ -364,7 +364,7 @@ int conv_gather_avx512(const conv_geom *g, const float *x, const float *w, float
             }
         }
     }
-    arena_release(scratch, mark);
+    hg_arena_release(scratch, mark);
     return 0;
 }
 
@@ -382,15 +382,15 @@ typedef struct phase_plan {
     int32_t *off;             /* K tap offsets into the padded gy */
 } phase_plan;
 
-__attribute__((target("avx512f"))) int conv_input_grad_avx512(const conv_geom *g, const float *gy, const float *w, float *gx,
-                           arena *scratch) {
+__attribute__((target("avx512f"))) int hg_conv_input_grad_avx512(const hg_conv_geom *g, const float *gy, const float *w, float *gx,
+                           hg_arena *scratch) {
     const int64_t cin_g = g->cin / g->groups, cout_g = g->cout / g->groups;
     const int64_t k[3] = {g->kd, g->kh, g->kw}, st[3] = {g->sd, g->sh, g->sw};
     const int64_t osz[3] = {g->Do, g->Ho, g->Wo};
     int64_t Tmax[3];
     for (int i = 0; i < 3; i++) Tmax[i] = (k[i] + st[i] - 1) / st[i];
     /* the stride-1 correlation over gy (cout channels in, cin out) with the largest sub-kernel */
-    conv_geom a = {
+    hg_conv_geom a = {
         .N = g->N, .groups = g->groups,
         .cin = g->cout, .D = g->Do, .H = g->Ho, .W = g->Wo,
         .cout = g->cin, .Do = g->Do + Tmax[0] - 1, .Ho = g->Ho + Tmax[1] - 1, .Wo = g->Wo + Tmax[2] - 1,
@@ -402,11 +402,11 @@ __attribute__((target("avx512f"))) int conv_input_grad_avx512(const conv_geom *g
     const int64_t cin_p = (cin_g + 7) / 8 * 8, n_cb = cin_p / 8;
     const int64_t S_y = g->Do * g->Ho * g->Wo, S_x = g->D * g->H * g->W;
     const int64_t nph = g->sd * g->sh * g->sw;
-    const int nt = conv_threads(2.0 * cout_g * k[0] * k[1] * k[2] * cin_p * p.Lp * a.Do / (double)nph);
-    size_t mark = arena_mark(scratch);
-    float *xp = arena_alloc(scratch, sizeof(float) * (size_t)p.size);
-    float *yplanes = arena_alloc(scratch, sizeof(float) * (size_t)(nt * cin_p * p.Lp));
-    phase_plan *plans = arena_alloc(scratch, sizeof(phase_plan) * (size_t)nph);
+    const int nt = hg_conv_threads(2.0 * cout_g * k[0] * k[1] * k[2] * cin_p * p.Lp * a.Do / (double)nph);
+    size_t mark = hg_arena_mark(scratch);
+    float *xp = hg_arena_alloc(scratch, sizeof(float) * (size_t)p.size);
+    float *yplanes = hg_arena_alloc(scratch, sizeof(float) * (size_t)(nt * cin_p * p.Lp));
+    phase_plan *plans = hg_arena_alloc(scratch, sizeof(phase_plan) * (size_t)nph);
     if (!xp || !yplanes || !plans) return -1;
     /* the non-empty phases, in order (a0, a1, a2) */
     int64_t n_plans = 0;
@@ -428,8 +428,8 @@ __attribute__((target("avx512f"))) int conv_input_grad_avx512(const conv_geom *g
                 pl->m0 = g->pw > a2 ? (g->pw - a2 + g->sw - 1) / g->sw : 0;
                 pl->m1 = (g->W + g->pw - a2 + g->sw - 1) / g->sw;
                 if (pl->m1 > pl->M[2]) pl->m1 = pl->M[2];
-                pl->wp = arena_alloc(scratch, sizeof(float) * (size_t)(cin_p * pl->K));
-                pl->off = arena_alloc(scratch, sizeof(int32_t) * (size_t)pl->K);
+                pl->wp = hg_arena_alloc(scratch, sizeof(float) * (size_t)(cin_p * pl->K));
+                pl->off = hg_arena_alloc(scratch, sizeof(int32_t) * (size_t)pl->K);
                 if (!pl->wp || !pl->off) return -1;
                 int64_t r = 0;
                 for (int64_t co = 0; co < cout_g; co++)
@@ -494,7 +494,7 @@ __attribute__((target("avx512f"))) int conv_input_grad_avx512(const conv_geom *g
             }
         }
     }
-    arena_release(scratch, mark);
+    hg_arena_release(scratch, mark);
     return 0;
 }
 
@@ -580,20 +580,20 @@ __attribute__((target("avx512f"))) static void cv_wgrad_tile12(const float *cons
     cv_wgrad_tile(xt, base, S, gyT, tmp);
 }
 
-static int weight_grad_channels_avx512(const conv_geom *g, const padded *p, const float *x,
-                                       const float *gy, float *gw, arena *scratch) {
+static int weight_grad_channels_avx512(const hg_conv_geom *g, const padded *p, const float *x,
+                                       const float *gy, float *gw, hg_arena *scratch) {
     const int64_t cin_g = g->cin / g->groups, cout_g = g->cout / g->groups;
     const int64_t Kg = cin_g * g->kd * g->kh * g->kw;
     const int64_t S_in = g->D * g->H * g->W, S_out = g->Do * g->Ho * g->Wo;
     const int64_t cout_p = (cout_g + 31) / 32 * 32, n_cb = cout_p / 32;
     const int64_t n_rt = (Kg + CV_NP - 1) / CV_NP;
-    const int nt = conv_threads(2.0 * Kg * cout_p * S_out);
-    size_t mark = arena_mark(scratch);
-    float *xp = arena_alloc(scratch, sizeof(float) * (size_t)p->size);
-    float *gyT = arena_alloc(scratch, sizeof(float) * (size_t)(cout_p * S_out));
-    int32_t *off = arena_alloc(scratch, sizeof(int32_t) * (size_t)Kg);
-    int64_t *base = arena_alloc(scratch, sizeof(int64_t) * (size_t)S_out);
-    float *tmps = arena_alloc(scratch, sizeof(float) * (size_t)(nt * CV_NP * 32));
+    const int nt = hg_conv_threads(2.0 * Kg * cout_p * S_out);
+    size_t mark = hg_arena_mark(scratch);
+    float *xp = hg_arena_alloc(scratch, sizeof(float) * (size_t)p->size);
+    float *gyT = hg_arena_alloc(scratch, sizeof(float) * (size_t)(cout_p * S_out));
+    int32_t *off = hg_arena_alloc(scratch, sizeof(int32_t) * (size_t)Kg);
+    int64_t *base = hg_arena_alloc(scratch, sizeof(int64_t) * (size_t)S_out);
+    float *tmps = hg_arena_alloc(scratch, sizeof(float) * (size_t)(nt * CV_NP * 32));
     if (!xp || !gyT || !off || !base || !tmps) return -1;
     n_calls++;
     tap_offsets(g, p, off);
@@ -628,15 +628,15 @@ static int weight_grad_channels_avx512(const conv_geom *g, const padded *p, cons
                             gwg[(cb * 32 + c) * Kg + rt * CV_NP + j] += tmp[32 * j + c];
                 }
         }
-    arena_release(scratch, mark);
+    hg_arena_release(scratch, mark);
     return 0;
 }
 
 /* Positions per weight-gradient block: 4 rows of gy x 2048 floats = 32 KiB (L1). */
 #define WGRAD_BLOCK 2048
 
-int conv_weight_grad_avx512(const conv_geom *g, const float *x, const float *gy, float *gw,
-                            arena *scratch) {
+int hg_conv_weight_grad_avx512(const hg_conv_geom *g, const float *x, const float *gy, float *gw,
+                               hg_arena *scratch) {
     const int64_t cin_g = g->cin / g->groups, cout_g = g->cout / g->groups;
     const int64_t Kg = cin_g * g->kd * g->kh * g->kw;
     const int64_t S_in = g->D * g->H * g->W, S_out = g->Do * g->Ho * g->Wo;
@@ -646,13 +646,13 @@ int conv_weight_grad_avx512(const conv_geom *g, const float *x, const float *gy,
     const int64_t gs = g->Do * p.Lp;
     /* channels padded to a multiple of 4 with zero gy; their gradient goes to a scratch gw */
     const int64_t cout_p = (cout_g + 3) / 4 * 4;
-    size_t mark = arena_mark(scratch);
-    float *xp = arena_alloc(scratch, sizeof(float) * (size_t)p.size);
-    float *gyp = arena_alloc(scratch, sizeof(float) * (size_t)(cout_p * gs));
-    int32_t *off = arena_alloc(scratch, sizeof(int32_t) * (size_t)Kg);
-    float *gwt = cout_p == cout_g ? NULL : arena_alloc(scratch, sizeof(float) * (size_t)(cout_p * Kg));
+    size_t mark = hg_arena_mark(scratch);
+    float *xp = hg_arena_alloc(scratch, sizeof(float) * (size_t)p.size);
+    float *gyp = hg_arena_alloc(scratch, sizeof(float) * (size_t)(cout_p * gs));
+    int32_t *off = hg_arena_alloc(scratch, sizeof(int32_t) * (size_t)Kg);
+    float *gwt = cout_p == cout_g ? NULL : hg_arena_alloc(scratch, sizeof(float) * (size_t)(cout_p * Kg));
     if (!xp || !gyp || !off || (cout_p != cout_g && !gwt)) return -1;
-    const int nt = conv_threads(2.0 * Kg * cout_p * gs);
+    const int nt = hg_conv_threads(2.0 * Kg * cout_p * gs);
     n_calls++;
     tap_offsets(g, &p, off);
     /* Blocks of about WGRAD_BLOCK positions: several planes when planes are small, pieces of
@@ -714,7 +714,7 @@ int conv_weight_grad_avx512(const conv_geom *g, const float *x, const float *gy,
                 for (int64_t i = 0; i < cout_g * Kg; i++) dst[i] += gwt[i];
             }
         }
-    arena_release(scratch, mark);
+    hg_arena_release(scratch, mark);
     return 0;
 }
 
@@ -724,18 +724,18 @@ int conv_weight_grad_avx512(const conv_geom *g, const float *x, const float *gy,
  * dU[xi] (cout, cin) += Gy[xi] (cout, Tp) V[xi] (cin, Tp)^T with weight_grad's (4 channels x
  * 6 input channels over the Tp tiles). cout a multiple of 8, Tp of 16; no packing per call
  * (the GEMM's was most of the time on these short products). */
-bool conv_avx512_wino_usable(int64_t cin, int64_t cout) {
+bool hg_conv_avx512_wino_usable(int64_t cin, int64_t cout) {
     return simd_on() && cout % 8 == 0 && cin <= 4096; /* off[] on the stack */
 }
 
 /* U8 (64, cout / 8, cin, 8) <- U (64, cout, cin): 8 channels' weights side by side */
-void conv_avx512_wino_pack(const float *U, int64_t cout, int64_t cin, float *U8) {
+void hg_conv_avx512_wino_pack(const float *U, int64_t cout, int64_t cin, float *U8) {
     for (int xi = 0; xi < 64; xi++)
         pack_weights(U + (int64_t)xi * cout * cin, cout, cout, cin, 8, U8 + (int64_t)xi * cout * cin);
 }
 
-void conv_avx512_wino_products(const float *U8, const float *V, float *M, int64_t cout, int64_t cin,
-                               int64_t Tp, int nt) {
+void hg_conv_avx512_wino_products(const float *U8, const float *V, float *M, int64_t cout, int64_t cin,
+                                  int64_t Tp, int nt) {
     n_calls++;
     int32_t off[4096];
     for (int64_t r = 0; r < cin; r++) off[r] = (int32_t)(r * Tp);
@@ -748,8 +748,8 @@ void conv_avx512_wino_products(const float *U8, const float *V, float *M, int64_
         }
 }
 
-void conv_avx512_wino_products_t(const float *Gy, const float *V, float *dU, int64_t cout, int64_t cin,
-                                 int64_t Tp, int nt) {
+void hg_conv_avx512_wino_products_t(const float *Gy, const float *V, float *dU, int64_t cout, int64_t cin,
+                                    int64_t Tp, int nt) {
     n_calls++;
     int32_t off[4096];
     for (int64_t r = 0; r < cin; r++) off[r] = (int32_t)(r * Tp);
@@ -762,37 +762,37 @@ void conv_avx512_wino_products_t(const float *Gy, const float *V, float *dU, int
         }
 }
 
-#else /* no AVX-512 in this build: never chosen (conv_avx512_usable is false) */
+#else /* no AVX-512 in this build: never chosen (hg_conv_avx512_usable is false) */
 
-int conv_gather_avx512(const conv_geom *g, const float *x, const float *w, float *y, float beta,
-                       arena *scratch) {
+int hg_conv_gather_avx512(const hg_conv_geom *g, const float *x, const float *w, float *y, float beta,
+                          hg_arena *scratch) {
     (void)g, (void)x, (void)w, (void)y, (void)beta, (void)scratch;
     return hg_fail("conv3d: AVX-512 kernels not built");
 }
-int conv_weight_grad_avx512(const conv_geom *g, const float *x, const float *gy, float *gw,
-                            arena *scratch) {
+int hg_conv_weight_grad_avx512(const hg_conv_geom *g, const float *x, const float *gy, float *gw,
+                               hg_arena *scratch) {
     (void)g, (void)x, (void)gy, (void)gw, (void)scratch;
     return hg_fail("conv3d: AVX-512 kernels not built");
 }
-int conv_input_grad_avx512(const conv_geom *g, const float *gy, const float *w, float *gx,
-                           arena *scratch) {
+int hg_conv_input_grad_avx512(const hg_conv_geom *g, const float *gy, const float *w, float *gx,
+                              hg_arena *scratch) {
     (void)g, (void)gy, (void)w, (void)gx, (void)scratch;
     return hg_fail("conv3d: AVX-512 kernels not built");
 }
 
-bool conv_avx512_wino_usable(int64_t cin, int64_t cout) {
+bool hg_conv_avx512_wino_usable(int64_t cin, int64_t cout) {
     (void)cin, (void)cout;
     return false;
 }
-void conv_avx512_wino_pack(const float *U, int64_t cout, int64_t cin, float *U8) {
+void hg_conv_avx512_wino_pack(const float *U, int64_t cout, int64_t cin, float *U8) {
     (void)U, (void)cout, (void)cin, (void)U8;
 }
-void conv_avx512_wino_products(const float *U8, const float *V, float *M, int64_t cout, int64_t cin,
-                               int64_t Tp, int nt) {
+void hg_conv_avx512_wino_products(const float *U8, const float *V, float *M, int64_t cout, int64_t cin,
+                                  int64_t Tp, int nt) {
     (void)U8, (void)V, (void)M, (void)cout, (void)cin, (void)Tp, (void)nt;
 }
-void conv_avx512_wino_products_t(const float *Gy, const float *V, float *dU, int64_t cout, int64_t cin,
-                                 int64_t Tp, int nt) {
+void hg_conv_avx512_wino_products_t(const float *Gy, const float *V, float *dU, int64_t cout, int64_t cin,
+                                    int64_t Tp, int nt) {
     (void)Gy, (void)V, (void)dU, (void)cout, (void)cin, (void)Tp, (void)nt;
 }
 

@@ -1,7 +1,7 @@
 /* The portable convolution kernels, written once for float and double: conv.c includes this
  * file twice with `real` and SFX defined (SFX = f32 | f64). Private to nn/conv.c.
  *
- * Everything is phrased for one correlation geometry `conv_geom` (conv_internal.h):
+ * Everything is phrased for one correlation geometry `hg_conv_geom` (conv_internal.h):
  *   y[n, co, o] = sum_{ci in group, k} w[co, ci, k] x[n, ci, o * s - p + k]
  * x (N, cin, D, H, W) is the gathered-from space, y (N, cout, Do, Ho, Wo) the GEMM output.
  * Per sample and group this is the product Y_g (cout_g, S_out) = W_g (cout_g, Kg) @ col,
@@ -20,7 +20,7 @@
 
 /* col (Kg, (r1 - r0) Wo) <- x_g (cin_g, D, H, W) for output rows [r0, r1); zeros where the
  * kernel reaches into the padding. Row k of col = (ci, kd, kh, kw) in weight order. */
-static void CONV_FN(im2col)(const conv_geom *g, const real *x, int64_t r0, int64_t r1,
+static void CONV_FN(im2col)(const hg_conv_geom *g, const real *x, int64_t r0, int64_t r1,
                             real *col) {
     const int64_t T = (r1 - r0) * g->Wo, cin_g = g->cin / g->groups;
     int64_t krow = 0;
@@ -50,15 +50,15 @@ static void CONV_FN(im2col)(const conv_geom *g, const real *x, int64_t r0, int64
 }
 
 /* y (N, cout, Do, Ho, Wo) = beta y + conv(x (N, cin, D, H, W), w (cout, cin_g, kD, kH, kW)). */
-static int CONV_FN(gather)(const conv_geom *g, const real *x, const real *w, real *y,
-                           real beta, arena *scratch) {
+static int CONV_FN(gather)(const hg_conv_geom *g, const real *x, const real *w, real *y,
+                           real beta, hg_arena *scratch) {
     const int64_t cin_g = g->cin / g->groups, cout_g = g->cout / g->groups;
     const int64_t Kg = cin_g * conv_kvol(g), S_in = g->D * g->H * g->W;
     const int64_t S_out = g->Do * g->Ho * g->Wo, rows = g->Do * g->Ho;
     const bool pointwise = conv_is_pointwise(g);
     const int64_t tr = conv_tile_rows(g, Kg, sizeof(real));
-    size_t mark = arena_mark(scratch);
-    real *col = pointwise ? NULL : arena_alloc(scratch, sizeof(real) * (size_t)(Kg * tr * g->Wo));
+    size_t mark = hg_arena_mark(scratch);
+    real *col = pointwise ? NULL : hg_arena_alloc(scratch, sizeof(real) * (size_t)(Kg * tr * g->Wo));
     if (!pointwise && !col) return -1;
     for (int64_t n = 0; n < g->N; n++)
         for (int64_t grp = 0; grp < g->groups; grp++) {
@@ -75,7 +75,7 @@ static int CONV_FN(gather)(const conv_geom *g, const real *x, const real *w, rea
                 GEMM(false, false, cout_g, T, Kg, wg, Kg, col, T, beta, yg + r0 * g->Wo, S_out);
             }
         }
-    arena_release(scratch, mark);
+    hg_arena_release(scratch, mark);
     return 0;
 }
 
@@ -102,15 +102,15 @@ CONV_CLONES static void CONV_FN(pointwise_wgrad)(const real *gy, int64_t ldy, co
 }
 
 /* gw (cout, cin_g, kD, kH, kW) += sum_n gy_n (cout_g, S_out) @ col(x_n)^T, per group. */
-static int CONV_FN(weight_grad)(const conv_geom *g, const real *x, const real *gy, real *gw,
-                                arena *scratch) {
+static int CONV_FN(weight_grad)(const hg_conv_geom *g, const real *x, const real *gy, real *gw,
+                                hg_arena *scratch) {
     const int64_t cin_g = g->cin / g->groups, cout_g = g->cout / g->groups;
     const int64_t Kg = cin_g * conv_kvol(g), S_in = g->D * g->H * g->W;
     const int64_t S_out = g->Do * g->Ho * g->Wo, rows = g->Do * g->Ho;
     const bool pointwise = conv_is_pointwise(g);
     const int64_t tr = conv_tile_rows(g, Kg, sizeof(real));
-    size_t mark = arena_mark(scratch);
-    real *col = pointwise ? NULL : arena_alloc(scratch, sizeof(real) * (size_t)(Kg * tr * g->Wo));
+    size_t mark = hg_arena_mark(scratch);
+    real *col = pointwise ? NULL : hg_arena_alloc(scratch, sizeof(real) * (size_t)(Kg * tr * g->Wo));
     if (!pointwise && !col) return -1;
     for (int64_t n = 0; n < g->N; n++)
         for (int64_t grp = 0; grp < g->groups; grp++) {
@@ -131,14 +131,14 @@ static int CONV_FN(weight_grad)(const conv_geom *g, const real *x, const real *g
                 GEMM(false, true, cout_g, Kg, T, gyg + r0 * g->Wo, S_out, col, T, 1, gwg, Kg);
             }
         }
-    arena_release(scratch, mark);
+    hg_arena_release(scratch, mark);
     return 0;
 }
 
 /* The adjoint weight of phase (ad, ah, aw) of the correlation g (see run_input_grad in conv.c):
  * wf (cin, cout_g, Td, Th, Tw) with, per group,
  *   wf[ci, co, t] = w[co, ci, s (T - 1 - t) + a]   (per axis: the taps k = a mod s, reversed). */
-static void CONV_FN(phase_weight)(const conv_geom *g, const int64_t a[3], const int64_t T[3],
+static void CONV_FN(phase_weight)(const hg_conv_geom *g, const int64_t a[3], const int64_t T[3],
                                   const real *w, real *wf) {
     const int64_t cin_g = g->cin / g->groups, cout_g = g->cout / g->groups, kv = conv_kvol(g);
     const bool whole = T[0] == g->kd && T[1] == g->kh && T[2] == g->kw; /* stride 1: a flip */
@@ -163,7 +163,7 @@ static void CONV_FN(phase_weight)(const conv_geom *g, const int64_t a[3], const 
 }
 
 /* gx (N, cin, D, H, W) at i = s m + a - p  +=  t (N, cin, Md, Mh, Mw) at m, where in range. */
-static void CONV_FN(add_phase)(const conv_geom *g, const int64_t a[3], const int64_t M[3],
+static void CONV_FN(add_phase)(const hg_conv_geom *g, const int64_t a[3], const int64_t M[3],
                                const real *t, real *gx) {
     /* m along W with 0 <= sw m + a - pw < W */
     int64_t m0 = g->pw > a[2] ? (g->pw - a[2] + g->sw - 1) / g->sw : 0;
@@ -201,10 +201,10 @@ static inline void CONV_FN(dw_taps)(int64_t i0, int64_t k, int64_t n, int64_t *l
 }
 
 /* y[n, c, o] = beta y + sum_k w[c, k] x[n, c, o s - p + k] */
-CONV_CLONES static void CONV_FN(dw_gather)(const conv_geom *g, const real *x, const real *w,
+CONV_CLONES static void CONV_FN(dw_gather)(const hg_conv_geom *g, const real *x, const real *w,
                                            real *y, real beta) {
     const int64_t kv = conv_kvol(g);
-    const int nt = conv_threads(2.0 * g->N * g->cin * g->Do * g->Ho * g->Wo * kv);
+    const int nt = hg_conv_threads(2.0 * g->N * g->cin * g->Do * g->Ho * g->Wo * kv);
     /* every output point is independent */
 #pragma omp parallel for collapse(2) num_threads(nt) schedule(static)
     for (int64_t nc = 0; nc < g->N * g->cin; nc++)
@@ -238,10 +238,10 @@ CONV_CLONES static void CONV_FN(dw_gather)(const conv_geom *g, const real *x, co
 }
 
 /* gx[n, c, o s - p + k] += w[c, k] gy[n, c, o]  (the adjoint of dw_gather for x) */
-CONV_CLONES static void CONV_FN(dw_scatter)(const conv_geom *g, const real *gy, const real *w,
+CONV_CLONES static void CONV_FN(dw_scatter)(const hg_conv_geom *g, const real *gy, const real *w,
                                             real *gx) {
     const int64_t kv = conv_kvol(g);
-    const int nt = conv_threads(2.0 * g->N * g->cin * g->Do * g->Ho * g->Wo * kv);
+    const int nt = hg_conv_threads(2.0 * g->N * g->cin * g->Do * g->Ho * g->Wo * kv);
     /* channels write disjoint parts of gx (windows of one channel overlap) */
 #pragma omp parallel for num_threads(nt) schedule(static)
     for (int64_t nc = 0; nc < g->N * g->cin; nc++) {
@@ -268,10 +268,10 @@ CONV_CLONES static void CONV_FN(dw_scatter)(const conv_geom *g, const real *gy, 
 }
 
 /* gw[c, k] += sum_{n, o} gy[n, c, o] x[n, c, o s - p + k] */
-CONV_CLONES static void CONV_FN(dw_weight_grad)(const conv_geom *g, const real *x, const real *gy,
+CONV_CLONES static void CONV_FN(dw_weight_grad)(const hg_conv_geom *g, const real *x, const real *gy,
                                                 real *gw) {
     const int64_t kv = conv_kvol(g);
-    const int nt = conv_threads(2.0 * g->N * g->cin * g->Do * g->Ho * g->Wo * kv);
+    const int nt = hg_conv_threads(2.0 * g->N * g->cin * g->Do * g->Ho * g->Wo * kv);
     /* channels own their rows of gw; the samples of one channel run in order */
 #pragma omp parallel for num_threads(nt) schedule(static)
     for (int64_t ch = 0; ch < g->cin; ch++) {

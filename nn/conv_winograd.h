@@ -49,7 +49,7 @@ static inline __attribute__((always_inline)) void CONV_FN(wino_a)(
 
 /* The whole-tile-row slab [r0, r1) of tile rows r = td nTh + th: V (64, cin_g, Tp) with
  * tile index t = (r - r0) nTw + tw, zero in the pad lanes [T, Tp). x_g (cin_g, D, H, W). */
-CONV_CLONES static void CONV_FN(wino_input)(const conv_geom *g, const real *xg, int64_t r0, int64_t r1, int64_t nTh,
+CONV_CLONES static void CONV_FN(wino_input)(const hg_conv_geom *g, const real *xg, int64_t r0, int64_t r1, int64_t nTh,
                                 int64_t nTw, int64_t Tp, real *V, real *rows, int nt) {
     const int64_t cin_g = g->cin / g->groups, T = (r1 - r0) * nTw;
     /* rows: per thread 130 nTw + 4: rw (dd, hh, c, tw), the w-transform of the patch rows,
@@ -104,7 +104,7 @@ CONV_CLONES static void CONV_FN(wino_input)(const conv_geom *g, const real *xg, 
 /* y_g (cout_g, Do, Ho, Wo) = beta y + A^T M A for the slab's tiles; M (64, cout_g, Tp).
  * Per (co, tile row) along d, h (rows of nTw tiles, vectorised), then w (two outputs per
  * tile, interleaved into y's row). tmp: per thread 130 nTw + 4. */
-CONV_CLONES static void CONV_FN(wino_output)(const conv_geom *g, const real *M, int64_t r0, int64_t r1, int64_t nTh,
+CONV_CLONES static void CONV_FN(wino_output)(const hg_conv_geom *g, const real *M, int64_t r0, int64_t r1, int64_t nTh,
                                  int64_t nTw, int64_t Tp, real *yg, real beta, real *tmp, int nt) {
     const int64_t cout_g = g->cout / g->groups;
 #pragma omp parallel for num_threads(nt) schedule(static)
@@ -155,7 +155,7 @@ CONV_CLONES static void CONV_FN(wino_output)(const conv_geom *g, const real *M, 
 
 /* U[xi] (cout_g, cin_g) = G g G^T of the group's weight w_g (cout_g, cin_g, 3, 3, 3); per
  * output channel into tmp (64, cin_g) first, so that U is written row by row. */
-static void CONV_FN(wino_weight)(const conv_geom *g, const real *wg, real *U, real *tmp) {
+static void CONV_FN(wino_weight)(const hg_conv_geom *g, const real *wg, real *U, real *tmp) {
     const int64_t cin_g = g->cin / g->groups, cout_g = g->cout / g->groups;
     for (int64_t co = 0; co < cout_g; co++) {
         for (int64_t ci = 0; ci < cin_g; ci++) {
@@ -190,7 +190,7 @@ static void CONV_FN(wino_product)(const real *U, const real *V, real *M, int64_t
 /* Tile rows per slab: V and M (or Gy) of a slab within about 8 MiB but at least 512 tiles
  * for the GEMMs (narrower ones waste their packing), within 2 MiB (about the L2) but at least
  * 64 tiles for the AVX-512 products (`fast`). */
-static int64_t CONV_FN(wino_slab_rows)(const conv_geom *g, int64_t nTw, int64_t rows, bool fast) {
+static int64_t CONV_FN(wino_slab_rows)(const hg_conv_geom *g, int64_t nTw, int64_t rows, bool fast) {
     const int64_t per_row = 64 * (g->cin + g->cout) / g->groups * nTw * (int64_t)sizeof(real);
     const int64_t budget = fast ? (int64_t)2 << 20 : (int64_t)8 << 20, min_tiles = fast ? 64 : 512;
     int64_t n = budget / (per_row > 0 ? per_row : 1), n_min = (min_tiles + nTw - 1) / nTw;
@@ -199,31 +199,31 @@ static int64_t CONV_FN(wino_slab_rows)(const conv_geom *g, int64_t nTw, int64_t 
 }
 
 /* y (N, cout, Do, Ho, Wo) = beta y + conv(x, w) for a stride-1 3x3x3 g (conv_winograd_applies). */
-static int CONV_FN(wino_gather)(const conv_geom *g, const real *x, const real *w, real *y, real beta,
-                                arena *scratch) {
+static int CONV_FN(wino_gather)(const hg_conv_geom *g, const real *x, const real *w, real *y, real beta,
+                                hg_arena *scratch) {
     const int64_t cin_g = g->cin / g->groups, cout_g = g->cout / g->groups;
     const int64_t nTd = (g->Do + 1) / 2, nTh = (g->Ho + 1) / 2, nTw = (g->Wo + 1) / 2, rows = nTd * nTh;
 #if WINO_FAST
-    bool fast = conv_avx512_wino_usable(cin_g, cout_g);
+    bool fast = hg_conv_avx512_wino_usable(cin_g, cout_g);
 #else
     bool fast = false;
 #endif
     const int64_t sr = CONV_FN(wino_slab_rows)(g, nTw, rows, fast), Tp = (sr * nTw + 15) / 16 * 16;
     const int64_t S_in = g->D * g->H * g->W, S_out = g->Do * g->Ho * g->Wo;
-    const int nt = conv_threads(2.0 * 8 * cin_g * cout_g * (double)S_out);
+    const int nt = hg_conv_threads(2.0 * 8 * cin_g * cout_g * (double)S_out);
     fast = fast && cin_g * Tp < INT32_MAX;
-    size_t mark = arena_mark(scratch);
-    real *U = arena_alloc(scratch, sizeof(real) * 64 * (size_t)(cout_g * cin_g) * (fast ? 2 : 1));
-    real *V = arena_alloc(scratch, sizeof(real) * 64 * (size_t)(cin_g * Tp));
-    real *M = arena_alloc(scratch, sizeof(real) * 64 * (size_t)(cout_g * Tp));
-    real *rw = arena_alloc(scratch, sizeof(real) * (size_t)((130 * nTw + 4) * nt));
+    size_t mark = hg_arena_mark(scratch);
+    real *U = hg_arena_alloc(scratch, sizeof(real) * 64 * (size_t)(cout_g * cin_g) * (fast ? 2 : 1));
+    real *V = hg_arena_alloc(scratch, sizeof(real) * 64 * (size_t)(cin_g * Tp));
+    real *M = hg_arena_alloc(scratch, sizeof(real) * 64 * (size_t)(cout_g * Tp));
+    real *rw = hg_arena_alloc(scratch, sizeof(real) * (size_t)((130 * nTw + 4) * nt));
     if (!U || !V || !M || !rw) return -1;
     conv_winograd_count();
     for (int64_t grp = 0; grp < g->groups; grp++) {
         CONV_FN(wino_weight)(g, w + grp * cout_g * cin_g * 27, U, M);
         real *U8 = U + 64 * cout_g * cin_g; /* fast: U packed for the AVX-512 products */
 #if WINO_FAST
-        if (fast) conv_avx512_wino_pack(U, cout_g, cin_g, U8);
+        if (fast) hg_conv_avx512_wino_pack(U, cout_g, cin_g, U8);
 #endif
         for (int64_t n = 0; n < g->N; n++) {
             const real *xg = x + (n * g->cin + grp * cin_g) * S_in;
@@ -233,7 +233,7 @@ static int CONV_FN(wino_gather)(const conv_geom *g, const real *x, const real *w
                 CONV_FN(wino_input)(g, xg, r0, r1, nTh, nTw, Tp, V, rw, nt);
                 /* the 64 products, each one thread's */
 #if WINO_FAST
-                if (fast) conv_avx512_wino_products(U8, V, M, cout_g, cin_g, Tp, nt);
+                if (fast) hg_conv_avx512_wino_products(U8, V, M, cout_g, cin_g, Tp, nt);
                 else
 #endif
 #pragma omp parallel for num_threads(nt) schedule(static)
@@ -245,7 +245,7 @@ static int CONV_FN(wino_gather)(const conv_geom *g, const real *x, const real *w
             }
         }
     }
-    arena_release(scratch, mark);
+    hg_arena_release(scratch, mark);
     return 0;
 }
 
@@ -253,7 +253,7 @@ static int CONV_FN(wino_gather)(const conv_geom *g, const real *x, const real *w
  * lanes): per axis (e0, e1) -> (e0, e0 + e1, e0 - e1, -e1). gy_g (cout_g, Do, Ho, Wo).
  * Per (co, tile row): w (de-interleaving gy's rows), then h, then d, vectorised over the
  * tiles of the row. tmp: per thread 130 nTw + 4. */
-CONV_CLONES static void CONV_FN(wino_grad_output)(const conv_geom *g, const real *gyg, int64_t r0, int64_t r1, int64_t nTh,
+CONV_CLONES static void CONV_FN(wino_grad_output)(const hg_conv_geom *g, const real *gyg, int64_t r0, int64_t r1, int64_t nTh,
                                       int64_t nTw, int64_t Tp, real *Gy, real *tmp, int nt) {
     const int64_t cout_g = g->cout / g->groups, T = (r1 - r0) * nTw, xs = cout_g * Tp;
 #pragma omp parallel for num_threads(nt) schedule(static)
@@ -298,24 +298,24 @@ CONV_CLONES static void CONV_FN(wino_grad_output)(const conv_geom *g, const real
 }
 
 /* gw (cout, cin_g, 3, 3, 3) += d/dw of sum(gy * conv(x, w)) for a stride-1 3x3x3 g. */
-static int CONV_FN(wino_weight_grad)(const conv_geom *g, const real *x, const real *gy, real *gw,
-                                     arena *scratch) {
+static int CONV_FN(wino_weight_grad)(const hg_conv_geom *g, const real *x, const real *gy, real *gw,
+                                     hg_arena *scratch) {
     const int64_t cin_g = g->cin / g->groups, cout_g = g->cout / g->groups;
     const int64_t nTd = (g->Do + 1) / 2, nTh = (g->Ho + 1) / 2, nTw = (g->Wo + 1) / 2, rows = nTd * nTh;
 #if WINO_FAST
-    bool fast = conv_avx512_wino_usable(cin_g, cout_g);
+    bool fast = hg_conv_avx512_wino_usable(cin_g, cout_g);
 #else
     bool fast = false;
 #endif
     const int64_t sr = CONV_FN(wino_slab_rows)(g, nTw, rows, fast), Tp = (sr * nTw + 15) / 16 * 16;
     const int64_t S_in = g->D * g->H * g->W, S_out = g->Do * g->Ho * g->Wo;
-    const int nt = conv_threads(2.0 * 8 * cin_g * cout_g * (double)S_out);
+    const int nt = hg_conv_threads(2.0 * 8 * cin_g * cout_g * (double)S_out);
     fast = fast && cin_g * Tp < INT32_MAX;
-    size_t mark = arena_mark(scratch);
-    real *dU = arena_alloc(scratch, sizeof(real) * 64 * (size_t)(cout_g * cin_g));
-    real *V = arena_alloc(scratch, sizeof(real) * 64 * (size_t)(cin_g * Tp));
-    real *Gy = arena_alloc(scratch, sizeof(real) * 64 * (size_t)(cout_g * Tp));
-    real *rw = arena_alloc(scratch, sizeof(real) * (size_t)((130 * nTw + 4) * nt));
+    size_t mark = hg_arena_mark(scratch);
+    real *dU = hg_arena_alloc(scratch, sizeof(real) * 64 * (size_t)(cout_g * cin_g));
+    real *V = hg_arena_alloc(scratch, sizeof(real) * 64 * (size_t)(cin_g * Tp));
+    real *Gy = hg_arena_alloc(scratch, sizeof(real) * 64 * (size_t)(cout_g * Tp));
+    real *rw = hg_arena_alloc(scratch, sizeof(real) * (size_t)((130 * nTw + 4) * nt));
     if (!dU || !V || !Gy || !rw) return -1;
     conv_winograd_count();
     for (int64_t grp = 0; grp < g->groups; grp++) {
@@ -329,7 +329,7 @@ static int CONV_FN(wino_weight_grad)(const conv_geom *g, const real *x, const re
                 CONV_FN(wino_grad_output)(g, gyg, r0, r1, nTh, nTw, Tp, Gy, rw, nt);
                 /* dU[xi] += Gy[xi] V[xi]^T: 64 products, each one thread's */
 #if WINO_FAST
-                if (fast) conv_avx512_wino_products_t(Gy, V, dU, cout_g, cin_g, Tp, nt);
+                if (fast) hg_conv_avx512_wino_products_t(Gy, V, dU, cout_g, cin_g, Tp, nt);
                 else
 #endif
 #pragma omp parallel for num_threads(nt) schedule(static)
@@ -367,7 +367,7 @@ static int CONV_FN(wino_weight_grad)(const conv_geom *g, const real *x, const re
             }
         }
     }
-    arena_release(scratch, mark);
+    hg_arena_release(scratch, mark);
     return 0;
 }
 

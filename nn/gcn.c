@@ -36,11 +36,11 @@ int hg_gcn_init(hg_gcn *g, hg_params *p, const char *prefix, hg_gcn_config cfg, 
         int64_t fin, fout;
         layer_dims(cfg, l, &fin, &fout);
         char name[64];
-        tensor **slots[4] = {&g->w0[l], &g->b0[l], &g->w1[l], &g->b1[l]};
+        hg_tensor **slots[4] = {&g->w0[l], &g->b0[l], &g->w1[l], &g->b1[l]};
         static const char *const parts[4] = {"w0.weight", "w0.bias", "w1.weight", "w1.bias"};
         for (int k = 0; k < 4; k++) {
             snprintf(name, sizeof name, "%d.%s", l, parts[k]);
-            tensor *t = k % 2 ? hg_param_prefixed(p, prefix, name, HG_SHAPE(fout))
+            hg_tensor *t = k % 2 ? hg_param_prefixed(p, prefix, name, HG_SHAPE(fout))
                               : hg_param_prefixed(p, prefix, name, HG_SHAPE(fout, fin));
             if (!t) return -1;
             *slots[k] = t;
@@ -52,15 +52,15 @@ int hg_gcn_init(hg_gcn *g, hg_params *p, const char *prefix, hg_gcn_config cfg, 
     return 0;
 }
 
-tensor *hg_gcn_forward(hg_ctx *c, const hg_gcn *g, const hg_graph *graph, tensor *x) {
+hg_tensor *hg_gcn_forward(hg_ctx *c, const hg_gcn *g, const hg_graph *graph, hg_tensor *x) {
     if (!x || !graph) return NULL;
     char s[96];
     if (x->ndim != 2 || x->shape[0] != graph->n_nodes || x->shape[1] != g->cfg.in_features) {
         hg_fail("gcn: node inputs have shape %s, expected (%lld, %d) for this graph and head",
-                tensor_shape_str(x, s, sizeof s), (long long)graph->n_nodes, g->cfg.in_features);
+                hg_tensor_shape_str(x, s, sizeof s), (long long)graph->n_nodes, g->cfg.in_features);
         return NULL;
     }
-    tensor *h = x;
+    hg_tensor *h = x;
     for (int l = 0; l < g->n_layers; l++) {
         h = hg_graph_conv(c, graph, h, g->w0[l], g->b0[l], g->w1[l], g->b1[l]);
         if (l < g->n_layers - 1) h = hg_relu(c, h);
@@ -68,40 +68,40 @@ tensor *hg_gcn_forward(hg_ctx *c, const hg_gcn *g, const hg_graph *graph, tensor
     return h;
 }
 
-tensor *hg_gcn_node_inputs(hg_ctx *c, const hg_gcn_config *cfg, tensor *pos, int n_vols, tensor *const *vols) {
+hg_tensor *hg_gcn_node_inputs(hg_ctx *c, const hg_gcn_config *cfg, hg_tensor *pos, int n_vols, hg_tensor *const *vols) {
     if (!pos) return NULL;
     char s[96];
     if (pos->ndim != 2 || pos->shape[1] != 3) {
-        hg_fail("gcn: node positions have shape %s, expected (V, 3)", tensor_shape_str(pos, s, sizeof s));
+        hg_fail("gcn: node positions have shape %s, expected (V, 3)", hg_tensor_shape_str(pos, s, sizeof s));
         return NULL;
     }
     if (n_vols < 0 || n_vols > HG_GCN_MAX_LAYERS) { hg_fail("gcn: %d feature volumes", n_vols); return NULL; }
     const int64_t V = pos->shape[0];
-    tensor *parts[HG_GCN_MAX_LAYERS + 1];
+    hg_tensor *parts[HG_GCN_MAX_LAYERS + 1];
     parts[0] = pos;
-    tensor *pts = hg_reshape(c, pos, HG_SHAPE(1, V, 3)); /* (1,V,3): one batch of V points */
+    hg_tensor *pts = hg_reshape(c, pos, HG_SHAPE(1, V, 3)); /* (1,V,3): one batch of V points */
     for (int k = 0; k < n_vols; k++) {
         if (!vols[k]) return NULL;
         if (vols[k]->ndim != 5 || vols[k]->shape[0] != 1) {
             hg_fail("gcn: feature volume %d has shape %s, expected (1, C, D, H, W) (batch 1)", k,
-                    tensor_shape_str(vols[k], s, sizeof s));
+                    hg_tensor_shape_str(vols[k], s, sizeof s));
             return NULL;
         }
         /* (1,C,D,H,W) at (1,V,3) -> (1,V,C) -> (V,C) */
-        tensor *f = hg_sample_points3d(c, vols[k], pts, cfg->align_corners, cfg->padding);
+        hg_tensor *f = hg_sample_points3d(c, vols[k], pts, cfg->align_corners, cfg->padding);
         parts[k + 1] = hg_reshape(c, f, HG_SHAPE(V, vols[k]->shape[1]));
     }
     return hg_concat(c, n_vols + 1, parts, 1);
 }
 
-tensor *hg_gcn_displacement(hg_ctx *c, const hg_gcn *g, const hg_graph *graph, tensor *pos,
-                            const hg_unet_out *unet) {
+hg_tensor *hg_gcn_displacement(hg_ctx *c, const hg_gcn *g, const hg_graph *graph, hg_tensor *pos,
+                               const hg_unet_out *unet) {
     if (!unet) { hg_fail("gcn: no U-Net output given"); return NULL; }
     for (int k = 0; k < 3; k++)
         if (!unet->feat[k]) {
             hg_fail("gcn: U-Net decoder tap %d is missing (run hg_unet_infer with want_feat)", k);
             return NULL;
         }
-    tensor *x = hg_gcn_node_inputs(c, &g->cfg, pos, 3, unet->feat);
+    hg_tensor *x = hg_gcn_node_inputs(c, &g->cfg, pos, 3, unet->feat);
     return hg_gcn_forward(c, g, graph, x);
 }

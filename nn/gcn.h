@@ -38,20 +38,20 @@ typedef struct hg_gcn_config {
 typedef struct hg_gcn {
     hg_gcn_config cfg;
     int n_layers;                                /* n_hidden + 1 */
-    tensor *w0[HG_GCN_MAX_LAYERS], *b0[HG_GCN_MAX_LAYERS];
-    tensor *w1[HG_GCN_MAX_LAYERS], *b1[HG_GCN_MAX_LAYERS];
+    hg_tensor *w0[HG_GCN_MAX_LAYERS], *b0[HG_GCN_MAX_LAYERS];
+    hg_tensor *w1[HG_GCN_MAX_LAYERS], *b1[HG_GCN_MAX_LAYERS];
 } hg_gcn;
 
 int hg_gcn_init(hg_gcn *g, hg_params *p, const char *prefix, hg_gcn_config cfg, hg_rng *rng);
 int64_t hg_gcn_param_count(hg_gcn_config cfg);
 
 /* x (V, in_features) -> (V, out_features) through the graph convs. */
-tensor *hg_gcn_forward(hg_ctx *c, const hg_gcn *g, const hg_graph *graph, tensor *x);
+hg_tensor *hg_gcn_forward(hg_ctx *c, const hg_gcn *g, const hg_graph *graph, hg_tensor *x);
 /* Node inputs: pos (V,3) and volumes vols[k] (1,C_k,D_k,H_k,W_k) sampled at pos
  * -> (V, 3 + sum C_k) = [pos, vol_0(pos), vol_1(pos), ...]. */
-tensor *hg_gcn_node_inputs(hg_ctx *c, const hg_gcn_config *cfg, tensor *pos, int n_vols, tensor *const *vols);
+hg_tensor *hg_gcn_node_inputs(hg_ctx *c, const hg_gcn_config *cfg, hg_tensor *pos, int n_vols, hg_tensor *const *vols);
 /* The whole head on a U-Net pass (batch 1): displacement (V,3) at the nodes pos (V,3). */
-tensor *hg_gcn_displacement(hg_ctx *c, const hg_gcn *g, const hg_graph *graph, tensor *pos,
-                            const hg_unet_out *unet);
+hg_tensor *hg_gcn_displacement(hg_ctx *c, const hg_gcn *g, const hg_graph *graph, hg_tensor *pos,
+                               const hg_unet_out *unet);
 
 #endif

@@ -9,7 +9,7 @@
 #include <string.h>
 
 /* edges (E,2) -> CSR with both directions of every edge, neighbours in edge order. */
-hg_graph *hg_graph_from_edges(arena *a, int64_t n_nodes, const int64_t *edges, int64_t n_edges) {
+hg_graph *hg_graph_from_edges(hg_arena *a, int64_t n_nodes, const int64_t *edges, int64_t n_edges) {
     if (!a) { hg_fail("graph_from_edges: no arena given"); return NULL; }
     if (n_nodes < 0 || n_edges < 0) {
         hg_fail("graph_from_edges: negative size (%lld nodes, %lld edges)", (long long)n_nodes,
@@ -24,10 +24,10 @@ hg_graph *hg_graph_from_edges(arena *a, int64_t n_nodes, const int64_t *edges, i
                         (long long)edges[2 * e + k], (long long)n_nodes);
                 return NULL;
             }
-    hg_graph *g = arena_alloc(a, sizeof *g);
-    int64_t *row_ptr = arena_calloc(a, sizeof(int64_t) * (size_t)(n_nodes + 1));
-    int64_t *col = arena_alloc(a, sizeof(int64_t) * (size_t)(2 * n_edges + 1));
-    int64_t *fill = arena_calloc(a, sizeof(int64_t) * (size_t)(n_nodes + 1));
+    hg_graph *g = hg_arena_alloc(a, sizeof *g);
+    int64_t *row_ptr = hg_arena_calloc(a, sizeof(int64_t) * (size_t)(n_nodes + 1));
+    int64_t *col = hg_arena_alloc(a, sizeof(int64_t) * (size_t)(2 * n_edges + 1));
+    int64_t *fill = hg_arena_calloc(a, sizeof(int64_t) * (size_t)(n_nodes + 1));
     if (!g || !row_ptr || !col || !fill) return NULL;
     for (int64_t e = 0; e < n_edges; e++) {
         row_ptr[edges[2 * e] + 1]++;
@@ -79,16 +79,16 @@ static void neighbour_sum(const hg_graph *g, hg_dtype dt, const void *src, void 
     });
 }
 
-static int check_param(const char *what, const tensor *t, int ndim, const int64_t *shape, hg_dtype dt) {
+static int check_param(const char *what, const hg_tensor *t, int ndim, const int64_t *shape, hg_dtype dt) {
     char s[96];
     bool ok = t->ndim == ndim;
     for (int k = 0; ok && k < ndim; k++) ok = t->shape[k] == shape[k];
     if (!ok) {
         if (ndim == 2)
             return hg_fail("graph_conv: %s must be (%lld, %lld), got shape %s", what, (long long)shape[0],
-                           (long long)shape[1], tensor_shape_str(t, s, sizeof s));
+                           (long long)shape[1], hg_tensor_shape_str(t, s, sizeof s));
         return hg_fail("graph_conv: %s must be (%lld), got shape %s", what, (long long)shape[0],
-                       tensor_shape_str(t, s, sizeof s));
+                       hg_tensor_shape_str(t, s, sizeof s));
     }
     if (t->dtype != dt)
         return hg_fail("graph_conv: %s is %s, x is %s", what, hg_dtype_name(t->dtype), hg_dtype_name(dt));
@@ -97,29 +97,29 @@ static int check_param(const char *what, const tensor *t, int ndim, const int64_
 
 /* x (V,Fin), w0/w1 (Fout,Fin), b0/b1 (Fout) or NULL -> (V,Fout):
  *   Y1 = X W1^T + b1 (V,Fout), out = X W0^T + b0 + A Y1, with A the adjacency of g. */
-tensor *hg_graph_conv(hg_ctx *c, const hg_graph *g, tensor *x, tensor *w0, tensor *b0,
-                      tensor *w1, tensor *b1) {
+hg_tensor *hg_graph_conv(hg_ctx *c, const hg_graph *g, hg_tensor *x, hg_tensor *w0, hg_tensor *b0,
+                         hg_tensor *w1, hg_tensor *b1) {
     if (!x || !w0 || !w1) return NULL;
     if (!g) { hg_fail("graph_conv: graph is NULL"); return NULL; }
     char s[96];
     if (x->ndim != 2 || x->shape[0] != g->n_nodes) {
         hg_fail("graph_conv: x must be (V,Fin) with V = %lld nodes, got shape %s",
-                (long long)g->n_nodes, tensor_shape_str(x, s, sizeof s));
+                (long long)g->n_nodes, hg_tensor_shape_str(x, s, sizeof s));
         return NULL;
     }
     const int64_t V = x->shape[0], Fin = x->shape[1];
-    if (w0->ndim != 2) { hg_fail("graph_conv: w0 must be (Fout, Fin), got shape %s", tensor_shape_str(w0, s, sizeof s)); return NULL; }
+    if (w0->ndim != 2) { hg_fail("graph_conv: w0 must be (Fout, Fin), got shape %s", hg_tensor_shape_str(w0, s, sizeof s)); return NULL; }
     const int64_t Fout = w0->shape[0];
     if (Fin < 1 || Fout < 1) { hg_fail("graph_conv: empty feature dimension (Fin %lld, Fout %lld)", (long long)Fin, (long long)Fout); return NULL; }
     if (check_param("w0", w0, HG_SHAPE(Fout, Fin), x->dtype) || check_param("w1", w1, HG_SHAPE(Fout, Fin), x->dtype) ||
         (b0 && check_param("b0", b0, HG_SHAPE(Fout), x->dtype)) || (b1 && check_param("b1", b1, HG_SHAPE(Fout), x->dtype)))
         return NULL;
-    tensor *out = hg_out(c, x->dtype, HG_SHAPE(V, Fout));
+    hg_tensor *out = hg_out(c, x->dtype, HG_SHAPE(V, Fout));
     graph_conv_saved *sv = hg_alloc(c, sizeof *sv);
     if (!out || !sv) return NULL;
-    size_t mark = arena_mark(c->scratch);
-    void *y1 = arena_alloc(c->scratch, hg_dtype_size(x->dtype) * (size_t)(V * Fout + 1));
-    if (!y1) { arena_release(c->scratch, mark); return NULL; }
+    size_t mark = hg_arena_mark(c->scratch);
+    void *y1 = hg_arena_alloc(c->scratch, hg_dtype_size(x->dtype) * (size_t)(V * Fout + 1));
+    if (!y1) { hg_arena_release(c->scratch, mark); return NULL; }
     /* out = b0 (or 0), then += X W0^T; y1 = b1 (or 0), then += X W1^T */
     HG_DISPATCH(x->dtype, {
         real *o = out->data, *y = y1;
@@ -134,9 +134,9 @@ tensor *hg_graph_conv(hg_ctx *c, const hg_graph *g, tensor *x, tensor *w0, tenso
     gemm(x->dtype, false, true, V, Fout, Fin, x->data, Fin, w0->data, Fin, 1.0, out->data, Fout);
     gemm(x->dtype, false, true, V, Fout, Fin, x->data, Fin, w1->data, Fin, 1.0, y1, Fout);
     neighbour_sum(g, x->dtype, y1, out->data, Fout);
-    arena_release(c->scratch, mark);
+    hg_arena_release(c->scratch, mark);
 
-    tensor *in[5] = {x, w0};
+    hg_tensor *in[5] = {x, w0};
     int n_in = 2;
     *sv = (graph_conv_saved){g, -1, -1, -1};
     if (b0) { sv->b0_in = n_in; in[n_in++] = b0; }
@@ -150,18 +150,18 @@ tensor *hg_graph_conv(hg_ctx *c, const hg_graph *g, tensor *x, tensor *w0, tenso
  *   gX += G W0 + H W1,  gW0 += G^T X,  gW1 += H^T X,  gb0 += sum_i G_i,  gb1 += sum_i H_i. */
 void hg_graph_conv_backward(hg_ctx *c, hg_node *n) {
     const graph_conv_saved *sv = n->params;
-    tensor *x = n->in[0], *w0 = n->in[1], *w1 = n->in[sv->w1_in];
-    tensor *b0 = sv->b0_in >= 0 ? n->in[sv->b0_in] : NULL, *b1 = sv->b1_in >= 0 ? n->in[sv->b1_in] : NULL;
-    tensor *gx = hg_grad(c, x), *gw0 = hg_grad(c, w0), *gw1 = hg_grad(c, w1);
-    tensor *gb0 = b0 ? hg_grad(c, b0) : NULL, *gb1 = b1 ? hg_grad(c, b1) : NULL;
-    const tensor *G = n->out->grad;
+    hg_tensor *x = n->in[0], *w0 = n->in[1], *w1 = n->in[sv->w1_in];
+    hg_tensor *b0 = sv->b0_in >= 0 ? n->in[sv->b0_in] : NULL, *b1 = sv->b1_in >= 0 ? n->in[sv->b1_in] : NULL;
+    hg_tensor *gx = hg_grad(c, x), *gw0 = hg_grad(c, w0), *gw1 = hg_grad(c, w1);
+    hg_tensor *gb0 = b0 ? hg_grad(c, b0) : NULL, *gb1 = b1 ? hg_grad(c, b1) : NULL;
+    const hg_tensor *G = n->out->grad;
     const int64_t V = x->shape[0], Fin = x->shape[1], Fout = w0->shape[0];
     const hg_dtype dt = x->dtype;
-    size_t mark = arena_mark(c->scratch);
+    size_t mark = hg_arena_mark(c->scratch);
     void *H = NULL;
     if (gx || gw1 || gb1) {
-        H = arena_calloc(c->scratch, hg_dtype_size(dt) * (size_t)(V * Fout + 1));
-        if (!H) { arena_release(c->scratch, mark); return; }
+        H = hg_arena_calloc(c->scratch, hg_dtype_size(dt) * (size_t)(V * Fout + 1));
+        if (!H) { hg_arena_release(c->scratch, mark); return; }
         neighbour_sum(sv->g, dt, G->data, H, Fout);
     }
     if (gx) {
@@ -173,7 +173,7 @@ void hg_graph_conv_backward(hg_ctx *c, hg_node *n) {
     HG_DISPATCH(dt, {
         const real *gd = G->data, *hd = H;
         for (int k = 0; k < 2; k++) {
-            tensor *gb = k == 0 ? gb0 : gb1;
+            hg_tensor *gb = k == 0 ? gb0 : gb1;
             const real *src = k == 0 ? gd : hd;
             if (!gb) continue;
             real *out = gb->data;
@@ -185,5 +185,5 @@ void hg_graph_conv_backward(hg_ctx *c, hg_node *n) {
             }
         }
     });
-    arena_release(c->scratch, mark);
+    hg_arena_release(c->scratch, mark);
 }

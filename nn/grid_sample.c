@@ -128,7 +128,7 @@ void hg_grid_sample_use_simd(bool on) {
 
 /* Where the vector paths run: a displacement field's few channels (the scaling and
  * squaring's); at many channels (sample_points of 224 features) 8-lane gathers are slower. */
-static bool simd_on(const tensor *vol, const gs_args *a) {
+static bool simd_on(const hg_tensor *vol, const gs_args *a) {
     if (simd_state < 0) hg_grid_sample_use_simd(true);
     return simd_state == 1 && vol->dtype == HG_F32 && a->pad == HG_PAD_ZEROS && a->C <= 4 &&
            a->D * a->H * a->W < ((int64_t)1 << 30);
@@ -288,7 +288,7 @@ __attribute__((target("avx512f"))) static bool backward8_f32(const gs_args *a, c
 /* vol (N,C,D,H,W), pts (N,P,3) -> out at the strides of `a`. Returns false if a coordinate
  * is not finite. OpenMP over blocks of 8 of the N*P points: each writes only its own outputs;
  * a block within one batch item goes to forward8_f32 where it applies. */
-static bool sample_forward(const gs_args *a, const tensor *vol, const tensor *pts, tensor *out) {
+static bool sample_forward(const gs_args *a, const hg_tensor *vol, const hg_tensor *pts, hg_tensor *out) {
     const int64_t NP = a->N * a->P, DHW = a->D * a->H * a->W, C = a->C;
     const bool simd = simd_on(vol, a);
     (void)simd; /* unused where there is no vector path */
@@ -344,19 +344,19 @@ static bool sample_forward(const gs_args *a, const tensor *vol, const tensor *pt
  * into g vol directly, chunk b > 0 into a private buffer, and the buffers are added to g vol
  * in chunk order at the end: no atomics, and the same sums whatever the thread count. The
  * grid gradient of a point is written by the chunk that owns the point. */
-static void sample_backward(hg_ctx *c, const gs_args *a, const tensor *vol, const tensor *pts,
-                            const tensor *gout, tensor *gvol, tensor *gpts) {
+static void sample_backward(hg_ctx *c, const gs_args *a, const hg_tensor *vol, const hg_tensor *pts,
+                            const hg_tensor *gout, hg_tensor *gvol, hg_tensor *gpts) {
     const int64_t NP = a->N * a->P, DHW = a->D * a->H * a->W, C = a->C;
     const int64_t vol_numel = a->N * C * DHW;
     int n_chunks = NP >= 4096 ? GS_CHUNKS : 1; /* a function of the sizes alone */
     const bool simd = simd_on(vol, a);
     (void)simd; /* unused where there is no vector path */
-    size_t mark = arena_mark(c->scratch);
+    size_t mark = hg_arena_mark(c->scratch);
     void *priv = NULL;
     if (gvol && n_chunks > 1) {
         /* beyond the cap (or if scratch is short) the scatter runs as one chunk instead */
         size_t bytes = (size_t)vol_numel * hg_dtype_size(vol->dtype) * (size_t)(n_chunks - 1);
-        if (bytes > GS_PRIVATE_BYTES_MAX || !(priv = arena_calloc(c->scratch, bytes))) n_chunks = 1;
+        if (bytes > GS_PRIVATE_BYTES_MAX || !(priv = hg_arena_calloc(c->scratch, bytes))) n_chunks = 1;
     }
     HG_DISPATCH(vol->dtype, {
         const real *v = vol->data, *q = pts->data, *go = gout->data;
@@ -426,30 +426,30 @@ static void sample_backward(hg_ctx *c, const gs_args *a, const tensor *vol, cons
             }
         }
     });
-    arena_release(c->scratch, mark);
+    hg_arena_release(c->scratch, mark);
 }
 
-static int check_sampling(const char *op, const tensor *vol, const tensor *pts, int pts_ndim,
+static int check_sampling(const char *op, const hg_tensor *vol, const hg_tensor *pts, int pts_ndim,
                           const char *pts_desc, hg_padding pad) {
     char s[96], s2[96];
     if (vol->ndim != 5)
-        return hg_fail("%s: input must be (N,C,D,H,W), got shape %s", op, tensor_shape_str(vol, s, sizeof s));
+        return hg_fail("%s: input must be (N,C,D,H,W), got shape %s", op, hg_tensor_shape_str(vol, s, sizeof s));
     if (pts->ndim != pts_ndim || pts->shape[0] != vol->shape[0] || pts->shape[pts_ndim - 1] != 3)
         return hg_fail("%s: %s must be %s with N = %lld, got shape %s (input %s)", op,
                        pts_ndim == 5 ? "grid" : "pts", pts_desc, (long long)vol->shape[0],
-                       tensor_shape_str(pts, s, sizeof s), tensor_shape_str(vol, s2, sizeof s2));
+                       hg_tensor_shape_str(pts, s, sizeof s), hg_tensor_shape_str(vol, s2, sizeof s2));
     if (pts->dtype != vol->dtype)
         return hg_fail("%s: input is %s, %s is %s", op, hg_dtype_name(vol->dtype),
                        pts_ndim == 5 ? "grid" : "pts", hg_dtype_name(pts->dtype));
     if (vol->shape[2] < 1 || vol->shape[3] < 1 || vol->shape[4] < 1)
-        return hg_fail("%s: input has an empty spatial dimension %s", op, tensor_shape_str(vol, s, sizeof s));
+        return hg_fail("%s: input has an empty spatial dimension %s", op, hg_tensor_shape_str(vol, s, sizeof s));
     if (pad != HG_PAD_ZEROS && pad != HG_PAD_BORDER)
         return hg_fail("%s: unknown padding mode %d", op, (int)pad);
     return 0;
 }
 
-static tensor *sample(hg_ctx *c, hg_op op, const char *name, tensor *vol, tensor *pts, gs_args *a,
-                      tensor *out) {
+static hg_tensor *sample(hg_ctx *c, hg_op op, const char *name, hg_tensor *vol, hg_tensor *pts, gs_args *a,
+                         hg_tensor *out) {
     if (!out) return NULL;
     a->mult_x = unnormalize_mult(a->W, a->align_corners);
     a->mult_y = unnormalize_mult(a->H, a->align_corners);
@@ -458,11 +458,11 @@ static tensor *sample(hg_ctx *c, hg_op op, const char *name, tensor *vol, tensor
         hg_fail("%s: the %s has NaN or Inf coordinates", name, op == HG_OP_GRID_SAMPLE3D ? "grid" : "point list");
         return NULL;
     }
-    return hg_record(c, op, out, 2, (tensor *[]){vol, pts}, a);
+    return hg_record(c, op, out, 2, (hg_tensor *[]){vol, pts}, a);
 }
 
 /* input (N,C,D,H,W), grid (N,Do,Ho,Wo,3) -> (N,C,Do,Ho,Wo) */
-tensor *hg_grid_sample3d(hg_ctx *c, tensor *input, tensor *grid, bool align_corners, hg_padding pad) {
+hg_tensor *hg_grid_sample3d(hg_ctx *c, hg_tensor *input, hg_tensor *grid, bool align_corners, hg_padding pad) {
     if (!input || !grid) return NULL;
     if (check_sampling("grid_sample3d", input, grid, 5, "(N,Do,Ho,Wo,3)", pad)) return NULL;
     gs_args *a = hg_alloc(c, sizeof *a);
@@ -471,12 +471,12 @@ tensor *hg_grid_sample3d(hg_ctx *c, tensor *input, tensor *grid, bool align_corn
     const int64_t P = grid->shape[1] * grid->shape[2] * grid->shape[3];
     *a = (gs_args){N, C, input->shape[2], input->shape[3], input->shape[4], P,
                    C * P, 1, P, align_corners, pad, 0, 0, 0};
-    tensor *out = hg_out(c, input->dtype, HG_SHAPE(N, C, grid->shape[1], grid->shape[2], grid->shape[3]));
+    hg_tensor *out = hg_out(c, input->dtype, HG_SHAPE(N, C, grid->shape[1], grid->shape[2], grid->shape[3]));
     return sample(c, HG_OP_GRID_SAMPLE3D, "grid_sample3d", input, grid, a, out);
 }
 
 /* vol (N,C,D,H,W), pts (N,P,3) -> (N,P,C) */
-tensor *hg_sample_points3d(hg_ctx *c, tensor *vol, tensor *pts, bool align_corners, hg_padding pad) {
+hg_tensor *hg_sample_points3d(hg_ctx *c, hg_tensor *vol, hg_tensor *pts, bool align_corners, hg_padding pad) {
     if (!vol || !pts) return NULL;
     if (check_sampling("sample_points3d", vol, pts, 3, "(N,P,3)", pad)) return NULL;
     gs_args *a = hg_alloc(c, sizeof *a);
@@ -484,13 +484,13 @@ tensor *hg_sample_points3d(hg_ctx *c, tensor *vol, tensor *pts, bool align_corne
     const int64_t N = vol->shape[0], C = vol->shape[1], P = pts->shape[1];
     *a = (gs_args){N, C, vol->shape[2], vol->shape[3], vol->shape[4], P,
                    P * C, C, 1, align_corners, pad, 0, 0, 0};
-    tensor *out = hg_out(c, vol->dtype, HG_SHAPE(N, P, C));
+    hg_tensor *out = hg_out(c, vol->dtype, HG_SHAPE(N, P, C));
     return sample(c, HG_OP_SAMPLE_POINTS3D, "sample_points3d", vol, pts, a, out);
 }
 
 /* The backward of both sampling ops (they differ only in the output strides kept in gs_args). */
 void hg_grid_sample3d_backward(hg_ctx *c, hg_node *n) {
-    tensor *gvol = hg_grad(c, n->in[0]), *gpts = hg_grad(c, n->in[1]);
+    hg_tensor *gvol = hg_grad(c, n->in[0]), *gpts = hg_grad(c, n->in[1]);
     if (!gvol && !gpts) return;
     sample_backward(c, n->params, n->in[0], n->in[1], n->out->grad, gvol, gpts);
 }
@@ -522,16 +522,16 @@ static int check_grid_size(const char *op, int64_t D, int64_t H, int64_t W) {
 }
 
 /* theta (N,3,4) -> grid (N,D,H,W,3): grid[n,d,h,w,i] = theta[n,i,:] . (x_w, y_h, z_d, 1). */
-tensor *hg_affine_grid3d(hg_ctx *c, tensor *theta, int64_t D, int64_t H, int64_t W, bool align_corners) {
+hg_tensor *hg_affine_grid3d(hg_ctx *c, hg_tensor *theta, int64_t D, int64_t H, int64_t W, bool align_corners) {
     if (!theta) return NULL;
     char s[96];
     if (theta->ndim != 3 || theta->shape[1] != 3 || theta->shape[2] != 4) {
-        hg_fail("affine_grid3d: theta must be (N,3,4), got shape %s", tensor_shape_str(theta, s, sizeof s));
+        hg_fail("affine_grid3d: theta must be (N,3,4), got shape %s", hg_tensor_shape_str(theta, s, sizeof s));
         return NULL;
     }
     if (check_grid_size("affine_grid3d", D, H, W)) return NULL;
     const int64_t N = theta->shape[0];
-    tensor *grid = hg_out(c, theta->dtype, HG_SHAPE(N, D, H, W, 3));
+    hg_tensor *grid = hg_out(c, theta->dtype, HG_SHAPE(N, D, H, W, 3));
     affine_saved *sv = hg_alloc(c, sizeof *sv);
     if (!grid || !sv) return NULL;
     HG_DISPATCH(theta->dtype, {
@@ -559,7 +559,7 @@ tensor *hg_affine_grid3d(hg_ctx *c, tensor *theta, int64_t D, int64_t H, int64_t
 
 /* grid = base theta^T, so g theta[n,i,k] = sum_p g grid[n,p,i] base[p,k] with base = (x,y,z,1). */
 void hg_affine_grid3d_backward(hg_ctx *c, hg_node *n) {
-    tensor *theta = n->in[0], *gtheta = hg_grad(c, theta);
+    hg_tensor *theta = n->in[0], *gtheta = hg_grad(c, theta);
     if (!gtheta) return;
     const affine_saved *sv = n->params;
     const int64_t N = theta->shape[0], D = sv->D, H = sv->H, W = sv->W;
@@ -568,8 +568,8 @@ void hg_affine_grid3d_backward(hg_ctx *c, hg_node *n) {
         const real *gg = n->out->grad->data;
         real *gt = gtheta->data;
         /* per plane d its 12 sums, added in plane order (the same whatever the threads) */
-        size_t mark = arena_mark(c->scratch);
-        double *plane = arena_alloc(c->scratch, sizeof(double) * 12 * (size_t)D);
+        size_t mark = hg_arena_mark(c->scratch);
+        double *plane = hg_arena_alloc(c->scratch, sizeof(double) * 12 * (size_t)D);
         if (!plane) return;
         for (int64_t b = 0; b < N; b++) {
             _Pragma("omp parallel for schedule(static)")
@@ -597,15 +597,15 @@ void hg_affine_grid3d_backward(hg_ctx *c, hg_node *n) {
                 for (int k = 0; k < 12; k++) acc[k] += plane[12 * d + k];
             for (int k = 0; k < 12; k++) gt[b * 12 + k] += (real)acc[k];
         }
-        arena_release(c->scratch, mark);
+        hg_arena_release(c->scratch, mark);
     });
 }
 
 /* (1,D,H,W,3): grid[0,d,h,w] = (x_w, y_h, z_d), what affine_grid gives for the identity. */
-tensor *hg_identity_grid3d(hg_ctx *c, hg_dtype dt, int64_t D, int64_t H, int64_t W, bool align_corners) {
+hg_tensor *hg_identity_grid3d(hg_ctx *c, hg_dtype dt, int64_t D, int64_t H, int64_t W, bool align_corners) {
     if (check_grid_size("identity_grid3d", D, H, W)) return NULL;
     if (dt != HG_F32 && dt != HG_F64) { hg_fail("identity_grid3d: unknown dtype %d", (int)dt); return NULL; }
-    tensor *grid = hg_out(c, dt, HG_SHAPE(1, D, H, W, 3));
+    hg_tensor *grid = hg_out(c, dt, HG_SHAPE(1, D, H, W, 3));
     if (!grid) return NULL;
     HG_DISPATCH(dt, {
         real *g = grid->data;

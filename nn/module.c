@@ -2,8 +2,8 @@
 #include "module.h"
 #include <string.h>
 
-tensor *hg_param_prefixed(hg_params *p, const char *prefix, const char *name, int ndim,
-                          const int64_t *shape) {
+hg_tensor *hg_param_prefixed(hg_params *p, const char *prefix, const char *name, int ndim,
+                             const int64_t *shape) {
     char full[512];
     int n = snprintf(full, sizeof full, "%s%s", prefix ? prefix : "", name);
     if (n < 0 || (size_t)n >= sizeof full) { hg_fail("params: name %s%s too long", prefix, name); return NULL; }
@@ -33,7 +33,7 @@ void hg_params_print(const hg_params *p, const char *prefix, FILE *out) {
         const hg_param *it = &p->items[i];
         if (len && strncmp(it->name, prefix, len)) continue;
         char s[96];
-        fprintf(out, "%-24s %-22s %10lld%s\n", it->name, tensor_shape_str(it->value, s, sizeof s),
+        fprintf(out, "%-24s %-22s %10lld%s\n", it->name, hg_tensor_shape_str(it->value, s, sizeof s),
                 (long long)it->value->numel, it->frozen ? " frozen" : "");
         total += it->value->numel;
         frozen += it->frozen ? it->value->numel : 0;

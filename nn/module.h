@@ -11,8 +11,8 @@
 #include "../tensor/params.h"
 
 /* A new parameter named prefix + name (prefix NULL or "" for none). */
-tensor *hg_param_prefixed(hg_params *p, const char *prefix, const char *name, int ndim,
-                          const int64_t *shape);
+hg_tensor *hg_param_prefixed(hg_params *p, const char *prefix, const char *name, int ndim,
+                             const int64_t *shape);
 /* Elements in the parameters whose names start with prefix ("" = all). */
 int64_t hg_params_count_prefix(const hg_params *p, const char *prefix);
 /* Number of parameters (tensors) whose names start with prefix. */

@@ -18,37 +18,37 @@ typedef struct hg_conv_args {
 
 /* x (N,Cin,D,H,W), w (Cout,Cin/g,kD,kH,kW), bias (Cout) or NULL -> (N,Cout,Do,Ho,Wo),
  * Do = (D + 2 pad - kD) / stride + 1. */
-tensor *hg_conv3d(hg_ctx *c, tensor *x, tensor *w, tensor *bias, hg_conv_args a);
+hg_tensor *hg_conv3d(hg_ctx *c, hg_tensor *x, hg_tensor *w, hg_tensor *bias, hg_conv_args a);
 /* x (N,Cin,D,H,W), w (Cin,Cout/g,kD,kH,kW), bias (Cout) or NULL -> (N,Cout,Do,Ho,Wo),
  * Do = (D - 1) stride - 2 pad + kD + output_pad. */
-tensor *hg_conv_transpose3d(hg_ctx *c, tensor *x, tensor *w, tensor *bias, hg_conv_args a);
+hg_tensor *hg_conv_transpose3d(hg_ctx *c, hg_tensor *x, hg_tensor *w, hg_tensor *bias, hg_conv_args a);
 
 /* ---- nn/norm.c ----------------------------------------------------------------------- */
 /* Per (n, c) over D*H*W, biased variance; gamma/beta (C) or NULL for no affine. */
-tensor *hg_instance_norm3d(hg_ctx *c, tensor *x, tensor *gamma, tensor *beta, double eps);
+hg_tensor *hg_instance_norm3d(hg_ctx *c, hg_tensor *x, hg_tensor *gamma, hg_tensor *beta, double eps);
 /* leaky_relu(instance_norm3d(x, NULL, NULL, eps), slope) in one op, equal bit for bit to the
  * two (the U-Net's pairs): one pass each way, and no normalized volume kept for the backward. */
-tensor *hg_instance_norm_lrelu3d(hg_ctx *c, tensor *x, double eps, double slope);
+hg_tensor *hg_instance_norm_lrelu3d(hg_ctx *c, hg_tensor *x, double eps, double slope);
 /* Zeroes whole channels with probability p and scales the rest by 1/(1-p) when c->training;
  * identity (no copy, no node) otherwise. */
-tensor *hg_dropout3d(hg_ctx *c, tensor *x, double p, hg_rng *rng);
+hg_tensor *hg_dropout3d(hg_ctx *c, hg_tensor *x, double p, hg_rng *rng);
 /* Nearest-neighbour upsampling by an integer factor on D, H, W. */
-tensor *hg_upsample_nearest3d(hg_ctx *c, tensor *x, int scale);
+hg_tensor *hg_upsample_nearest3d(hg_ctx *c, hg_tensor *x, int scale);
 
 /* ---- nn/grid_sample.c ------------------------------------------------------------------ */
 typedef enum { HG_PAD_ZEROS = 0, HG_PAD_BORDER = 1 } hg_padding;
 /* Trilinear. input (N,C,D,H,W), grid (N,Do,Ho,Wo,3) with last dim (x,y,z) indexing (W,H,D),
  * coordinates in [-1,1] -> (N,C,Do,Ho,Wo). Gradients to input and grid. */
-tensor *hg_grid_sample3d(hg_ctx *c, tensor *input, tensor *grid, bool align_corners, hg_padding pad);
+hg_tensor *hg_grid_sample3d(hg_ctx *c, hg_tensor *input, hg_tensor *grid, bool align_corners, hg_padding pad);
 /* Sample a volume at a list of points: vol (N,C,D,H,W), pts (N,P,3) in grid coordinates ->
  * (N,P,C). Same maths as grid_sample with a (N,1,1,P,3) grid, laid out for per-point use. */
-tensor *hg_sample_points3d(hg_ctx *c, tensor *vol, tensor *pts, bool align_corners, hg_padding pad);
+hg_tensor *hg_sample_points3d(hg_ctx *c, hg_tensor *vol, hg_tensor *pts, bool align_corners, hg_padding pad);
 /* Tests: false forces the scalar forward where the AVX-512 one would run (the same bits). */
 void hg_grid_sample_use_simd(bool on);
 /* theta (N,3,4) -> grid (N,D,H,W,3) as torch.nn.functional.affine_grid; gradient to theta. */
-tensor *hg_affine_grid3d(hg_ctx *c, tensor *theta, int64_t D, int64_t H, int64_t W, bool align_corners);
+hg_tensor *hg_affine_grid3d(hg_ctx *c, hg_tensor *theta, int64_t D, int64_t H, int64_t W, bool align_corners);
 /* The identity grid (1,D,H,W,3), a constant. */
-tensor *hg_identity_grid3d(hg_ctx *c, hg_dtype dt, int64_t D, int64_t H, int64_t W, bool align_corners);
+hg_tensor *hg_identity_grid3d(hg_ctx *c, hg_dtype dt, int64_t D, int64_t H, int64_t W, bool align_corners);
 
 /* ---- nn/graph_conv.c ------------------------------------------------------------------- */
 /* Undirected graph as CSR adjacency (both directions of every edge). */
@@ -58,17 +58,17 @@ typedef struct hg_graph {
     int64_t *col;              /* 2 n_edges neighbour indices */
 } hg_graph;
 /* From an (E,2) edge list; an edge given twice counts twice (as PyTorch3D). */
-hg_graph *hg_graph_from_edges(arena *a, int64_t n_nodes, const int64_t *edges, int64_t n_edges);
+hg_graph *hg_graph_from_edges(hg_arena *a, int64_t n_nodes, const int64_t *edges, int64_t n_edges);
 /* PyTorch3D GraphConv: out_i = W0 x_i + b0 + sum_{j in N(i)} (W1 x_j + b1).
  * x (V,Fin), w0/w1 (Fout,Fin), b0/b1 (Fout) or NULL -> (V,Fout). */
-tensor *hg_graph_conv(hg_ctx *c, const hg_graph *g, tensor *x, tensor *w0, tensor *b0,
-                      tensor *w1, tensor *b1);
+hg_tensor *hg_graph_conv(hg_ctx *c, const hg_graph *g, hg_tensor *x, hg_tensor *w0, hg_tensor *b0,
+                         hg_tensor *w1, hg_tensor *b1);
 
 /* ---- nn/init.c --------------------------------------------------------------------------- */
 /* PyTorch's defaults: kaiming_uniform_(a=sqrt(5)) for conv/linear weights, i.e.
  * U(-1/sqrt(fan_in), 1/sqrt(fan_in)); fan_in = Cin/groups * prod(kernel) (or Fin). */
-void hg_init_kaiming_uniform(tensor *w, hg_rng *r, int64_t fan_in);
-void hg_init_uniform(tensor *w, hg_rng *r, double lo, double hi);
-void hg_init_normal(tensor *w, hg_rng *r, double mean, double std);
+void hg_init_kaiming_uniform(hg_tensor *w, hg_rng *r, int64_t fan_in);
+void hg_init_uniform(hg_tensor *w, hg_rng *r, double lo, double hi);
+void hg_init_normal(hg_tensor *w, hg_rng *r, double mean, double std);
 
 #endif

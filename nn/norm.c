@@ -5,11 +5,11 @@
 #include <math.h>
 #include <string.h>
 
-static int check_volume(const char *op, const tensor *x, const char *what) {
+static int check_volume(const char *op, const hg_tensor *x, const char *what) {
     if (x->ndim != 5) {
         char s[96];
         return hg_fail("%s: %s must be (N,C,D,H,W), got shape %s", op, what,
-                       tensor_shape_str(x, s, sizeof s));
+                       hg_tensor_shape_str(x, s, sizeof s));
     }
     return 0;
 }
@@ -127,11 +127,11 @@ typedef struct inorm_saved {
     double *mean, *rstd;      /* (N*C) */
 } inorm_saved;
 
-static int check_channel_vector(const char *what, const tensor *v, const tensor *x) {
+static int check_channel_vector(const char *what, const hg_tensor *v, const hg_tensor *x) {
     char s[96];
     if (v->ndim != 1 || v->shape[0] != x->shape[1])
         return hg_fail("instance_norm3d: %s must have shape (%lld), got %s", what,
-                       (long long)x->shape[1], tensor_shape_str(v, s, sizeof s));
+                       (long long)x->shape[1], hg_tensor_shape_str(v, s, sizeof s));
     if (v->dtype != x->dtype)
         return hg_fail("instance_norm3d: %s is %s, x is %s", what, hg_dtype_name(v->dtype),
                        hg_dtype_name(x->dtype));
@@ -141,7 +141,7 @@ static int check_channel_vector(const char *what, const tensor *v, const tensor 
 /* x (N,C,D,H,W), gamma (C) or NULL, beta (C) or NULL -> y (N,C,D,H,W):
  *   y = gamma[c] * (x - mean_nc) / sqrt(var_nc + eps) + beta[c],
  * mean and biased variance over the S = D*H*W voxels of each (n, c), accumulated in double. */
-tensor *hg_instance_norm3d(hg_ctx *c, tensor *x, tensor *gamma, tensor *beta, double eps) {
+hg_tensor *hg_instance_norm3d(hg_ctx *c, hg_tensor *x, hg_tensor *gamma, hg_tensor *beta, double eps) {
     if (!x) return NULL;
     if (check_volume("instance_norm3d", x, "x")) return NULL;
     if (gamma && check_channel_vector("gamma", gamma, x)) return NULL;
@@ -149,7 +149,7 @@ tensor *hg_instance_norm3d(hg_ctx *c, tensor *x, tensor *gamma, tensor *beta, do
     if (!(eps >= 0) || !isfinite(eps)) { hg_fail("instance_norm3d: eps must be finite and >= 0, got %g", eps); return NULL; }
     const int64_t N = x->shape[0], C = x->shape[1], S = x->shape[2] * x->shape[3] * x->shape[4];
     if (S == 0) { hg_fail("instance_norm3d: x has no voxels"); return NULL; }
-    tensor *y = hg_out(c, x->dtype, x->ndim, x->shape);
+    hg_tensor *y = hg_out(c, x->dtype, x->ndim, x->shape);
     inorm_saved *sv = hg_alloc(c, sizeof *sv);
     double *mean = hg_alloc(c, sizeof(double) * (size_t)(N * C + 1));
     double *rstd = hg_alloc(c, sizeof(double) * (size_t)(N * C + 1));
@@ -175,7 +175,7 @@ tensor *hg_instance_norm3d(hg_ctx *c, tensor *x, tensor *gamma, tensor *beta, do
         }
     });
     if (bad) { hg_fail("instance_norm3d: x has NaN or Inf values (or zero variance with eps 0)"); return NULL; }
-    tensor *in[3] = {x};
+    hg_tensor *in[3] = {x};
     int n_in = 1;
     *sv = (inorm_saved){N, C, S, -1, -1, mean, rstd};
     if (gamma) { sv->gamma_in = n_in; in[n_in++] = gamma; }
@@ -190,17 +190,17 @@ tensor *hg_instance_norm3d(hg_ctx *c, tensor *x, tensor *gamma, tensor *beta, do
  * gamma and beta: ggamma[c] = sum_{n,i} gy xhat, gbeta[c] = sum_{n,i} gy. */
 void hg_instance_norm3d_backward(hg_ctx *c, hg_node *n) {
     const inorm_saved *sv = n->params;
-    tensor *x = n->in[0], *gy = n->out->grad;
-    tensor *gamma = sv->gamma_in >= 0 ? n->in[sv->gamma_in] : NULL;
-    tensor *beta = sv->beta_in >= 0 ? n->in[sv->beta_in] : NULL;
-    tensor *gx = hg_grad(c, x);
-    tensor *ggamma = gamma ? hg_grad(c, gamma) : NULL, *gbeta = beta ? hg_grad(c, beta) : NULL;
+    hg_tensor *x = n->in[0], *gy = n->out->grad;
+    hg_tensor *gamma = sv->gamma_in >= 0 ? n->in[sv->gamma_in] : NULL;
+    hg_tensor *beta = sv->beta_in >= 0 ? n->in[sv->beta_in] : NULL;
+    hg_tensor *gx = hg_grad(c, x);
+    hg_tensor *ggamma = gamma ? hg_grad(c, gamma) : NULL, *gbeta = beta ? hg_grad(c, beta) : NULL;
     const int64_t N = sv->N, C = sv->C, S = sv->S;
-    size_t mark = arena_mark(c->scratch);
+    size_t mark = hg_arena_mark(c->scratch);
     /* per (n, c) sums of gy and gy xhat, reduced over n afterwards (no races) */
-    double *sum_gy = arena_alloc(c->scratch, sizeof(double) * (size_t)(N * C));
-    double *sum_gy_xhat = arena_alloc(c->scratch, sizeof(double) * (size_t)(N * C));
-    if (!sum_gy || !sum_gy_xhat) { arena_release(c->scratch, mark); return; }
+    double *sum_gy = hg_arena_alloc(c->scratch, sizeof(double) * (size_t)(N * C));
+    double *sum_gy_xhat = hg_arena_alloc(c->scratch, sizeof(double) * (size_t)(N * C));
+    if (!sum_gy || !sum_gy_xhat) { hg_arena_release(c->scratch, mark); return; }
     HG_DISPATCH(x->dtype, {
         const real *xd = x->data, *gyd = gy->data;
         const real *gd = gamma ? gamma->data : NULL;
@@ -226,7 +226,7 @@ void hg_instance_norm3d_backward(hg_ctx *c, hg_node *n) {
             if (gbeta) ((real *)gbeta->data)[ch] += (real)b;
         }
     });
-    arena_release(c->scratch, mark);
+    hg_arena_release(c->scratch, mark);
 }
 
 /* ---- instance_norm3d + leaky_relu, fused ------------------------------------------------------
@@ -240,14 +240,14 @@ typedef struct inorm_lrelu_saved {
 } inorm_lrelu_saved;
 
 /* x (N,C,D,H,W) -> z (N,C,D,H,W): y = (x - mean_nc) rstd_nc, z = y > 0 ? y : slope y. */
-tensor *hg_instance_norm_lrelu3d(hg_ctx *c, tensor *x, double eps, double slope) {
+hg_tensor *hg_instance_norm_lrelu3d(hg_ctx *c, hg_tensor *x, double eps, double slope) {
     if (!x) return NULL;
     if (check_volume("instance_norm_lrelu3d", x, "x")) return NULL;
     if (!(eps >= 0) || !isfinite(eps)) { hg_fail("instance_norm_lrelu3d: eps must be finite and >= 0, got %g", eps); return NULL; }
     if (!isfinite(slope)) { hg_fail("instance_norm_lrelu3d: slope must be finite, got %g", slope); return NULL; }
     const int64_t N = x->shape[0], C = x->shape[1], S = x->shape[2] * x->shape[3] * x->shape[4];
     if (S == 0) { hg_fail("instance_norm_lrelu3d: x has no voxels"); return NULL; }
-    tensor *z = hg_out(c, x->dtype, x->ndim, x->shape);
+    hg_tensor *z = hg_out(c, x->dtype, x->ndim, x->shape);
     inorm_lrelu_saved *sv = hg_alloc(c, sizeof *sv);
     double *mean = hg_alloc(c, sizeof(double) * (size_t)(N * C + 1));
     double *rstd = hg_alloc(c, sizeof(double) * (size_t)(N * C + 1));
@@ -278,7 +278,7 @@ tensor *hg_instance_norm_lrelu3d(hg_ctx *c, tensor *x, double eps, double slope)
  * rule (gamma 1): gx = r (gy - mean(gy) - xhat mean(gy xhat)). */
 void hg_instance_norm_lrelu3d_backward(hg_ctx *c, hg_node *n) {
     const inorm_lrelu_saved *sv = n->params;
-    tensor *x = n->in[0], *gx = hg_grad(c, x);
+    hg_tensor *x = n->in[0], *gx = hg_grad(c, x);
     if (!gx) return;
     const int64_t N = sv->N, C = sv->C, S = sv->S;
     HG_DISPATCH(x->dtype, {
@@ -303,14 +303,14 @@ typedef struct dropout_saved { int64_t NC, S; double *factor; } dropout_saved;
 
 /* x (N,C,D,H,W) -> (N,C,D,H,W). One Bernoulli draw per (n, c) in that order: dropped with
  * probability p. p = 1 drops everything (PyTorch returns zeros); p = 0 and eval are identity. */
-tensor *hg_dropout3d(hg_ctx *c, tensor *x, double p, hg_rng *rng) {
+hg_tensor *hg_dropout3d(hg_ctx *c, hg_tensor *x, double p, hg_rng *rng) {
     if (!x) return NULL;
     if (check_volume("dropout3d", x, "x")) return NULL;
     if (!(p >= 0 && p <= 1)) { hg_fail("dropout3d: p must be in [0, 1], got %g", p); return NULL; }
     if (!c->training || p == 0) return x;
     if (!rng) { hg_fail("dropout3d: training mode needs a generator (rng is NULL)"); return NULL; }
     const int64_t NC = x->shape[0] * x->shape[1], S = x->numel / (NC ? NC : 1);
-    tensor *y = hg_out(c, x->dtype, x->ndim, x->shape);
+    hg_tensor *y = hg_out(c, x->dtype, x->ndim, x->shape);
     dropout_saved *sv = hg_alloc(c, sizeof *sv);
     double *factor = hg_alloc(c, sizeof(double) * (size_t)(NC + 1));
     if (!y || !sv || !factor) return NULL;
@@ -332,7 +332,7 @@ tensor *hg_dropout3d(hg_ctx *c, tensor *x, double p, hg_rng *rng) {
 /* y = f_nc x, so gx = f_nc gy with the forward's own factors. */
 void hg_dropout3d_backward(hg_ctx *c, hg_node *n) {
     const dropout_saved *sv = n->params;
-    tensor *gx = hg_grad(c, n->in[0]);
+    hg_tensor *gx = hg_grad(c, n->in[0]);
     if (!gx) return;
     const int64_t NC = sv->NC, S = sv->S;
     HG_DISPATCH(gx->dtype, {
@@ -352,13 +352,13 @@ typedef struct upsample_saved { int scale; } upsample_saved;
 
 /* x (N,C,D,H,W) -> (N,C,sD,sH,sW), y[n,c,d,h,w] = x[n,c,d/s,h/s,w/s]
  * (PyTorch's nearest with an integer scale_factor: src = floor(dst / s)). */
-tensor *hg_upsample_nearest3d(hg_ctx *c, tensor *x, int scale) {
+hg_tensor *hg_upsample_nearest3d(hg_ctx *c, hg_tensor *x, int scale) {
     if (!x) return NULL;
     if (check_volume("upsample_nearest3d", x, "x")) return NULL;
     if (scale < 1 || scale > 1024) { hg_fail("upsample_nearest3d: scale must be in [1, 1024], got %d", scale); return NULL; }
     const int64_t NC = x->shape[0] * x->shape[1], D = x->shape[2], H = x->shape[3], W = x->shape[4];
     const int64_t s = scale, Do = D * s, Ho = H * s, Wo = W * s;
-    tensor *y = hg_out(c, x->dtype, HG_SHAPE(x->shape[0], x->shape[1], Do, Ho, Wo));
+    hg_tensor *y = hg_out(c, x->dtype, HG_SHAPE(x->shape[0], x->shape[1], Do, Ho, Wo));
     upsample_saved *sv = hg_alloc(c, sizeof *sv);
     if (!y || !sv) return NULL;
     HG_DISPATCH(x->dtype, {
@@ -387,7 +387,7 @@ tensor *hg_upsample_nearest3d(hg_ctx *c, tensor *x, int scale) {
 /* Every input voxel feeds an s x s x s block of the output: its gradient is the block's sum
  * (a gather per input voxel, so threads never write the same element). */
 void hg_upsample_nearest3d_backward(hg_ctx *c, hg_node *n) {
-    tensor *x = n->in[0], *gx = hg_grad(c, x);
+    hg_tensor *x = n->in[0], *gx = hg_grad(c, x);
     if (!gx) return;
     const int64_t s = ((const upsample_saved *)n->params)->scale;
     const int64_t NC = x->shape[0] * x->shape[1], D = x->shape[2], H = x->shape[3], W = x->shape[4];

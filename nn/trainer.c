@@ -434,11 +434,11 @@ static int train_sample(const trainer *t, const hg_train_sample *s, double *loss
     hg_set_grad_enabled(c, true);
     for (int k = 0; k < o->n_columns; k++) cols[k] = 0;
     *loss_value = 0;
-    tensor *loss = o->loss(o->user, c, s, cols);
+    hg_tensor *loss = o->loss(o->user, c, s, cols);
     int rc = 0;
     if (!loss) {
         rc = -1;
-    } else if (*loss_value = tensor_item(loss), !isfinite(*loss_value)) {
+    } else if (*loss_value = hg_tensor_item(loss), !isfinite(*loss_value)) {
         *nonfinite = true;
         char terms[512];
         labelled(o, cols, terms, sizeof terms);

@@ -105,7 +105,7 @@ typedef struct hg_train_opts {
     hg_lr_schedule schedule;
     /* the loss of one sample: its graph built in c (training mode, gradients on), cols[] (the
      * n_columns values of log.csv, zeroed) filled; NULL + hg_error on failure */
-    tensor *(*loss)(void *user, hg_ctx *c, const hg_train_sample *s, double *cols);
+    hg_tensor *(*loss)(void *user, hg_ctx *c, const hg_train_sample *s, double *cols);
     const hg_train_column *columns;
     int n_columns;
     /* optional: sample names for log.csv's column name_column (a batch's joined with '+') and

@@ -98,7 +98,7 @@ int hg_unet_init(hg_unet *m, hg_params *p, const char *prefix, hg_unet_config cf
     for (int i = 0; i < HG_UNET_N_WEIGHTS; i++) {
         int64_t shape[5];
         hg_unet_weight_shape(cfg, (hg_unet_weight)i, shape);
-        tensor *w = hg_param_prefixed(p, prefix, specs[i].name, 5, shape);
+        hg_tensor *w = hg_param_prefixed(p, prefix, specs[i].name, 5, shape);
         if (!w) return -1;
         m->w[i] = w;
         if (!rng) continue;
@@ -131,7 +131,7 @@ int hg_unet_bind(hg_unet *m, hg_params *p, const char *prefix, hg_unet_config cf
         if (it->value->ndim != 5 || memcmp(it->value->shape, shape, sizeof shape)) {
             char a[96];
             return hg_fail("unet: %s has shape %s, B = %d needs (%lld, %lld, %d, %d, %d)", full,
-                           tensor_shape_str(it->value, a, sizeof a), cfg.base, (long long)shape[0],
+                           hg_tensor_shape_str(it->value, a, sizeof a), cfg.base, (long long)shape[0],
                            (long long)shape[1], (int)shape[2], (int)shape[3], (int)shape[4]);
         }
         m->w[i] = it->value;
@@ -161,7 +161,7 @@ typedef struct pass {
     const hg_unet *m;
     hg_rng *rng;
     bool compact;
-    arena *home, *pp[2];
+    hg_arena *home, *pp[2];
     int cur;
     size_t marks[8];
     int n_marks;
@@ -170,29 +170,29 @@ typedef struct pass {
 } pass;
 
 /* x (N,Cin,D,H,W) -> (N,Cout,D/stride,...): 3x3x3 pad 1 or 1x1x1, no bias. */
-static tensor *conv(pass *r, hg_unet_weight i, tensor *x) {
+static hg_tensor *conv(pass *r, hg_unet_weight i, hg_tensor *x) {
     int pad = specs[i].k == 3 ? 1 : 0;
-    tensor *bias = i == HG_UNET_DS3 ? r->m->ds3_bias : NULL; /* NULL unless cfg.ds3_bias */
+    hg_tensor *bias = i == HG_UNET_DS3 ? r->m->ds3_bias : NULL; /* NULL unless cfg.ds3_bias */
     return hg_conv3d(r->c, x, r->m->w[i], bias, HG_CONV_ARGS(specs[i].stride, pad));
 }
-static tensor *lrelu(pass *r, tensor *x) { return hg_leaky_relu(r->c, x, r->m->cfg.slope); }
+static hg_tensor *lrelu(pass *r, hg_tensor *x) { return hg_leaky_relu(r->c, x, r->m->cfg.slope); }
 /* lrelu(inorm(x)) as one op (the same bits, one pass, no normalized volume kept) */
-static tensor *inorm_lrelu(pass *r, tensor *x) {
+static hg_tensor *inorm_lrelu(pass *r, hg_tensor *x) {
     return hg_instance_norm_lrelu3d(r->c, x, r->m->cfg.eps, r->m->cfg.slope);
 }
-static tensor *drop(pass *r, tensor *x) { return hg_dropout3d(r->c, x, r->m->cfg.dropout, r->rng); }
-static tensor *up(pass *r, tensor *x) { return hg_upsample_nearest3d(r->c, x, 2); }
+static hg_tensor *drop(pass *r, hg_tensor *x) { return hg_dropout3d(r->c, x, r->m->cfg.dropout, r->rng); }
+static hg_tensor *up(pass *r, hg_tensor *x) { return hg_upsample_nearest3d(r->c, x, 2); }
 
 /* torch's three Sequential blocks: nlc = [inorm, lrelu, conv], cnl = [conv, inorm, lrelu],
  * nluc = [inorm, lrelu, up x2, conv, inorm, lrelu]. */
-static tensor *nlc(pass *r, hg_unet_weight i, tensor *x) { return conv(r, i, inorm_lrelu(r, x)); }
-static tensor *cnl(pass *r, hg_unet_weight i, tensor *x) { return inorm_lrelu(r, conv(r, i, x)); }
-static tensor *nluc(pass *r, hg_unet_weight i, tensor *x) {
+static hg_tensor *nlc(pass *r, hg_unet_weight i, hg_tensor *x) { return conv(r, i, inorm_lrelu(r, x)); }
+static hg_tensor *cnl(pass *r, hg_unet_weight i, hg_tensor *x) { return inorm_lrelu(r, conv(r, i, x)); }
+static hg_tensor *nluc(pass *r, hg_unet_weight i, hg_tensor *x) {
     return inorm_lrelu(r, conv(r, i, up(r, inorm_lrelu(r, x))));
 }
-static tensor *cat2(pass *r, tensor *a, tensor *b) { return hg_concat(r->c, 2, (tensor *[]){a, b}, 1); }
+static hg_tensor *cat2(pass *r, hg_tensor *a, hg_tensor *b) { return hg_concat(r->c, 2, (hg_tensor *[]){a, b}, 1); }
 
-static bool in_arena(const arena *a, const tensor *t) {
+static bool in_arena(const hg_arena *a, const hg_tensor *t) {
     const char *d = t->data;
     return d >= a->base && d < a->base + a->used;
 }
@@ -201,21 +201,21 @@ static bool in_arena(const arena *a, const tensor *t) {
  * vars[0..n) (NULL ones skipped: taps not asked for): drop the skips above marks[level] (their
  * decoder level consumed them); with push, move *vars[0], a new skip, onto the stack; carry
  * the other survivors into the current arena; reset the other one and switch to it. */
-static int keep_vars(pass *r, int level, bool push, int n, tensor **const *vars) {
+static int keep_vars(pass *r, int level, bool push, int n, hg_tensor **const *vars) {
     if (!r->compact) return 0;
     if (push && !*vars[0]) return -1; /* the op that made it failed; hg_error says why */
-    arena_release(r->home, r->marks[level]);
+    hg_arena_release(r->home, r->marks[level]);
     r->n_marks = level + 1;
     if (push) {
-        if (!(*vars[0] = tensor_copy(r->home, *vars[0]))) return -1;
-        r->marks[r->n_marks++] = arena_mark(r->home);
+        if (!(*vars[0] = hg_tensor_copy(r->home, *vars[0]))) return -1;
+        r->marks[r->n_marks++] = hg_arena_mark(r->home);
     }
-    arena *now = r->pp[r->cur], *other = r->pp[r->cur ^ 1];
+    hg_arena *now = r->pp[r->cur], *other = r->pp[r->cur ^ 1];
     size_t held = r->home->used - r->home_start + now->used + other->used;
     if (held > r->peak) r->peak = held;
     for (int i = push ? 1 : 0; i < n; i++)
-        if (*vars[i] && in_arena(other, *vars[i]) && !(*vars[i] = tensor_copy(now, *vars[i]))) return -1;
-    arena_reset(other);
+        if (*vars[i] && in_arena(other, *vars[i]) && !(*vars[i] = hg_tensor_copy(now, *vars[i]))) return -1;
+    hg_arena_reset(other);
     r->cur ^= 1;
     r->c->step = other;
     return 0;
@@ -223,19 +223,19 @@ static int keep_vars(pass *r, int level, bool push, int n, tensor **const *vars)
 /* KEEP(level, push, &a, &b, ...): keep_vars on the variables a, b, ... */
 #define KEEP(level, push, ...)                                                                 \
     do {                                                                                       \
-        tensor **const vars_[] = {__VA_ARGS__};                                                \
+        hg_tensor **const vars_[] = {__VA_ARGS__};                                             \
         if (keep_vars(r, level, push, (int)(sizeof vars_ / sizeof *vars_), vars_)) return -1;  \
     } while (0)
 
-static int check_input(const hg_unet *m, const tensor *x) {
+static int check_input(const hg_unet *m, const hg_tensor *x) {
     char s[96];
     if (!x) return -1;
     if (x->ndim != 5 || x->shape[1] != 1)
-        return hg_fail("unet: input has shape %s, expected (N, 1, D, H, W)", tensor_shape_str(x, s, sizeof s));
+        return hg_fail("unet: input has shape %s, expected (N, 1, D, H, W)", hg_tensor_shape_str(x, s, sizeof s));
     for (int d = 2; d < 5; d++)
         if (x->shape[d] < 16 || x->shape[d] % 16)
             return hg_fail("unet: input has shape %s; D, H, W must be multiples of 16 (four stride-2 levels)",
-                           tensor_shape_str(x, s, sizeof s));
+                           hg_tensor_shape_str(x, s, sizeof s));
     if (!m->w[0]) return hg_fail("unet: model has no weights (hg_unet_init not called?)");
     if (x->dtype != m->w[0]->dtype)
         return hg_fail("unet: input is %s, weights are %s", hg_dtype_name(x->dtype), hg_dtype_name(m->w[0]->dtype));
@@ -245,24 +245,24 @@ static int check_input(const hg_unet *m, const tensor *x) {
 /* The forward of torch's UNet.forward, op for op. In inference (r->compact) the KEEP points
  * release what is dead; an op that fails returns NULL, every later op passes the NULL on
  * (keeping hg_error), and the missing field reports it at the end. */
-static int run(pass *r, tensor *x, bool want_feat, hg_unet_out *o) {
+static int run(pass *r, hg_tensor *x, bool want_feat, hg_unet_out *o) {
     memset(o, 0, sizeof *o);
     if (check_input(r->m, x)) return -1;
     if (r->c->training && r->m->cfg.dropout > 0 && !r->rng)
         return hg_fail("unet: training with dropout needs a generator (rng is NULL)");
-    r->marks[0] = r->compact ? arena_mark(r->home) : 0;
+    r->marks[0] = r->compact ? hg_arena_mark(r->home) : 0;
     r->n_marks = 1;
 
     /* L1 (S): two convs with dropout between, residual around both. At full resolution every
      * tensor is big, so inference keeps only the live ones after each conv. */
-    tensor *out = conv(r, HG_UNET_C1_1, x), *res = out;
+    hg_tensor *out = conv(r, HG_UNET_C1_1, x), *res = out;
     out = drop(r, conv(r, HG_UNET_C1_2, lrelu(r, out)));
     KEEP(0, false, &res, &out);
     out = conv(r, HG_UNET_LC1, lrelu(r, out));
     KEEP(0, false, &res, &out);
     out = hg_add(r->c, out, res);
     KEEP(0, false, &out);
-    tensor *ctx[4];
+    hg_tensor *ctx[4];
     ctx[0] = lrelu(r, out);
     out = inorm_lrelu(r, out);
     KEEP(0, true, &ctx[0], &out); /* marks[1]: above ctx[0] */
@@ -293,15 +293,15 @@ static int run(pass *r, tensor *x, bool want_feat, hg_unet_out *o) {
     KEEP(3, false, &out);
 
     /* Level 2 (S/4 -> S/2): the ds2 tap; its 3-channel head is all the field needs of it. */
-    tensor *ds2 = cnl(r, HG_UNET_L2C, cat2(r, out, ctx[2]));
-    tensor *side = conv(r, HG_UNET_DS2, ds2);
+    hg_tensor *ds2 = cnl(r, HG_UNET_L2C, cat2(r, out, ctx[2]));
+    hg_tensor *side = conv(r, HG_UNET_DS2, ds2);
     out = nluc(r, HG_UNET_L2U, conv(r, HG_UNET_L2, ds2));
     if (!want_feat) ds2 = NULL;
     KEEP(2, false, &side, &out, &ds2);
 
     /* Level 3 (S/2 -> S): the ds3 tap; side = up(ds2 head) + ds3 head, at S/2. l3u is
      * nluc written out, with KEEP points where it reaches full resolution. */
-    tensor *ds3 = cnl(r, HG_UNET_L3C, cat2(r, out, ctx[1]));
+    hg_tensor *ds3 = cnl(r, HG_UNET_L3C, cat2(r, out, ctx[1]));
     side = hg_add(r->c, up(r, side), conv(r, HG_UNET_DS3, ds3));
     out = up(r, inorm_lrelu(r, conv(r, HG_UNET_L3, ds3)));
     if (!want_feat) ds3 = NULL;
@@ -312,13 +312,13 @@ static int run(pass *r, tensor *x, bool want_feat, hg_unet_out *o) {
     KEEP(1, false, &side, &out, &ds2, &ds3);
 
     /* Level 4 (S): the l4c tap and pred, plus the side outputs brought up to S. */
-    tensor *f4 = cat2(r, out, ctx[0]);
+    hg_tensor *f4 = cat2(r, out, ctx[0]);
     KEEP(0, false, &side, &f4, &ds2, &ds3);
     f4 = conv(r, HG_UNET_L4C, f4);
     KEEP(0, false, &side, &f4, &ds2, &ds3);
     f4 = inorm_lrelu(r, f4);
     KEEP(0, false, &side, &f4, &ds2, &ds3);
-    tensor *field = conv(r, HG_UNET_L4, f4);
+    hg_tensor *field = conv(r, HG_UNET_L4, f4);
     if (!want_feat) f4 = NULL;
     KEEP(0, false, &side, &field, &f4, &ds2, &ds3);
     field = hg_add(r->c, field, up(r, side));
@@ -333,22 +333,22 @@ static int run(pass *r, tensor *x, bool want_feat, hg_unet_out *o) {
     return 0;
 }
 
-int hg_unet_forward(hg_ctx *c, const hg_unet *m, tensor *x, hg_rng *rng, hg_unet_out *out) {
+int hg_unet_forward(hg_ctx *c, const hg_unet *m, hg_tensor *x, hg_rng *rng, hg_unet_out *out) {
     pass r = {.c = c, .m = m, .rng = rng, .compact = false};
     return run(&r, x, true, out);
 }
 
-int hg_unet_infer(hg_ctx *c, const hg_unet *m, tensor *x, bool want_feat, hg_unet_out *out) {
+int hg_unet_infer(hg_ctx *c, const hg_unet *m, hg_tensor *x, bool want_feat, hg_unet_out *out) {
     memset(out, 0, sizeof *out);
     if (check_input(m, x)) return -1;
     /* The results first, in the caller's step arena, below everything the pass stacks there. */
-    const size_t home_start = arena_mark(c->step);
+    const size_t home_start = hg_arena_mark(c->step);
     const int64_t N = x->shape[0], D = x->shape[2], H = x->shape[3], W = x->shape[4], B = m->cfg.base;
-    hg_unet_out res = {.field = tensor_new(c->step, x->dtype, HG_SHAPE(N, 3, D, H, W))};
+    hg_unet_out res = {.field = hg_tensor_new(c->step, x->dtype, HG_SHAPE(N, 3, D, H, W))};
     if (want_feat) {
-        res.feat[0] = tensor_new(c->step, x->dtype, HG_SHAPE(N, 2 * B, D, H, W));
-        res.feat[1] = tensor_new(c->step, x->dtype, HG_SHAPE(N, 4 * B, D / 2, H / 2, W / 2));
-        res.feat[2] = tensor_new(c->step, x->dtype, HG_SHAPE(N, 8 * B, D / 4, H / 4, W / 4));
+        res.feat[0] = hg_tensor_new(c->step, x->dtype, HG_SHAPE(N, 2 * B, D, H, W));
+        res.feat[1] = hg_tensor_new(c->step, x->dtype, HG_SHAPE(N, 4 * B, D / 2, H / 2, W / 2));
+        res.feat[2] = hg_tensor_new(c->step, x->dtype, HG_SHAPE(N, 8 * B, D / 4, H / 4, W / 4));
         if (!res.feat[0] || !res.feat[1] || !res.feat[2]) return -1;
     }
     if (!res.field) return -1;
@@ -359,13 +359,13 @@ int hg_unet_infer(hg_ctx *c, const hg_unet *m, tensor *x, bool want_feat, hg_une
      * crash. */
     const size_t es = hg_dtype_size(x->dtype), vox = (size_t)(N * D * H * W);
     const size_t cap = ((es * vox * (size_t)(16 * B + 16) + ((size_t)1 << 20)) + 63) & ~(size_t)63;
-    const size_t scratch_mark = arena_mark(c->scratch);
-    char *blk = arena_alloc(c->scratch, 2 * cap);
+    const size_t scratch_mark = hg_arena_mark(c->scratch);
+    char *blk = hg_arena_alloc(c->scratch, 2 * cap);
     if (!blk) return -1;
-    arena ping = {.base = blk, .reserved = cap, .name = "unet inference (ping)"};
-    arena pong = {.base = blk + cap, .reserved = cap, .name = "unet inference (pong)"};
+    hg_arena ping = {.base = blk, .reserved = cap, .name = "unet inference (ping)"};
+    hg_arena pong = {.base = blk + cap, .reserved = cap, .name = "unet inference (pong)"};
     pass r = {.c = c, .m = m, .rng = NULL, .compact = true, .home = c->step, .home_start = home_start,
-              .pp = {&ping, &pong}, .marks = {arena_mark(c->step)}, .n_marks = 1};
+              .pp = {&ping, &pong}, .marks = {hg_arena_mark(c->step)}, .n_marks = 1};
     int rc = -1;
     bool grad = hg_set_grad_enabled(c, false), training = c->training;
     c->training = false;
@@ -374,9 +374,9 @@ int hg_unet_infer(hg_ctx *c, const hg_unet *m, tensor *x, bool want_feat, hg_une
         hg_unet_out o;
         rc = run(&r, x, want_feat, &o);
         c->step = r.home;
-        arena_release(r.home, r.marks[0]);
+        hg_arena_release(r.home, r.marks[0]);
         for (int k = -1; rc == 0 && k < (want_feat ? 3 : 0); k++) {
-            tensor *src = k < 0 ? o.field : o.feat[k], *dst = k < 0 ? res.field : res.feat[k];
+            hg_tensor *src = k < 0 ? o.field : o.feat[k], *dst = k < 0 ? res.field : res.feat[k];
             memcpy(dst->data, src->data, (size_t)src->numel * hg_dtype_size(src->dtype));
         }
     }
@@ -386,6 +386,6 @@ int hg_unet_infer(hg_ctx *c, const hg_unet *m, tensor *x, bool want_feat, hg_une
         *out = res;
         out->peak_bytes = r.peak;
     }
-    arena_release(c->scratch, scratch_mark);
+    hg_arena_release(c->scratch, scratch_mark);
     return rc;
 }

@@ -68,13 +68,13 @@ typedef enum {
 
 typedef struct hg_unet {
     hg_unet_config cfg;
-    tensor *w[HG_UNET_N_WEIGHTS]; /* views into the parameter store */
-    tensor *ds3_bias;             /* (3), or NULL without cfg.ds3_bias */
+    hg_tensor *w[HG_UNET_N_WEIGHTS]; /* views into the parameter store */
+    hg_tensor *ds3_bias;          /* (3), or NULL without cfg.ds3_bias */
 } hg_unet;
 
 typedef struct hg_unet_out {
-    tensor *field;   /* (N, 3, D, H, W) */
-    tensor *feat[3]; /* decoder taps, see above (NULL from hg_unet_infer unless asked for) */
+    hg_tensor *field; /* (N, 3, D, H, W) */
+    hg_tensor *feat[3]; /* decoder taps, see above (NULL from hg_unet_infer unless asked for) */
     size_t peak_bytes; /* hg_unet_infer: most memory its tensors held at once (results,
                         * skips, block temporaries; conv scratch not included); 0 otherwise */
 } hg_unet_out;
@@ -99,13 +99,13 @@ int hg_unet_bind(hg_unet *m, hg_params *p, const char *prefix, hg_unet_config cf
 /* Forward pass recorded on the tape. x (N,1,D,H,W) with the weights' dtype. Dropout draws
  * from rng when c->training (rng may be NULL otherwise). Fills out->field and out->feat.
  * Returns 0 or -1 with hg_error. */
-int hg_unet_forward(hg_ctx *c, const hg_unet *m, tensor *x, hg_rng *rng, hg_unet_out *out);
+int hg_unet_forward(hg_ctx *c, const hg_unet *m, hg_tensor *x, hg_rng *rng, hg_unet_out *out);
 /* Inference: no graph, no dropout, and intermediates released as soon as a block of ops is
  * done (they live in two ping-pong regions of c->scratch; only the encoder's skips and the
  * results go to c->step), so it holds about a quarter of the recorded forward's memory
  * (127 MB vs 501 MB at 64^3, B = 16). Same ops in the same order as hg_unet_forward, so the
  * same numbers. The results live in c->step; with want_feat the three decoder taps are kept
  * too. Restores c's grad/training flags. */
-int hg_unet_infer(hg_ctx *c, const hg_unet *m, tensor *x, bool want_feat, hg_unet_out *out);
+int hg_unet_infer(hg_ctx *c, const hg_unet *m, hg_tensor *x, bool want_feat, hg_unet_out *out);
 
 #endif

@@ -17,8 +17,8 @@
 
 enum { ALIGN = 64 };
 
-arena *arena_new(const char *name, size_t reserve_bytes) {
-    arena *a = calloc(1, sizeof *a);
+hg_arena *hg_arena_new(const char *name, size_t reserve_bytes) {
+    hg_arena *a = calloc(1, sizeof *a);
     if (!a) { hg_fail("arena %s: out of memory", name); return NULL; }
     reserve_bytes = (reserve_bytes + 4095) & ~(size_t)4095;
     void *p = mmap(NULL, reserve_bytes, PROT_READ | PROT_WRITE,
@@ -36,14 +36,14 @@ arena *arena_new(const char *name, size_t reserve_bytes) {
     return a;
 }
 
-void arena_free(arena *a) {
+void hg_arena_free(hg_arena *a) {
     if (!a) return;
     UNPOISON(a->base, a->reserved);
     munmap(a->base, a->reserved);
     free(a);
 }
 
-void *arena_alloc(arena *a, size_t bytes) {
+void *hg_arena_alloc(hg_arena *a, size_t bytes) {
     size_t start = (a->used + ALIGN - 1) & ~(size_t)(ALIGN - 1);
     size_t need = bytes ? bytes : 1;
     if (start > a->reserved || need + REDZONE > a->reserved - start) {
@@ -58,18 +58,18 @@ void *arena_alloc(arena *a, size_t bytes) {
     return a->base + start;
 }
 
-void *arena_calloc(arena *a, size_t bytes) {
-    void *p = arena_alloc(a, bytes);
+void *hg_arena_calloc(hg_arena *a, size_t bytes) {
+    void *p = hg_arena_alloc(a, bytes);
     if (p) memset(p, 0, bytes);
     return p;
 }
 
-size_t arena_mark(const arena *a) { return a->used; }
+size_t hg_arena_mark(const hg_arena *a) { return a->used; }
 
-void arena_release(arena *a, size_t mark) {
+void hg_arena_release(hg_arena *a, size_t mark) {
     if (mark >= a->used) return;
     POISON(a->base + mark, a->used - mark);
     a->used = mark;
 }
 
-void arena_reset(arena *a) { arena_release(a, 0); }
+void hg_arena_reset(hg_arena *a) { hg_arena_release(a, 0); }

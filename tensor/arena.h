@@ -2,7 +2,7 @@
  *
  * An arena reserves one region of virtual memory up front (untouched pages cost nothing) and
  * hands out 64-byte aligned blocks from it. Memory never moves, so pointers stay valid until
- * arena_reset() or arena_release(); freeing everything is one call. Three uses in the engine:
+ * hg_arena_reset() or hg_arena_release(); freeing everything is one call. Three uses in the engine:
  *   - persistent: parameters, their gradients, optimizer state (never reset);
  *   - per-step:   the autograd graph and intermediates (reset after every step);
  *   - scratch:    big kernel temporaries such as im2col buffers (mark ... release).
@@ -13,22 +13,22 @@
 #define HG_ARENA_H
 #include <stddef.h>
 
-typedef struct arena {
+typedef struct hg_arena {
     char *base;        /* start of the reserved region */
     size_t reserved;   /* bytes reserved (virtual) */
     size_t used;       /* bytes handed out, including alignment and red zones */
     size_t high_water; /* largest `used` seen since creation */
     const char *name;  /* for error messages */
-} arena;
+} hg_arena;
 
 /* Reserve `reserve_bytes` of address space; returns NULL (with hg_error set) on failure. */
-arena *arena_new(const char *name, size_t reserve_bytes);
-void arena_free(arena *a);
+hg_arena *hg_arena_new(const char *name, size_t reserve_bytes);
+void hg_arena_free(hg_arena *a);
 /* 64-byte aligned, uninitialised block; NULL with hg_error set when the reservation is full. */
-void *arena_alloc(arena *a, size_t bytes);
-void *arena_calloc(arena *a, size_t bytes);
-void arena_reset(arena *a);
-size_t arena_mark(const arena *a);
-void arena_release(arena *a, size_t mark);
+void *hg_arena_alloc(hg_arena *a, size_t bytes);
+void *hg_arena_calloc(hg_arena *a, size_t bytes);
+void hg_arena_reset(hg_arena *a);
+size_t hg_arena_mark(const hg_arena *a);
+void hg_arena_release(hg_arena *a, size_t mark);
 
 #endif

@@ -14,17 +14,17 @@ double hg_now(void) {
     return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
 }
 
-void *hg_alloc(hg_ctx *c, size_t bytes) { return arena_alloc(c->step, bytes); }
+void *hg_alloc(hg_ctx *c, size_t bytes) { return hg_arena_alloc(c->step, bytes); }
 
-tensor *hg_out(hg_ctx *c, hg_dtype dt, int ndim, const int64_t *shape) {
-    return tensor_new(c->step, dt, ndim, shape);
+hg_tensor *hg_out(hg_ctx *c, hg_dtype dt, int ndim, const int64_t *shape) {
+    return hg_tensor_new(c->step, dt, ndim, shape);
 }
 
 /* A custom node's params: its name (for messages) and the author's own params. */
 typedef struct custom_tag { const char *name; void *params; } custom_tag;
 
-static tensor *record(hg_ctx *c, hg_op op, hg_backward_fn custom, tensor *out, int n_in,
-                      tensor *const *in, void *params) {
+static hg_tensor *record(hg_ctx *c, hg_op op, hg_backward_fn custom, hg_tensor *out, int n_in,
+                         hg_tensor *const *in, void *params) {
     if (!out) return NULL;
     bool needs_grad = false;
     for (int i = 0; i < n_in; i++) {
@@ -42,7 +42,7 @@ static tensor *record(hg_ctx *c, hg_op op, hg_backward_fn custom, tensor *out, i
         return NULL;
     }
     hg_node *n = hg_alloc(c, sizeof *n);
-    tensor **ins = hg_alloc(c, sizeof *ins * (size_t)(n_in ? n_in : 1));
+    hg_tensor **ins = hg_alloc(c, sizeof *ins * (size_t)(n_in ? n_in : 1));
     if (!n || !ins) return NULL;
     memcpy(ins, in, sizeof *ins * (size_t)n_in);
     *n = (hg_node){.op = op, .out = out, .n_in = n_in, .in = ins, .params = params,
@@ -59,12 +59,12 @@ static tensor *record(hg_ctx *c, hg_op op, hg_backward_fn custom, tensor *out, i
     return out;
 }
 
-tensor *hg_record(hg_ctx *c, hg_op op, tensor *out, int n_in, tensor *const *in, void *params) {
+hg_tensor *hg_record(hg_ctx *c, hg_op op, hg_tensor *out, int n_in, hg_tensor *const *in, void *params) {
     return record(c, op, NULL, out, n_in, in, params);
 }
 
-tensor *hg_record_custom(hg_ctx *c, const char *name, hg_backward_fn backward, tensor *out,
-                         int n_in, tensor *const *in, void *params) {
+hg_tensor *hg_record_custom(hg_ctx *c, const char *name, hg_backward_fn backward, hg_tensor *out,
+                            int n_in, hg_tensor *const *in, void *params) {
     if (!backward) { hg_fail("custom op %s: no backward given", name); return NULL; }
     custom_tag *tag = hg_alloc(c, sizeof *tag);
     if (!tag) return NULL;
@@ -103,7 +103,7 @@ static void *take_free(hg_ctx *c, size_t bytes) {
     return NULL;
 }
 
-static void release_grad(hg_ctx *c, tensor *t) {
+static void release_grad(hg_ctx *c, hg_tensor *t) {
     hg_free_block *b = hg_alloc(c, sizeof *b);
     if (!b) return; /* nothing is lost but the reuse */
     *b = (hg_free_block){(size_t)t->numel * hg_dtype_size(t->dtype), t->grad->data, c->free_grads};
@@ -111,16 +111,16 @@ static void release_grad(hg_ctx *c, tensor *t) {
     t->grad = NULL;
 }
 
-tensor *hg_grad(hg_ctx *c, tensor *t) {
+hg_tensor *hg_grad(hg_ctx *c, hg_tensor *t) {
     if (!t || !t->requires_grad) return NULL;
     if (!t->grad) {
         size_t bytes = (size_t)t->numel * hg_dtype_size(t->dtype);
         void *reuse = bytes ? take_free(c, bytes) : NULL;
         if (reuse) {
             memset(reuse, 0, bytes);
-            t->grad = tensor_wrap(c->step, t->dtype, t->ndim, t->shape, reuse);
+            t->grad = hg_tensor_wrap(c->step, t->dtype, t->ndim, t->shape, reuse);
         } else {
-            t->grad = tensor_like(c->step, t);
+            t->grad = hg_tensor_like(c->step, t);
         }
     }
     return t->grad;
@@ -146,12 +146,12 @@ static int run_tape(hg_ctx *c) {
         if (c->profile) n->bwd_seconds = (float)(hg_now() - t0);
         if (hg_error()[0]) return hg_fail("backward of %s: %s", node_name(n), hg_error());
         for (int i = 0; i < n->n_in; i++) {
-            const tensor *x = n->in[i];
-            if (x->grad && (!tensor_same_shape(x, x->grad) || x->grad->dtype != x->dtype)) {
+            const hg_tensor *x = n->in[i];
+            if (x->grad && (!hg_tensor_same_shape(x, x->grad) || x->grad->dtype != x->dtype)) {
                 char a[96], b[96];
                 return hg_fail("backward of %s: gradient of input %d has shape %s %s, input is %s %s",
-                               node_name(n), i, tensor_shape_str(x->grad, a, sizeof a),
-                               hg_dtype_name(x->grad->dtype), tensor_shape_str(x, b, sizeof b),
+                               node_name(n), i, hg_tensor_shape_str(x->grad, a, sizeof a),
+                               hg_dtype_name(x->grad->dtype), hg_tensor_shape_str(x, b, sizeof b),
                                hg_dtype_name(x->dtype));
             }
         }
@@ -161,13 +161,13 @@ static int run_tape(hg_ctx *c) {
     return 0;
 }
 
-int hg_backward_with(hg_ctx *c, tensor *out, const tensor *seed) {
+int hg_backward_with(hg_ctx *c, hg_tensor *out, const hg_tensor *seed) {
     if (!out) return -1;
     if (!out->requires_grad)
         return hg_fail("backward: the output does not depend on anything that requires grad");
-    if (!tensor_same_shape(out, seed) || out->dtype != seed->dtype)
+    if (!hg_tensor_same_shape(out, seed) || out->dtype != seed->dtype)
         return hg_fail("backward: seed gradient shape or dtype differs from the output's");
-    tensor *g = hg_grad(c, out);
+    hg_tensor *g = hg_grad(c, out);
     if (!g) return -1;
     HG_DISPATCH(out->dtype, {
         real *gd = g->data;
@@ -177,20 +177,20 @@ int hg_backward_with(hg_ctx *c, tensor *out, const tensor *seed) {
     return run_tape(c);
 }
 
-int hg_backward(hg_ctx *c, tensor *loss) {
+int hg_backward(hg_ctx *c, hg_tensor *loss) {
     if (!loss) return -1;
     if (loss->numel != 1) {
         char s[96];
         return hg_fail("backward: loss must have one element, has shape %s",
-                       tensor_shape_str(loss, s, sizeof s));
+                       hg_tensor_shape_str(loss, s, sizeof s));
     }
-    tensor *seed = tensor_new(c->step, loss->dtype, loss->ndim, loss->shape);
+    hg_tensor *seed = hg_tensor_new(c->step, loss->dtype, loss->ndim, loss->shape);
     if (!seed) return -1;
-    tensor_fill(seed, 1.0);
+    hg_tensor_fill(seed, 1.0);
     return hg_backward_with(c, loss, seed);
 }
 
-tensor *hg_detach(hg_ctx *c, tensor *x) {
+hg_tensor *hg_detach(hg_ctx *c, hg_tensor *x) {
     if (!x) return NULL;
-    return tensor_wrap(c->step, x->dtype, x->ndim, x->shape, x->data);
+    return hg_tensor_wrap(c->step, x->dtype, x->ndim, x->shape, x->data);
 }

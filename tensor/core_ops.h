@@ -31,9 +31,9 @@ typedef struct hg_plan {
 void hg_plan_init(hg_plan *p, int ndim, const int64_t *shape, int n_ops,
                   const int64_t (*strides)[HG_MAX_DIMS]);
 /* Strides that read tensor t broadcast to (ndim, shape) (numpy rules, right-aligned). */
-void hg_bcast_strides(const tensor *t, int ndim, const int64_t *shape, int64_t *stride);
+void hg_bcast_strides(const hg_tensor *t, int ndim, const int64_t *shape, int64_t *stride);
 /* Plan reading each of ts[0..n) broadcast to (ndim, shape). */
-void hg_plan_bcast(hg_plan *p, int n, tensor *const *ts, int ndim, const int64_t *shape);
+void hg_plan_bcast(hg_plan *p, int n, hg_tensor *const *ts, int ndim, const int64_t *shape);
 /* True if operand k is read more than once (some broadcast dim): accumulating into it from
  * several threads would race, so such loops run serially. */
 bool hg_plan_broadcasts(const hg_plan *p, int k);
@@ -84,7 +84,7 @@ static inline void hg_plan_offsets(const hg_plan *p, int64_t row, int64_t j, int
 
 /* The shape viewed around one axis: (outer, n, inner). */
 typedef struct hg_axis3 { int64_t outer, n, inner; } hg_axis3;
-static inline hg_axis3 hg_axis_split(const tensor *t, int axis) {
+static inline hg_axis3 hg_axis_split(const hg_tensor *t, int axis) {
     hg_axis3 s = {1, t->shape[axis], 1};
     for (int d = 0; d < axis; d++) s.outer *= t->shape[d];
     for (int d = axis + 1; d < t->ndim; d++) s.inner *= t->shape[d];
@@ -92,15 +92,15 @@ static inline hg_axis3 hg_axis_split(const tensor *t, int axis) {
 }
 
 /* axis in [-ndim, ndim) -> [0, ndim); -1 with "op: axis A out of range for shape S". */
-int hg_norm_axis(const char *op, const tensor *t, int axis);
+int hg_norm_axis(const char *op, const hg_tensor *t, int axis);
 /* -1 with "op: dtype mismatch (float32 vs float64)" unless equal. */
-int hg_check_dtypes(const char *op, const tensor *a, const tensor *b);
+int hg_check_dtypes(const char *op, const hg_tensor *a, const hg_tensor *b);
 /* Shape of ts[0..n) broadcast together; -1 with "op: shapes (..) and (..) do not broadcast". */
-int hg_broadcast_shape(const char *op, int n, tensor *const *ts, int *ndim, int64_t *shape);
+int hg_broadcast_shape(const char *op, int n, hg_tensor *const *ts, int *ndim, int64_t *shape);
 /* Shape of t with `axis` removed (keepdim false) or set to 1. */
-void hg_reduced_shape(const tensor *t, int axis, bool keepdim, int *ndim, int64_t *shape);
+void hg_reduced_shape(const hg_tensor *t, int axis, bool keepdim, int *ndim, int64_t *shape);
 /* grad (contiguous, shape of the plan's output) summed into operand k's gradient buffer: the
  * broadcast backward (sum over the dims that were broadcast). */
-void hg_plan_accumulate(const hg_plan *p, int k, const tensor *grad, tensor *dst);
+void hg_plan_accumulate(const hg_plan *p, int k, const hg_tensor *grad, hg_tensor *dst);
 
 #endif

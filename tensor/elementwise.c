@@ -43,7 +43,7 @@ void hg_plan_init(hg_plan *p, int ndim, const int64_t *shape, int n_ops,
     for (int k = 0; k < n_ops; k++) p->istride[k] = p->stride[k][m];
 }
 
-void hg_bcast_strides(const tensor *t, int ndim, const int64_t *shape, int64_t *stride) {
+void hg_bcast_strides(const hg_tensor *t, int ndim, const int64_t *shape, int64_t *stride) {
     int64_t s = 1;
     for (int d = ndim - 1, td = t->ndim - 1; d >= 0; d--, td--) {
         if (td < 0 || t->shape[td] == 1) { stride[d] = 0; continue; }
@@ -53,7 +53,7 @@ void hg_bcast_strides(const tensor *t, int ndim, const int64_t *shape, int64_t *
     (void)shape;
 }
 
-void hg_plan_bcast(hg_plan *p, int n, tensor *const *ts, int ndim, const int64_t *shape) {
+void hg_plan_bcast(hg_plan *p, int n, hg_tensor *const *ts, int ndim, const int64_t *shape) {
     int64_t st[HG_PLAN_MAX][HG_MAX_DIMS];
     for (int k = 0; k < n; k++) hg_bcast_strides(ts[k], ndim, shape, st[k]);
     hg_plan_init(p, ndim, shape, n, (const int64_t(*)[HG_MAX_DIMS])st);
@@ -65,21 +65,21 @@ bool hg_plan_broadcasts(const hg_plan *p, int k) {
     return false;
 }
 
-int hg_norm_axis(const char *op, const tensor *t, int axis) {
+int hg_norm_axis(const char *op, const hg_tensor *t, int axis) {
     int nd = t->ndim;
     if (axis < -nd || axis >= nd) {
         char s[96];
-        return hg_fail("%s: axis %d out of range for shape %s", op, axis, tensor_shape_str(t, s, sizeof s));
+        return hg_fail("%s: axis %d out of range for shape %s", op, axis, hg_tensor_shape_str(t, s, sizeof s));
     }
     return axis < 0 ? axis + nd : axis;
 }
 
-int hg_check_dtypes(const char *op, const tensor *a, const tensor *b) {
+int hg_check_dtypes(const char *op, const hg_tensor *a, const hg_tensor *b) {
     if (a->dtype == b->dtype) return 0;
     return hg_fail("%s: dtype mismatch (%s vs %s)", op, hg_dtype_name(a->dtype), hg_dtype_name(b->dtype));
 }
 
-int hg_broadcast_shape(const char *op, int n, tensor *const *ts, int *ndim, int64_t *shape) {
+int hg_broadcast_shape(const char *op, int n, hg_tensor *const *ts, int *ndim, int64_t *shape) {
     int nd = 0;
     for (int k = 0; k < n; k++) if (ts[k]->ndim > nd) nd = ts[k]->ndim;
     for (int d = 0; d < nd; d++) shape[d] = 1;
@@ -89,7 +89,7 @@ int hg_broadcast_shape(const char *op, int n, tensor *const *ts, int *ndim, int6
             if (s == shape[d] || s == 1) continue;
             if (shape[d] == 1) { shape[d] = s; continue; }
             char buf[HG_PLAN_MAX][96];
-            for (int j = 0; j < n; j++) tensor_shape_str(ts[j], buf[j], sizeof buf[j]);
+            for (int j = 0; j < n; j++) hg_tensor_shape_str(ts[j], buf[j], sizeof buf[j]);
             if (n == 2) return hg_fail("%s: shapes %s and %s do not broadcast", op, buf[0], buf[1]);
             return hg_fail("%s: shapes %s, %s and %s do not broadcast", op, buf[0], buf[1], buf[2]);
         }
@@ -98,7 +98,7 @@ int hg_broadcast_shape(const char *op, int n, tensor *const *ts, int *ndim, int6
     return 0;
 }
 
-void hg_reduced_shape(const tensor *t, int axis, bool keepdim, int *ndim, int64_t *shape) {
+void hg_reduced_shape(const hg_tensor *t, int axis, bool keepdim, int *ndim, int64_t *shape) {
     int nd = 0;
     for (int d = 0; d < t->ndim; d++) {
         if (d == axis) { if (keepdim) shape[nd++] = 1; }
@@ -107,7 +107,7 @@ void hg_reduced_shape(const tensor *t, int axis, bool keepdim, int *ndim, int64_
     *ndim = nd;
 }
 
-void hg_plan_accumulate(const hg_plan *p, int k, const tensor *grad, tensor *dst) {
+void hg_plan_accumulate(const hg_plan *p, int k, const hg_tensor *grad, hg_tensor *dst) {
     bool par = !hg_plan_broadcasts(p, k);
     HG_DISPATCH(dst->dtype, {
         const real *G = grad->data;
@@ -128,16 +128,16 @@ void hg_plan_accumulate(const hg_plan *p, int k, const tensor *grad, tensor *dst
 typedef struct binary_params { hg_plan plan; } binary_params;
 
 /* Checks, output allocation and the plan for out = a (op) b. */
-static tensor *binary_out(hg_ctx *c, const char *op, tensor *a, tensor *b, binary_params **pp) {
+static hg_tensor *binary_out(hg_ctx *c, const char *op, hg_tensor *a, hg_tensor *b, binary_params **pp) {
     if (!a || !b) return NULL;
     if (hg_check_dtypes(op, a, b)) return NULL;
     int nd = 0;
     int64_t shape[HG_MAX_DIMS];
-    if (hg_broadcast_shape(op, 2, (tensor *[]){a, b}, &nd, shape)) return NULL;
+    if (hg_broadcast_shape(op, 2, (hg_tensor *[]){a, b}, &nd, shape)) return NULL;
     binary_params *p = hg_alloc(c, sizeof *p);
-    tensor *out = p ? hg_out(c, a->dtype, nd, shape) : NULL;
+    hg_tensor *out = p ? hg_out(c, a->dtype, nd, shape) : NULL;
     if (!out) return NULL;
-    hg_plan_bcast(&p->plan, 2, (tensor *[]){a, b}, nd, shape);
+    hg_plan_bcast(&p->plan, 2, (hg_tensor *[]){a, b}, nd, shape);
     *pp = p;
     return out;
 }
@@ -195,65 +195,65 @@ static tensor *binary_out(hg_ctx *c, const char *op, tensor *a, tensor *b, binar
     })
 
 /* out = a + b */
-tensor *hg_add(hg_ctx *c, tensor *a, tensor *b) {
+hg_tensor *hg_add(hg_ctx *c, hg_tensor *a, hg_tensor *b) {
     binary_params *p;
-    tensor *out = binary_out(c, "add", a, b, &p);
+    hg_tensor *out = binary_out(c, "add", a, b, &p);
     if (!out) return NULL;
     BINARY_FORWARD(p, a, b, out, x + y);
-    return hg_record(c, HG_OP_ADD, out, 2, (tensor *[]){a, b}, p);
+    return hg_record(c, HG_OP_ADD, out, 2, (hg_tensor *[]){a, b}, p);
 }
 /* d(a + b) = da + db: each operand gets the output gradient, summed over its broadcast dims. */
 void hg_add_backward(hg_ctx *c, hg_node *n) {
     const binary_params *p = n->params;
-    tensor *ga = hg_grad(c, n->in[0]), *gb = hg_grad(c, n->in[1]);
+    hg_tensor *ga = hg_grad(c, n->in[0]), *gb = hg_grad(c, n->in[1]);
     if (ga) hg_plan_accumulate(&p->plan, 0, n->out->grad, ga);
     if (gb) hg_plan_accumulate(&p->plan, 1, n->out->grad, gb);
 }
 
 /* out = a - b */
-tensor *hg_sub(hg_ctx *c, tensor *a, tensor *b) {
+hg_tensor *hg_sub(hg_ctx *c, hg_tensor *a, hg_tensor *b) {
     binary_params *p;
-    tensor *out = binary_out(c, "sub", a, b, &p);
+    hg_tensor *out = binary_out(c, "sub", a, b, &p);
     if (!out) return NULL;
     BINARY_FORWARD(p, a, b, out, x - y);
-    return hg_record(c, HG_OP_SUB, out, 2, (tensor *[]){a, b}, p);
+    return hg_record(c, HG_OP_SUB, out, 2, (hg_tensor *[]){a, b}, p);
 }
 /* d(a - b) = da - db */
 void hg_sub_backward(hg_ctx *c, hg_node *n) {
     const binary_params *p = n->params;
-    tensor *ga = hg_grad(c, n->in[0]), *gb = hg_grad(c, n->in[1]);
+    hg_tensor *ga = hg_grad(c, n->in[0]), *gb = hg_grad(c, n->in[1]);
     if (ga) hg_plan_accumulate(&p->plan, 0, n->out->grad, ga);
     if (gb) BINARY_GRAD(p, n, 1, gb, -g);
 }
 
 /* out = a * b */
-tensor *hg_mul(hg_ctx *c, tensor *a, tensor *b) {
+hg_tensor *hg_mul(hg_ctx *c, hg_tensor *a, hg_tensor *b) {
     binary_params *p;
-    tensor *out = binary_out(c, "mul", a, b, &p);
+    hg_tensor *out = binary_out(c, "mul", a, b, &p);
     if (!out) return NULL;
     BINARY_FORWARD(p, a, b, out, x * y);
-    return hg_record(c, HG_OP_MUL, out, 2, (tensor *[]){a, b}, p);
+    return hg_record(c, HG_OP_MUL, out, 2, (hg_tensor *[]){a, b}, p);
 }
 /* d(a b) = b da + a db */
 void hg_mul_backward(hg_ctx *c, hg_node *n) {
     const binary_params *p = n->params;
-    tensor *ga = hg_grad(c, n->in[0]), *gb = hg_grad(c, n->in[1]);
+    hg_tensor *ga = hg_grad(c, n->in[0]), *gb = hg_grad(c, n->in[1]);
     if (ga) BINARY_GRAD(p, n, 0, ga, g * y);
     if (gb) BINARY_GRAD(p, n, 1, gb, g * x);
 }
 
 /* out = a / b */
-tensor *hg_div(hg_ctx *c, tensor *a, tensor *b) {
+hg_tensor *hg_div(hg_ctx *c, hg_tensor *a, hg_tensor *b) {
     binary_params *p;
-    tensor *out = binary_out(c, "div", a, b, &p);
+    hg_tensor *out = binary_out(c, "div", a, b, &p);
     if (!out) return NULL;
     BINARY_FORWARD(p, a, b, out, x / y);
-    return hg_record(c, HG_OP_DIV, out, 2, (tensor *[]){a, b}, p);
+    return hg_record(c, HG_OP_DIV, out, 2, (hg_tensor *[]){a, b}, p);
 }
 /* d(a / b) = da / b - a db / b^2 */
 void hg_div_backward(hg_ctx *c, hg_node *n) {
     const binary_params *p = n->params;
-    tensor *ga = hg_grad(c, n->in[0]), *gb = hg_grad(c, n->in[1]);
+    hg_tensor *ga = hg_grad(c, n->in[0]), *gb = hg_grad(c, n->in[1]);
     if (ga) BINARY_GRAD(p, n, 0, ga, g / y);
     if (gb) BINARY_GRAD(p, n, 1, gb, -g * x / (y * y));
 }
@@ -264,7 +264,7 @@ void hg_div_backward(hg_ctx *c, hg_node *n) {
 typedef struct scalar_params { double s; } scalar_params;
 typedef struct clamp_params { double lo, hi; } clamp_params;
 
-static tensor *unary_out(hg_ctx *c, tensor *a) {
+static hg_tensor *unary_out(hg_ctx *c, hg_tensor *a) {
     if (!a) return NULL;
     return hg_out(c, a->dtype, a->ndim, a->shape);
 }
@@ -299,15 +299,15 @@ static void *scalar_param(hg_ctx *c, double s) {
 /* The standard unary op: forward map, record with params. */
 #define UNARY_OP(c, ID, a, params, EXPR)                                                   \
     do {                                                                                   \
-        tensor *out_ = unary_out(c, a);                                                    \
+        hg_tensor *out_ = unary_out(c, a);                                                 \
         if (!out_) return NULL;                                                            \
         UNARY_FORWARD(a, out_, EXPR);                                                      \
-        return hg_record(c, ID, out_, 1, (tensor *[]){a}, params);                         \
+        return hg_record(c, ID, out_, 1, (hg_tensor *[]){a}, params);                      \
     } while (0)
 
-#define GRAD_OR_RETURN(ga, c, n) tensor *ga = hg_grad(c, (n)->in[0]); if (!ga) return
+#define GRAD_OR_RETURN(ga, c, n) hg_tensor *ga = hg_grad(c, (n)->in[0]); if (!ga) return
 
-tensor *hg_scale(hg_ctx *c, tensor *a, double s) {
+hg_tensor *hg_scale(hg_ctx *c, hg_tensor *a, double s) {
     if (!a) return NULL;
     scalar_params *p = scalar_param(c, s);
     if (!p) return NULL;
@@ -320,7 +320,7 @@ void hg_scale_backward(hg_ctx *c, hg_node *n) {
     UNARY_GRAD(n, ga, (real)s * g);
 }
 
-tensor *hg_add_scalar(hg_ctx *c, tensor *a, double s) {
+hg_tensor *hg_add_scalar(hg_ctx *c, hg_tensor *a, double s) {
     UNARY_OP(c, HG_OP_ADD_SCALAR, a, NULL, x + (real)s);
 }
 /* d(a + s) = da */
@@ -329,35 +329,35 @@ void hg_add_scalar_backward(hg_ctx *c, hg_node *n) {
     UNARY_GRAD(n, ga, g);
 }
 
-tensor *hg_neg(hg_ctx *c, tensor *a) { UNARY_OP(c, HG_OP_NEG, a, NULL, -x); }
+hg_tensor *hg_neg(hg_ctx *c, hg_tensor *a) { UNARY_OP(c, HG_OP_NEG, a, NULL, -x); }
 /* d(-a) = -da */
 void hg_neg_backward(hg_ctx *c, hg_node *n) {
     GRAD_OR_RETURN(ga, c, n);
     UNARY_GRAD(n, ga, -g);
 }
 
-tensor *hg_exp(hg_ctx *c, tensor *a) { UNARY_OP(c, HG_OP_EXP, a, NULL, exp(x)); }
+hg_tensor *hg_exp(hg_ctx *c, hg_tensor *a) { UNARY_OP(c, HG_OP_EXP, a, NULL, exp(x)); }
 /* d exp(a) = exp(a) da = y da */
 void hg_exp_backward(hg_ctx *c, hg_node *n) {
     GRAD_OR_RETURN(ga, c, n);
     UNARY_GRAD(n, ga, g * y);
 }
 
-tensor *hg_log(hg_ctx *c, tensor *a) { UNARY_OP(c, HG_OP_LOG, a, NULL, log(x)); }
+hg_tensor *hg_log(hg_ctx *c, hg_tensor *a) { UNARY_OP(c, HG_OP_LOG, a, NULL, log(x)); }
 /* d log(a) = da / a */
 void hg_log_backward(hg_ctx *c, hg_node *n) {
     GRAD_OR_RETURN(ga, c, n);
     UNARY_GRAD(n, ga, g / x);
 }
 
-tensor *hg_sqrt(hg_ctx *c, tensor *a) { UNARY_OP(c, HG_OP_SQRT, a, NULL, sqrt(x)); }
+hg_tensor *hg_sqrt(hg_ctx *c, hg_tensor *a) { UNARY_OP(c, HG_OP_SQRT, a, NULL, sqrt(x)); }
 /* d sqrt(a) = da / (2 sqrt(a)) = da / (2 y) */
 void hg_sqrt_backward(hg_ctx *c, hg_node *n) {
     GRAD_OR_RETURN(ga, c, n);
     UNARY_GRAD(n, ga, g / (2 * y));
 }
 
-tensor *hg_pow(hg_ctx *c, tensor *a, double p) {
+hg_tensor *hg_pow(hg_ctx *c, hg_tensor *a, double p) {
     if (!a) return NULL;
     scalar_params *sp = scalar_param(c, p);
     if (!sp) return NULL;
@@ -371,14 +371,14 @@ void hg_pow_backward(hg_ctx *c, hg_node *n) {
     UNARY_GRAD(n, ga, g * (real)p * pow(x, (real)(p - 1)));
 }
 
-tensor *hg_abs(hg_ctx *c, tensor *a) { UNARY_OP(c, HG_OP_ABS, a, NULL, fabs(x)); }
+hg_tensor *hg_abs(hg_ctx *c, hg_tensor *a) { UNARY_OP(c, HG_OP_ABS, a, NULL, fabs(x)); }
 /* d|a| = sign(a) da, sign(0) = 0 (as torch) */
 void hg_abs_backward(hg_ctx *c, hg_node *n) {
     GRAD_OR_RETURN(ga, c, n);
     UNARY_GRAD(n, ga, x > 0 ? g : x < 0 ? -g : 0);
 }
 
-tensor *hg_clamp(hg_ctx *c, tensor *a, double lo, double hi) {
+hg_tensor *hg_clamp(hg_ctx *c, hg_tensor *a, double lo, double hi) {
     if (!a) return NULL;
     if (isnan(lo) || isnan(hi) || lo > hi) {
         hg_fail("clamp: bounds [%g, %g] are not an interval", lo, hi);
@@ -397,14 +397,14 @@ void hg_clamp_backward(hg_ctx *c, hg_node *n) {
     UNARY_GRAD(n, ga, x >= (real)lo && x <= (real)hi ? g : 0);
 }
 
-tensor *hg_relu(hg_ctx *c, tensor *a) { UNARY_OP(c, HG_OP_RELU, a, NULL, x > 0 ? x : 0); }
+hg_tensor *hg_relu(hg_ctx *c, hg_tensor *a) { UNARY_OP(c, HG_OP_RELU, a, NULL, x > 0 ? x : 0); }
 /* d relu(a) = [a > 0] da (0 at the kink, as torch) */
 void hg_relu_backward(hg_ctx *c, hg_node *n) {
     GRAD_OR_RETURN(ga, c, n);
     UNARY_GRAD(n, ga, x > 0 ? g : 0);
 }
 
-tensor *hg_leaky_relu(hg_ctx *c, tensor *a, double slope) {
+hg_tensor *hg_leaky_relu(hg_ctx *c, hg_tensor *a, double slope) {
     if (!a) return NULL;
     scalar_params *p = scalar_param(c, slope);
     if (!p) return NULL;
@@ -418,7 +418,7 @@ void hg_leaky_relu_backward(hg_ctx *c, hg_node *n) {
 }
 
 /* Split by sign so exp never overflows: 1/(1+e^-x) for x >= 0, e^x/(1+e^x) below. */
-tensor *hg_sigmoid(hg_ctx *c, tensor *a) {
+hg_tensor *hg_sigmoid(hg_ctx *c, hg_tensor *a) {
     UNARY_OP(c, HG_OP_SIGMOID, a, NULL, x >= 0 ? 1 / (1 + exp(-x)) : exp(x) / (1 + exp(x)));
 }
 /* d sigmoid(a) = y (1 - y) da */
@@ -427,7 +427,7 @@ void hg_sigmoid_backward(hg_ctx *c, hg_node *n) {
     UNARY_GRAD(n, ga, g * y * (1 - y));
 }
 
-tensor *hg_tanh(hg_ctx *c, tensor *a) { UNARY_OP(c, HG_OP_TANH, a, NULL, tanh(x)); }
+hg_tensor *hg_tanh(hg_ctx *c, hg_tensor *a) { UNARY_OP(c, HG_OP_TANH, a, NULL, tanh(x)); }
 /* d tanh(a) = (1 - y^2) da */
 void hg_tanh_backward(hg_ctx *c, hg_node *n) {
     GRAD_OR_RETURN(ga, c, n);
@@ -440,15 +440,15 @@ void hg_tanh_backward(hg_ctx *c, hg_node *n) {
 typedef struct where_params { hg_plan plan; } where_params;
 
 /* out = cond != 0 ? a : b; cond may be either dtype and is never differentiated. */
-tensor *hg_where(hg_ctx *c, tensor *cond, tensor *a, tensor *b) {
+hg_tensor *hg_where(hg_ctx *c, hg_tensor *cond, hg_tensor *a, hg_tensor *b) {
     if (!cond || !a || !b) return NULL;
     if (hg_check_dtypes("where", a, b)) return NULL;
-    tensor *ops[3] = {cond, a, b};
+    hg_tensor *ops[3] = {cond, a, b};
     int nd = 0;
     int64_t shape[HG_MAX_DIMS];
     if (hg_broadcast_shape("where", 3, ops, &nd, shape)) return NULL;
     where_params *p = hg_alloc(c, sizeof *p);
-    tensor *out = p ? hg_out(c, a->dtype, nd, shape) : NULL;
+    hg_tensor *out = p ? hg_out(c, a->dtype, nd, shape) : NULL;
     if (!out) return NULL;
     hg_plan_bcast(&p->plan, 3, ops, nd, shape);
     bool cond_f64 = cond->dtype == HG_F64;
@@ -471,12 +471,12 @@ tensor *hg_where(hg_ctx *c, tensor *cond, tensor *a, tensor *b) {
 /* d where(c, a, b) = [c] da + [!c] db, each summed over its broadcast dims */
 void hg_where_backward(hg_ctx *c, hg_node *n) {
     const where_params *p = n->params;
-    const tensor *cond = n->in[0];
+    const hg_tensor *cond = n->in[0];
     bool cond_f64 = cond->dtype == HG_F64;
     const float *Cf = cond->data;
     const double *Cd = cond->data;
     for (int k = 1; k <= 2; k++) {
-        tensor *gk = hg_grad(c, n->in[k]);
+        hg_tensor *gk = hg_grad(c, n->in[k]);
         if (!gk) continue;
         bool want = k == 1; /* a gets the gradient where cond holds, b where it does not */
         bool par = !hg_plan_broadcasts(&p->plan, k);
@@ -496,10 +496,10 @@ void hg_where_backward(hg_ctx *c, hg_node *n) {
 
 /* ---- cast ------------------------------------------------------------------------------- */
 
-tensor *hg_cast(hg_ctx *c, tensor *a, hg_dtype dt) {
+hg_tensor *hg_cast(hg_ctx *c, hg_tensor *a, hg_dtype dt) {
     if (!a) return NULL;
     if (dt != HG_F32 && dt != HG_F64) { hg_fail("cast: unknown dtype %d", (int)dt); return NULL; }
-    tensor *out = hg_out(c, dt, a->ndim, a->shape);
+    hg_tensor *out = hg_out(c, dt, a->ndim, a->shape);
     if (!out) return NULL;
     if (dt == a->dtype) {
         memcpy(out->data, a->data, (size_t)a->numel * hg_dtype_size(dt));
@@ -512,12 +512,12 @@ tensor *hg_cast(hg_ctx *c, tensor *a, hg_dtype dt) {
         double *y = out->data;
         HG_FLAT_LOOP(a->numel, i, { y[i] = x[i]; });
     }
-    return hg_record(c, HG_OP_CAST, out, 1, (tensor *[]){a}, NULL);
+    return hg_record(c, HG_OP_CAST, out, 1, (hg_tensor *[]){a}, NULL);
 }
 /* d cast(a) = da, converted back to a's dtype */
 void hg_cast_backward(hg_ctx *c, hg_node *n) {
     GRAD_OR_RETURN(ga, c, n);
-    const tensor *g = n->out->grad;
+    const hg_tensor *g = n->out->grad;
     if (g->dtype == ga->dtype) {
         HG_DISPATCH(ga->dtype, {
             const real *G = g->data;

@@ -5,27 +5,27 @@
 #include <string.h>
 
 /* L = sum w_i out_i, evaluated in double. */
-static double project(const tensor *out, const double *w) {
+static double project(const hg_tensor *out, const double *w) {
     double s = 0;
-    for (int64_t i = 0; i < out->numel; i++) s += w[i] * tensor_get(out, i);
+    for (int64_t i = 0; i < out->numel; i++) s += w[i] * hg_tensor_get(out, i);
     return s;
 }
 
 /* Evaluate L at the inputs' current values without recording a graph. */
-static int eval(hg_ctx *c, hg_gc_fn f, tensor *const *in, void *user, const double *w,
+static int eval(hg_ctx *c, hg_gc_fn f, hg_tensor *const *in, void *user, const double *w,
                 int64_t n_out, double *L) {
-    size_t mark = arena_mark(c->step);
+    size_t mark = hg_arena_mark(c->step);
     bool was = hg_set_grad_enabled(c, false);
-    tensor *out = f(c, in, user);
+    hg_tensor *out = f(c, in, user);
     hg_set_grad_enabled(c, was);
     if (!out) return -1;
     if (out->numel != n_out) return hg_fail("gradcheck: output size changed between evaluations");
     *L = project(out, w);
-    arena_release(c->step, mark);
+    hg_arena_release(c->step, mark);
     return 0;
 }
 
-int hg_gradcheck(hg_gc_fn f, int n_in, tensor *const *inputs, void *user,
+int hg_gradcheck(hg_gc_fn f, int n_in, hg_tensor *const *inputs, void *user,
                  const hg_gc_opts *opts, hg_gc_result *res) {
     hg_gc_opts o = opts ? *opts : (hg_gc_opts){0};
     if (o.eps <= 0) o.eps = 1e-6;
@@ -39,22 +39,22 @@ int hg_gradcheck(hg_gc_fn f, int n_in, tensor *const *inputs, void *user,
                                                        i, hg_dtype_name(inputs[i]->dtype));
     }
     hg_ctx *c = hg_ctx_new((size_t)4 << 30, (size_t)4 << 30);
-    arena *own = arena_new("gradcheck", (size_t)4 << 30);
+    hg_arena *own = hg_arena_new("gradcheck", (size_t)4 << 30);
     int status = -1;
     if (!c || !own) goto done;
 
-    tensor *in[32];
+    hg_tensor *in[32];
     for (int i = 0; i < n_in; i++) {
-        in[i] = tensor_copy(own, inputs[i]);
+        in[i] = hg_tensor_copy(own, inputs[i]);
         if (!in[i]) goto done;
-        if (!(o.constant_mask >> i & 1) && tensor_requires_grad(own, in[i])) goto done;
+        if (!(o.constant_mask >> i & 1) && hg_tensor_requires_grad(own, in[i])) goto done;
     }
-    tensor *out = f(c, in, user);
+    hg_tensor *out = f(c, in, user);
     if (!out) goto done;
     if (out->dtype != HG_F64) { hg_fail("gradcheck: the function returned %s; use float64 throughout",
                                         hg_dtype_name(out->dtype)); goto done; }
     int64_t n_out = out->numel;
-    tensor *seed = tensor_new(own, HG_F64, out->ndim, out->shape);
+    hg_tensor *seed = hg_tensor_new(own, HG_F64, out->ndim, out->shape);
     if (!seed) goto done;
     hg_rng rng;
     hg_rng_seed(&rng, o.seed ? o.seed : 0x9e3779b97f4a7c15ull);
@@ -62,7 +62,7 @@ int hg_gradcheck(hg_gc_fn f, int n_in, tensor *const *inputs, void *user,
     for (int64_t i = 0; i < n_out; i++) w[i] = 0.5 + hg_rng_uniform(&rng); /* in [0.5, 1.5) */
     if (!out->requires_grad) {
         /* Nothing depends on the inputs: the analytic gradient is zero everywhere. */
-        for (int i = 0; i < n_in; i++) tensor_zero_grad(in[i]);
+        for (int i = 0; i < n_in; i++) hg_tensor_zero_grad(in[i]);
     } else if (hg_backward_with(c, out, seed)) {
         goto done;
     }
@@ -132,6 +132,6 @@ int hg_gradcheck(hg_gc_fn f, int n_in, tensor *const *inputs, void *user,
 done:
     if (res) *res = r;
     hg_ctx_free(c);
-    arena_free(own);
+    hg_arena_free(own);
     return status;
 }

@@ -19,7 +19,7 @@
 #define HG_GRADCHECK_H
 #include "tensor.h"
 
-typedef tensor *(*hg_gc_fn)(hg_ctx *c, tensor *const *inputs, void *user);
+typedef hg_tensor *(*hg_gc_fn)(hg_ctx *c, hg_tensor *const *inputs, void *user);
 
 typedef struct hg_gc_opts {
     double eps;          /* step; default 1e-6 */
@@ -41,7 +41,7 @@ typedef struct hg_gc_result {
 
 /* Inputs must be float64; they are copied, never modified. Returns 0 if every checked coordinate passes, 1 if some
  * fail (hg_error() describes the worst), -1 on error (hg_error() says why). res may be NULL. */
-int hg_gradcheck(hg_gc_fn f, int n_in, tensor *const *inputs, void *user,
+int hg_gradcheck(hg_gc_fn f, int n_in, hg_tensor *const *inputs, void *user,
                  const hg_gc_opts *opts, hg_gc_result *res);
 
 #endif

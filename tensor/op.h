@@ -13,9 +13,9 @@ typedef void (*hg_backward_fn)(hg_ctx *c, hg_node *n);
 
 struct hg_node {
     hg_op op;
-    tensor *out;
+    hg_tensor *out;
     int n_in;
-    tensor **in;
+    hg_tensor **in;
     void *params;        /* op-specific struct (in the step arena), saved values, ... */
     hg_backward_fn custom_backward; /* only for HG_OP_CUSTOM */
     hg_node *prev;       /* tape link */
@@ -33,16 +33,16 @@ extern const hg_op_info hg_op_table[];
 void hg_not_differentiable(hg_ctx *c, hg_node *n);
 
 /* Allocate an output tensor in the step arena. */
-tensor *hg_out(hg_ctx *c, hg_dtype dt, int ndim, const int64_t *shape);
+hg_tensor *hg_out(hg_ctx *c, hg_dtype dt, int ndim, const int64_t *shape);
 /* Record `op` producing `out` from `in[0..n_in)` if grad is enabled and any input requires
  * grad. `params` (may be NULL) is kept on the node. Returns out, or NULL on error. */
-tensor *hg_record(hg_ctx *c, hg_op op, tensor *out, int n_in, tensor *const *in, void *params);
+hg_tensor *hg_record(hg_ctx *c, hg_op op, hg_tensor *out, int n_in, hg_tensor *const *in, void *params);
 /* Same for an op defined outside the table (tests, model authors' experiments). */
-tensor *hg_record_custom(hg_ctx *c, const char *name, hg_backward_fn backward, tensor *out,
-                         int n_in, tensor *const *in, void *params);
+hg_tensor *hg_record_custom(hg_ctx *c, const char *name, hg_backward_fn backward, hg_tensor *out,
+                            int n_in, hg_tensor *const *in, void *params);
 /* Gradient buffer of `t` for accumulation (+=): allocated zeroed in the step arena if absent.
  * Returns NULL if t does not require grad (nothing to accumulate). */
-tensor *hg_grad(hg_ctx *c, tensor *t);
+hg_tensor *hg_grad(hg_ctx *c, hg_tensor *t);
 /* Allocate a block in the step arena (for op params). */
 void *hg_alloc(hg_ctx *c, size_t bytes);
 

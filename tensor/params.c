@@ -17,7 +17,7 @@ hg_params *hg_params_new(hg_dtype dt, int64_t capacity) {
     p->capacity = capacity;
     p->data = reserve(bytes);
     p->grad = reserve(bytes);
-    p->meta = arena_new("params", (size_t)1 << 30);
+    p->meta = hg_arena_new("params", (size_t)1 << 30);
     if (!p->data || !p->grad || !p->meta) {
         hg_fail("params: cannot reserve %zu bytes", bytes);
         hg_params_free(p);
@@ -31,7 +31,7 @@ void hg_params_free(hg_params *p) {
     size_t bytes = (size_t)p->capacity * hg_dtype_size(p->dtype);
     if (p->data) munmap(p->data, bytes);
     if (p->grad) munmap(p->grad, bytes);
-    arena_free(p->meta);
+    hg_arena_free(p->meta);
     free(p->items);
     free(p);
 }
@@ -42,7 +42,7 @@ hg_param *hg_params_find(const hg_params *p, const char *name) {
     return NULL;
 }
 
-tensor *hg_param_new(hg_params *p, const char *name, int ndim, const int64_t *shape) {
+hg_tensor *hg_param_new(hg_params *p, const char *name, int ndim, const int64_t *shape) {
     if (hg_params_find(p, name)) { hg_fail("params: a parameter named %s exists already", name); return NULL; }
     int64_t n = hg_numel(ndim, shape);
     if (n < 0 || p->numel + n > p->capacity) {
@@ -59,9 +59,9 @@ tensor *hg_param_new(hg_params *p, const char *name, int ndim, const int64_t *sh
     }
     size_t es = hg_dtype_size(p->dtype);
     char *data = (char *)p->data + (size_t)p->numel * es, *grad = (char *)p->grad + (size_t)p->numel * es;
-    tensor *v = tensor_wrap(p->meta, p->dtype, ndim, shape, data);
-    tensor *g = tensor_wrap(p->meta, p->dtype, ndim, shape, grad);
-    char *nm = arena_alloc(p->meta, strlen(name) + 1);
+    hg_tensor *v = hg_tensor_wrap(p->meta, p->dtype, ndim, shape, data);
+    hg_tensor *g = hg_tensor_wrap(p->meta, p->dtype, ndim, shape, grad);
+    char *nm = hg_arena_alloc(p->meta, strlen(name) + 1);
     if (!v || !g || !nm) return NULL;
     strcpy(nm, name);
     v->grad = g;

@@ -10,7 +10,7 @@
 
 typedef struct hg_param {
     const char *name;   /* stable, dotted: "enc1.conv1.weight" */
-    tensor *value;      /* view into data; value->grad is a view into grad */
+    hg_tensor *value;   /* view into data; value->grad is a view into grad */
     int64_t offset;     /* element offset in the flat buffers */
     bool frozen;        /* optimizers skip it; its gradient is still computed */
 } hg_param;
@@ -21,14 +21,14 @@ typedef struct hg_params {
     int64_t numel, capacity;
     hg_param *items;
     int n, cap;
-    arena *meta;        /* names and tensor headers */
+    hg_arena *meta;     /* names and tensor headers */
 } hg_params;
 
 /* capacity: elements to reserve (0 = 1<<28). */
 hg_params *hg_params_new(hg_dtype dt, int64_t capacity);
 void hg_params_free(hg_params *p);
 /* A new zero-initialised parameter that requires grad. NULL if the name is taken. */
-tensor *hg_param_new(hg_params *p, const char *name, int ndim, const int64_t *shape);
+hg_tensor *hg_param_new(hg_params *p, const char *name, int ndim, const int64_t *shape);
 hg_param *hg_params_find(const hg_params *p, const char *name);
 void hg_params_zero_grad(hg_params *p);
 int hg_params_freeze(hg_params *p, const char *prefix, bool frozen); /* by name prefix; count */

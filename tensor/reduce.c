@@ -41,7 +41,7 @@ static reduce_params *reduce_params_new(hg_ctx *c, hg_axis3 s, double scale) {
 }
 
 /* Output of reducing `axis` of a (checks included); fills *s. NULL on error. */
-static tensor *axis_out(hg_ctx *c, const char *op, tensor *a, int *axis, bool keepdim, hg_axis3 *s) {
+static hg_tensor *axis_out(hg_ctx *c, const char *op, hg_tensor *a, int *axis, bool keepdim, hg_axis3 *s) {
     if (!a) return NULL;
     int ax = hg_norm_axis(op, a, *axis);
     if (ax < 0) return NULL;
@@ -56,11 +56,11 @@ static tensor *axis_out(hg_ctx *c, const char *op, tensor *a, int *axis, bool ke
 /* ---- sum / mean ------------------------------------------------------------------------ */
 
 /* out = scale * sum_i a_i, shape () */
-static tensor *sum_all(hg_ctx *c, tensor *a, bool mean) {
+static hg_tensor *sum_all(hg_ctx *c, hg_tensor *a, bool mean) {
     if (!a) return NULL;
     double scale = mean ? 1.0 / (double)a->numel : 1.0; /* mean of nothing is NaN, as torch */
     reduce_params *p = reduce_params_new(c, (hg_axis3){1, a->numel, 1}, scale);
-    tensor *out = p ? hg_out(c, a->dtype, 0, NULL) : NULL;
+    hg_tensor *out = p ? hg_out(c, a->dtype, 0, NULL) : NULL;
     if (!out) return NULL;
     double total = 0;
     HG_DISPATCH(a->dtype, {
@@ -69,13 +69,13 @@ static tensor *sum_all(hg_ctx *c, tensor *a, bool mean) {
         HG_DET_SUM(n, n > HG_PAR_MIN, i, total, { acc += X[i]; });
         *(real *)out->data = (real)(total * scale);
     });
-    return hg_record(c, HG_OP_SUM, out, 1, (tensor *[]){a}, p);
+    return hg_record(c, HG_OP_SUM, out, 1, (hg_tensor *[]){a}, p);
 }
-tensor *hg_sum(hg_ctx *c, tensor *a) { return sum_all(c, a, false); }
-tensor *hg_mean(hg_ctx *c, tensor *a) { return sum_all(c, a, true); }
+hg_tensor *hg_sum(hg_ctx *c, hg_tensor *a) { return sum_all(c, a, false); }
+hg_tensor *hg_mean(hg_ctx *c, hg_tensor *a) { return sum_all(c, a, true); }
 /* d(scale sum a) / da_i = scale */
 void hg_sum_backward(hg_ctx *c, hg_node *n) {
-    tensor *ga = hg_grad(c, n->in[0]);
+    hg_tensor *ga = hg_grad(c, n->in[0]);
     if (!ga) return;
     const reduce_params *p = n->params;
     HG_DISPATCH(ga->dtype, {
@@ -86,9 +86,9 @@ void hg_sum_backward(hg_ctx *c, hg_node *n) {
 }
 
 /* out[o, i] = scale * sum_k a[o, k, i] */
-static tensor *sum_axis(hg_ctx *c, const char *op, tensor *a, int axis, bool keepdim, bool mean) {
+static hg_tensor *sum_axis(hg_ctx *c, const char *op, hg_tensor *a, int axis, bool keepdim, bool mean) {
     hg_axis3 s;
-    tensor *out = axis_out(c, op, a, &axis, keepdim, &s);
+    hg_tensor *out = axis_out(c, op, a, &axis, keepdim, &s);
     if (!out) return NULL;
     double scale = mean ? 1.0 / (double)s.n : 1.0;
     reduce_params *p = reduce_params_new(c, s, scale);
@@ -105,17 +105,17 @@ static tensor *sum_axis(hg_ctx *c, const char *op, tensor *a, int axis, bool kee
             for (int64_t i = 0; i < w; i++) Y[o * s.inner + i0 + i] = (real)(acc[i] * scale);
         });
     });
-    return hg_record(c, HG_OP_SUM_AXIS, out, 1, (tensor *[]){a}, p);
+    return hg_record(c, HG_OP_SUM_AXIS, out, 1, (hg_tensor *[]){a}, p);
 }
-tensor *hg_sum_axis(hg_ctx *c, tensor *a, int axis, bool keepdim) {
+hg_tensor *hg_sum_axis(hg_ctx *c, hg_tensor *a, int axis, bool keepdim) {
     return sum_axis(c, "sum_axis", a, axis, keepdim, false);
 }
-tensor *hg_mean_axis(hg_ctx *c, tensor *a, int axis, bool keepdim) {
+hg_tensor *hg_mean_axis(hg_ctx *c, hg_tensor *a, int axis, bool keepdim) {
     return sum_axis(c, "mean_axis", a, axis, keepdim, true);
 }
 /* d out[o, i] / d a[o, k, i] = scale: the gradient is spread back along the axis */
 void hg_sum_axis_backward(hg_ctx *c, hg_node *n) {
-    tensor *ga = hg_grad(c, n->in[0]);
+    hg_tensor *ga = hg_grad(c, n->in[0]);
     if (!ga) return;
     const reduce_params *p = n->params;
     const hg_axis3 s = p->s;
@@ -137,10 +137,10 @@ void hg_sum_axis_backward(hg_ctx *c, hg_node *n) {
 
 /* out[o, i] = max_k (or min_k) a[o, k, i]; the first extremum wins a tie, a NaN wins always
  * (as torch); its index is kept for the backward. */
-static tensor *maxmin(hg_ctx *c, const char *op, hg_op id, tensor *a, hg_axis3 s, tensor *out) {
+static hg_tensor *maxmin(hg_ctx *c, const char *op, hg_op id, hg_tensor *a, hg_axis3 s, hg_tensor *out) {
     if (s.n == 0) {
         char b[96];
-        hg_fail("%s: cannot reduce an empty axis (shape %s)", op, tensor_shape_str(a, b, sizeof b));
+        hg_fail("%s: cannot reduce an empty axis (shape %s)", op, hg_tensor_shape_str(a, b, sizeof b));
         return NULL;
     }
     reduce_params *p = reduce_params_new(c, s, 1);
@@ -170,30 +170,30 @@ static tensor *maxmin(hg_ctx *c, const char *op, hg_op id, tensor *a, hg_axis3 s
             }
         });
     });
-    return hg_record(c, id, out, 1, (tensor *[]){a}, p);
+    return hg_record(c, id, out, 1, (hg_tensor *[]){a}, p);
 }
 
-static tensor *maxmin_axis(hg_ctx *c, const char *op, hg_op id, tensor *a, int axis, bool keepdim) {
+static hg_tensor *maxmin_axis(hg_ctx *c, const char *op, hg_op id, hg_tensor *a, int axis, bool keepdim) {
     hg_axis3 s;
-    tensor *out = axis_out(c, op, a, &axis, keepdim, &s);
+    hg_tensor *out = axis_out(c, op, a, &axis, keepdim, &s);
     return out ? maxmin(c, op, id, a, s, out) : NULL;
 }
-static tensor *maxmin_all(hg_ctx *c, const char *op, hg_op id, tensor *a) {
+static hg_tensor *maxmin_all(hg_ctx *c, const char *op, hg_op id, hg_tensor *a) {
     if (!a) return NULL;
-    tensor *out = hg_out(c, a->dtype, 0, NULL);
+    hg_tensor *out = hg_out(c, a->dtype, 0, NULL);
     return out ? maxmin(c, op, id, a, (hg_axis3){1, a->numel, 1}, out) : NULL;
 }
-tensor *hg_max_axis(hg_ctx *c, tensor *a, int axis, bool keepdim) {
+hg_tensor *hg_max_axis(hg_ctx *c, hg_tensor *a, int axis, bool keepdim) {
     return maxmin_axis(c, "max_axis", HG_OP_MAX_AXIS, a, axis, keepdim);
 }
-tensor *hg_min_axis(hg_ctx *c, tensor *a, int axis, bool keepdim) {
+hg_tensor *hg_min_axis(hg_ctx *c, hg_tensor *a, int axis, bool keepdim) {
     return maxmin_axis(c, "min_axis", HG_OP_MIN_AXIS, a, axis, keepdim);
 }
-tensor *hg_max(hg_ctx *c, tensor *a) { return maxmin_all(c, "max", HG_OP_MAX_AXIS, a); }
-tensor *hg_min(hg_ctx *c, tensor *a) { return maxmin_all(c, "min", HG_OP_MIN_AXIS, a); }
+hg_tensor *hg_max(hg_ctx *c, hg_tensor *a) { return maxmin_all(c, "max", HG_OP_MAX_AXIS, a); }
+hg_tensor *hg_min(hg_ctx *c, hg_tensor *a) { return maxmin_all(c, "min", HG_OP_MIN_AXIS, a); }
 /* d out[o, i] = d a[o, arg[o, i], i]: the whole gradient goes to the chosen element */
 void hg_maxmin_axis_backward(hg_ctx *c, hg_node *n) {
-    tensor *ga = hg_grad(c, n->in[0]);
+    hg_tensor *ga = hg_grad(c, n->in[0]);
     if (!ga) return;
     const reduce_params *p = n->params;
     const hg_axis3 s = p->s;
@@ -225,13 +225,13 @@ void hg_maxmin_axis_backward(hg_ctx *c, hg_node *n) {
     } while (0)
 
 /* y[o, k, i] = exp(x[o, k, i] - m) / sum_j exp(x[o, j, i] - m) */
-tensor *hg_softmax(hg_ctx *c, tensor *a, int axis) {
+hg_tensor *hg_softmax(hg_ctx *c, hg_tensor *a, int axis) {
     if (!a) return NULL;
     int ax = hg_norm_axis("softmax", a, axis);
     if (ax < 0) return NULL;
     hg_axis3 s = hg_axis_split(a, ax);
     reduce_params *p = reduce_params_new(c, s, 1);
-    tensor *out = p ? hg_out(c, a->dtype, a->ndim, a->shape) : NULL;
+    hg_tensor *out = p ? hg_out(c, a->dtype, a->ndim, a->shape) : NULL;
     if (!out) return NULL;
     HG_DISPATCH(a->dtype, {
         const real *X = a->data;
@@ -254,11 +254,11 @@ tensor *hg_softmax(hg_ctx *c, tensor *a, int axis) {
             }
         });
     });
-    return hg_record(c, HG_OP_SOFTMAX, out, 1, (tensor *[]){a}, p);
+    return hg_record(c, HG_OP_SOFTMAX, out, 1, (hg_tensor *[]){a}, p);
 }
 /* dy_k = y_k (dx_k - sum_j y_j dx_j), so dL/dx_k = y_k (g_k - sum_j g_j y_j) */
 void hg_softmax_backward(hg_ctx *c, hg_node *n) {
-    tensor *ga = hg_grad(c, n->in[0]);
+    hg_tensor *ga = hg_grad(c, n->in[0]);
     if (!ga) return;
     const hg_axis3 s = ((const reduce_params *)n->params)->s;
     HG_DISPATCH(ga->dtype, {
@@ -279,9 +279,9 @@ void hg_softmax_backward(hg_ctx *c, hg_node *n) {
 }
 
 /* out[o, i] = m + log sum_k exp(a[o, k, i] - m) */
-tensor *hg_logsumexp(hg_ctx *c, tensor *a, int axis, bool keepdim) {
+hg_tensor *hg_logsumexp(hg_ctx *c, hg_tensor *a, int axis, bool keepdim) {
     hg_axis3 s;
-    tensor *out = axis_out(c, "logsumexp", a, &axis, keepdim, &s);
+    hg_tensor *out = axis_out(c, "logsumexp", a, &axis, keepdim, &s);
     if (!out) return NULL;
     reduce_params *p = reduce_params_new(c, s, 1);
     if (!p) return NULL;
@@ -299,11 +299,11 @@ tensor *hg_logsumexp(hg_ctx *c, tensor *a, int axis, bool keepdim) {
             for (int64_t i = 0; i < w; i++) Y[o * s.inner + i0 + i] = (real)(m[i] + log(sum[i]));
         });
     });
-    return hg_record(c, HG_OP_LOGSUMEXP, out, 1, (tensor *[]){a}, p);
+    return hg_record(c, HG_OP_LOGSUMEXP, out, 1, (hg_tensor *[]){a}, p);
 }
 /* d logsumexp / d a_k = exp(a_k - out) = softmax_k */
 void hg_logsumexp_backward(hg_ctx *c, hg_node *n) {
-    tensor *ga = hg_grad(c, n->in[0]);
+    hg_tensor *ga = hg_grad(c, n->in[0]);
     if (!ga) return;
     const hg_axis3 s = ((const reduce_params *)n->params)->s;
     HG_DISPATCH(ga->dtype, {

@@ -48,10 +48,10 @@ void hg_rng_shuffle(hg_rng *r, int64_t *v, int64_t n) {
     }
 }
 
-void tensor_uniform(tensor *t, hg_rng *r, double lo, double hi) {
-    for (int64_t i = 0; i < t->numel; i++) tensor_set(t, i, lo + (hi - lo) * hg_rng_uniform(r));
+void hg_tensor_uniform(hg_tensor *t, hg_rng *r, double lo, double hi) {
+    for (int64_t i = 0; i < t->numel; i++) hg_tensor_set(t, i, lo + (hi - lo) * hg_rng_uniform(r));
 }
 
-void tensor_normal(tensor *t, hg_rng *r, double mean, double std) {
-    for (int64_t i = 0; i < t->numel; i++) tensor_set(t, i, mean + std * hg_rng_normal(r));
+void hg_tensor_normal(hg_tensor *t, hg_rng *r, double mean, double std) {
+    for (int64_t i = 0; i < t->numel; i++) hg_tensor_set(t, i, mean + std * hg_rng_normal(r));
 }

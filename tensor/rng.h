@@ -16,7 +16,7 @@ bool hg_rng_bernoulli(hg_rng *r, double p);   /* true with probability p */
 uint64_t hg_rng_below(hg_rng *r, uint64_t n); /* uniform integer in [0, n), unbiased */
 void hg_rng_shuffle(hg_rng *r, int64_t *v, int64_t n);
 
-void tensor_uniform(tensor *t, hg_rng *r, double lo, double hi);
-void tensor_normal(tensor *t, hg_rng *r, double mean, double std);
+void hg_tensor_uniform(hg_tensor *t, hg_rng *r, double lo, double hi);
+void hg_tensor_normal(hg_tensor *t, hg_rng *r, double mean, double std);
 
 #endif

@@ -8,12 +8,12 @@
 #include "op.h"
 #include <string.h>
 
-static size_t bytes_of(const tensor *t, int64_t elems) { return (size_t)elems * hg_dtype_size(t->dtype); }
+static size_t bytes_of(const hg_tensor *t, int64_t elems) { return (size_t)elems * hg_dtype_size(t->dtype); }
 
 /* ---- reshape -------------------------------------------------------------------------- */
 
 /* A view of a with another shape of the same size; one dim may be -1 (inferred). */
-tensor *hg_reshape(hg_ctx *c, tensor *a, int ndim, const int64_t *shape) {
+hg_tensor *hg_reshape(hg_ctx *c, hg_tensor *a, int ndim, const int64_t *shape) {
     if (!a) return NULL;
     char sa[96];
     if (ndim < 0 || ndim > HG_MAX_DIMS) {
@@ -34,23 +34,23 @@ tensor *hg_reshape(hg_ctx *c, tensor *a, int ndim, const int64_t *shape) {
     if (infer >= 0) {
         if (known == 0 || a->numel % known) {
             hg_fail("reshape: cannot infer dim %d: %s has %lld elements", infer,
-                    tensor_shape_str(a, sa, sizeof sa), (long long)a->numel);
+                    hg_tensor_shape_str(a, sa, sizeof sa), (long long)a->numel);
             return NULL;
         }
         s[infer] = a->numel / known;
         known *= s[infer];
     }
     if (known != a->numel) {
-        hg_fail("reshape: %s has %lld elements, the new shape %lld", tensor_shape_str(a, sa, sizeof sa),
+        hg_fail("reshape: %s has %lld elements, the new shape %lld", hg_tensor_shape_str(a, sa, sizeof sa),
                 (long long)a->numel, (long long)known);
         return NULL;
     }
-    tensor *out = tensor_wrap(c->step, a->dtype, ndim, s, a->data);
-    return hg_record(c, HG_OP_RESHAPE, out, 1, (tensor *[]){a}, NULL);
+    hg_tensor *out = hg_tensor_wrap(c->step, a->dtype, ndim, s, a->data);
+    return hg_record(c, HG_OP_RESHAPE, out, 1, (hg_tensor *[]){a}, NULL);
 }
 /* The same elements in the same order: the gradient is the output's, reshaped. */
 void hg_reshape_backward(hg_ctx *c, hg_node *n) {
-    tensor *ga = hg_grad(c, n->in[0]);
+    hg_tensor *ga = hg_grad(c, n->in[0]);
     if (!ga) return;
     HG_DISPATCH(ga->dtype, {
         const real *G = n->out->grad->data;
@@ -64,7 +64,7 @@ void hg_reshape_backward(hg_ctx *c, hg_node *n) {
 /* Output dim d reads input dim perm[d]; the plan walks the input with permuted strides. */
 typedef struct permute_params { hg_plan plan; } permute_params;
 
-tensor *hg_permute(hg_ctx *c, tensor *a, const int *perm) {
+hg_tensor *hg_permute(hg_ctx *c, hg_tensor *a, const int *perm) {
     if (!a) return NULL;
     int nd = a->ndim;
     int64_t astride[HG_MAX_DIMS], shape[HG_MAX_DIMS], st[1][HG_MAX_DIMS];
@@ -75,7 +75,7 @@ tensor *hg_permute(hg_ctx *c, tensor *a, const int *perm) {
         if (p < 0 || p >= nd || seen[p]) {
             char sa[96];
             hg_fail("permute: entry %d (%d) of the permutation is %s for shape %s", d, perm[d],
-                    p < 0 || p >= nd ? "out of range" : "repeated", tensor_shape_str(a, sa, sizeof sa));
+                    p < 0 || p >= nd ? "out of range" : "repeated", hg_tensor_shape_str(a, sa, sizeof sa));
             return NULL;
         }
         seen[p] = true;
@@ -83,7 +83,7 @@ tensor *hg_permute(hg_ctx *c, tensor *a, const int *perm) {
         st[0][d] = astride[p];
     }
     permute_params *pp = hg_alloc(c, sizeof *pp);
-    tensor *out = pp ? hg_out(c, a->dtype, nd, shape) : NULL;
+    hg_tensor *out = pp ? hg_out(c, a->dtype, nd, shape) : NULL;
     if (!out) return NULL;
     hg_plan_init(&pp->plan, nd, shape, 1, (const int64_t(*)[HG_MAX_DIMS])st);
     HG_DISPATCH(a->dtype, {
@@ -94,11 +94,11 @@ tensor *hg_permute(hg_ctx *c, tensor *a, const int *perm) {
             for (int64_t j = 0; j < len; j++) O[o0 + j] = x[j * st[0]];
         });
     });
-    return hg_record(c, HG_OP_PERMUTE, out, 1, (tensor *[]){a}, pp);
+    return hg_record(c, HG_OP_PERMUTE, out, 1, (hg_tensor *[]){a}, pp);
 }
 /* Each output element came from one input element: send its gradient back there. */
 void hg_permute_backward(hg_ctx *c, hg_node *n) {
-    tensor *ga = hg_grad(c, n->in[0]);
+    hg_tensor *ga = hg_grad(c, n->in[0]);
     if (ga) hg_plan_accumulate(&((const permute_params *)n->params)->plan, 0, n->out->grad, ga);
 }
 
@@ -107,7 +107,7 @@ void hg_permute_backward(hg_ctx *c, hg_node *n) {
 typedef struct slice_params { hg_axis3 s; int64_t start, len; } slice_params;
 
 /* a[..., start:stop, ...] along axis; negative bounds count from the end. */
-tensor *hg_slice(hg_ctx *c, tensor *a, int axis, int64_t start, int64_t stop) {
+hg_tensor *hg_slice(hg_ctx *c, hg_tensor *a, int axis, int64_t start, int64_t stop) {
     if (!a) return NULL;
     int ax = hg_norm_axis("slice", a, axis);
     if (ax < 0) return NULL;
@@ -116,7 +116,7 @@ tensor *hg_slice(hg_ctx *c, tensor *a, int axis, int64_t start, int64_t stop) {
     if (lo < 0 || hi > size || lo > hi) {
         char sa[96];
         hg_fail("slice: [%lld, %lld) out of range for axis %d of %s", (long long)start, (long long)stop,
-                axis, tensor_shape_str(a, sa, sizeof sa));
+                axis, hg_tensor_shape_str(a, sa, sizeof sa));
         return NULL;
     }
     slice_params *p = hg_alloc(c, sizeof *p);
@@ -126,9 +126,9 @@ tensor *hg_slice(hg_ctx *c, tensor *a, int axis, int64_t start, int64_t stop) {
     memcpy(shape, a->shape, sizeof shape);
     shape[ax] = hi - lo;
     const hg_axis3 s = p->s;
-    tensor *out;
+    hg_tensor *out;
     if (s.outer == 1) { /* one contiguous block: a view */
-        out = tensor_wrap(c->step, a->dtype, a->ndim, shape, (char *)a->data + bytes_of(a, lo * s.inner));
+        out = hg_tensor_wrap(c->step, a->dtype, a->ndim, shape, (char *)a->data + bytes_of(a, lo * s.inner));
     } else {
         out = hg_out(c, a->dtype, a->ndim, shape);
         if (!out) return NULL;
@@ -136,11 +136,11 @@ tensor *hg_slice(hg_ctx *c, tensor *a, int axis, int64_t start, int64_t stop) {
         for (int64_t o = 0; o < s.outer; o++)
             memcpy((char *)out->data + (size_t)o * row, (char *)a->data + bytes_of(a, (o * s.n + lo) * s.inner), row);
     }
-    return hg_record(c, HG_OP_SLICE, out, 1, (tensor *[]){a}, p);
+    return hg_record(c, HG_OP_SLICE, out, 1, (hg_tensor *[]){a}, p);
 }
 /* out[o, k, i] = a[o, start + k, i]: add the gradient into that window of a's gradient */
 void hg_slice_backward(hg_ctx *c, hg_node *n) {
-    tensor *ga = hg_grad(c, n->in[0]);
+    hg_tensor *ga = hg_grad(c, n->in[0]);
     if (!ga) return;
     const slice_params *p = n->params;
     const hg_axis3 s = p->s;
@@ -155,7 +155,7 @@ void hg_slice_backward(hg_ctx *c, hg_node *n) {
     });
 }
 
-int hg_split(hg_ctx *c, tensor *a, int axis, int n, const int64_t *sizes, tensor **out) {
+int hg_split(hg_ctx *c, hg_tensor *a, int axis, int n, const int64_t *sizes, hg_tensor **out) {
     for (int i = 0; i < n; i++) out[i] = NULL;
     if (!a) return -1;
     int ax = hg_norm_axis("split", a, axis);
@@ -168,7 +168,7 @@ int hg_split(hg_ctx *c, tensor *a, int axis, int n, const int64_t *sizes, tensor
     if (n < 1 || total != a->shape[ax]) {
         char sa[96];
         return hg_fail("split: %d pieces of total size %lld do not cover axis %d of %s", n,
-                       (long long)total, axis, tensor_shape_str(a, sa, sizeof sa));
+                       (long long)total, axis, hg_tensor_shape_str(a, sa, sizeof sa));
     }
     /* Each piece is a slice (its own node), so pieces are used or dropped independently. */
     for (int i = 0, start = 0; i < n; start += (int)sizes[i], i++) {
@@ -183,10 +183,10 @@ int hg_split(hg_ctx *c, tensor *a, int axis, int n, const int64_t *sizes, tensor
 /* The output seen around the axis; input i occupies [offset_i, offset_i + n_i) of it. */
 typedef struct concat_params { int axis; hg_axis3 s; } concat_params;
 
-tensor *hg_concat(hg_ctx *c, int n, tensor *const *ts, int axis) {
+hg_tensor *hg_concat(hg_ctx *c, int n, hg_tensor *const *ts, int axis) {
     if (n < 1) { hg_fail("concat: needs at least one tensor, got %d", n); return NULL; }
     for (int i = 0; i < n; i++) if (!ts[i]) return NULL;
-    const tensor *t0 = ts[0];
+    const hg_tensor *t0 = ts[0];
     int ax = hg_norm_axis("concat", t0, axis);
     if (ax < 0) return NULL;
     int64_t shape[HG_MAX_DIMS];
@@ -199,13 +199,13 @@ tensor *hg_concat(hg_ctx *c, int n, tensor *const *ts, int axis) {
         if (!ok) {
             char s0[96], si[96];
             hg_fail("concat: tensor %d has shape %s, tensor 0 %s: only axis %d may differ", i,
-                    tensor_shape_str(ts[i], si, sizeof si), tensor_shape_str(t0, s0, sizeof s0), axis);
+                    hg_tensor_shape_str(ts[i], si, sizeof si), hg_tensor_shape_str(t0, s0, sizeof s0), axis);
             return NULL;
         }
         shape[ax] += ts[i]->shape[ax];
     }
     concat_params *p = hg_alloc(c, sizeof *p);
-    tensor *out = p ? hg_out(c, t0->dtype, t0->ndim, shape) : NULL;
+    hg_tensor *out = p ? hg_out(c, t0->dtype, t0->ndim, shape) : NULL;
     if (!out) return NULL;
     *p = (concat_params){ax, hg_axis_split(out, ax)};
     const hg_axis3 s = p->s;
@@ -228,7 +228,7 @@ void hg_concat_backward(hg_ctx *c, hg_node *n) {
     for (int i = 0; i < n->n_in; i++) {
         int64_t ni = n->in[i]->shape[p->axis], row = ni * s.inner, start = at;
         at += ni;
-        tensor *gi = hg_grad(c, n->in[i]);
+        hg_tensor *gi = hg_grad(c, n->in[i]);
         if (!gi) continue;
         HG_DISPATCH(gi->dtype, {
             const real *G = n->out->grad->data;
@@ -246,11 +246,11 @@ void hg_concat_backward(hg_ctx *c, hg_node *n) {
 typedef struct expand_params { hg_plan plan; } expand_params;
 
 /* a broadcast to shape (numpy rules; -1 keeps a's size), materialised. */
-tensor *hg_expand(hg_ctx *c, tensor *a, int ndim, const int64_t *shape) {
+hg_tensor *hg_expand(hg_ctx *c, hg_tensor *a, int ndim, const int64_t *shape) {
     if (!a) return NULL;
     char sa[96];
     if (ndim < a->ndim || ndim > HG_MAX_DIMS) {
-        hg_fail("expand: cannot expand %s to %d dims", tensor_shape_str(a, sa, sizeof sa), ndim);
+        hg_fail("expand: cannot expand %s to %d dims", hg_tensor_shape_str(a, sa, sizeof sa), ndim);
         return NULL;
     }
     int64_t s[HG_MAX_DIMS];
@@ -260,13 +260,13 @@ tensor *hg_expand(hg_ctx *c, tensor *a, int ndim, const int64_t *shape) {
         if (s[d] == -1 && td >= 0) s[d] = a->shape[td];
         bool ok = s[d] >= 0 && (td < 0 || a->shape[td] == s[d] || a->shape[td] == 1);
         if (!ok) {
-            hg_fail("expand: cannot expand %s to size %lld in dim %d", tensor_shape_str(a, sa, sizeof sa),
+            hg_fail("expand: cannot expand %s to size %lld in dim %d", hg_tensor_shape_str(a, sa, sizeof sa),
                     (long long)shape[d], d);
             return NULL;
         }
     }
     expand_params *p = hg_alloc(c, sizeof *p);
-    tensor *out = p ? hg_out(c, a->dtype, ndim, s) : NULL;
+    hg_tensor *out = p ? hg_out(c, a->dtype, ndim, s) : NULL;
     if (!out) return NULL;
     hg_plan_bcast(&p->plan, 1, &a, ndim, s);
     HG_DISPATCH(a->dtype, {
@@ -277,11 +277,11 @@ tensor *hg_expand(hg_ctx *c, tensor *a, int ndim, const int64_t *shape) {
             for (int64_t j = 0; j < len; j++) O[o0 + j] = x[j * st[0]];
         });
     });
-    return hg_record(c, HG_OP_EXPAND, out, 1, (tensor *[]){a}, p);
+    return hg_record(c, HG_OP_EXPAND, out, 1, (hg_tensor *[]){a}, p);
 }
 /* Every copy of an element passes its gradient back: sum over the broadcast dims. */
 void hg_expand_backward(hg_ctx *c, hg_node *n) {
-    tensor *ga = hg_grad(c, n->in[0]);
+    hg_tensor *ga = hg_grad(c, n->in[0]);
     if (ga) hg_plan_accumulate(&((const expand_params *)n->params)->plan, 0, n->out->grad, ga);
 }
 
@@ -294,14 +294,14 @@ typedef struct index_params {
     int64_t n_out;   /* scatter_add: size of the output axis */
 } index_params;
 
-static index_params *index_params_new(hg_ctx *c, const char *op, const tensor *a, int ax,
+static index_params *index_params_new(hg_ctx *c, const char *op, const hg_tensor *a, int ax,
                                       const int64_t *idx, int64_t n, int64_t bound) {
     if (n < 0 || (n > 0 && !idx)) { hg_fail("%s: %lld indices given", op, (long long)n); return NULL; }
     for (int64_t k = 0; k < n; k++)
         if (idx[k] < 0 || idx[k] >= bound) {
             char sa[96];
             hg_fail("%s: index %lld (entry %lld) out of range [0, %lld) for axis %d of %s", op,
-                    (long long)idx[k], (long long)k, (long long)bound, ax, tensor_shape_str(a, sa, sizeof sa));
+                    (long long)idx[k], (long long)k, (long long)bound, ax, hg_tensor_shape_str(a, sa, sizeof sa));
             return NULL;
         }
     index_params *p = hg_alloc(c, sizeof *p);
@@ -313,7 +313,7 @@ static index_params *index_params_new(hg_ctx *c, const char *op, const tensor *a
 }
 
 /* out[o, k, i] = a[o, idx[k], i] */
-tensor *hg_index_select(hg_ctx *c, tensor *a, int axis, const int64_t *idx, int64_t n) {
+hg_tensor *hg_index_select(hg_ctx *c, hg_tensor *a, int axis, const int64_t *idx, int64_t n) {
     if (!a) return NULL;
     int ax = hg_norm_axis("index_select", a, axis);
     if (ax < 0) return NULL;
@@ -322,7 +322,7 @@ tensor *hg_index_select(hg_ctx *c, tensor *a, int axis, const int64_t *idx, int6
     int64_t shape[HG_MAX_DIMS];
     memcpy(shape, a->shape, sizeof shape);
     shape[ax] = n;
-    tensor *out = hg_out(c, a->dtype, a->ndim, shape);
+    hg_tensor *out = hg_out(c, a->dtype, a->ndim, shape);
     if (!out) return NULL;
     const hg_axis3 s = p->s;
     size_t row = bytes_of(a, s.inner);
@@ -331,11 +331,11 @@ tensor *hg_index_select(hg_ctx *c, tensor *a, int axis, const int64_t *idx, int6
         int64_t o = e / n, k = e % n;
         memcpy((char *)out->data + (size_t)e * row, (char *)a->data + (size_t)(o * s.n + ix[k]) * row, row);
     });
-    return hg_record(c, HG_OP_INDEX_SELECT, out, 1, (tensor *[]){a}, p);
+    return hg_record(c, HG_OP_INDEX_SELECT, out, 1, (hg_tensor *[]){a}, p);
 }
 /* ga[o, idx[k], i] += g[o, k, i]; repeated indices add up, so only whole o run in parallel */
 void hg_index_select_backward(hg_ctx *c, hg_node *n) {
-    tensor *ga = hg_grad(c, n->in[0]);
+    hg_tensor *ga = hg_grad(c, n->in[0]);
     if (!ga) return;
     const index_params *p = n->params;
     const hg_axis3 s = p->s;
@@ -355,7 +355,7 @@ void hg_index_select_backward(hg_ctx *c, hg_node *n) {
 }
 
 /* out = zeros (axis size n_out); out[o, idx[k], i] += a[o, k, i] for k < a.shape[axis] */
-tensor *hg_scatter_add(hg_ctx *c, tensor *a, int axis, const int64_t *idx, int64_t n_out) {
+hg_tensor *hg_scatter_add(hg_ctx *c, hg_tensor *a, int axis, const int64_t *idx, int64_t n_out) {
     if (!a) return NULL;
     int ax = hg_norm_axis("scatter_add", a, axis);
     if (ax < 0) return NULL;
@@ -365,7 +365,7 @@ tensor *hg_scatter_add(hg_ctx *c, tensor *a, int axis, const int64_t *idx, int64
     int64_t shape[HG_MAX_DIMS];
     memcpy(shape, a->shape, sizeof shape);
     shape[ax] = n_out;
-    tensor *out = tensor_zeros(c->step, a->dtype, a->ndim, shape);
+    hg_tensor *out = hg_tensor_zeros(c->step, a->dtype, a->ndim, shape);
     if (!out) return NULL;
     const hg_axis3 s = p->s;
     const int64_t *ix = p->idx;
@@ -381,11 +381,11 @@ tensor *hg_scatter_add(hg_ctx *c, tensor *a, int axis, const int64_t *idx, int64
                 for (int64_t i = 0; i < s.inner; i++) d[i] += x[i];
             }
     });
-    return hg_record(c, HG_OP_SCATTER_ADD, out, 1, (tensor *[]){a}, p);
+    return hg_record(c, HG_OP_SCATTER_ADD, out, 1, (hg_tensor *[]){a}, p);
 }
 /* a[o, k, i] went into out[o, idx[k], i]: ga[o, k, i] += g[o, idx[k], i] */
 void hg_scatter_add_backward(hg_ctx *c, hg_node *n) {
-    tensor *ga = hg_grad(c, n->in[0]);
+    hg_tensor *ga = hg_grad(c, n->in[0]);
     if (!ga) return;
     const index_params *p = n->params;
     const hg_axis3 s = p->s;
@@ -408,7 +408,7 @@ typedef struct gather_params { hg_plan plan; int64_t *idx, axis_stride; } gather
 
 /* out[..., j, ...] = a[..., idx[..., j, ...], ...] along axis (torch.gather); idx has out's
  * shape, which may be smaller than a's in the other dims too. */
-tensor *hg_gather(hg_ctx *c, tensor *a, int axis, const int64_t *idx, int ndim, const int64_t *shape) {
+hg_tensor *hg_gather(hg_ctx *c, hg_tensor *a, int axis, const int64_t *idx, int ndim, const int64_t *shape) {
     if (!a) return NULL;
     int ax = hg_norm_axis("gather", a, axis);
     if (ax < 0) return NULL;
@@ -417,7 +417,7 @@ tensor *hg_gather(hg_ctx *c, tensor *a, int axis, const int64_t *idx, int ndim, 
     for (int d = 0; ok && d < ndim; d++) ok = shape[d] >= 0 && (d == ax || shape[d] <= a->shape[d]);
     if (!ok) {
         hg_fail("gather: index shape must have %d dims, none larger than %s outside axis %d", a->ndim,
-                tensor_shape_str(a, sa, sizeof sa), axis);
+                hg_tensor_shape_str(a, sa, sizeof sa), axis);
         return NULL;
     }
     int64_t n = hg_numel(ndim, shape);
@@ -425,12 +425,12 @@ tensor *hg_gather(hg_ctx *c, tensor *a, int axis, const int64_t *idx, int ndim, 
         if (idx[e] < 0 || idx[e] >= a->shape[ax]) {
             hg_fail("gather: index %lld (entry %lld) out of range [0, %lld) for axis %d of %s",
                     (long long)idx[e], (long long)e, (long long)a->shape[ax], axis,
-                    tensor_shape_str(a, sa, sizeof sa));
+                    hg_tensor_shape_str(a, sa, sizeof sa));
             return NULL;
         }
     gather_params *p = hg_alloc(c, sizeof *p);
     int64_t *copy = p ? hg_alloc(c, sizeof *copy * (size_t)(n ? n : 1)) : NULL;
-    tensor *out = copy ? hg_out(c, a->dtype, ndim, shape) : NULL;
+    hg_tensor *out = copy ? hg_out(c, a->dtype, ndim, shape) : NULL;
     if (!out) return NULL;
     if (n) memcpy(copy, idx, sizeof *copy * (size_t)n);
     int64_t st[1][HG_MAX_DIMS];
@@ -447,12 +447,12 @@ tensor *hg_gather(hg_ctx *c, tensor *a, int axis, const int64_t *idx, int ndim, 
             for (int64_t j = 0; j < len; j++) O[o0 + j] = A[off[0] + j * st[0] + copy[o0 + j] * as];
         });
     });
-    return hg_record(c, HG_OP_GATHER, out, 1, (tensor *[]){a}, p);
+    return hg_record(c, HG_OP_GATHER, out, 1, (hg_tensor *[]){a}, p);
 }
 /* Each output element's gradient goes back to the element it was read from (serial: two
  * outputs may have read the same element). */
 void hg_gather_backward(hg_ctx *c, hg_node *n) {
-    tensor *ga = hg_grad(c, n->in[0]);
+    hg_tensor *ga = hg_grad(c, n->in[0]);
     if (!ga) return;
     const gather_params *p = n->params;
     const int64_t *ix = p->idx, as = p->axis_stride;

@@ -25,20 +25,20 @@ typedef enum { HG_F32 = 0, HG_F64 = 1 } hg_dtype;
 
 typedef struct hg_node hg_node;
 
-typedef struct tensor {
+typedef struct hg_tensor {
     int ndim;
     int64_t shape[HG_MAX_DIMS];
     int64_t numel;
     hg_dtype dtype;
     void *data;          /* numel elements of dtype */
-    struct tensor *grad; /* same shape and dtype; NULL until a gradient reaches it */
+    struct hg_tensor *grad; /* same shape and dtype; NULL until a gradient reaches it */
     bool requires_grad;
     hg_node *node;       /* op that produced it (NULL for leaves and constants) */
-} tensor;
+} hg_tensor;
 
 typedef struct hg_ctx {
-    arena *step;         /* outputs, gradients of intermediates, graph nodes */
-    arena *scratch;      /* temporaries inside one kernel: mark ... release */
+    hg_arena *step;      /* outputs, gradients of intermediates, graph nodes */
+    hg_arena *scratch;   /* temporaries inside one kernel: mark ... release */
     hg_node *tape;       /* last recorded node; nodes link backwards */
     size_t n_nodes;
     bool grad_enabled;   /* false: record nothing (inference, finite differences) */
@@ -105,31 +105,31 @@ hg_ctx *hg_ctx_new(size_t step_reserve, size_t scratch_reserve);
 void hg_ctx_free(hg_ctx *c);
 /* A context whose outputs go to the caller's arena `a` (e.g. a persistent one, to compute
  * constants once), with its own scratch arena and recording off. hg_ctx_free leaves `a`. */
-hg_ctx *hg_ctx_in(arena *a);
+hg_ctx *hg_ctx_in(hg_arena *a);
 void hg_ctx_reset(hg_ctx *c);            /* drop graph + step allocations */
 bool hg_set_grad_enabled(hg_ctx *c, bool on); /* returns previous setting */
 
 /* ---- creating tensors ---------------------------------------------------------------- */
 /* In any arena (NULL arena = the context's step arena for the hg_ versions below). */
-tensor *tensor_new(arena *a, hg_dtype dt, int ndim, const int64_t *shape);   /* uninitialised */
-tensor *tensor_zeros(arena *a, hg_dtype dt, int ndim, const int64_t *shape);
-tensor *tensor_from(arena *a, hg_dtype dt, int ndim, const int64_t *shape, const double *values);
-tensor *tensor_like(arena *a, const tensor *t);  /* zeros, same shape and dtype */
-tensor *tensor_copy(arena *a, const tensor *t);
+hg_tensor *hg_tensor_new(hg_arena *a, hg_dtype dt, int ndim, const int64_t *shape); /* uninitialised */
+hg_tensor *hg_tensor_zeros(hg_arena *a, hg_dtype dt, int ndim, const int64_t *shape);
+hg_tensor *hg_tensor_from(hg_arena *a, hg_dtype dt, int ndim, const int64_t *shape, const double *values);
+hg_tensor *hg_tensor_like(hg_arena *a, const hg_tensor *t); /* zeros, same shape and dtype */
+hg_tensor *hg_tensor_copy(hg_arena *a, const hg_tensor *t);
 /* Give a leaf a gradient buffer (zeroed) in arena `a` and mark it requires_grad. */
-int tensor_requires_grad(arena *a, tensor *t);
-void tensor_zero_grad(tensor *t);
+int hg_tensor_requires_grad(hg_arena *a, hg_tensor *t);
+void hg_tensor_zero_grad(hg_tensor *t);
 /* Wrap existing memory (not owned) as a tensor header allocated in `a`. */
-tensor *tensor_wrap(arena *a, hg_dtype dt, int ndim, const int64_t *shape, void *data);
+hg_tensor *hg_tensor_wrap(hg_arena *a, hg_dtype dt, int ndim, const int64_t *shape, void *data);
 
 /* Element access in double, whatever the dtype (for tests and I/O, not for kernels). */
-double tensor_get(const tensor *t, int64_t flat_index);
-void tensor_set(tensor *t, int64_t flat_index, double v);
-double tensor_item(const tensor *t);      /* first element */
-void tensor_fill(tensor *t, double v);
-bool tensor_same_shape(const tensor *a, const tensor *b);
+double hg_tensor_get(const hg_tensor *t, int64_t flat_index);
+void hg_tensor_set(hg_tensor *t, int64_t flat_index, double v);
+double hg_tensor_item(const hg_tensor *t); /* first element */
+void hg_tensor_fill(hg_tensor *t, double v);
+bool hg_tensor_same_shape(const hg_tensor *a, const hg_tensor *b);
 /* "(2, 3, 4)" into buf; returns buf. */
-const char *tensor_shape_str(const tensor *t, char *buf, size_t n);
+const char *hg_tensor_shape_str(const hg_tensor *t, char *buf, size_t n);
 /* HG_SHAPE(2, 3) expands to the `ndim, shape` argument pair: 2, (const int64_t[]){2, 3}. */
 #define HG_SHAPE(...) \
     (int)(sizeof((const int64_t[]){__VA_ARGS__}) / sizeof(int64_t)), ((const int64_t[]){__VA_ARGS__})
@@ -141,65 +141,65 @@ int64_t hg_numel(int ndim, const int64_t *shape);
  * requires grad; those of intermediates (outputs of recorded ops) are released as soon as
  * their producer's rule has run -- every consumer has run by then -- and their buffers reused,
  * so after backward only leaves (parameters, inputs) hold gradients. 0, or -1 with hg_error. */
-int hg_backward(hg_ctx *c, tensor *loss);
+int hg_backward(hg_ctx *c, hg_tensor *loss);
 /* Same with an explicit seed gradient of out's shape. */
-int hg_backward_with(hg_ctx *c, tensor *out, const tensor *seed);
+int hg_backward_with(hg_ctx *c, hg_tensor *out, const hg_tensor *seed);
 /* A view of x that does not require grad and records nothing. */
-tensor *hg_detach(hg_ctx *c, tensor *x);
+hg_tensor *hg_detach(hg_ctx *c, hg_tensor *x);
 
 /* ---- core ops (tensor/elementwise.c, reduce.c, linalg.c, shape.c) -------------------- */
 /* Elementwise with numpy broadcasting. */
-tensor *hg_add(hg_ctx *c, tensor *a, tensor *b);
-tensor *hg_sub(hg_ctx *c, tensor *a, tensor *b);
-tensor *hg_mul(hg_ctx *c, tensor *a, tensor *b);
-tensor *hg_div(hg_ctx *c, tensor *a, tensor *b);
-tensor *hg_scale(hg_ctx *c, tensor *a, double s);      /* s * a */
-tensor *hg_add_scalar(hg_ctx *c, tensor *a, double s); /* a + s */
-tensor *hg_neg(hg_ctx *c, tensor *a);
-tensor *hg_exp(hg_ctx *c, tensor *a);
-tensor *hg_log(hg_ctx *c, tensor *a);
-tensor *hg_sqrt(hg_ctx *c, tensor *a);
-tensor *hg_pow(hg_ctx *c, tensor *a, double p);        /* a^p */
-tensor *hg_abs(hg_ctx *c, tensor *a);
-tensor *hg_clamp(hg_ctx *c, tensor *a, double lo, double hi); /* -INFINITY/INFINITY for none */
-tensor *hg_relu(hg_ctx *c, tensor *a);
-tensor *hg_leaky_relu(hg_ctx *c, tensor *a, double slope);
-tensor *hg_sigmoid(hg_ctx *c, tensor *a);
-tensor *hg_tanh(hg_ctx *c, tensor *a);
+hg_tensor *hg_add(hg_ctx *c, hg_tensor *a, hg_tensor *b);
+hg_tensor *hg_sub(hg_ctx *c, hg_tensor *a, hg_tensor *b);
+hg_tensor *hg_mul(hg_ctx *c, hg_tensor *a, hg_tensor *b);
+hg_tensor *hg_div(hg_ctx *c, hg_tensor *a, hg_tensor *b);
+hg_tensor *hg_scale(hg_ctx *c, hg_tensor *a, double s); /* s * a */
+hg_tensor *hg_add_scalar(hg_ctx *c, hg_tensor *a, double s); /* a + s */
+hg_tensor *hg_neg(hg_ctx *c, hg_tensor *a);
+hg_tensor *hg_exp(hg_ctx *c, hg_tensor *a);
+hg_tensor *hg_log(hg_ctx *c, hg_tensor *a);
+hg_tensor *hg_sqrt(hg_ctx *c, hg_tensor *a);
+hg_tensor *hg_pow(hg_ctx *c, hg_tensor *a, double p);  /* a^p */
+hg_tensor *hg_abs(hg_ctx *c, hg_tensor *a);
+hg_tensor *hg_clamp(hg_ctx *c, hg_tensor *a, double lo, double hi); /* -INFINITY/INFINITY for none */
+hg_tensor *hg_relu(hg_ctx *c, hg_tensor *a);
+hg_tensor *hg_leaky_relu(hg_ctx *c, hg_tensor *a, double slope);
+hg_tensor *hg_sigmoid(hg_ctx *c, hg_tensor *a);
+hg_tensor *hg_tanh(hg_ctx *c, hg_tensor *a);
 /* where(cond != 0, a, b); cond is not differentiated; all three broadcast. */
-tensor *hg_where(hg_ctx *c, tensor *cond, tensor *a, tensor *b);
+hg_tensor *hg_where(hg_ctx *c, hg_tensor *cond, hg_tensor *a, hg_tensor *b);
 
 /* Reductions. axis < 0 counts from the end; keepdim keeps a size-1 axis. */
-tensor *hg_sum(hg_ctx *c, tensor *a);                    /* all -> shape () */
-tensor *hg_mean(hg_ctx *c, tensor *a);
-tensor *hg_sum_axis(hg_ctx *c, tensor *a, int axis, bool keepdim);
-tensor *hg_mean_axis(hg_ctx *c, tensor *a, int axis, bool keepdim);
-tensor *hg_max_axis(hg_ctx *c, tensor *a, int axis, bool keepdim); /* grad to first argmax */
-tensor *hg_min_axis(hg_ctx *c, tensor *a, int axis, bool keepdim);
-tensor *hg_max(hg_ctx *c, tensor *a);
-tensor *hg_min(hg_ctx *c, tensor *a);
-tensor *hg_softmax(hg_ctx *c, tensor *a, int axis);
-tensor *hg_logsumexp(hg_ctx *c, tensor *a, int axis, bool keepdim);
+hg_tensor *hg_sum(hg_ctx *c, hg_tensor *a);              /* all -> shape () */
+hg_tensor *hg_mean(hg_ctx *c, hg_tensor *a);
+hg_tensor *hg_sum_axis(hg_ctx *c, hg_tensor *a, int axis, bool keepdim);
+hg_tensor *hg_mean_axis(hg_ctx *c, hg_tensor *a, int axis, bool keepdim);
+hg_tensor *hg_max_axis(hg_ctx *c, hg_tensor *a, int axis, bool keepdim); /* grad to first argmax */
+hg_tensor *hg_min_axis(hg_ctx *c, hg_tensor *a, int axis, bool keepdim);
+hg_tensor *hg_max(hg_ctx *c, hg_tensor *a);
+hg_tensor *hg_min(hg_ctx *c, hg_tensor *a);
+hg_tensor *hg_softmax(hg_ctx *c, hg_tensor *a, int axis);
+hg_tensor *hg_logsumexp(hg_ctx *c, hg_tensor *a, int axis, bool keepdim);
 
 /* (M,K) @ (K,N) -> (M,N); batched (B,M,K) @ (B,K,N) -> (B,M,N) through OpenBLAS. */
-tensor *hg_matmul(hg_ctx *c, tensor *a, tensor *b);
-tensor *hg_bmm(hg_ctx *c, tensor *a, tensor *b);
+hg_tensor *hg_matmul(hg_ctx *c, hg_tensor *a, hg_tensor *b);
+hg_tensor *hg_bmm(hg_ctx *c, hg_tensor *a, hg_tensor *b);
 
 /* Shape ops. reshape: one dim may be -1. */
-tensor *hg_reshape(hg_ctx *c, tensor *a, int ndim, const int64_t *shape);
-tensor *hg_permute(hg_ctx *c, tensor *a, const int *perm);
-tensor *hg_slice(hg_ctx *c, tensor *a, int axis, int64_t start, int64_t stop); /* [start,stop) */
-tensor *hg_concat(hg_ctx *c, int n, tensor *const *ts, int axis);
+hg_tensor *hg_reshape(hg_ctx *c, hg_tensor *a, int ndim, const int64_t *shape);
+hg_tensor *hg_permute(hg_ctx *c, hg_tensor *a, const int *perm);
+hg_tensor *hg_slice(hg_ctx *c, hg_tensor *a, int axis, int64_t start, int64_t stop); /* [start,stop) */
+hg_tensor *hg_concat(hg_ctx *c, int n, hg_tensor *const *ts, int axis);
 /* Split into n pieces of sizes[i] along axis, written to out[0..n). Returns 0 or -1. */
-int hg_split(hg_ctx *c, tensor *a, int axis, int n, const int64_t *sizes, tensor **out);
-tensor *hg_expand(hg_ctx *c, tensor *a, int ndim, const int64_t *shape); /* broadcast to shape */
+int hg_split(hg_ctx *c, hg_tensor *a, int axis, int n, const int64_t *sizes, hg_tensor **out);
+hg_tensor *hg_expand(hg_ctx *c, hg_tensor *a, int ndim, const int64_t *shape); /* broadcast to shape */
 /* index_select: rows of a along axis picked by idx (int64, n) -> shape with axis size n. */
-tensor *hg_index_select(hg_ctx *c, tensor *a, int axis, const int64_t *idx, int64_t n);
+hg_tensor *hg_index_select(hg_ctx *c, hg_tensor *a, int axis, const int64_t *idx, int64_t n);
 /* gather (torch.gather): out[i][j] = a[i][idx[i][j]] along axis; idx has out's shape. */
-tensor *hg_gather(hg_ctx *c, tensor *a, int axis, const int64_t *idx, int ndim, const int64_t *shape);
+hg_tensor *hg_gather(hg_ctx *c, hg_tensor *a, int axis, const int64_t *idx, int ndim, const int64_t *shape);
 /* scatter_add: out = zeros(shape with axis size n_out); out[idx[i]] += a[i] along axis. */
-tensor *hg_scatter_add(hg_ctx *c, tensor *a, int axis, const int64_t *idx, int64_t n_out);
+hg_tensor *hg_scatter_add(hg_ctx *c, hg_tensor *a, int axis, const int64_t *idx, int64_t n_out);
 /* Copy with another dtype (gradient flows back with the input's dtype). */
-tensor *hg_cast(hg_ctx *c, tensor *a, hg_dtype dt);
+hg_tensor *hg_cast(hg_ctx *c, hg_tensor *a, hg_dtype dt);
 
 #endif

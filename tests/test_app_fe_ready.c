@@ -38,9 +38,9 @@ static int setup(void **state) {
 
 static int teardown(void **state) { return test_rm_rf(root); }
 
-static double worst_sj(const mesh *m, int64_t *inverted) {
+static double worst_sj(const hg_mesh *m, int64_t *inverted) {
     double *sj = malloc(sizeof(double) * (size_t)m->n_elems), w = INFINITY;
-    OK_INT(mesh_quality(m, MESH_Q_SCALED_JACOBIAN, sj));
+    OK_INT(hg_mesh_quality(m, HG_MESH_Q_SCALED_JACOBIAN, sj));
     *inverted = 0;
     for (int64_t e = 0; e < m->n_elems; e++) {
         double q = sj[e] > 1 ? -1 : sj[e];
@@ -64,10 +64,10 @@ static void predict_all(const char *out, const char *extra, const char *value, i
     assert_int_equal(test_call(cmd_predict, argc, argv), want);
 }
 
-static mesh *read_case(const char *dir, int i) {
+static hg_mesh *read_case(const char *dir, int i) {
     char path[600];
     snprintf(path, sizeof path, "%s/%s.inp", dir, cases[i]);
-    return OK_PTR(mesh_read_inp(path));
+    return OK_PTR(hg_mesh_read_inp(path));
 }
 
 static void test_default_output_passes_the_fea_check(void **state) {
@@ -80,23 +80,23 @@ static void test_default_output_passes_the_fea_check(void **state) {
     predict_all(fe3, "--min-quality", "0.3", 0);
     int refused = 0;
     for (int i = 0; i < N_CASES; i++) {
-        mesh *r = read_case(raw, i), *w = read_case(fe, i), *w3 = read_case(fe3, i);
-        fea_mesh_check chk;
+        hg_mesh *r = read_case(raw, i), *w = read_case(fe, i), *w3 = read_case(fe3, i);
+        hg_fea_mesh_check chk;
         int64_t inv_r, inv_w, inv_w3;
         double sr = worst_sj(r, &inv_r), sw = worst_sj(w, &inv_w), sw3 = worst_sj(w3, &inv_w3);
         print_message("%s: raw worst %.3f (%lld inverted), written %.3f, with --min-quality 0.3 %.3f\n", cases[i], sr,
                       (long long)inv_r, sw, sw3);
-        refused += fea_check_mesh(r, 0.2, &chk) != 0;
-        OK_INT(fea_check_mesh(w, 0.2, &chk));
+        refused += hg_fea_check_mesh(r, 0.2, &chk) != 0;
+        OK_INT(hg_fea_check_mesh(w, 0.2, &chk));
         assert_int_equal(chk.n_poor, 0);
         assert_true(sw >= 0.2 && inv_w == 0);
         assert_true(sw3 >= 0.3);
         /* the raw mesh where it was already good enough: a valid raw mesh is written as is */
         if (sr >= 0.2)
             for (int64_t k = 0; k < 3 * r->n_nodes; k++) assert_near(w->nodes[k], r->nodes[k], 1e-9);
-        mesh_free(r);
-        mesh_free(w);
-        mesh_free(w3);
+        hg_mesh_free(r);
+        hg_mesh_free(w);
+        hg_mesh_free(w3);
     }
     assert_true(refused >= 1);   /* the test means something only if raw meshes were refused */
     /* valve untangle on the raw files gives what predict wrote */
@@ -109,10 +109,10 @@ static void test_default_output_passes_the_fea_check(void **state) {
     }
     assert_int_equal(test_call(cmd_untangle, 3 + N_CASES, argv), 0);
     for (int i = 0; i < N_CASES; i++) {
-        mesh *a = read_case(un, i), *b = read_case(fe, i);
+        hg_mesh *a = read_case(un, i), *b = read_case(fe, i);
         for (int64_t k = 0; k < 3 * a->n_nodes; k++) assert_near(a->nodes[k], b->nodes[k], 1e-6);
-        mesh_free(a);
-        mesh_free(b);
+        hg_mesh_free(a);
+        hg_mesh_free(b);
     }
 }
 
@@ -123,11 +123,11 @@ static void test_bad_input(void **state) {
     snprintf(out, sizeof out, "%s/bad_out", root);
     snprintf(cut_path, sizeof cut_path, "%s/one_element_less.inp", root);
     snprintf(path, sizeof path, "%s/raw/%s.inp", root, cases[0]);   /* a valid raw prediction */
-    mesh *m = OK_PTR(mesh_read_inp(path));
-    mesh *cut = OK_PTR(mesh_new(m->n_nodes, MESH_HEX8, m->n_elems - 1));
+    hg_mesh *m = OK_PTR(hg_mesh_read_inp(path));
+    hg_mesh *cut = OK_PTR(hg_mesh_new(m->n_nodes, HG_MESH_HEX8, m->n_elems - 1));
     memcpy(cut->nodes, m->nodes, sizeof(double) * 3 * (size_t)m->n_nodes);
     memcpy(cut->elems, m->elems, sizeof(int64_t) * 8 * (size_t)(m->n_elems - 1));
-    OK_INT(mesh_write_inp(cut, cut_path, NULL));
+    OK_INT(hg_mesh_write_inp(cut, cut_path, NULL));
     const char *a1[] = {"untangle", "--out", out, cut_path};
     assert_int_equal(test_call(cmd_untangle, 4, a1), CLI_FAIL);
     const char *a2[] = {"untangle", "--out", out, "--min-quality", "1", path};
@@ -135,8 +135,8 @@ static void test_bad_input(void **state) {
     const char *a3[] = {"predict", "--checkpoint", ckpt, "--out", out, "--min-quality", "0", path};
     assert_int_equal(test_call(cmd_predict, 8, a3), CLI_USAGE);
     assert_int_not_equal(access(out, F_OK), 0);   /* nothing written, not even the folder */
-    mesh_free(cut);
-    mesh_free(m);
+    hg_mesh_free(cut);
+    hg_mesh_free(m);
 }
 
 /* log.csv row `row` (0 = first after the header): fields 3.. as numbers (loss, chamfer, reg,

@@ -34,15 +34,15 @@ static int run_cmd(int argc, const char **argv) { return cmd_fea(argc, (char **)
 
 static void test_loads_on_the_right_faces(void **state) {
     valve_template_params tp = coarse_params();
-    mesh *m = OK_PTR(valve_template_build(&tp, 0.0));
+    hg_mesh *m = OK_PTR(valve_template_build(&tp, 0.0));
     valve_fea_params fp;
     valve_fea_defaults(&fp);
     valve_fea_model vm;
     OK_INT(valve_fea_prepare(m, &fp, &vm));
     /* the wall's lumen faces are split, every face on exactly one side, three-fold symmetric */
-    const mesh_surface *inner = OK_PTR(mesh_find_surface(m, "wall_inner"));
-    const mesh_surface *a = OK_PTR(mesh_find_surface(m, "fea_wall_aortic"));
-    const mesh_surface *v = OK_PTR(mesh_find_surface(m, "fea_wall_ventricular"));
+    const hg_mesh_surface *inner = OK_PTR(hg_mesh_find_surface(m, "wall_inner"));
+    const hg_mesh_surface *a = OK_PTR(hg_mesh_find_surface(m, "fea_wall_aortic"));
+    const hg_mesh_surface *v = OK_PTR(hg_mesh_find_surface(m, "fea_wall_ventricular"));
     assert_int_equal(a->n + v->n, inner->n);
     assert_int_equal(a->n % 3, 0);
     assert_int_equal(v->n % 3, 0);
@@ -53,7 +53,7 @@ static void test_loads_on_the_right_faces(void **state) {
     for (int k = 1; k <= 3; k++) {
         char name[32];
         snprintf(name, sizeof name, "leaflet%d_attached", k);
-        const mesh_set *s = OK_PTR(mesh_find_nset(m, name));
+        const hg_mesh_set *s = OK_PTR(hg_mesh_find_nset(m, name));
         for (int64_t i = 0; i < s->n; i++) zmax_hinge = fmax(zmax_hinge, m->nodes[3 * s->ids[i] + 2]);
     }
     for (int64_t v2 = 0; v2 < m->n_nodes; v2++) {
@@ -61,10 +61,10 @@ static void test_loads_on_the_right_faces(void **state) {
         zhi = fmax(zhi, m->nodes[3 * v2 + 2]);
     }
     for (int side = 0; side < 2; side++) {
-        const mesh_surface *s = side ? v : a;
+        const hg_mesh_surface *s = side ? v : a;
         for (int64_t i = 0; i < s->n; i++) {
             int64_t nodes[4];
-            assert_int_equal(mesh_face_nodes(m, s->elem[i], s->face[i], nodes), 4);
+            assert_int_equal(hg_mesh_face_nodes(m, s->elem[i], s->face[i], nodes), 4);
             double z = 0;
             for (int k = 0; k < 4; k++) z += m->nodes[3 * nodes[k] + 2] / 4;
             if (side) assert_true(z < zmax_hinge);
@@ -75,7 +75,7 @@ static void test_loads_on_the_right_faces(void **state) {
     /* pressures: 16 kPa aortic, 10 kPa ventricular, in MPa; contact between ventricular faces */
     assert_int_equal(vm.model.n_pressures, 8);
     for (int i = 0; i < vm.model.n_pressures; i++) {
-        const fea_pressure *p = &vm.model.pressures[i];
+        const hg_fea_pressure *p = &vm.model.pressures[i];
         bool aortic = strstr(p->surface, "aortic") != NULL;
         assert_near(p->value, aortic ? 0.016 : 0.010, 1e-15);
     }
@@ -89,13 +89,13 @@ static void test_loads_on_the_right_faces(void **state) {
     valve_fea_neo_hooke(2.0, 0.45, &c10, &d1);
     assert_near(2 * c10, 2.0 / 2.9, 1e-12);
     assert_near(2 / d1, 2.0 / 0.3, 1e-12);
-    mesh_free(m);
+    hg_mesh_free(m);
 }
 
 /* --contact-rim: ventricular faces plus the free edge and the two tips, not the hinge edge */
 static void test_contact_rim_surfaces(void **state) {
     valve_template_params tp = coarse_params();
-    mesh *m = OK_PTR(valve_template_build(&tp, 0.0));
+    hg_mesh *m = OK_PTR(valve_template_build(&tp, 0.0));
     valve_fea_params fp;
     valve_fea_defaults(&fp);
     fp.contact_rim = true;
@@ -105,19 +105,19 @@ static void test_contact_rim_surfaces(void **state) {
     for (int k = 1; k <= 3; k++) {
         char name[64];
         snprintf(name, sizeof name, "fea_leaflet%d_contact", k);
-        const mesh_surface *c = OK_PTR(mesh_find_surface(m, name));
+        const hg_mesh_surface *c = OK_PTR(hg_mesh_find_surface(m, name));
         snprintf(name, sizeof name, "leaflet%d_ventricular", k);
-        const mesh_surface *v = OK_PTR(mesh_find_surface(m, name));
+        const hg_mesh_surface *v = OK_PTR(hg_mesh_find_surface(m, name));
         assert_int_equal(c->n, v->n + rim);
         assert_string_equal(vm.model.contacts[k - 1].slave, c->name);
     }
-    mesh_free(m);
+    hg_mesh_free(m);
 }
 
 static void test_missing_sets_refused(void **state) {
     valve_template_params tp = coarse_params();
-    mesh *m = OK_PTR(valve_template_build(&tp, 0.0));
-    mesh_set *ring = (mesh_set *)OK_PTR(mesh_find_nset(m, "inflow_ring"));   /* rename it */
+    hg_mesh *m = OK_PTR(valve_template_build(&tp, 0.0));
+    hg_mesh_set *ring = (hg_mesh_set *)OK_PTR(hg_mesh_find_nset(m, "inflow_ring")); /* rename it */
     free(ring->name);
     ring->name = strdup("renamed");
     valve_fea_params fp;
@@ -125,17 +125,17 @@ static void test_missing_sets_refused(void **state) {
     valve_fea_model vm;
     assert_int_equal(valve_fea_prepare(m, &fp, &vm), -1);
     assert_non_null(strstr(hg_error(), "'inflow_ring' missing"));
-    mesh_free(m);
+    hg_mesh_free(m);
 }
 
 /* The CI-sized case: ccx must converge to the full load in seconds. */
 static void test_coarse_valve_closure(void **state) {
-    if (!fea_find_ccx()) {
+    if (!hg_fea_find_ccx()) {
         print_message("ccx (calculix-ccx) not installed: coarse valve closure skipped\n");
         skip();
     }
     valve_template_params tp = coarse_params();
-    mesh *m = OK_PTR(valve_template_build(&tp, 0.0));
+    hg_mesh *m = OK_PTR(valve_template_build(&tp, 0.0));
     valve_fea_params fp;
     valve_fea_defaults(&fp);
     valve_fea_model vm;
@@ -143,12 +143,12 @@ static void test_coarse_valve_closure(void **state) {
     char *d = make_dir();
     char path[512];
     snprintf(path, sizeof path, "%s/valve.inp", d);
-    OK_INT(fea_write_deck(m, &vm.model, path));
-    fea_run_result r;
-    if (fea_run_ccx(d, "valve", 300, &r)) fail_msg("ccx failed: %s\n%s", hg_error(), r.log_tail);
+    OK_INT(hg_fea_write_deck(m, &vm.model, path));
+    hg_fea_run_result r;
+    if (hg_fea_run_ccx(d, "valve", 300, &r)) fail_msg("ccx failed: %s\n%s", hg_error(), r.log_tail);
     snprintf(path, sizeof path, "%s/valve.sta", d);
-    fea_sta sta;
-    OK_INT(fea_read_sta(path, &sta));
+    hg_fea_sta sta;
+    OK_INT(hg_fea_read_sta(path, &sta));
     assert_near(sta.step_time, 1.0, 1e-9);
     assert_true(sta.n_increments >= 4);
     int64_t ne = m->n_elems;
@@ -157,19 +157,19 @@ static void test_coarse_valve_closure(void **state) {
     snprintf(path, sizeof path, "%s/valve.dat", d);
     double t;
     int64_t np;
-    OK_INT(fea_read_dat_stress(path, m, s1, NULL, NULL, &t, &np));
+    OK_INT(hg_fea_read_dat_stress(path, m, s1, NULL, NULL, &t, &np));
     assert_near(t, 1.0, 1e-9);
     assert_int_equal(np, 8 * ne);   /* every element, 8 points each, at the final time only */
     for (int64_t e = 0; e < ne; e++) assert_true(isfinite(s1[e]));
-    OK_INT(fea_read_dat_displacements(path, m, u, &t));
+    OK_INT(hg_fea_read_dat_displacements(path, m, u, &t));
     /* fixed rings do not move */
-    const mesh_set *ring = OK_PTR(mesh_find_nset(m, "inflow_ring"));
+    const hg_mesh_set *ring = OK_PTR(hg_mesh_find_nset(m, "inflow_ring"));
     for (int64_t i = 0; i < ring->n; i++)
         for (int k = 0; k < 3; k++) assert_near(u[3 * ring->ids[i] + k], 0.0, 1e-12);
     /* leaflets in tension, the three alike (the template is three-fold symmetric) */
     double lmax[3];
     for (int k = 0; k < 3; k++) {
-        const mesh_set *s = OK_PTR(mesh_find_elset(m, valve_fea_components[1 + k]));
+        const hg_mesh_set *s = OK_PTR(hg_mesh_find_elset(m, valve_fea_components[1 + k]));
         double mx = -INFINITY, sum = 0;
         for (int64_t i = 0; i < s->n; i++) {
             mx = fmax(mx, s1[s->ids[i]]);
@@ -184,15 +184,15 @@ static void test_coarse_valve_closure(void **state) {
     assert_near(lmax[2], lmax[0], 0.01 * lmax[0]);
     /* the wall: Laplace's law for a pressurized tube, hoop stress p r / t with the outflow
        radius, bounds its typical stress (the 99th percentile) within a factor 1.5 */
-    const mesh_set *wall = OK_PTR(mesh_find_elset(m, "wall"));
+    const hg_mesh_set *wall = OK_PTR(hg_mesh_find_elset(m, "wall"));
     double laplace = 0.016 * (tp.stj_radius + tp.wall_thickness / 2) / tp.wall_thickness;
-    double p99 = fea_percentile(s1, wall->ids, wall->n, 99);
+    double p99 = hg_fea_percentile(s1, wall->ids, wall->n, 99);
     assert_true(p99 > laplace / 1.5 && p99 < laplace * 1.5);
     free(s1);
     free(u);
     assert_int_equal(test_rm_rf(d), 0);
     free(d);
-    mesh_free(m);
+    hg_mesh_free(m);
 }
 
 static void test_cmd_usage_and_deck(void **state) {
@@ -239,15 +239,15 @@ static void test_cmd_usage_and_deck(void **state) {
 
 static void test_cmd_refuses_inverted_mesh(void **state) {
     valve_template_params tp = coarse_params();
-    mesh *m = OK_PTR(valve_template_build(&tp, 0.0));
-    const mesh_set *l2 = OK_PTR(mesh_find_elset(m, "leaflet2"));
+    hg_mesh *m = OK_PTR(valve_template_build(&tp, 0.0));
+    const hg_mesh_set *l2 = OK_PTR(hg_mesh_find_elset(m, "leaflet2"));
     int64_t e = l2->ids[5];
     int64_t *c = &m->elems[8 * e];
     for (int a = 0; a < 4; a++) { int64_t t = c[a]; c[a] = c[a + 4]; c[a + 4] = t; }
     char *d = make_dir();
     char path[512], want[64];
     snprintf(path, sizeof path, "%s/inverted.inp", d);
-    OK_INT(mesh_write_inp(m, path, NULL));
+    OK_INT(hg_mesh_write_inp(m, path, NULL));
     assert_int_equal(run_cmd(5, (const char *[]){"fea", path, "--out", d, "--no-run"}), CLI_FAIL);
     snprintf(want, sizeof want, "element %lld (leaflet2)", (long long)e + 1);
     if (!strstr(hg_error(), want)) fail_msg("message '%s' does not name %s", hg_error(), want);
@@ -255,12 +255,12 @@ static void test_cmd_refuses_inverted_mesh(void **state) {
     assert_int_equal(access(path, F_OK), -1);   /* no deck for a refused mesh */
     assert_int_equal(test_rm_rf(d), 0);
     free(d);
-    mesh_free(m);
+    hg_mesh_free(m);
 }
 
 /* ccx stopped by the time limit: a failure report and exit status 1, no stress table. */
 static void test_cmd_reports_failed_run(void **state) {
-    if (!fea_find_ccx()) {
+    if (!hg_fea_find_ccx()) {
         print_message("ccx (calculix-ccx) not installed: failure report test skipped\n");
         skip();
     }

@@ -17,7 +17,7 @@
 
 static int run_cmd(int argc, const char **argv) { return cmd_fea(argc, (char **)argv); }
 
-static mesh *coarse(void) {
+static hg_mesh *coarse(void) {
     valve_template_params p;
     valve_template_defaults(&p);
     const char *set[] = {"wall_circ=36", "wall_axial=10", "wall_layers=1", "leaflet_nu=13", "leaflet_nv=9"};
@@ -26,7 +26,7 @@ static mesh *coarse(void) {
 }
 
 static void test_batch_on_the_coarse_template(void **state) {
-    if (!fea_find_ccx()) {
+    if (!hg_fea_find_ccx()) {
         print_message("ccx (calculix-ccx) not installed: batch FEA skipped\n");
         skip();
     }
@@ -35,17 +35,17 @@ static void test_batch_on_the_coarse_template(void **state) {
     snprintf(in, sizeof in, "%s/pred", root);
     snprintf(out, sizeof out, "%s/fea", root);
     assert_int_equal(mkdir(in, 0755), 0);
-    mesh *m = coarse();
+    hg_mesh *m = coarse();
     snprintf(path, sizeof path, "%s/case_a.inp", in);
-    OK_INT(mesh_write_inp(m, path, NULL));
+    OK_INT(hg_mesh_write_inp(m, path, NULL));
     snprintf(path, sizeof path, "%s/case_b.inp", in);
-    OK_INT(mesh_write_inp(m, path, NULL));
+    OK_INT(hg_mesh_write_inp(m, path, NULL));
     /* case_c: a leaflet's element folded (a node pushed through its opposite face) */
-    const mesh_set *l1 = OK_PTR(mesh_find_elset(m, "leaflet1"));
+    const hg_mesh_set *l1 = OK_PTR(hg_mesh_find_elset(m, "leaflet1"));
     int64_t e = l1->ids[l1->n / 2], a = m->elems[8 * e], b = m->elems[8 * e + 6];
     for (int i = 0; i < 3; i++) m->nodes[3 * a + i] += 1.6 * (m->nodes[3 * b + i] - m->nodes[3 * a + i]);
     snprintf(path, sizeof path, "%s/case_c.inp", in);
-    OK_INT(mesh_write_inp(m, path, NULL));
+    OK_INT(hg_mesh_write_inp(m, path, NULL));
     snprintf(path, sizeof path, "%s/notes.txt", in);   /* not a mesh: ignored */
     FILE *f = fopen(path, "w");
     fputs("x\n", f);
@@ -133,11 +133,11 @@ static void test_batch_on_the_coarse_template(void **state) {
     assert_int_equal(stat(path, &dat_after), 0);
     assert_int_equal(dat_after.st_mtim.tv_sec, dat_before.st_mtim.tv_sec);
     assert_int_equal(dat_after.st_mtim.tv_nsec, dat_before.st_mtim.tv_nsec);
-    mesh *mb = coarse();
+    hg_mesh *mb = coarse();
     mb->nodes[0] += 0.01;
     snprintf(path, sizeof path, "%s/case_b.inp", in);
-    OK_INT(mesh_write_inp(mb, path, NULL));
-    mesh_free(mb);
+    OK_INT(hg_mesh_write_inp(mb, path, NULL));
+    hg_mesh_free(mb);
     assert_int_equal(run_cmd(9, (const char *[]){"fea", in, "--out", out, "--resume", "--time-limit", "0.05", "--jobs", "2"}),
                      CLI_FAIL);
     snprintf(path, sizeof path, "%s/summary.csv", out);
@@ -147,7 +147,7 @@ static void test_batch_on_the_coarse_template(void **state) {
     assert_non_null(strstr(csv_after, "time limit"));
     free(csv_after);
     free(csv_before);
-    mesh_free(m);
+    hg_mesh_free(m);
     test_sh_ok("rm -rf '%s'", root);
 }
 
@@ -155,12 +155,12 @@ static void test_batch_usage(void **state) {
     char root[] = "/tmp/hg_fea_batch_XXXXXX", a[128], b[160], out[128];
     assert_non_null(mkdtemp(root));
     snprintf(a, sizeof a, "%s/x.inp", root);
-    mesh *m = coarse();
-    OK_INT(mesh_write_inp(m, a, NULL));
+    hg_mesh *m = coarse();
+    OK_INT(hg_mesh_write_inp(m, a, NULL));
     snprintf(b, sizeof b, "%s/sub", root);
     assert_int_equal(mkdir(b, 0755), 0);
     snprintf(b, sizeof b, "%s/sub/x.inp", root);
-    OK_INT(mesh_write_inp(m, b, NULL));
+    OK_INT(hg_mesh_write_inp(m, b, NULL));
     snprintf(out, sizeof out, "%s/out", root);
     /* two meshes that would write the same folder, a bad --jobs, --no-run with several */
     assert_int_equal(run_cmd(5, (const char *[]){"fea", a, b, "--out", out}), CLI_USAGE);
@@ -172,7 +172,7 @@ static void test_batch_usage(void **state) {
     assert_int_equal(mkdir(b, 0755), 0);
     assert_int_equal(run_cmd(4, (const char *[]){"fea", b, "--out", out}), CLI_FAIL);
     assert_int_not_equal(access(out, F_OK), 0);   /* nothing written */
-    mesh_free(m);
+    hg_mesh_free(m);
     test_sh_ok("rm -rf '%s'", root);
 }
 

@@ -110,16 +110,16 @@ static void test_curves(void **state) {
  * "wall" and a "leaflet1" set: names above the panels, the component swatches below, and a
  * scale bar of 10 mm = 5 voxels = 5 scale pixels in each panel. */
 static void test_preview(void **state) {
-    volume *v = OK_PTR(volume_new(24, 20, 16));
+    hg_volume *v = OK_PTR(hg_volume_new(24, 20, 16));
     for (int64_t i = 0; i < 24 * 20 * 16; i++) v->data[i] = 0.3f;
     v->affine[0][0] = v->affine[1][1] = 2.0, v->affine[2][2] = 0.5;
-    mesh *m = OK_PTR(mesh_new(8, MESH_HEX8, 1));
+    hg_mesh *m = OK_PTR(hg_mesh_new(8, HG_MESH_HEX8, 1));
     const double box[8][3] = {{10, 10, 2}, {30, 10, 2}, {30, 30, 2}, {10, 30, 2},
                               {10, 10, 6}, {30, 10, 6}, {30, 30, 6}, {10, 30, 6}};
     memcpy(m->nodes, box, sizeof box);
     for (int k = 0; k < 8; k++) m->elems[k] = k;
     int64_t e0 = 0;
-    OK_INT(mesh_add_elset(m, "wall", &e0, 1));
+    OK_INT(hg_mesh_add_elset(m, "wall", &e0, 1));
     char path[400];
     snprintf(path, sizeof path, "%s/preview.png", root);
     const int scale = 4;
@@ -152,8 +152,8 @@ static void test_preview(void **state) {
             fail_msg("panel %d: scale bar %d px, %ld expected", p, best, lround(10 / mm_per_px[p]));
     }
     free(im.rgb);
-    mesh_free(m);
-    volume_free(v);
+    hg_mesh_free(m);
+    hg_volume_free(v);
 }
 
 static int setup(void **state) {

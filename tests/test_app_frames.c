@@ -70,15 +70,15 @@ static void prep(const char *in, const char *lm, const char *out) {
 }
 
 static void assert_same_prep(const char *a, const char *b) {
-    volume *va = OK_PTR(volume_read_nifti(a)), *vb = OK_PTR(volume_read_nifti(b));
+    hg_volume *va = OK_PTR(hg_volume_read_nifti(a)), *vb = OK_PTR(hg_volume_read_nifti(b));
     assert_int_equal(va->nx * va->ny * va->nz, vb->nx * vb->ny * vb->nz);
     for (int r = 0; r < 4; r++)
         for (int c = 0; c < 4; c++) assert_near(va->affine[r][c], vb->affine[r][c], 1e-4);
     double worst = 0;
     for (int64_t t = 0; t < va->nx * va->ny * va->nz; t++) worst = fmax(worst, fabs(va->data[t] - vb->data[t]));
     if (worst > 1e-4) fail_msg("%s and %s differ by %g", a, b, worst);
-    volume_free(va);
-    volume_free(vb);
+    hg_volume_free(va);
+    hg_volume_free(vb);
 }
 
 static void test_prep_dicom_equals_nifti(void **state) {
@@ -111,13 +111,13 @@ static void test_prep_dicom_equals_nifti(void **state) {
 static void template_commissures(double c[3][3]) {
     valve_template_params p;
     valve_template_defaults(&p);
-    mesh *t = OK_PTR(valve_template_build(&p, 0));
+    hg_mesh *t = OK_PTR(valve_template_build(&p, 0));
     const char *names[3] = {"commissure1", "commissure2", "commissure3"};
     for (int k = 0; k < 3; k++) {
-        const mesh_set *s = OK_PTR(mesh_find_nset(t, names[k]));
+        const hg_mesh_set *s = OK_PTR(hg_mesh_find_nset(t, names[k]));
         memcpy(c[k], t->nodes + 3 * s->ids[0], sizeof(double[3]));
     }
-    mesh_free(t);
+    hg_mesh_free(t);
 }
 
 static void test_prepped_oblique_scan_is_in_scanner_mm(void **state) {
@@ -125,7 +125,7 @@ static void test_prepped_oblique_scan_is_in_scanner_mm(void **state) {
     snprintf(out, sizeof out, "%s/ob.nii.gz", root);
     snprintf(tj, sizeof tj, "%s/ob.transform.json", root);
     prep(FIX "oblique", FIX "oblique_landmarks.json", out);
-    volume *img = OK_PTR(volume_read_nifti(out));
+    hg_volume *img = OK_PTR(hg_volume_read_nifti(out));
     cJSON *t = read_json(tj), *l = read_json(FIX "oblique_landmarks.json");
     double v2s[4][4], v2a[4][4], a2v[4][4];
     read_mat(t, "voxel_to_scanner", v2s);
@@ -138,40 +138,40 @@ static void test_prepped_oblique_scan_is_in_scanner_mm(void **state) {
      * RAS mm), where both the prepped image and the original scan are bright */
     double c[3][3];
     template_commissures(c);
-    OK_INT(affine4_invert(v2a, a2v));
-    volume *scan = OK_PTR(volume_read_nifti(FIX "oblique.nii.gz"));
+    OK_INT(hg_affine4_invert(v2a, a2v));
+    hg_volume *scan = OK_PTR(hg_volume_read_nifti(FIX "oblique.nii.gz"));
     const cJSON *pts = cJSON_GetObjectItemCaseSensitive(l, "points");
     for (int k = 0; k < 3; k++) {
         double vox[3], world[3];
-        affine4_apply(a2v, c[k], vox);
-        volume_voxel_to_world(img, vox, world);
+        hg_affine4_apply(a2v, c[k], vox);
+        hg_volume_voxel_to_world(img, vox, world);
         for (int d = 0; d < 3; d++)
             assert_near(world[d], cJSON_GetArrayItem(cJSON_GetArrayItem(pts, k), d)->valuedouble, 1e-4);
-        double in_prep = volume_sample_world(img, world, -1), in_scan = volume_sample_world(scan, world, -1);
+        double in_prep = hg_volume_sample_world(img, world, -1), in_scan = hg_volume_sample_world(scan, world, -1);
         if (!(in_prep > 0.9) || !(in_scan > 1000))
             fail_msg("commissure %d at (%g %g %g): prepped %g, scan %g HU: not on the ball", k, world[0], world[1],
                      world[2], in_prep, in_scan);
     }
-    volume_free(scan);
-    volume_free(img);
+    hg_volume_free(scan);
+    hg_volume_free(img);
     cJSON_Delete(t);
     cJSON_Delete(l);
 }
 
-static mesh *predict_path(valve_run *run, hg_ctx *c, const char *path, char *decision, size_t n) {
-    volume *img = valve_image_for_model(run, path, decision, n);
+static hg_mesh *predict_path(valve_run *run, hg_ctx *c, const char *path, char *decision, size_t n) {
+    hg_volume *img = valve_image_for_model(run, path, decision, n);
     if (!img) fail_msg("%s", hg_error());
-    mesh *m = OK_PTR(valve_run_predict(run, c, img, path, NULL));
-    volume_free(img);
+    hg_mesh *m = OK_PTR(valve_run_predict(run, c, img, path, NULL));
+    hg_volume_free(img);
     return m;
 }
 
-static void assert_same_nodes(const mesh *a, const mesh *b, const double map[4][4], double tol) {
+static void assert_same_nodes(const hg_mesh *a, const hg_mesh *b, const double map[4][4], double tol) {
     assert_int_equal(a->n_nodes, b->n_nodes);
     double worst = 0;
     for (int64_t i = 0; i < a->n_nodes; i++) {
         double q[3];
-        if (map) affine4_apply(map, b->nodes + 3 * i, q);
+        if (map) hg_affine4_apply(map, b->nodes + 3 * i, q);
         else memcpy(q, b->nodes + 3 * i, sizeof q);
         for (int d = 0; d < 3; d++) worst = fmax(worst, fabs(a->nodes[3 * i + d] - q[d]));
     }
@@ -190,17 +190,17 @@ static void test_predict_on_prepped_scan_lands_in_scanner_mm(void **state) {
     read_mat(t, "aligned_to_scanner", a2s);
     cJSON_Delete(t);
     /* the same voxels in the model's world, no transform file: predict uses them as is */
-    volume *img = OK_PTR(volume_read_nifti(out));
+    hg_volume *img = OK_PTR(hg_volume_read_nifti(out));
     memcpy(img->affine, v2a, sizeof v2a);
-    OK_INT(volume_write_nifti(img, aligned));
-    volume_free(img);
+    OK_INT(hg_volume_write_nifti(img, aligned));
+    hg_volume_free(img);
     valve_run run;
     OK_INT(valve_run_load(&run, ckpt));
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
-    mesh *ms = predict_path(&run, c, out, dec, sizeof dec);
+    hg_mesh *ms = predict_path(&run, c, out, dec, sizeof dec);
     assert_non_null(strstr(dec, "used as is"));
     assert_non_null(strstr(dec, "ob.transform.json"));
-    mesh *ma = predict_path(&run, c, aligned, dec, sizeof dec);
+    hg_mesh *ma = predict_path(&run, c, aligned, dec, sizeof dec);
     assert_non_null(strstr(dec, "used as is"));
     /* the prepped scan's mesh = the model-frame mesh carried to the scanner */
     assert_same_nodes(ms, ma, a2s, 1e-4);
@@ -209,14 +209,14 @@ static void test_predict_on_prepped_scan_lands_in_scanner_mm(void **state) {
     const char *pr[] = {"predict", "--checkpoint", ckpt, "--out", pred, "--no-preview", out};
     assert_int_equal(test_call(cmd_predict, 7, pr), CLI_OK);
     snprintf(vtu, sizeof vtu, "%s/ob.vtu", pred);
-    mesh *back = OK_PTR(mesh_read_vtu(vtu));
+    hg_mesh *back = OK_PTR(hg_mesh_read_vtu(vtu));
     assert_same_nodes(back, ms, NULL, 1e-9);
     char *txt = OK_PTR(valve_read_text(vtu));
     assert_non_null(strstr(txt, "<Array type=\"String\" Name=\"SPACE\" NumberOfTuples=\"1\" format=\"ascii\">\n        82 65 83 0\n"));
     free(txt);
-    mesh_free(back);
-    mesh_free(ms);
-    mesh_free(ma);
+    hg_mesh_free(back);
+    hg_mesh_free(ms);
+    hg_mesh_free(ma);
     hg_ctx_free(c);
     valve_run_free(&run);
 }
@@ -224,43 +224,43 @@ static void test_predict_on_prepped_scan_lands_in_scanner_mm(void **state) {
 static void test_misframed_images(void **state) {
     char img[400], path[400], dec[9000];
     snprintf(img, sizeof img, "%s/case_0000/image.nii.gz", data);
-    volume *v = OK_PTR(volume_read_nifti(img));
+    hg_volume *v = OK_PTR(hg_volume_read_nifti(img));
     const int64_t S = v->nx;
     valve_run run;
     OK_INT(valve_run_load(&run, ckpt));
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
-    mesh *direct = predict_path(&run, c, img, dec, sizeof dec);
+    hg_mesh *direct = predict_path(&run, c, img, dec, sizeof dec);
     assert_non_null(strstr(dec, "used as is"));
 
     /* flipped x axis, same world: resampled back exactly, the same mesh */
-    volume *f = OK_PTR(volume_clone(v));
+    hg_volume *f = OK_PTR(hg_volume_clone(v));
     for (int64_t k = 0; k < S; k++)
         for (int64_t j = 0; j < S; j++)
-            for (int64_t i = 0; i < S; i++) *volume_at(f, i, j, k) = *volume_at(v, S - 1 - i, j, k);
+            for (int64_t i = 0; i < S; i++) *hg_volume_at(f, i, j, k) = *hg_volume_at(v, S - 1 - i, j, k);
     for (int r = 0; r < 3; r++) {
         f->affine[r][3] += f->affine[r][0] * (double)(S - 1);
         f->affine[r][0] = -f->affine[r][0];
     }
     snprintf(path, sizeof path, "%s/flipped.nii.gz", root);
-    OK_INT(volume_write_nifti(f, path));
-    volume *back = valve_image_for_model(&run, path, dec, sizeof dec);
+    OK_INT(hg_volume_write_nifti(f, path));
+    hg_volume *back = valve_image_for_model(&run, path, dec, sizeof dec);
     if (!back) fail_msg("%s", hg_error());
     assert_non_null(strstr(dec, "axes -x +y +z"));
     assert_non_null(strstr(dec, "resampled into it"));
     for (int64_t t = 0; t < S * S * S; t++) assert_near(back->data[t], v->data[t], 1e-5);
     for (int r = 0; r < 4; r++)
         for (int k = 0; k < 4; k++) assert_near(back->affine[r][k], v->affine[r][k], 1e-9);
-    volume_free(back);
-    mesh *mf = predict_path(&run, c, path, dec, sizeof dec);
+    hg_volume_free(back);
+    hg_mesh *mf = predict_path(&run, c, path, dec, sizeof dec);
     assert_same_nodes(mf, direct, NULL, 1e-4);
-    mesh_free(mf);
-    volume_free(f);
+    hg_mesh_free(mf);
+    hg_volume_free(f);
 
     /* 2 mm voxels over twice the field of view, same centre: resampled to 1 mm, a mesh of the
      * right size (meshed as is, its nodes would spread twice as far) */
-    volume *coarse = OK_PTR(volume_new(S, S, S));
+    hg_volume *coarse = OK_PTR(hg_volume_new(S, S, S));
     double centre[3], mid[3] = {(S - 1) / 2.0, (S - 1) / 2.0, (S - 1) / 2.0};
-    volume_voxel_to_world(v, mid, centre);
+    hg_volume_voxel_to_world(v, mid, centre);
     for (int d = 0; d < 3; d++) {
         coarse->affine[d][d] = 2;
         coarse->affine[d][3] = centre[d] - 2 * mid[d];
@@ -269,12 +269,12 @@ static void test_misframed_images(void **state) {
         for (int64_t j = 0; j < S; j++)
             for (int64_t i = 0; i < S; i++) {
                 double ijk[3] = {(double)i, (double)j, (double)k}, x[3];
-                volume_voxel_to_world(coarse, ijk, x);
-                *volume_at(coarse, i, j, k) = (float)volume_sample_world(v, x, 0);
+                hg_volume_voxel_to_world(coarse, ijk, x);
+                *hg_volume_at(coarse, i, j, k) = (float)hg_volume_sample_world(v, x, 0);
             }
     snprintf(path, sizeof path, "%s/coarse.nii.gz", root);
-    OK_INT(volume_write_nifti(coarse, path));
-    mesh *mc = predict_path(&run, c, path, dec, sizeof dec);
+    OK_INT(hg_volume_write_nifti(coarse, path));
+    hg_mesh *mc = predict_path(&run, c, path, dec, sizeof dec);
     assert_non_null(strstr(dec, "2 x 2 x 2 mm"));
     assert_non_null(strstr(dec, "resampled into it"));
     double ext_d[3], ext_c[3];
@@ -288,22 +288,22 @@ static void test_misframed_images(void **state) {
         if (fabs(ext_c[d] - ext_d[d]) > 0.1 * ext_d[d])
             fail_msg("axis %d: the 2 mm image's mesh spans %g mm, the 1 mm image's %g mm", d, ext_c[d], ext_d[d]);
     }
-    mesh_free(mc);
+    hg_mesh_free(mc);
     /* the same 2 mm voxels but only a corner of the model's field of view: refused */
     for (int d = 0; d < 3; d++) coarse->affine[d][3] += 40;
     snprintf(path, sizeof path, "%s/offside.nii.gz", root);
-    OK_INT(volume_write_nifti(coarse, path));
+    OK_INT(hg_volume_write_nifti(coarse, path));
     assert_null(valve_image_for_model(&run, path, dec, sizeof dec));
     assert_non_null(strstr(hg_error(), "offside.nii.gz: refused"));
     assert_non_null(strstr(hg_error(), "fall inside the image"));
-    volume_free(coarse);
+    hg_volume_free(coarse);
 
     /* raw HU: refused in one line, by valve predict too (nothing written for it) */
-    volume *hu = OK_PTR(volume_clone(v));
+    hg_volume *hu = OK_PTR(hg_volume_clone(v));
     for (int64_t t = 0; t < S * S * S; t++) hu->data[t] = hu->data[t] * 800 - 100;
     snprintf(path, sizeof path, "%s/raw_hu.nii.gz", root);
-    OK_INT(volume_write_nifti(hu, path));
-    volume_free(hu);
+    OK_INT(hg_volume_write_nifti(hu, path));
+    hg_volume_free(hu);
     assert_null(valve_image_for_model(&run, path, dec, sizeof dec));
     assert_non_null(strstr(hg_error(), "raw_hu.nii.gz: refused: intensities span [-100, "));
     assert_non_null(strstr(hg_error(), "raw HU?"));
@@ -315,8 +315,8 @@ static void test_misframed_images(void **state) {
     snprintf(inp, sizeof inp, "%s/raw_hu.inp", pred);
     assert_int_not_equal(access(inp, F_OK), 0);
 
-    mesh_free(direct);
-    volume_free(v);
+    hg_mesh_free(direct);
+    hg_volume_free(v);
     hg_ctx_free(c);
     valve_run_free(&run);
 }
@@ -359,14 +359,14 @@ static void test_prepped_case_loads_in_model_frame(void **state) {
     }
     T[3][3] = 1;
     snprintf(p, sizeof p, "%s/image.nii.gz", src);
-    volume *v = OK_PTR(volume_read_nifti(p));
+    hg_volume *v = OK_PTR(hg_volume_read_nifti(p));
     double F[4][4], TF[4][4];
     memcpy(F, v->affine, sizeof F);
-    affine4_mul(T, F, TF);
+    hg_affine4_mul(T, F, TF);
     memcpy(v->affine, TF, sizeof TF);
     snprintf(q, sizeof q, "%s/image.nii.gz", dst);
-    OK_INT(volume_write_nifti(v, q));
-    volume_free(v);
+    OK_INT(hg_volume_write_nifti(v, q));
+    hg_volume_free(v);
     cJSON *tj = cJSON_CreateObject();
     cJSON_AddItemToObject(tj, "voxel_to_scanner", json_mat(TF));
     cJSON_AddItemToObject(tj, "voxel_to_aligned", json_mat(F));
@@ -375,11 +375,11 @@ static void test_prepped_case_loads_in_model_frame(void **state) {
     cJSON_Delete(tj);
     for (int k = 0; k < VALVE_N_COMP; k++) {
         snprintf(p, sizeof p, "%s/gt_%s.vtk", src, valve_components[k]);
-        mesh *m = OK_PTR(mesh_read(p));
-        for (int64_t i = 0; i < m->n_nodes; i++) affine4_apply(T, m->nodes + 3 * i, m->nodes + 3 * i);
+        hg_mesh *m = OK_PTR(hg_mesh_read(p));
+        for (int64_t i = 0; i < m->n_nodes; i++) hg_affine4_apply(T, m->nodes + 3 * i, m->nodes + 3 * i);
         snprintf(q, sizeof q, "%s/gt_%s.vtk", dst, valve_components[k]);
-        OK_INT(mesh_write(m, q, NULL));
-        mesh_free(m);
+        OK_INT(hg_mesh_write(m, q, NULL));
+        hg_mesh_free(m);
     }
     snprintf(p, sizeof p, "%s/landmarks.json", src);
     cJSON *lj = read_json(p), *l = cJSON_GetObjectItemCaseSensitive(lj, "landmarks"), *e;
@@ -387,7 +387,7 @@ static void test_prepped_case_loads_in_model_frame(void **state) {
         cJSON *xyz = cJSON_IsObject(e) ? cJSON_GetObjectItemCaseSensitive(e, "xyz") : e;
         double x[3];
         for (int d = 0; d < 3; d++) x[d] = cJSON_GetArrayItem(xyz, d)->valuedouble;
-        affine4_apply(T, x, x);
+        hg_affine4_apply(T, x, x);
         for (int d = 0; d < 3; d++) cJSON_SetNumberValue(cJSON_GetArrayItem(xyz, d), x[d]);
     }
     snprintf(q, sizeof q, "%s/landmarks.json", dst);

@@ -13,8 +13,8 @@
  * included) while the sampling error of CD stays ~1e-4 mm (r^2 / 4 for a gap r ~ 0.02). */
 #define N_POINTS 2000
 
-static mesh *cubes(double lift) {
-    mesh *m = mesh_new(32, MESH_HEX8, 4);
+static hg_mesh *cubes(double lift) {
+    hg_mesh *m = hg_mesh_new(32, HG_MESH_HEX8, 4);
     for (int c = 0; c < 4; c++) {
         for (int v = 0; v < 8; v++) {
             double x = (v == 1 || v == 2 || v == 5 || v == 6), y = (v == 2 || v == 3 || v == 6 || v == 7), z = v >= 4;
@@ -24,20 +24,20 @@ static mesh *cubes(double lift) {
         }
         int64_t e = c;
         int8_t face = 1; /* Abaqus face 1 = nodes 1-2-3-4: the bottom */
-        mesh_add_elset(m, valve_components[c], &e, 1);
+        hg_mesh_add_elset(m, valve_components[c], &e, 1);
         char name[64];
         snprintf(name, sizeof name, "%s_base", valve_components[c]);
-        mesh_add_surface(m, name, &e, &face, 1);
+        hg_mesh_add_surface(m, name, &e, &face, 1);
     }
     return m;
 }
 
 static void test_hand_computed_case(void **state) {
-    mesh *pred = OK_PTR(cubes(0));
+    hg_mesh *pred = OK_PTR(cubes(0));
     valve_case gt = {0};
     strcpy(gt.name, "hand");
     for (int c = 0; c < 4; c++) { /* ground truth: the bottom square of cube c, 2 mm up */
-        mesh *q = OK_PTR(mesh_new(4, MESH_QUAD4, 1));
+        hg_mesh *q = OK_PTR(hg_mesh_new(4, HG_MESH_QUAD4, 1));
         const double xy[4][2] = {{0, 0}, {1, 0}, {1, 1}, {0, 1}};
         for (int v = 0; v < 4; v++) {
             q->nodes[3 * v] = xy[v][0] + 3.0 * c; q->nodes[3 * v + 1] = xy[v][1]; q->nodes[3 * v + 2] = 2;
@@ -64,7 +64,7 @@ static void test_hand_computed_case(void **state) {
     }
     for (int l = 0; l < VALVE_N_LANDMARKS; l++) assert_near(m.corr[l], corr[l], 1e-12);
     /* a second "model" 1 mm further off: its CD is 3, and the report's t-test sees it */
-    mesh *pred2 = OK_PTR(cubes(-1));
+    hg_mesh *pred2 = OK_PTR(cubes(-1));
     valve_case_metrics m2;
     OK_INT(valve_case_metrics_compute(pred2, &gt, nodes, N_POINTS, 3, &m2));
     for (int c = 0; c < 4; c++) assert_near(m2.cd[c], 3.0, 2e-3);
@@ -75,12 +75,12 @@ static void test_hand_computed_case(void **state) {
     assert_non_null(strstr(md, "| far | 3.00"));
     free(md);
     /* a prediction without the template's sets is refused */
-    mesh *bare = OK_PTR(mesh_new(8, MESH_HEX8, 1));
+    hg_mesh *bare = OK_PTR(hg_mesh_new(8, HG_MESH_HEX8, 1));
     assert_int_equal(valve_case_metrics_compute(bare, &gt, nodes, 100, 3, &m), -1);
     assert_non_null(strstr(hg_error(), "lacks element set wall"));
-    mesh_free(bare);
-    mesh_free(pred2);
-    mesh_free(pred);
+    hg_mesh_free(bare);
+    hg_mesh_free(pred2);
+    hg_mesh_free(pred);
     valve_case_free(&gt);
 }
 

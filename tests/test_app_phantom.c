@@ -69,19 +69,19 @@ static void test_deterministic_per_seed(void **state) {
 }
 
 /* Mean image value over points (n, 3) in world mm. */
-static double mean_at(const volume *v, const double *pts, int64_t n) {
+static double mean_at(const hg_volume *v, const double *pts, int64_t n) {
     double s = 0;
     int64_t used = 0;
     for (int64_t t = 0; t < n; t++) {
-        double x = volume_sample_world(v, pts + 3 * t, NAN);
+        double x = hg_volume_sample_world(v, pts + 3 * t, NAN);
         if (x == x) { s += x; used++; }
     }
     return used ? s / used : NAN;
 }
 
 /* Element centroids of an element set of m, (n, 3), malloc'd. */
-static double *centroids(const mesh *m, const char *set, int64_t *n) {
-    const mesh_set *s = mesh_find_elset(m, set);
+static double *centroids(const hg_mesh *m, const char *set, int64_t *n) {
+    const hg_mesh_set *s = hg_mesh_find_elset(m, set);
     if (!s) { fail_msg("no elset %s", set); return NULL; }
     double *c = calloc((size_t)s->n * 3, sizeof(double));
     for (int64_t t = 0; t < s->n; t++)
@@ -113,7 +113,7 @@ static void test_ground_truth_matches_image(void **state) {
         assert_true(moved > 1.0); /* the deformation and jitter really move things */
         /* landmarks are the nodes of the template's landmark sets, moved */
         for (int l = 0; l < PHANTOM_N_LANDMARKS; l++) {
-            const mesh_set *ns = mesh_find_nset(pc.gt, phantom_landmark_names[l]);
+            const hg_mesh_set *ns = hg_mesh_find_nset(pc.gt, phantom_landmark_names[l]);
             assert_non_null(ns);
             assert_int_equal(pc.landmark_nodes[l], ns->ids[0]);
             for (int d = 0; d < 3; d++) assert_true(pc.landmarks[l][d] == pc.gt->nodes[3 * ns->ids[0] + d]);
@@ -154,10 +154,10 @@ static void test_ground_truth_matches_image(void **state) {
         double edge[2];
         const char *surf_names[2] = {"wall_base", "wall_outer"};
         for (int e = 0; e < 2; e++) {
-            const mesh_surface *ws = mesh_find_surface(pc.gt, surf_names[e]);
+            const hg_mesh_surface *ws = hg_mesh_find_surface(pc.gt, surf_names[e]);
             assert_non_null(ws);
             int64_t ns_n;
-            int64_t *ids = OK_PTR(mesh_surface_nodes(pc.gt, ws, &ns_n));
+            int64_t *ids = OK_PTR(hg_mesh_surface_nodes(pc.gt, ws, &ns_n));
             double *pts = malloc(sizeof(double) * 3 * (size_t)ns_n);
             for (int64_t t = 0; t < ns_n; t++) memcpy(pts + 3 * t, pc.gt->nodes + 3 * ids[t], sizeof(double[3]));
             edge[e] = mean_at(pc.image, pts, ns_n);
@@ -196,7 +196,7 @@ static void test_calcium_is_bright(void **state) {
         for (int s = 0; s < pc.n_calc; s++) {
             double x[3];
             OK_INT(phantom_template_to_world(&pc, pc.calc[s], x));
-            double v = volume_sample_world(pc.image, x, NAN);
+            double v = hg_volume_sample_world(pc.image, x, NAN);
             if (v != v) continue;
             assert_true(v > 0.75); /* above any soft tissue or blood */
             seen++;
@@ -241,7 +241,7 @@ static void test_partial_volume_matches_gt_volume(void **state) {
         for (int k = 1; k <= 3; k++) {
             char name[32];
             snprintf(name, sizeof name, "leaflet%d", k);
-            const mesh_set *s = mesh_find_elset(pc.gt, name);
+            const hg_mesh_set *s = hg_mesh_find_elset(pc.gt, name);
             for (int64_t t = 0; t < s->n; t++) {
                 const int64_t *en = pc.gt->elems + 8 * s->ids[t];
                 for (int q = 0; q < 6; q++)
@@ -249,7 +249,7 @@ static void test_partial_volume_matches_gt_volume(void **state) {
                                      pc.gt->nodes + 3 * en[tets[q][2]], pc.gt->nodes + 3 * en[tets[q][3]]);
             }
         }
-        double img = volume_integral(pc.image);
+        double img = hg_volume_integral(pc.image);
         print_message("seed %llu: leaflet volume %.1f mm^3 in the image, %.1f in the ground truth\n",
                       (unsigned long long)seed, img, gt);
         assert_true(gt > 100);
@@ -319,21 +319,21 @@ static void test_phantoms_command(void **state) {
     cJSON_Delete(m);
     char p[1024];
     snprintf(p, sizeof p, "%s/case_0001/image.nii.gz", out1);
-    volume *img = OK_PTR(volume_read_nifti(p));
+    hg_volume *img = OK_PTR(hg_volume_read_nifti(p));
     assert_int_equal(img->nx, 24);
     assert_memory_equal(img->data, pc.image->data, sizeof(float) * 24 * 24 * 24);
     for (int r = 0; r < 4; r++)
         for (int k = 0; k < 4; k++) assert_near(img->affine[r][k], pc.image->affine[r][k], 1e-6);
-    volume_free(img);
+    hg_volume_free(img);
     snprintf(p, sizeof p, "%s/case_0001/gt_mesh.inp", out1);
-    mesh *gt = OK_PTR(mesh_read_inp(p));
+    hg_mesh *gt = OK_PTR(hg_mesh_read_inp(p));
     assert_int_equal(gt->n_nodes, pc.gt->n_nodes);
     assert_int_equal(gt->n_elems, pc.gt->n_elems);
     for (int64_t t = 0; t < 3 * gt->n_nodes; t++) assert_near(gt->nodes[t], pc.gt->nodes[t], 1e-6);
-    assert_non_null(mesh_find_nset(gt, "commissure1"));
-    mesh_free(gt);
+    assert_non_null(hg_mesh_find_nset(gt, "commissure1"));
+    hg_mesh_free(gt);
     snprintf(p, sizeof p, "%s/case_0001/gt_leaflet2.vtk", out1);
-    mesh *surf = OK_PTR(mesh_read_vtk(p));
+    hg_mesh *surf = OK_PTR(hg_mesh_read_vtk(p));
     assert_true(surf->n_elems > 100);
     /* every surface vertex is a GT node of leaflet 2 */
     for (int64_t s = 0; s < surf->n_nodes; s += 37) {
@@ -345,7 +345,7 @@ static void test_phantoms_command(void **state) {
         }
         assert_true(sqrt(best) < 1e-5);
     }
-    mesh_free(surf);
+    hg_mesh_free(surf);
     snprintf(p, sizeof p, "%s/case_0001/landmarks.json", out1);
     txt = OK_PTR(test_slurp(p, NULL));
     cJSON *lj = OK_PTR(cJSON_Parse(txt));
@@ -380,7 +380,7 @@ static void test_prep_command(void **state) {
     snprintf(tj, sizeof tj, "%s/prepped.transform.json", tmpdir);
     const char *args[] = {"prep", img, "--landmarks", lmp, "--out", out, "--window", "0,1", "--size", "40"};
     assert_int_equal(test_call(cmd_prep, 10, args), 0);
-    volume *o = OK_PTR(volume_read_nifti(out));
+    hg_volume *o = OK_PTR(hg_volume_read_nifti(out));
     assert_int_equal(o->nx, 40);
     char *txt = OK_PTR(test_slurp(tj, NULL));
     cJSON *t = OK_PTR(cJSON_Parse(txt));
@@ -397,26 +397,26 @@ static void test_prep_command(void **state) {
     double cs[3] = {0, 0, 0}, ct[3] = {0, 0, 0};
     valve_template_params def;
     valve_template_defaults(&def);
-    mesh *tm = OK_PTR(valve_template_build(&def, 0));
+    hg_mesh *tm = OK_PTR(valve_template_build(&def, 0));
     for (int l = 0; l < 3; l++) {
         double q[3];
-        affine4_apply(s2a, pc.landmarks[l], q);
-        const mesh_set *ns = mesh_find_nset(tm, phantom_landmark_names[l]);
+        hg_affine4_apply(s2a, pc.landmarks[l], q);
+        const hg_mesh_set *ns = hg_mesh_find_nset(tm, phantom_landmark_names[l]);
         assert_non_null(ns);
         for (int d = 0; d < 3; d++) { cs[d] += q[d] / 3; ct[d] += tm->nodes[3 * ns->ids[0] + d] / 3; }
     }
-    mesh_free(tm);
+    hg_mesh_free(tm);
     for (int d = 0; d < 3; d++) assert_near(cs[d], ct[d], 1e-6);
     /* output voxels hold the input at voxel_to_scanner(voxel) */
     for (int64_t k = 3; k < 40; k += 7)
         for (int64_t j = 5; j < 40; j += 9)
             for (int64_t i = 2; i < 40; i += 5) {
                 double ijk[3] = {(double)i, (double)j, (double)k}, x[3];
-                affine4_apply(v2s, ijk, x);
-                double want = volume_sample_world(pc.image, x, 0);
-                assert_near(*volume_at(o, i, j, k), want, 1e-5);
+                hg_affine4_apply(v2s, ijk, x);
+                double want = hg_volume_sample_world(pc.image, x, 0);
+                assert_near(*hg_volume_at(o, i, j, k), want, 1e-5);
             }
-    volume_free(o);
+    hg_volume_free(o);
     phantom_case_free(&pc);
     /* errors: missing landmarks file -> 1, unknown landmark name -> 2 */
     const char *nolm[] = {"prep", img, "--landmarks", "/nonexistent.json", "--out", out};

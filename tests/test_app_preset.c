@@ -257,11 +257,11 @@ static void test_the_open_template_is_deformed(void **state) {
     assert_true(tpl.surf_node_start[0] == 0 && tpl.surf_node_start[VALVE_N_COMP] == tpl.n_surf_nodes);
     double apart = 0;
     for (int64_t i = 0; i < tpl.x0_vox->numel; i++)
-        apart = fmax(apart, fabs(tensor_get(tpl.x0_vox, i) - tensor_get(tpl.x0_vox_open, i)));
+        apart = fmax(apart, fabs(hg_tensor_get(tpl.x0_vox, i) - hg_tensor_get(tpl.x0_vox_open, i)));
     assert_true(apart > 2); /* voxels */
     hg_ctx *c = OK_PTR(hg_ctx_new((size_t)1 << 28, (size_t)1 << 28));
-    arena *a = OK_PTR(arena_new("image", (size_t)1 << 20));
-    tensor *img = OK_PTR(tensor_zeros(a, HG_F32, HG_SHAPE(1, 1, 32, 32, 32)));
+    hg_arena *a = OK_PTR(hg_arena_new("image", (size_t)1 << 20));
+    hg_tensor *img = OK_PTR(hg_tensor_zeros(a, HG_F32, HG_SHAPE(1, 1, 32, 32, 32)));
     for (int model = 0; model < 3; model++) /* unet, gcn, gcn in the voxels frame */
         for (int open = 0; open < 2; open++) {
             valve_config cfg;
@@ -282,28 +282,28 @@ static void test_the_open_template_is_deformed(void **state) {
             hg_set_grad_enabled(c, true);
             valve_forward f;
             OK_INT(valve_model_forward(c, &m, img, NULL, &f));
-            const tensor *want = open ? tpl.x0_vox_open : tpl.x0_vox, *other = open ? tpl.x0_vox : tpl.x0_vox_open;
+            const hg_tensor *want = open ? tpl.x0_vox_open : tpl.x0_vox, *other = open ? tpl.x0_vox : tpl.x0_vox_open;
             assert_ptr_equal(valve_model_x0_vox(&m), want);
             double d = 0, d_other = 0;
             for (int64_t i = 0; i < want->numel; i++) {
-                d = fmax(d, fabs(tensor_get(f.X, i) - tensor_get(want, i)));
-                d_other = fmax(d_other, fabs(tensor_get(f.X, i) - tensor_get(other, i)));
+                d = fmax(d, fabs(hg_tensor_get(f.X, i) - hg_tensor_get(want, i)));
+                d_other = fmax(d_other, fabs(hg_tensor_get(f.X, i) - hg_tensor_get(other, i)));
             }
             if (!(d < 0.2 && d_other > 2)) fail_msg("model %d open %d: %g voxels off its template, %g off the other", model, open, d, d_other);
             /* plain ARAP's rest shape is the deformed template: ~0 at the start, not ~0
              * against the other one */
-            tensor *gt[VALVE_N_COMP];
+            hg_tensor *gt[VALVE_N_COMP];
             for (int k = 0; k < VALVE_N_COMP; k++) gt[k] = rand_tensor(c->step, &r, HG_F32, HG_SHAPE(50, 3), 5, 25);
             valve_loss_terms terms;
             OK_PTR(valve_loss(c, &m, &f, gt, &r, &terms));
-            double to_other = tensor_item(OK_PTR(hg_arap(c, f.X, open ? tpl.rest_closed : tpl.rest_open)));
+            double to_other = hg_tensor_item(OK_PTR(hg_arap(c, f.X, open ? tpl.rest_closed : tpl.rest_open)));
             if (!(terms.reg < 0.1 * to_other))
                 fail_msg("model %d open %d: ARAP %g, against the other template %g", model, open, terms.reg, to_other);
             hg_ctx_reset(c);
             valve_model_free(&m);
         }
     hg_ctx_free(c);
-    arena_free(a);
+    hg_arena_free(a);
     valve_templates_free(&tpl);
 }
 

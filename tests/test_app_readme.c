@@ -121,7 +121,7 @@ static void test_readme_commands(void **state) {
                 strncat(cmd, smaller[k].extra, sizeof cmd - strlen(cmd) - 1);
                 break;
             }
-        if (!strncmp(cmd, "bin/valve fea --coarse", 22) && (slow || !fea_find_ccx()))
+        if (!strncmp(cmd, "bin/valve fea --coarse", 22) && (slow || !hg_fea_find_ccx()))
             strncat(cmd, " --no-run", sizeof cmd - strlen(cmd) - 1);
         if (slow && !strncmp(cmd, "bin/valve demo ", 15)) {
             print_message("  [skip] %s  (instrumented build: too slow)\n", cmd);
@@ -162,20 +162,20 @@ static void test_readme_commands(void **state) {
     if (deck) {
         assert_non_null(strstr(deck, "TYPE=C3D8I"));
         free(deck);
-        mesh *inp = OK_PTR(mesh_read(p));
+        hg_mesh *inp = OK_PTR(hg_mesh_read(p));
         snprintf(p, sizeof p, "%s/pred/case_0003.vtu", work);
-        mesh *vtu = OK_PTR(mesh_read(p));
+        hg_mesh *vtu = OK_PTR(hg_mesh_read(p));
         assert_int_equal(vtu->n_elsets, 4);
         const char *names[] = {"wall", "leaflet1", "leaflet2", "leaflet3"};
         for (int k = 0; k < 4; k++) {
-            const mesh_set *a = mesh_find_elset(inp, names[k]), *b = mesh_find_elset(vtu, names[k]);
+            const hg_mesh_set *a = hg_mesh_find_elset(inp, names[k]), *b = hg_mesh_find_elset(vtu, names[k]);
             assert_non_null(a);
             assert_non_null(b);
             assert_int_equal(a->n, b->n);
             assert_memory_equal(a->ids, b->ids, (size_t)a->n * sizeof *a->ids);
         }
-        mesh_free(inp);
-        mesh_free(vtu);
+        hg_mesh_free(inp);
+        hg_mesh_free(vtu);
         assert_true(exists(work, "pred/case_0003.png"));
     } else {
         fail_msg("valve predict wrote no pred/case_0003.inp");

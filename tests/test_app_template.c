@@ -28,18 +28,18 @@ static void test_counts_and_components(void **state) {
     valve_template_params p = defaults();
     int64_t nn, ne;
     valve_template_counts(&p, &nn, &ne);
-    mesh *m = OK_PTR(valve_template_build(&p, 0.0));
+    hg_mesh *m = OK_PTR(valve_template_build(&p, 0.0));
     assert_int_equal(m->n_nodes, nn);
     assert_int_equal(m->n_elems, ne);
     /* close to the paper's 19,086 nodes and 9,792 hexes */
     assert_true(nn > 18000 && nn < 20000);
     assert_true(ne > 9500 && ne < 10100);
-    assert_int_equal(m->type, MESH_HEX8);
+    assert_int_equal(m->type, HG_MESH_HEX8);
     /* components: disjoint, covering every element, sizes from the resolution */
     const char *names[4] = {"wall", "leaflet1", "leaflet2", "leaflet3"};
     unsigned char *owner = calloc((size_t)ne, 1);
     for (int c = 0; c < 4; c++) {
-        const mesh_set *s = OK_PTR(mesh_find_elset(m, names[c]));
+        const hg_mesh_set *s = OK_PTR(hg_mesh_find_elset(m, names[c]));
         int64_t expect = c == 0 ? (int64_t)p.wall_circ * (p.wall_axial - 1) * p.wall_layers
                                 : (int64_t)(p.leaflet_nu - 1) * (p.leaflet_nv - 1) * p.leaflet_layers;
         assert_int_equal(s->n, expect);
@@ -63,15 +63,15 @@ static void test_counts_and_components(void **state) {
         for (int k = 0; k < 3; k++) assert_true(m->nodes[3 * v + k] > 1 && m->nodes[3 * v + k] < 62);
     free(owner);
     free(node_owner);
-    mesh_free(m);
+    hg_mesh_free(m);
 }
 
 static void test_same_topology_at_every_opening(void **state) {
     valve_template_params p = defaults();
-    mesh *c = OK_PTR(valve_template_build(&p, 0.0));
+    hg_mesh *c = OK_PTR(valve_template_build(&p, 0.0));
     const double openings[] = {0.3, 1.0};
     for (int o = 0; o < 2; o++) {
-        mesh *m = OK_PTR(valve_template_build(&p, openings[o]));
+        hg_mesh *m = OK_PTR(valve_template_build(&p, openings[o]));
         assert_int_equal(m->n_nodes, c->n_nodes);
         assert_int_equal(m->n_elems, c->n_elems);
         assert_memory_equal(m->elems, c->elems, (size_t)c->n_elems * 8 * sizeof(int64_t));
@@ -94,7 +94,7 @@ static void test_same_topology_at_every_opening(void **state) {
         for (int k = 1; k <= 3; k++) {
             char name[32];
             snprintf(name, sizeof name, "leaflet%d_attached", k);
-            const mesh_set *s = OK_PTR(mesh_find_nset(m, name));
+            const hg_mesh_set *s = OK_PTR(hg_mesh_find_nset(m, name));
             for (int64_t q = 0; q < s->n; q++)
                 for (int a = 0; a < 3; a++)
                     assert_near(m->nodes[3 * s->ids[q] + a], c->nodes[3 * s->ids[q] + a], 1e-12);
@@ -104,9 +104,9 @@ static void test_same_topology_at_every_opening(void **state) {
             moved = fmax(moved, hypot(hypot(m->nodes[3 * v] - c->nodes[3 * v], m->nodes[3 * v + 1] - c->nodes[3 * v + 1]),
                                       m->nodes[3 * v + 2] - c->nodes[3 * v + 2]));
         assert_true(moved > 3.0);   /* leaflets swing by millimetres */
-        mesh_free(m);
+        hg_mesh_free(m);
     }
-    mesh_free(c);
+    hg_mesh_free(c);
 }
 
 /* Every element's scaled Jacobian > 0.5 (none inverted) from closed to open. */
@@ -114,17 +114,17 @@ static void test_quality_at_every_opening(void **state) {
     valve_template_params p = defaults();
     for (int o = 0; o <= 10; o++) {
         double opening = o / 10.0;
-        mesh *m = OK_PTR(valve_template_build(&p, opening));
+        hg_mesh *m = OK_PTR(valve_template_build(&p, opening));
         double *sj = malloc((size_t)m->n_elems * sizeof *sj), *skew = malloc((size_t)m->n_elems * sizeof *skew);
-        OK_INT(mesh_quality(m, MESH_Q_SCALED_JACOBIAN, sj));
-        OK_INT(mesh_quality(m, MESH_Q_SKEW, skew));
+        OK_INT(hg_mesh_quality(m, HG_MESH_Q_SCALED_JACOBIAN, sj));
+        OK_INT(hg_mesh_quality(m, HG_MESH_Q_SKEW, skew));
         for (int64_t e = 0; e < m->n_elems; e++) {
             if (!(sj[e] > 0.5)) fail_msg("opening %.1f: element %lld scaled Jacobian %.3f", opening, (long long)e, sj[e]);
             if (!(skew[e] < 0.7)) fail_msg("opening %.1f: element %lld skew %.3f", opening, (long long)e, skew[e]);
         }
         free(sj);
         free(skew);
-        mesh_free(m);
+        hg_mesh_free(m);
     }
 }
 
@@ -132,11 +132,11 @@ static void test_quality_at_every_opening(void **state) {
  * the rows' orthogonal trajectories, template.c): mean 1 - scaled Jacobian and skew of the
  * leaflet elements, open <= closed, and the open values measured after that change (0.040,
  * 0.145; before it 0.079 and 0.287 against the closed 0.056 and 0.254). */
-static void leaflet_means(const mesh *m, double *one_minus_sj, double *skew_mean) {
+static void leaflet_means(const hg_mesh *m, double *one_minus_sj, double *skew_mean) {
     double *sj = malloc((size_t)m->n_elems * sizeof *sj), *sk = malloc((size_t)m->n_elems * sizeof *sk);
-    OK_INT(mesh_quality(m, MESH_Q_SCALED_JACOBIAN, sj));
-    OK_INT(mesh_quality(m, MESH_Q_SKEW, sk));
-    const mesh_set *wall = OK_PTR(mesh_find_elset(m, "wall"));
+    OK_INT(hg_mesh_quality(m, HG_MESH_Q_SCALED_JACOBIAN, sj));
+    OK_INT(hg_mesh_quality(m, HG_MESH_Q_SKEW, sk));
+    const hg_mesh_set *wall = OK_PTR(hg_mesh_find_elset(m, "wall"));
     double a = 0, b = 0;
     int64_t n = 0;
     for (int64_t e = wall->n; e < m->n_elems; e++, n++) a += 1 - sj[e], b += sk[e]; /* wall first */
@@ -148,20 +148,20 @@ static void leaflet_means(const mesh *m, double *one_minus_sj, double *skew_mean
 
 static void test_open_leaflets_as_good_as_closed(void **state) {
     valve_template_params p = defaults();
-    mesh *c = OK_PTR(valve_template_build(&p, 0.0)), *o = OK_PTR(valve_template_build(&p, 1.0));
+    hg_mesh *c = OK_PTR(valve_template_build(&p, 0.0)), *o = OK_PTR(valve_template_build(&p, 1.0));
     double jc, sc, jo, so;
     leaflet_means(c, &jc, &sc);
     leaflet_means(o, &jo, &so);
     if (!(jo <= jc && so <= sc)) fail_msg("open leaflets 1 - SJ %.4f skew %.4f, closed %.4f %.4f", jo, so, jc, sc);
     assert_true(jo < 0.045 && so < 0.16);
     assert_near(jc, 0.0556, 5e-4); /* the closed template is unchanged */
-    mesh_free(c);
-    mesh_free(o);
+    hg_mesh_free(c);
+    hg_mesh_free(o);
 }
 
 /* The radius of the wall's discrete inner surface at the angle and height of x, from the
  * inner node grid (wall nodes come first: node (i, j) of layer 0 is j * wall_circ + i). */
-static double wall_inner_radius(const mesh *m, const valve_template_params *p, const double *x) {
+static double wall_inner_radius(const hg_mesh *m, const valve_template_params *p, const double *x) {
     int nc = p->wall_circ, nz = p->wall_axial;
     double th0 = angle_of(p, m->nodes);
     double fi = wrap(angle_of(p, x) - th0) / (2 * PI) * nc;
@@ -183,13 +183,13 @@ static void test_no_crossing(void **state) {
     valve_template_params p = defaults();
     const double openings[] = {0.0, 0.25, 0.5, 0.75, 1.0};
     for (int o = 0; o < 5; o++) {
-        mesh *m = OK_PTR(valve_template_build(&p, openings[o]));
+        hg_mesh *m = OK_PTR(valve_template_build(&p, openings[o]));
         for (int k = 1; k <= 3; k++) {
             char name[32];
             snprintf(name, sizeof name, "leaflet%d", k);
-            const mesh_set *s = OK_PTR(mesh_find_elset(m, name));
+            const hg_mesh_set *s = OK_PTR(hg_mesh_find_elset(m, name));
             snprintf(name, sizeof name, "leaflet%d_attached", k);
-            const mesh_set *att = OK_PTR(mesh_find_nset(m, name));
+            const hg_mesh_set *att = OK_PTR(hg_mesh_find_nset(m, name));
             unsigned char *is_att = calloc((size_t)m->n_nodes, 1);
             for (int64_t q = 0; q < att->n; q++) is_att[att->ids[q]] = 1;
             /* leaflet k lies strictly inside the wedge between commissures k and k+1:
@@ -219,12 +219,12 @@ static void test_no_crossing(void **state) {
                 fail_msg("opening %.1f leaflet %d: attached node %.3f mm off the wall", openings[o], k, worst_att);
             free(is_att);
         }
-        mesh_free(m);
+        hg_mesh_free(m);
     }
 }
 
-static int64_t one_node(const mesh *m, const char *name) {
-    const mesh_set *s = mesh_find_nset(m, name);
+static int64_t one_node(const hg_mesh *m, const char *name) {
+    const hg_mesh_set *s = hg_mesh_find_nset(m, name);
     if (!s) fail_msg("node set %s missing", name);
     assert_int_equal(s->n, 1);
     return s->ids[0];
@@ -232,7 +232,7 @@ static int64_t one_node(const mesh *m, const char *name) {
 
 static void test_landmarks_and_sets(void **state) {
     valve_template_params p = defaults();
-    mesh *m = OK_PTR(valve_template_build(&p, 0.0));
+    hg_mesh *m = OK_PTR(valve_template_build(&p, 0.0));
     int nu = p.leaflet_nu, nv = p.leaflet_nv, L = p.leaflet_layers;
     int64_t wall_nodes = (int64_t)p.wall_circ * p.wall_axial * (p.wall_layers + 1);
     int64_t leaf_nodes = (int64_t)nu * nv * (L + 1);
@@ -270,23 +270,23 @@ static void test_landmarks_and_sets(void **state) {
         assert_near(xc[2] - m->nodes[3 * h + 2], p.commissure_height, 0.05);
         /* attached nodes and the wall faces under them */
         snprintf(name, sizeof name, "leaflet%d_attached", k);
-        assert_int_equal(OK_PTR(mesh_find_nset(m, name))->n, nu * (L + 1));
+        assert_int_equal(OK_PTR(hg_mesh_find_nset(m, name))->n, nu * (L + 1));
         snprintf(name, sizeof name, "wall_hinge%d", k);
-        const mesh_surface *wh = OK_PTR(mesh_find_surface(m, name));
-        const mesh_set *whn = OK_PTR(mesh_find_nset(m, name));
+        const hg_mesh_surface *wh = OK_PTR(hg_mesh_find_surface(m, name));
+        const hg_mesh_set *whn = OK_PTR(hg_mesh_find_nset(m, name));
         assert_true(wh->n > 10 && whn->n >= wh->n);
         for (int64_t q = 0; q < whn->n; q++) assert_true(whn->ids[q] < (int64_t)p.wall_circ * p.wall_axial);
         /* surfaces of the leaflet: base = ventricular (face 1), aortic (face 2) */
         const char *sfx[3] = {"base", "ventricular", "aortic"};
         for (int s = 0; s < 3; s++) {
             snprintf(name, sizeof name, "leaflet%d_%s", k, sfx[s]);
-            const mesh_surface *sf = OK_PTR(mesh_find_surface(m, name));
+            const hg_mesh_surface *sf = OK_PTR(hg_mesh_find_surface(m, name));
             assert_int_equal(sf->n, (int64_t)(nu - 1) * (nv - 1));
             for (int64_t q = 0; q < sf->n; q++) assert_int_equal(sf->face[q], s < 2 ? 1 : 2);
         }
     }
     /* rings: every wall node at the inflow / outflow end */
-    const mesh_set *in = OK_PTR(mesh_find_nset(m, "inflow_ring")), *out = OK_PTR(mesh_find_nset(m, "outflow_ring"));
+    const hg_mesh_set *in = OK_PTR(hg_mesh_find_nset(m, "inflow_ring")), *out = OK_PTR(hg_mesh_find_nset(m, "outflow_ring"));
     assert_int_equal(in->n, (int64_t)p.wall_circ * (p.wall_layers + 1));
     assert_int_equal(out->n, in->n);
     for (int64_t q = 0; q < in->n; q++) assert_near(m->nodes[3 * in->ids[q] + 2], zmin, 1e-9);
@@ -294,7 +294,7 @@ static void test_landmarks_and_sets(void **state) {
     /* wall surfaces: base = inner (face 1, lumen side), outer (face 2) */
     const char *ws[3] = {"wall_base", "wall_inner", "wall_outer"};
     for (int s = 0; s < 3; s++) {
-        const mesh_surface *sf = OK_PTR(mesh_find_surface(m, ws[s]));
+        const hg_mesh_surface *sf = OK_PTR(hg_mesh_find_surface(m, ws[s]));
         assert_int_equal(sf->n, (int64_t)p.wall_circ * (p.wall_axial - 1));
         /* the face's nodes are at the inner resp. outer radius: compare one face's centre */
         const int64_t *e = m->elems + 8 * sf->elem[sf->n / 2];
@@ -309,14 +309,14 @@ static void test_landmarks_and_sets(void **state) {
     }
     /* the inner wall split by the hinge curves: a partition of wall_inner, ventricular
      * below the nadirs, aortic above the commissures */
-    const mesh_surface *wi = OK_PTR(mesh_find_surface(m, "wall_inner"));
-    const mesh_surface *wa = OK_PTR(mesh_find_surface(m, "wall_inner_aortic"));
-    const mesh_surface *wv = OK_PTR(mesh_find_surface(m, "wall_inner_ventricular"));
+    const hg_mesh_surface *wi = OK_PTR(hg_mesh_find_surface(m, "wall_inner"));
+    const hg_mesh_surface *wa = OK_PTR(hg_mesh_find_surface(m, "wall_inner_aortic"));
+    const hg_mesh_surface *wv = OK_PTR(hg_mesh_find_surface(m, "wall_inner_ventricular"));
     assert_int_equal(wa->n + wv->n, wi->n);
     assert_true(wa->n > wi->n / 3 && wv->n > wi->n / 10);
     double z_nadir = m->nodes[3 * one_node(m, "hinge1") + 2];
     for (int t = 0; t < 2; t++) {
-        const mesh_surface *sf = t ? wv : wa;
+        const hg_mesh_surface *sf = t ? wv : wa;
         for (int64_t q = 0; q < sf->n; q++) {
             const int64_t *e = m->elems + 8 * sf->elem[q];
             double zc = 0;
@@ -325,7 +325,7 @@ static void test_landmarks_and_sets(void **state) {
             else assert_true(zc > z_nadir);
         }
     }
-    mesh_free(m);
+    hg_mesh_free(m);
 }
 
 static void test_parameters(void **state) {
@@ -342,12 +342,12 @@ static void test_parameters(void **state) {
     /* a coarser, thicker variant still builds, with the counts it announces */
     OK_INT(valve_template_set(&p, "leaflet_nu=33"));
     OK_INT(valve_template_set(&p, "leaflet_nv=17"));
-    mesh *m = OK_PTR(valve_template_build(&p, 0.5));
+    hg_mesh *m = OK_PTR(valve_template_build(&p, 0.5));
     int64_t nn, ne;
     valve_template_counts(&p, &nn, &ne);
     assert_int_equal(m->n_nodes, nn);
     assert_int_equal(m->n_elems, ne);
-    mesh_free(m);
+    hg_mesh_free(m);
     /* impossible combinations are refused with a message naming them */
     p = defaults();
     p.stj_height = p.commissure_height - 1;
@@ -407,15 +407,15 @@ static void test_cli_template_and_quality(void **state) {
     const char *files[4] = {"template_closed.inp", "template_closed.vtu", "template_open.inp", "template_open.vtu"};
     for (int k = 0; k < 4; k++) {
         snprintf(path, sizeof path, "%s/%s", outdir, files[k]);
-        mesh *m = mesh_read(path);
+        hg_mesh *m = hg_mesh_read(path);
         if (!m) fail_msg("%s: %s", path, hg_error());
         assert_int_equal(m->n_elems, 9792);
         if (k % 2 == 0) {   /* .inp keeps the sets */
-            assert_non_null(mesh_find_elset(m, "leaflet2"));
-            assert_non_null(mesh_find_nset(m, "hinge3"));
-            assert_non_null(mesh_find_surface(m, "leaflet1_aortic"));
+            assert_non_null(hg_mesh_find_elset(m, "leaflet2"));
+            assert_non_null(hg_mesh_find_nset(m, "hinge3"));
+            assert_non_null(hg_mesh_find_surface(m, "leaflet1_aortic"));
         }
-        mesh_free(m);
+        hg_mesh_free(m);
     }
     /* quality with a CSV: header, one row per element in file order, component names */
     snprintf(path, sizeof path, "%s/template_open.inp", outdir);

@@ -14,19 +14,19 @@
 #include "mesh/topology.h"
 #include "tensor/error.h"
 
-static mesh *closed_template(void) {
+static hg_mesh *closed_template(void) {
     valve_template_params p;
     valve_template_defaults(&p);
     return valve_template_build(&p, 0.0);
 }
 
 /* unit outward normals of surface `name` at its nodes (area-weighted), NAN elsewhere */
-static double *surface_normals(const mesh *m, const char *name) {
+static double *surface_normals(const hg_mesh *m, const char *name) {
     double *n = calloc(3 * (size_t)m->n_nodes, sizeof(double));
-    const mesh_surface *s = OK_PTR(mesh_find_surface(m, name));
+    const hg_mesh_surface *s = OK_PTR(hg_mesh_find_surface(m, name));
     for (int64_t i = 0; i < s->n; i++) {
         int64_t q[4];
-        assert_int_equal(mesh_face_nodes(m, s->elem[i], s->face[i], q), 4);
+        assert_int_equal(hg_mesh_face_nodes(m, s->elem[i], s->face[i], q), 4);
         const double *p0 = m->nodes + 3 * q[0], *p1 = m->nodes + 3 * q[1], *p2 = m->nodes + 3 * q[2], *p3 = m->nodes + 3 * q[3];
         double a[3] = {p2[0] - p0[0], p2[1] - p0[1], p2[2] - p0[2]}, b[3] = {p3[0] - p1[0], p3[1] - p1[1], p3[2] - p1[2]};
         double c[3] = {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]};
@@ -43,7 +43,7 @@ static double *surface_normals(const mesh *m, const char *name) {
 /* Push the nodes of surface `name` within `radius` of its node nearest to the surface's
  * centroid by `depth` against its outward normal, with a smooth (cosine) falloff. Returns how
  * many nodes moved. */
-static int64_t push_through(mesh *m, const char *name, double radius, double depth) {
+static int64_t push_through(hg_mesh *m, const char *name, double radius, double depth) {
     double *n = surface_normals(m, name), c[3] = {0, 0, 0};
     int64_t cnt = 0, centre = -1, moved = 0;
     for (int64_t v = 0; v < m->n_nodes; v++)
@@ -72,9 +72,9 @@ static int64_t push_through(mesh *m, const char *name, double radius, double dep
     return moved;
 }
 
-static void quality_of(const mesh *m, double *min_sj, int64_t *inverted) {
+static void quality_of(const hg_mesh *m, double *min_sj, int64_t *inverted) {
     double *sj = malloc(sizeof(double) * (size_t)m->n_elems);
-    OK_INT(mesh_quality(m, MESH_Q_SCALED_JACOBIAN, sj));
+    OK_INT(hg_mesh_quality(m, HG_MESH_Q_SCALED_JACOBIAN, sj));
     *min_sj = INFINITY;
     *inverted = 0;
     for (int64_t e = 0; e < m->n_elems; e++) {
@@ -85,14 +85,14 @@ static void quality_of(const mesh *m, double *min_sj, int64_t *inverted) {
     free(sj);
 }
 
-static void check_repair(mesh *tpl, mesh *m, const char *surface, int64_t expect_min_inverted) {
-    mesh *raw = OK_PTR(mesh_clone(m));
+static void check_repair(hg_mesh *tpl, hg_mesh *m, const char *surface, int64_t expect_min_inverted) {
+    hg_mesh *raw = OK_PTR(hg_mesh_clone(m));
     double sj0, sj1;
     int64_t inv0, inv1;
     quality_of(m, &sj0, &inv0);
     assert_true(inv0 >= expect_min_inverted);
-    fea_mesh_check chk;
-    assert_int_equal(fea_check_mesh(m, 0.2, &chk), -1);      /* refused before */
+    hg_fea_mesh_check chk;
+    assert_int_equal(hg_fea_check_mesh(m, 0.2, &chk), -1);   /* refused before */
     hg_untangle_stats st;
     unsigned char *remaining = malloc((size_t)m->n_elems);
     OK_INT(valve_untangle(m, tpl, 0.2, &st, remaining));
@@ -106,7 +106,7 @@ static void check_repair(mesh *tpl, mesh *m, const char *surface, int64_t expect
     assert_near(st.worst_after, sj1, 1e-12);
     assert_int_equal(st.bad_after, 0);
     for (int64_t e = 0; e < m->n_elems; e++) assert_int_equal(remaining[e], 0);
-    OK_INT(fea_check_mesh(m, 0.2, &chk));                     /* accepted after */
+    OK_INT(hg_fea_check_mesh(m, 0.2, &chk));                  /* accepted after */
     assert_int_equal(chk.n_poor, 0);
     /* local: most nodes did not move at all; the base surface stayed (normal motion small) */
     double *n = surface_normals(raw, surface), max_normal = 0, max_shift = 0, sum = 0;
@@ -129,29 +129,29 @@ static void check_repair(mesh *tpl, mesh *m, const char *surface, int64_t expect
     assert_true(max_normal < 0.08);
     free(n);
     free(remaining);
-    mesh_free(raw);
+    hg_mesh_free(raw);
 }
 
 static void test_untangle_pushed_leaflet(void **state) {
-    mesh *tpl = OK_PTR(closed_template()), *m = OK_PTR(mesh_clone(tpl));
+    hg_mesh *tpl = OK_PTR(closed_template()), *m = OK_PTR(hg_mesh_clone(tpl));
     /* base (ventricular) nodes pushed 1.5 leaflet thicknesses through to the aortic side */
     assert_true(push_through(m, "leaflet1_base", 3.0, 0.9) > 10);
     check_repair(tpl, m, "leaflet1_base", 10);
-    mesh_free(m);
-    mesh_free(tpl);
+    hg_mesh_free(m);
+    hg_mesh_free(tpl);
 }
 
 static void test_untangle_folded_wall(void **state) {
-    mesh *tpl = OK_PTR(closed_template()), *m = OK_PTR(mesh_clone(tpl));
+    hg_mesh *tpl = OK_PTR(closed_template()), *m = OK_PTR(hg_mesh_clone(tpl));
     /* the lumen pushed outwards through the wall (2 layers, 1.5 mm) */
     assert_true(push_through(m, "wall_base", 3.0, 2.2) > 10);
     check_repair(tpl, m, "wall_base", 10);
-    mesh_free(m);
-    mesh_free(tpl);
+    hg_mesh_free(m);
+    hg_mesh_free(tpl);
 }
 
 static void test_valid_mesh_untouched(void **state) {
-    mesh *tpl = OK_PTR(closed_template()), *m = OK_PTR(mesh_clone(tpl));
+    hg_mesh *tpl = OK_PTR(closed_template()), *m = OK_PTR(hg_mesh_clone(tpl));
     hg_untangle_stats st;
     OK_INT(valve_untangle(m, tpl, 0.2, &st, NULL));
     assert_int_equal(st.moved, 0);
@@ -178,19 +178,19 @@ static void test_valid_mesh_untouched(void **state) {
     snprintf(in, sizeof in, "%s/tpl.inp", dir);
     snprintf(out, sizeof out, "%s/out", dir);
     snprintf(written, sizeof written, "%s/tpl.inp", out);
-    OK_INT(mesh_write_inp(tpl, in, NULL));
+    OK_INT(hg_mesh_write_inp(tpl, in, NULL));
     const char *argv[] = {"untangle", "--out", out, "--min-quality", "0.99", in};
     assert_int_equal(cmd_untangle(6, (char **)argv), rc == 1 ? CLI_FAIL : CLI_OK);
-    mesh *back = OK_PTR(mesh_read_inp(written));
+    hg_mesh *back = OK_PTR(hg_mesh_read_inp(written));
     assert_int_equal(back->n_elems, tpl->n_elems);
-    mesh_free(back);
+    hg_mesh_free(back);
     test_sh_ok("rm -rf '%s'", dir);
-    mesh_free(m);
-    mesh_free(tpl);
+    hg_mesh_free(m);
+    hg_mesh_free(tpl);
 }
 
 static void test_untangle_bad_input(void **state) {
-    mesh *tpl = OK_PTR(closed_template()), *m = OK_PTR(mesh_clone(tpl));
+    hg_mesh *tpl = OK_PTR(closed_template()), *m = OK_PTR(hg_mesh_clone(tpl));
     m->nodes[3 * 17 + 1] = NAN;
     assert_int_equal(valve_untangle(m, tpl, 0.2, NULL, NULL), -1);
     assert_non_null(strstr(hg_error(), "node 18 has a non-finite coordinate"));
@@ -210,7 +210,7 @@ static void test_untangle_bad_input(void **state) {
     valve_template_params p;
     valve_template_defaults(&p);
     OK_INT(valve_template_set(&p, "wall_circ=36"));
-    mesh *coarse = OK_PTR(valve_template_build(&p, 0.0));
+    hg_mesh *coarse = OK_PTR(valve_template_build(&p, 0.0));
     assert_int_equal(valve_untangle(coarse, tpl, 0.2, NULL, NULL), -1);
     assert_non_null(strstr(hg_error(), "not the template's topology"));
     int64_t t = m->elems[8 * 5];
@@ -218,9 +218,9 @@ static void test_untangle_bad_input(void **state) {
     m->elems[8 * 5 + 1] = t;
     assert_int_equal(valve_check_topology(m, tpl, "x.inp"), -1);
     assert_non_null(strstr(hg_error(), "x.inp: element 6"));
-    mesh_free(coarse);
-    mesh_free(m);
-    mesh_free(tpl);
+    hg_mesh_free(coarse);
+    hg_mesh_free(m);
+    hg_mesh_free(tpl);
 }
 
 int main(void) {

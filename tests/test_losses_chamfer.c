@@ -5,7 +5,7 @@
 
 #define FIX "tests/fixtures/losses/"
 
-static void check_knn(arena *scratch, const double *p, int64_t n, const double *q, int64_t m) {
+static void check_knn(hg_arena *scratch, const double *p, int64_t n, const double *q, int64_t m) {
     int64_t *i1 = malloc(sizeof(int64_t) * (size_t)m), *i2 = malloc(sizeof(int64_t) * (size_t)m);
     double *d1 = malloc(sizeof(double) * (size_t)m), *d2 = malloc(sizeof(double) * (size_t)m);
     OK_INT(hg_nearest(scratch, p, n, q, m, i1, d1));
@@ -27,7 +27,7 @@ static void check_knn(arena *scratch, const double *p, int64_t n, const double *
 }
 
 static void test_knn_exact(void **state) {
-    arena *s = OK_PTR(arena_new("scratch", 1 << 26));
+    hg_arena *s = OK_PTR(hg_arena_new("scratch", 1 << 26));
     hg_rng r; hg_rng_seed(&r, 1);
     enum { N = 3000, M = 2000 };
     double *p = malloc(sizeof(double) * 3 * N), *q = malloc(sizeof(double) * 3 * M);
@@ -67,7 +67,7 @@ static void test_knn_exact(void **state) {
     assert_non_null(strstr(hg_error(), "point 1"));
     assert_int_equal(s->used, 0);  /* scratch released on every path */
     free(p); free(q);
-    arena_free(s);
+    hg_arena_free(s);
 }
 
 typedef struct cfg { const char *name; hg_chamfer_opts o; } cfg;
@@ -80,23 +80,23 @@ static const cfg configs[] = {
 };
 
 static void test_chamfer_torch_parity(void **state) {
-    arena *a = OK_PTR(arena_new("t", 1 << 24));
+    hg_arena *a = OK_PTR(hg_arena_new("t", 1 << 24));
     hg_ctx *c = OK_PTR(hg_ctx_new(1 << 26, 1 << 26));
     char path[256];
     for (size_t k = 0; k < sizeof configs / sizeof configs[0]; k++)
         for (int dt = 0; dt < 2; dt++) {
             hg_dtype t = dt ? HG_F32 : HG_F64;
             double rt = dt ? 1e-4 : 1e-12, at = dt ? 1e-6 : 1e-14;
-            tensor *x = load_npy(a, FIX "chamfer_x.npy", t), *y = load_npy(a, FIX "chamfer_y.npy", t);
-            OK_INT(tensor_requires_grad(a, x));
-            OK_INT(tensor_requires_grad(a, y));
+            hg_tensor *x = load_npy(a, FIX "chamfer_x.npy", t), *y = load_npy(a, FIX "chamfer_y.npy", t);
+            OK_INT(hg_tensor_requires_grad(a, x));
+            OK_INT(hg_tensor_requires_grad(a, y));
             snprintf(path, sizeof path, FIX "chamfer_%s_loss.npy", configs[k].name);
-            tensor *want = load_npy(a, path, HG_F64);
-            tensor *L = OK_PTR(hg_chamfer(c, x, y, &configs[k].o));
+            hg_tensor *want = load_npy(a, path, HG_F64);
+            hg_tensor *L = OK_PTR(hg_chamfer(c, x, y, &configs[k].o));
             assert_close(L, want, rt, at);
             /* the fixture's seed is 1, 2, ... over the output elements */
-            tensor *seed = tensor_new(a, t, L->ndim, L->shape);
-            for (int64_t i = 0; i < seed->numel; i++) tensor_set(seed, i, (double)(i + 1));
+            hg_tensor *seed = hg_tensor_new(a, t, L->ndim, L->shape);
+            for (int64_t i = 0; i < seed->numel; i++) hg_tensor_set(seed, i, (double)(i + 1));
             OK_INT(hg_backward_with(c, L, seed));
             snprintf(path, sizeof path, FIX "chamfer_%s_gx.npy", configs[k].name);
             assert_close(x->grad, load_npy(a, path, HG_F64), rt, at);
@@ -105,60 +105,60 @@ static void test_chamfer_torch_parity(void **state) {
             hg_ctx_reset(c);
         }
     hg_ctx_free(c);
-    arena_free(a);
+    hg_arena_free(a);
 }
 
-static tensor *f_chamfer(hg_ctx *c, tensor *const *in, void *user) { return hg_chamfer(c, in[0], in[1], user); }
+static hg_tensor *f_chamfer(hg_ctx *c, hg_tensor *const *in, void *user) { return hg_chamfer(c, in[0], in[1], user); }
 
 static void test_chamfer_gradcheck(void **state) {
-    arena *a = OK_PTR(arena_new("t", 1 << 22));
+    hg_arena *a = OK_PTR(hg_arena_new("t", 1 << 22));
     hg_rng r; hg_rng_seed(&r, 2);
-    tensor *in[2] = {rand_tensor(a, &r, HG_F64, HG_SHAPE(2, 9, 3), -1, 1), rand_tensor(a, &r, HG_F64, HG_SHAPE(2, 13, 3), -1, 1)};
+    hg_tensor *in[2] = {rand_tensor(a, &r, HG_F64, HG_SHAPE(2, 9, 3), -1, 1), rand_tensor(a, &r, HG_F64, HG_SHAPE(2, 13, 3), -1, 1)};
     hg_gc_opts o = {.kink = 1e-3};
     for (size_t k = 0; k < sizeof configs / sizeof configs[0]; k++) {
         hg_chamfer_opts co = configs[k].o;
         GRADCHECK(f_chamfer, 2, in, &co, &o);
     }
     /* unbatched (P, 3) clouds, euclidean sums */
-    tensor *u[2] = {rand_tensor(a, &r, HG_F64, HG_SHAPE(7, 3), -1, 1), rand_tensor(a, &r, HG_F64, HG_SHAPE(5, 3), -1, 1)};
+    hg_tensor *u[2] = {rand_tensor(a, &r, HG_F64, HG_SHAPE(7, 3), -1, 1), rand_tensor(a, &r, HG_F64, HG_SHAPE(5, 3), -1, 1)};
     hg_chamfer_opts eu = {.euclidean = true, .point_reduction = HG_REDUCE_SUM};
     GRADCHECK(f_chamfer, 2, u, &eu, &o);
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 static void test_chamfer_indices_and_errors(void **state) {
-    arena *a = OK_PTR(arena_new("t", 1 << 22));
+    hg_arena *a = OK_PTR(hg_arena_new("t", 1 << 22));
     hg_ctx *c = OK_PTR(hg_ctx_new(1 << 24, 1 << 24));
     const double xs[6] = {0, 0, 0, 10, 0, 0}, ys[9] = {9, 0, 0, 1, 0, 0, 0, 2, 0};
-    tensor *x = tensor_from(a, HG_F64, HG_SHAPE(2, 3), xs), *y = tensor_from(a, HG_F64, HG_SHAPE(3, 3), ys);
+    hg_tensor *x = hg_tensor_from(a, HG_F64, HG_SHAPE(2, 3), xs), *y = hg_tensor_from(a, HG_F64, HG_SHAPE(3, 3), ys);
     int64_t nx[2], ny[3];
     hg_chamfer_opts o = {.nn_x = nx, .nn_y = ny};
-    tensor *L = OK_PTR(hg_chamfer(c, x, y, &o));
+    hg_tensor *L = OK_PTR(hg_chamfer(c, x, y, &o));
     assert_int_equal(nx[0], 1); assert_int_equal(nx[1], 0);
     assert_int_equal(ny[0], 1); assert_int_equal(ny[1], 0); assert_int_equal(ny[2], 0);
-    assert_near(tensor_item(L), (1 + 1) / 2.0 + (1 + 1 + 4) / 3.0, 1e-15);
+    assert_near(hg_tensor_item(L), (1 + 1) / 2.0 + (1 + 1 + 4) / 3.0, 1e-15);
     /* identical clouds: 0, and a zero gradient even for the euclidean distance */
-    OK_INT(tensor_requires_grad(a, x));
+    OK_INT(hg_tensor_requires_grad(a, x));
     hg_chamfer_opts eu = {.euclidean = true};
     L = OK_PTR(hg_chamfer(c, x, x, &eu));
-    assert_near(tensor_item(L), 0, 0);
+    assert_near(hg_tensor_item(L), 0, 0);
     OK_INT(hg_backward(c, L));
-    for (int i = 0; i < 6; i++) assert_near(tensor_get(x->grad, i), 0, 0);
+    for (int i = 0; i < 6; i++) assert_near(hg_tensor_get(x->grad, i), 0, 0);
     /* errors: empty cloud, NaN, shape, dtype, batch */
-    tensor *empty = OK_PTR(tensor_zeros(a, HG_F64, HG_SHAPE(0, 3)));
+    hg_tensor *empty = OK_PTR(hg_tensor_zeros(a, HG_F64, HG_SHAPE(0, 3)));
     assert_null(hg_chamfer(c, empty, y, NULL));
     assert_non_null(strstr(hg_error(), "empty"));
-    tensor *nan = tensor_copy(a, y);
-    tensor_set(nan, 4, NAN);
+    hg_tensor *nan = hg_tensor_copy(a, y);
+    hg_tensor_set(nan, 4, NAN);
     assert_null(hg_chamfer(c, x, nan, NULL));
     assert_non_null(strstr(hg_error(), "non-finite"));
-    tensor *bad = OK_PTR(tensor_zeros(a, HG_F64, HG_SHAPE(4, 2)));
+    hg_tensor *bad = OK_PTR(hg_tensor_zeros(a, HG_F64, HG_SHAPE(4, 2)));
     assert_null(hg_chamfer(c, x, bad, NULL));
     assert_non_null(strstr(hg_error(), "(N, P, 3)"));
-    tensor *f32 = OK_PTR(tensor_zeros(a, HG_F32, HG_SHAPE(3, 3)));
+    hg_tensor *f32 = OK_PTR(hg_tensor_zeros(a, HG_F32, HG_SHAPE(3, 3)));
     assert_null(hg_chamfer(c, x, f32, NULL));
     assert_non_null(strstr(hg_error(), "float32"));
-    tensor *b2 = OK_PTR(tensor_zeros(a, HG_F64, HG_SHAPE(2, 3, 3))), *b3 = OK_PTR(tensor_zeros(a, HG_F64, HG_SHAPE(3, 3, 3)));
+    hg_tensor *b2 = OK_PTR(hg_tensor_zeros(a, HG_F64, HG_SHAPE(2, 3, 3))), *b3 = OK_PTR(hg_tensor_zeros(a, HG_F64, HG_SHAPE(3, 3, 3)));
     assert_null(hg_chamfer(c, b2, b3, NULL));
     assert_non_null(strstr(hg_error(), "clouds"));
     hg_chamfer_opts badred = {.point_reduction = HG_REDUCE_NONE};
@@ -166,11 +166,11 @@ static void test_chamfer_indices_and_errors(void **state) {
     assert_null(hg_chamfer(c, NULL, y, NULL));
     assert_int_equal(c->scratch->used, 0);
     hg_ctx_free(c);
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 static void test_hausdorff(void **state) {
-    arena *s = OK_PTR(arena_new("scratch", 1 << 22));
+    hg_arena *s = OK_PTR(hg_arena_new("scratch", 1 << 22));
     const double A[9] = {0, 0, 0, 1, 0, 0, 0, 1, 0}, B[6] = {0, 0, 0, 0, 0, 5};
     double ab, ba;
     OK_INT(hg_hausdorff(s, A, 3, B, 2, &ab, &ba));
@@ -178,7 +178,7 @@ static void test_hausdorff(void **state) {
     assert_near(ba, 5, 1e-15);   /* (0,0,5) is 5 from the origin */
     assert_int_equal(hg_hausdorff(s, A, 0, B, 2, &ab, &ba), -1);
     assert_non_null(strstr(hg_error(), "empty"));
-    arena_free(s);
+    hg_arena_free(s);
 }
 
 int main(void) {

@@ -113,25 +113,25 @@ static void test_kernel_special_matrices(void **state) {
 }
 
 static void test_fixture_parity(void **state) {
-    arena *a = OK_PTR(arena_new("t", 1 << 24));
+    hg_arena *a = OK_PTR(hg_arena_new("t", 1 << 24));
     hg_ctx *c = OK_PTR(hg_ctx_new(1 << 26, 1 << 26));
-    tensor *F = load_npy(a, FIX "svd_F.npy", HG_F64), *S = load_npy(a, FIX "svd_S.npy", HG_F64);
-    tensor *R = load_npy(a, FIX "svd_R.npy", HG_F64), *Sm = load_npy(a, FIX "svd_Smat.npy", HG_F64);
-    tensor *U, *s, *V, *Smat;
+    hg_tensor *F = load_npy(a, FIX "svd_F.npy", HG_F64), *S = load_npy(a, FIX "svd_S.npy", HG_F64);
+    hg_tensor *R = load_npy(a, FIX "svd_R.npy", HG_F64), *Sm = load_npy(a, FIX "svd_Smat.npy", HG_F64);
+    hg_tensor *U, *s, *V, *Smat;
     OK_INT(hg_svd3(c, F, &U, &s, &V));
     assert_close(s, S, 1e-12, 1e-12);
-    tensor *Rc = OK_PTR(hg_polar3(c, F, &Smat));
+    hg_tensor *Rc = OK_PTR(hg_polar3(c, F, &Smat));
     assert_close(Rc, R, 1e-10, 1e-11);
     assert_close(Smat, Sm, 1e-10, 1e-11);
     /* float32 within 1e-5 relative */
-    tensor *F32 = OK_PTR(load_npy(a, FIX "svd_F.npy", HG_F32));
+    hg_tensor *F32 = OK_PTR(load_npy(a, FIX "svd_F.npy", HG_F32));
     OK_INT(hg_svd3(c, F32, &U, &s, &V));
     assert_close(s, S, 1e-5, 1e-6);
-    tensor *R32 = OK_PTR(hg_polar3(c, F32, &Smat));
+    hg_tensor *R32 = OK_PTR(hg_polar3(c, F32, &Smat));
     assert_close(R32, R, 1e-5, 2e-6);
     assert_close(Smat, Sm, 1e-5, 2e-6);
     hg_ctx_free(c);
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 /* ---- test-local ops to reduce several outputs to one for gradcheck ------------------------ */
@@ -142,37 +142,37 @@ static void pack_backward(hg_ctx *c, hg_node *n) {
     int64_t B = n->out->shape[0];
     const int sizes[3] = {9, 3, 9}, off[3] = {0, 9, 12};
     for (int w = 0; w < 3; w++) {
-        tensor *gi = hg_grad(c, n->in[w]);
+        hg_tensor *gi = hg_grad(c, n->in[w]);
         if (!gi) continue;
         for (int64_t b = 0; b < B; b++)
             for (int k = 0; k < sizes[w]; k++) ((double *)gi->data)[sizes[w] * b + k] += g[21 * b + off[w] + k];
     }
 }
-static tensor *pack_usv(hg_ctx *c, tensor *U, tensor *S, tensor *V) {
+static hg_tensor *pack_usv(hg_ctx *c, hg_tensor *U, hg_tensor *S, hg_tensor *V) {
     int64_t B = S->shape[0];
-    tensor *o = hg_out(c, HG_F64, HG_SHAPE(B, 21));
+    hg_tensor *o = hg_out(c, HG_F64, HG_SHAPE(B, 21));
     for (int64_t b = 0; b < B; b++) {
-        for (int k = 0; k < 9; k++) tensor_set(o, 21 * b + k, tensor_get(U, 9 * b + k));
-        for (int k = 0; k < 3; k++) tensor_set(o, 21 * b + 9 + k, tensor_get(S, 3 * b + k));
-        for (int k = 0; k < 9; k++) tensor_set(o, 21 * b + 12 + k, tensor_get(V, 9 * b + k));
+        for (int k = 0; k < 9; k++) hg_tensor_set(o, 21 * b + k, hg_tensor_get(U, 9 * b + k));
+        for (int k = 0; k < 3; k++) hg_tensor_set(o, 21 * b + 9 + k, hg_tensor_get(S, 3 * b + k));
+        for (int k = 0; k < 9; k++) hg_tensor_set(o, 21 * b + 12 + k, hg_tensor_get(V, 9 * b + k));
     }
-    return hg_record_custom(c, "pack_usv", pack_backward, o, 3, (tensor *[]){U, S, V}, NULL);
+    return hg_record_custom(c, "pack_usv", pack_backward, o, 3, (hg_tensor *[]){U, S, V}, NULL);
 }
 
 /* column 0 of S (B,3) -> (B,) */
 static void col0_backward(hg_ctx *c, hg_node *n) {
-    tensor *g = hg_grad(c, n->in[0]);
-    for (int64_t b = 0; b < n->out->numel; b++) ((double *)g->data)[3 * b] += tensor_get(n->out->grad, b);
+    hg_tensor *g = hg_grad(c, n->in[0]);
+    for (int64_t b = 0; b < n->out->numel; b++) ((double *)g->data)[3 * b] += hg_tensor_get(n->out->grad, b);
 }
-static tensor *col0(hg_ctx *c, tensor *S) {
-    tensor *o = hg_out(c, HG_F64, HG_SHAPE(S->shape[0]));
-    for (int64_t b = 0; b < S->shape[0]; b++) tensor_set(o, b, tensor_get(S, 3 * b));
+static hg_tensor *col0(hg_ctx *c, hg_tensor *S) {
+    hg_tensor *o = hg_out(c, HG_F64, HG_SHAPE(S->shape[0]));
+    for (int64_t b = 0; b < S->shape[0]; b++) hg_tensor_set(o, b, hg_tensor_get(S, 3 * b));
     return hg_record_custom(c, "col0", col0_backward, o, 1, &S, NULL);
 }
 
 /* R = U V^T computed from the SVD outputs (so its gradient runs through the general rule) */
 static void uvt_backward(hg_ctx *c, hg_node *n) {
-    tensor *U = n->in[0], *V = n->in[1], *gU = hg_grad(c, U), *gV = hg_grad(c, V);
+    hg_tensor *U = n->in[0], *V = n->in[1], *gU = hg_grad(c, U), *gV = hg_grad(c, V);
     int64_t B = U->numel / 9;
     for (int64_t b = 0; b < B; b++) {
         const double *u = (double *)U->data + 9 * b, *v = (double *)V->data + 9 * b, *g = (double *)n->out->grad->data + 9 * b;
@@ -184,49 +184,49 @@ static void uvt_backward(hg_ctx *c, hg_node *n) {
         if (gV) for (int k = 0; k < 9; k++) ((double *)gV->data)[9 * b + k] += a[k];
     }
 }
-static tensor *uvt(hg_ctx *c, tensor *U, tensor *V) {
-    tensor *o = hg_out(c, HG_F64, U->ndim, U->shape);
+static hg_tensor *uvt(hg_ctx *c, hg_tensor *U, hg_tensor *V) {
+    hg_tensor *o = hg_out(c, HG_F64, U->ndim, U->shape);
     int64_t B = U->numel / 9;
     for (int64_t b = 0; b < B; b++) {
         double vt[9];
         transpose3((double *)V->data + 9 * b, vt);
         matmul3((double *)U->data + 9 * b, vt, (double *)o->data + 9 * b);
     }
-    return hg_record_custom(c, "uvt", uvt_backward, o, 2, (tensor *[]){U, V}, NULL);
+    return hg_record_custom(c, "uvt", uvt_backward, o, 2, (hg_tensor *[]){U, V}, NULL);
 }
 
-static tensor *f_svd_all(hg_ctx *c, tensor *const *in, void *user) {
-    tensor *U, *S, *V;
+static hg_tensor *f_svd_all(hg_ctx *c, hg_tensor *const *in, void *user) {
+    hg_tensor *U, *S, *V;
     if (hg_svd3(c, in[0], &U, &S, &V)) return NULL;
     return pack_usv(c, U, S, V);
 }
-static tensor *f_svd_s0(hg_ctx *c, tensor *const *in, void *user) {
-    tensor *U, *S, *V;
+static hg_tensor *f_svd_s0(hg_ctx *c, hg_tensor *const *in, void *user) {
+    hg_tensor *U, *S, *V;
     if (hg_svd3(c, in[0], &U, &S, &V)) return NULL;
     return col0(c, S);
 }
-static tensor *f_svd_uvt(hg_ctx *c, tensor *const *in, void *user) {
-    tensor *U, *S, *V;
+static hg_tensor *f_svd_uvt(hg_ctx *c, hg_tensor *const *in, void *user) {
+    hg_tensor *U, *S, *V;
     if (hg_svd3(c, in[0], &U, &S, &V)) return NULL;
     return uvt(c, U, V);
 }
-static tensor *f_polar_R(hg_ctx *c, tensor *const *in, void *user) { return hg_polar3(c, in[0], NULL); }
-static tensor *f_polar_RS(hg_ctx *c, tensor *const *in, void *user) {
-    tensor *Sm, *R = hg_polar3(c, in[0], &Sm);
+static hg_tensor *f_polar_R(hg_ctx *c, hg_tensor *const *in, void *user) { return hg_polar3(c, in[0], NULL); }
+static hg_tensor *f_polar_RS(hg_ctx *c, hg_tensor *const *in, void *user) {
+    hg_tensor *Sm, *R = hg_polar3(c, in[0], &Sm);
     if (!R) return NULL;
-    tensor *S3 = hg_out(c, HG_F64, HG_SHAPE(R->shape[0], 3)); /* dummy middle block: zeros, constant */
-    tensor_fill(S3, 0);
+    hg_tensor *S3 = hg_out(c, HG_F64, HG_SHAPE(R->shape[0], 3)); /* dummy middle block: zeros, constant */
+    hg_tensor_fill(S3, 0);
     return pack_usv(c, R, S3, Sm);
 }
 
-static tensor *batch_of(arena *a, int n, double (*mats)[9]) {
-    tensor *F = tensor_new(a, HG_F64, HG_SHAPE(n, 3, 3));
+static hg_tensor *batch_of(hg_arena *a, int n, double (*mats)[9]) {
+    hg_tensor *F = hg_tensor_new(a, HG_F64, HG_SHAPE(n, 3, 3));
     memcpy(F->data, mats, sizeof(double) * 9 * (size_t)n);
     return F;
 }
 
 static void test_svd_gradcheck_distinct(void **state) {
-    arena *a = OK_PTR(arena_new("t", 1 << 22));
+    hg_arena *a = OK_PTR(hg_arena_new("t", 1 << 22));
     hg_rng r; hg_rng_seed(&r, 3);
     double m[6][9];
     for (int k = 0; k < 9; k++) m[0][k] = hg_rng_uniform(&r) * 2 - 1;   /* random */
@@ -237,17 +237,17 @@ static void test_svd_gradcheck_distinct(void **state) {
     double Rt[9], D[9] = {1.2, 0, 0, 0, 1.0, 0, 0, 0, 0.8};
     random_rotation(&r, Rt);
     matmul3(Rt, D, m[5]);                                               /* rotation times stretch */
-    tensor *F = batch_of(a, 6, m);
+    hg_tensor *F = batch_of(a, 6, m);
     hg_gc_opts o = {.rtol = 1e-5, .atol = 1e-7};
     GRADCHECK(f_svd_all, 1, &F, NULL, &o);
     GRADCHECK(f_polar_R, 1, &F, NULL, &o);
     GRADCHECK(f_polar_RS, 1, &F, NULL, &o);
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 /* the polar rule must equal the general SVD rule composed with R = U V^T (distinct values) */
 static void test_polar_backward_matches_general(void **state) {
-    arena *a = OK_PTR(arena_new("t", 1 << 22));
+    hg_arena *a = OK_PTR(hg_arena_new("t", 1 << 22));
     hg_ctx *c = OK_PTR(hg_ctx_new(1 << 24, 1 << 24));
     hg_rng r; hg_rng_seed(&r, 5);
     double m[4][9];
@@ -255,39 +255,39 @@ static void test_polar_backward_matches_general(void **state) {
     make_F(&r, 2, 1, -0.5, m[1]);
     make_F(&r, 1, 0.3, 0.01, m[2]);
     for (int k = 0; k < 9; k++) m[3][k] = hg_rng_normal(&r);
-    tensor *F1 = batch_of(a, 4, m), *F2 = batch_of(a, 4, m);
-    OK_INT(tensor_requires_grad(a, F1));
-    OK_INT(tensor_requires_grad(a, F2));
-    tensor *seed = rand_tensor(a, &r, HG_F64, HG_SHAPE(4, 3, 3), -1, 1);
-    tensor *R1 = OK_PTR(f_svd_uvt(c, &F1, NULL));
+    hg_tensor *F1 = batch_of(a, 4, m), *F2 = batch_of(a, 4, m);
+    OK_INT(hg_tensor_requires_grad(a, F1));
+    OK_INT(hg_tensor_requires_grad(a, F2));
+    hg_tensor *seed = rand_tensor(a, &r, HG_F64, HG_SHAPE(4, 3, 3), -1, 1);
+    hg_tensor *R1 = OK_PTR(f_svd_uvt(c, &F1, NULL));
     OK_INT(hg_backward_with(c, R1, seed));
-    tensor *R2 = OK_PTR(hg_polar3(c, F2, NULL));
+    hg_tensor *R2 = OK_PTR(hg_polar3(c, F2, NULL));
     OK_INT(hg_backward_with(c, R2, seed));
     assert_close(R1, R2, 1e-12, 1e-12);
     assert_close(F1->grad, F2->grad, 1e-9, 1e-10);
     hg_ctx_free(c);
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 static void test_svd_gradcheck_nearly_repeated(void **state) {
-    arena *a = OK_PTR(arena_new("t", 1 << 22));
+    hg_arena *a = OK_PTR(hg_arena_new("t", 1 << 22));
     hg_rng r; hg_rng_seed(&r, 7);
     double m[2][9];
     make_F(&r, 2, 1 + 1e-3, 1, m[0]);
     make_F(&r, 1 + 2e-3, 1, 0.5, m[1]);
-    tensor *F = batch_of(a, 2, m);
+    hg_tensor *F = batch_of(a, 2, m);
     /* derivatives of U, V scale like 1/gap: smaller steps, looser relative tolerance */
     hg_gc_opts o = {.eps = 1e-8, .rtol = 1e-4, .atol = 1e-6};
     GRADCHECK(f_svd_all, 1, &F, NULL, &o);
     hg_gc_opts op = {.rtol = 1e-6, .atol = 1e-8};
     GRADCHECK(f_polar_RS, 1, &F, NULL, &op);
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 /* exactly repeated values: U, V are not unique, their gradient is guarded (finite); what is
  * well defined must still be right: the distinct singular value and the polar factors. */
 static void test_svd_repeated_values(void **state) {
-    arena *a = OK_PTR(arena_new("t", 1 << 22));
+    hg_arena *a = OK_PTR(hg_arena_new("t", 1 << 22));
     hg_ctx *c = OK_PTR(hg_ctx_new(1 << 24, 1 << 24));
     hg_rng r; hg_rng_seed(&r, 9);
     double m[6][9] = {{1, 0, 0, 0, 1, 0, 0, 0, 1}, {2, 0, 0, 0, 1, 0, 0, 0, 1}};
@@ -299,52 +299,52 @@ static void test_svd_repeated_values(void **state) {
     random_rotation(&r, m[3]);               /* a rotation: all three equal */
     make_F(&r, 1.5, 0, 0, m[4]);             /* rank 1: two zero singular values */
     memset(m[5], 0, sizeof m[5]);            /* zero: everything repeated */
-    tensor *F = batch_of(a, 6, m);
-    OK_INT(tensor_requires_grad(a, F));
-    tensor *U, *S, *V;
+    hg_tensor *F = batch_of(a, 6, m);
+    OK_INT(hg_tensor_requires_grad(a, F));
+    hg_tensor *U, *S, *V;
     OK_INT(hg_svd3(c, F, &U, &S, &V));
-    tensor *P = OK_PTR(pack_usv(c, U, S, V));
-    tensor *seed = rand_tensor(a, &r, HG_F64, HG_SHAPE(6, 21), -1, 1);
+    hg_tensor *P = OK_PTR(pack_usv(c, U, S, V));
+    hg_tensor *seed = rand_tensor(a, &r, HG_F64, HG_SHAPE(6, 21), -1, 1);
     OK_INT(hg_backward_with(c, P, seed));
-    for (int64_t i = 0; i < F->grad->numel; i++) assert_true(isfinite(tensor_get(F->grad, i)));
-    tensor_zero_grad(F);
-    tensor *Sm, *R = OK_PTR(hg_polar3(c, F, &Sm));    /* R's gradient (the tape is consumed) */
+    for (int64_t i = 0; i < F->grad->numel; i++) assert_true(isfinite(hg_tensor_get(F->grad, i)));
+    hg_tensor_zero_grad(F);
+    hg_tensor *Sm, *R = OK_PTR(hg_polar3(c, F, &Sm)); /* R's gradient (the tape is consumed) */
     OK_INT(hg_backward_with(c, R, rand_tensor(a, &r, HG_F64, HG_SHAPE(6, 3, 3), -1, 1)));
     OK_PTR(hg_polar3(c, F, &Sm));                     /* then S_mat's */
     OK_INT(hg_backward_with(c, Sm, rand_tensor(a, &r, HG_F64, HG_SHAPE(6, 3, 3), -1, 1)));
-    for (int64_t i = 0; i < F->grad->numel; i++) assert_true(isfinite(tensor_get(F->grad, i)));
+    for (int64_t i = 0; i < F->grad->numel; i++) assert_true(isfinite(hg_tensor_get(F->grad, i)));
     hg_ctx_reset(c);
     F = batch_of(a, 4, m);                   /* the smooth cases for the checks below */
     double m2[2][9];
     memcpy(m2, m[1], sizeof m2);
-    tensor *F2 = batch_of(a, 2, m2);
+    hg_tensor *F2 = batch_of(a, 2, m2);
     GRADCHECK(f_svd_s0, 1, &F2, NULL, NULL);  /* s0 = 2 is distinct */
     GRADCHECK(f_polar_RS, 1, &F, NULL, NULL); /* smooth at I and at rotations */
     hg_ctx_free(c);
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 static void test_svd_errors(void **state) {
-    arena *a = OK_PTR(arena_new("t", 1 << 20));
+    hg_arena *a = OK_PTR(hg_arena_new("t", 1 << 20));
     hg_ctx *c = OK_PTR(hg_ctx_new(1 << 22, 1 << 22));
-    tensor *U, *S, *V;
-    tensor *bad = OK_PTR(tensor_zeros(a, HG_F64, HG_SHAPE(4, 3, 2)));
+    hg_tensor *U, *S, *V;
+    hg_tensor *bad = OK_PTR(hg_tensor_zeros(a, HG_F64, HG_SHAPE(4, 3, 2)));
     assert_int_equal(hg_svd3(c, bad, &U, &S, &V), -1);
     assert_non_null(strstr(hg_error(), "(..., 3, 3)"));
     assert_null(U);
-    tensor *F = OK_PTR(tensor_zeros(a, HG_F32, HG_SHAPE(2, 3, 3)));
-    tensor_set(F, 13, NAN);
+    hg_tensor *F = OK_PTR(hg_tensor_zeros(a, HG_F32, HG_SHAPE(2, 3, 3)));
+    hg_tensor_set(F, 13, NAN);
     assert_null(hg_polar3(c, F, NULL));
     assert_non_null(strstr(hg_error(), "matrix 1"));
     assert_int_equal(hg_svd3(c, NULL, &U, &S, &V), -1);
     assert_null(hg_polar3(c, NULL, NULL));
     /* a single (3, 3) matrix is a batch of one */
-    tensor *one = OK_PTR(tensor_zeros(a, HG_F64, HG_SHAPE(3, 3)));
+    hg_tensor *one = OK_PTR(hg_tensor_zeros(a, HG_F64, HG_SHAPE(3, 3)));
     OK_INT(hg_svd3(c, one, &U, &S, &V));
     assert_int_equal(S->ndim, 1);
     assert_int_equal(S->shape[0], 3);
     hg_ctx_free(c);
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 int main(void) {

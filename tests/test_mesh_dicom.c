@@ -11,7 +11,7 @@
 
 #define FIX "tests/fixtures/dicom/"
 
-static void assert_same_volume(const volume *a, const volume *b, double vtol, double atol) {
+static void assert_same_volume(const hg_volume *a, const hg_volume *b, double vtol, double atol) {
     assert_int_equal(a->nx, b->nx);
     assert_int_equal(a->ny, b->ny);
     assert_int_equal(a->nz, b->nz);
@@ -25,16 +25,16 @@ static void assert_same_volume(const volume *a, const volume *b, double vtol, do
 }
 
 static void check_series(const char *dir, const char *nifti) {
-    volume *d = OK_PTR(volume_read_dicom(dir)), *n = OK_PTR(volume_read_nifti(nifti));
+    hg_volume *d = OK_PTR(hg_volume_read_dicom(dir)), *n = OK_PTR(hg_volume_read_nifti(nifti));
     /* HU are whole or half integers: exact; the affine within the decimals the files store */
     assert_same_volume(d, n, 0, 1e-4);
-    volume_free(d);
-    volume_free(n);
+    hg_volume_free(d);
+    hg_volume_free(n);
 }
 
 static void test_axial_matches_nifti(void **state) {
     check_series(FIX "axial", FIX "axial.nii.gz");
-    volume *v = OK_PTR(volume_read_dicom(FIX "axial"));
+    hg_volume *v = OK_PTR(hg_volume_read_dicom(FIX "axial"));
     assert_int_equal(v->nx, 32);
     assert_int_equal(v->nz, 24);
     /* RAS: DICOM x (L) and y (P) negated; columns 1.1 mm, rows 1.2 mm, slices 1.5 mm */
@@ -49,8 +49,8 @@ static void test_axial_matches_nifti(void **state) {
     for (int k = 0; k < 24; k += 5)
         for (int j = 0; j < 32; j += 7)
             for (int i = 0; i < 32; i += 3)
-                assert_near(*volume_at(v, i, j, k), -150.0 + 6 * i - 4 * j + 31.5 * k + 20 * ((i * j) % 7), 0);
-    volume_free(v);
+                assert_near(*hg_volume_at(v, i, j, k), -150.0 + 6 * i - 4 * j + 31.5 * k + 20 * ((i * j) % 7), 0);
+    hg_volume_free(v);
 }
 
 static void test_shuffled_names_sorted_by_position(void **state) {
@@ -59,7 +59,7 @@ static void test_shuffled_names_sorted_by_position(void **state) {
 
 static void test_oblique_matches_nifti(void **state) {
     check_series(FIX "oblique", FIX "oblique.nii.gz");
-    volume *v = OK_PTR(volume_read_dicom(FIX "oblique"));
+    hg_volume *v = OK_PTR(hg_volume_read_dicom(FIX "oblique"));
     /* a rotation times the voxel sizes: off-diagonal terms, column norms 1.1, 1.2, 1.5 */
     const double want[3] = {1.1, 1.2, 1.5};
     for (int c = 0; c < 3; c++) {
@@ -68,21 +68,21 @@ static void test_oblique_matches_nifti(void **state) {
         assert_near(sqrt(s), want[c], 1e-6);
     }
     assert_true(fabs(v->affine[0][1]) > 0.1 && fabs(v->affine[2][0]) > 0.1);
-    volume_free(v);
+    hg_volume_free(v);
 }
 
 static void test_single_file(void **state) {
-    assert_int_equal(volume_is_dicom(FIX "single.dcm"), 1);
-    assert_int_equal(volume_is_dicom(FIX "axial"), 1);
-    assert_int_equal(volume_is_dicom(FIX "axial.nii.gz"), 0);
-    assert_int_equal(volume_is_dicom("/nonexistent"), 0);
-    volume *s = OK_PTR(volume_read_dicom(FIX "single.dcm")), *n = OK_PTR(volume_read_nifti(FIX "axial.nii.gz"));
+    assert_int_equal(hg_volume_is_dicom(FIX "single.dcm"), 1);
+    assert_int_equal(hg_volume_is_dicom(FIX "axial"), 1);
+    assert_int_equal(hg_volume_is_dicom(FIX "axial.nii.gz"), 0);
+    assert_int_equal(hg_volume_is_dicom("/nonexistent"), 0);
+    hg_volume *s = OK_PTR(hg_volume_read_dicom(FIX "single.dcm")), *n = OK_PTR(hg_volume_read_nifti(FIX "axial.nii.gz"));
     assert_int_equal(s->nz, 1);
     for (int j = 0; j < 32; j++)
-        for (int i = 0; i < 32; i++) assert_near(*volume_at(s, i, j, 0), *volume_at(n, i, j, 4), 0);
+        for (int i = 0; i < 32; i++) assert_near(*hg_volume_at(s, i, j, 0), *hg_volume_at(n, i, j, 4), 0);
     /* in-plane axes and the origin = the series' voxel (0, 0, 4) */
     double ijk[3] = {0, 0, 4}, o[3];
-    volume_voxel_to_world(n, ijk, o);
+    hg_volume_voxel_to_world(n, ijk, o);
     for (int r = 0; r < 3; r++) {
         assert_near(s->affine[r][0], n->affine[r][0], 1e-6); /* the NIfTI's are float32 */
         assert_near(s->affine[r][1], n->affine[r][1], 1e-6);
@@ -90,14 +90,14 @@ static void test_single_file(void **state) {
     }
     /* one slice: dz from the file (SliceThickness 1.5 mm) */
     assert_near(s->affine[2][2], 1.5, 1e-9);
-    volume_free(s);
-    volume_free(n);
+    hg_volume_free(s);
+    hg_volume_free(n);
 }
 
 static void refused(const char *path, const char *file, const char *what) {
     hg_clear_error();
-    volume *v = volume_read_dicom(path);
-    if (v) { volume_free(v); fail_msg("%s was read", path); }
+    hg_volume *v = hg_volume_read_dicom(path);
+    if (v) { hg_volume_free(v); fail_msg("%s was read", path); }
     const char *e = hg_error();
     if (!strstr(e, file) || !strstr(e, what)) fail_msg("%s: message \"%s\" lacks \"%s\" or \"%s\"", path, e, file, what);
     assert_null(strchr(e, '\n'));
@@ -136,15 +136,15 @@ static void test_refusals(void **state) {
         fwrite(buf, 1, l, fp);
         fclose(fp);
         hg_clear_error();
-        volume *v = volume_read_dicom(f);
+        hg_volume *v = hg_volume_read_dicom(f);
         if (l < size && v) fail_msg("%s cut to %zu of %zu bytes was read", f, l, size);
         if (!v && !strstr(hg_error(), "cut.dcm")) fail_msg("cut to %zu: \"%s\"", l, hg_error());
-        volume_free(v);
+        hg_volume_free(v);
     }
     fp = OK_PTR(fopen(f, "wb"));
     fwrite(buf, 1, size, fp);
     fclose(fp);
-    volume_free(OK_PTR(volume_read_dicom(f)));
+    hg_volume_free(OK_PTR(hg_volume_read_dicom(f)));
     unlink(f);
     rmdir(dir);
 }

@@ -24,24 +24,24 @@ static double *const_dir(int n, double x, double y, double z) {
     return d;
 }
 
-static double elem_sj(const mesh *m, int64_t e) {
+static double elem_sj(const hg_mesh *m, int64_t e) {
     double p[8][3];
     for (int a = 0; a < 8; a++) memcpy(p[a], m->nodes + 3 * m->elems[8 * e + a], sizeof p[a]);
-    return mesh_hex_scaled_jacobian(p);
+    return hg_mesh_hex_scaled_jacobian(p);
 }
 
 static void test_flat_block_layout_and_orientation(void **state) {
     int nu = 4, nv = 3, L = 2;
     double *base = flat_grid(nu, nv, 1.0, 2.0), *dir = const_dir(nu * nv, 0, 0, 3.0);
-    mesh *m = OK_PTR(mesh_extrude_grid(nu, nv, false, L, base, dir, NULL));
+    hg_mesh *m = OK_PTR(hg_mesh_extrude_grid(nu, nv, false, L, base, dir, NULL));
     assert_int_equal(m->n_nodes, nu * nv * (L + 1));
     assert_int_equal(m->n_elems, (nu - 1) * (nv - 1) * L);
-    mesh_block b = {.nu = nu, .nv = nv, .layers = L};
+    hg_mesh_block b = {.nu = nu, .nv = nv, .layers = L};
     /* node (i, j, l) = base + l/L dir */
     for (int l = 0; l <= L; l++)
         for (int j = 0; j < nv; j++)
             for (int i = 0; i < nu; i++) {
-                const double *x = m->nodes + 3 * mesh_block_node(&b, i, j, l);
+                const double *x = m->nodes + 3 * hg_mesh_block_node(&b, i, j, l);
                 assert_near(x[0], i * 1.0, 1e-15);
                 assert_near(x[1], j * 2.0, 1e-15);
                 assert_near(x[2], l * 1.5, 1e-15);
@@ -49,29 +49,29 @@ static void test_flat_block_layout_and_orientation(void **state) {
     /* every hex is a box: scaled Jacobian exactly 1 (positive orientation) */
     for (int64_t e = 0; e < m->n_elems; e++) assert_near(elem_sj(m, e), 1.0, 1e-12);
     /* cell (1, 1, 1): corners in VTK order */
-    const int64_t *e = m->elems + 8 * mesh_block_elem(&b, 1, 1, 1);
-    assert_int_equal(e[0], mesh_block_node(&b, 1, 1, 1));
-    assert_int_equal(e[1], mesh_block_node(&b, 2, 1, 1));
-    assert_int_equal(e[2], mesh_block_node(&b, 2, 2, 1));
-    assert_int_equal(e[3], mesh_block_node(&b, 1, 2, 1));
-    assert_int_equal(e[6], mesh_block_node(&b, 2, 2, 2));
-    const mesh_surface *s = OK_PTR(mesh_find_surface(m, "base"));
+    const int64_t *e = m->elems + 8 * hg_mesh_block_elem(&b, 1, 1, 1);
+    assert_int_equal(e[0], hg_mesh_block_node(&b, 1, 1, 1));
+    assert_int_equal(e[1], hg_mesh_block_node(&b, 2, 1, 1));
+    assert_int_equal(e[2], hg_mesh_block_node(&b, 2, 2, 1));
+    assert_int_equal(e[3], hg_mesh_block_node(&b, 1, 2, 1));
+    assert_int_equal(e[6], hg_mesh_block_node(&b, 2, 2, 2));
+    const hg_mesh_surface *s = OK_PTR(hg_mesh_find_surface(m, "base"));
     assert_int_equal(s->n, (nu - 1) * (nv - 1));
     for (int64_t k = 0; k < s->n; k++) assert_int_equal(s->face[k], 1);
-    assert_non_null(mesh_find_elset(m, "block"));
-    mesh_free(m);
+    assert_non_null(hg_mesh_find_elset(m, "block"));
+    hg_mesh_free(m);
     free(base);
     free(dir);
 }
 
 /* Every node of the faces on `side` satisfies pred (checked through the face table). */
-static void check_side(const mesh *m, const mesh_block *b, mesh_block_side side, int axis, double value,
+static void check_side(const hg_mesh *m, const hg_mesh_block *b, hg_mesh_block_side side, int axis, double value,
                        int64_t expect_n) {
-    int64_t n = mesh_block_side_faces(b, side, NULL, NULL);
+    int64_t n = hg_mesh_block_side_faces(b, side, NULL, NULL);
     assert_int_equal(n, expect_n);
     int64_t *el = malloc((size_t)(n ? n : 1) * sizeof *el);
     int8_t *fa = malloc((size_t)(n ? n : 1));
-    mesh_block_side_faces(b, side, el, fa);
+    hg_mesh_block_side_faces(b, side, el, fa);
     for (int64_t k = 0; k < n; k++) {
         assert_true(fa[k] >= 1 && fa[k] <= 6);
         for (int c = 0; c < 4; c++) {
@@ -91,28 +91,28 @@ static void test_side_faces_both_orientations(void **state) {
         double *base = flat_grid(nu, nv, 1.0, 1.0);
         /* against dP/du x dP/dv = +z: the block must walk its quads the other way round */
         double *dir = const_dir(nu * nv, 0, 0, flip ? -2.0 : 2.0);
-        mesh_block b = {.nu = nu, .nv = nv, .layers = L};
-        mesh *m = OK_PTR(mesh_new(mesh_block_n_nodes(&b), MESH_HEX8, mesh_block_n_elems(&b)));
-        OK_INT(mesh_block_extrude(m, &b, base, dir, NULL));
+        hg_mesh_block b = {.nu = nu, .nv = nv, .layers = L};
+        hg_mesh *m = OK_PTR(hg_mesh_new(hg_mesh_block_n_nodes(&b), HG_MESH_HEX8, hg_mesh_block_n_elems(&b)));
+        OK_INT(hg_mesh_block_extrude(m, &b, base, dir, NULL));
         assert_int_equal(b.flipped, flip);
         for (int64_t e = 0; e < m->n_elems; e++) assert_near(elem_sj(m, e), 1.0, 1e-12);
-        check_side(m, &b, MESH_SIDE_BASE, 2, 0.0, (nu - 1) * (nv - 1));
-        check_side(m, &b, MESH_SIDE_TOP, 2, flip ? -2.0 : 2.0, (nu - 1) * (nv - 1));
-        check_side(m, &b, MESH_SIDE_U0, 0, 0.0, (nv - 1) * L);
-        check_side(m, &b, MESH_SIDE_U1, 0, nu - 1.0, (nv - 1) * L);
-        check_side(m, &b, MESH_SIDE_V0, 1, 0.0, (nu - 1) * L);
-        check_side(m, &b, MESH_SIDE_V1, 1, nv - 1.0, (nu - 1) * L);
+        check_side(m, &b, HG_MESH_SIDE_BASE, 2, 0.0, (nu - 1) * (nv - 1));
+        check_side(m, &b, HG_MESH_SIDE_TOP, 2, flip ? -2.0 : 2.0, (nu - 1) * (nv - 1));
+        check_side(m, &b, HG_MESH_SIDE_U0, 0, 0.0, (nv - 1) * L);
+        check_side(m, &b, HG_MESH_SIDE_U1, 0, nu - 1.0, (nv - 1) * L);
+        check_side(m, &b, HG_MESH_SIDE_V0, 1, 0.0, (nu - 1) * L);
+        check_side(m, &b, HG_MESH_SIDE_V1, 1, nv - 1.0, (nu - 1) * L);
         /* side node sets */
-        OK_INT(mesh_block_add_side_nset(m, &b, MESH_SIDE_V1, "v1"));
-        OK_INT(mesh_block_add_side_nset(m, &b, MESH_SIDE_TOP, "top"));
-        const mesh_set *v1 = OK_PTR(mesh_find_nset(m, "v1")), *top = OK_PTR(mesh_find_nset(m, "top"));
+        OK_INT(hg_mesh_block_add_side_nset(m, &b, HG_MESH_SIDE_V1, "v1"));
+        OK_INT(hg_mesh_block_add_side_nset(m, &b, HG_MESH_SIDE_TOP, "top"));
+        const hg_mesh_set *v1 = OK_PTR(hg_mesh_find_nset(m, "v1")), *top = OK_PTR(hg_mesh_find_nset(m, "top"));
         assert_int_equal(v1->n, nu * (L + 1));
         assert_int_equal(top->n, nu * nv);
         for (int64_t k = 0; k < v1->n; k++) assert_near(m->nodes[3 * v1->ids[k] + 1], nv - 1.0, 1e-12);
         for (int64_t k = 0; k < top->n; k++) assert_near(m->nodes[3 * top->ids[k] + 2], flip ? -2.0 : 2.0, 1e-12);
-        OK_INT(mesh_block_add_surface(m, &b, MESH_SIDE_U1, "u1"));
-        assert_int_equal(OK_PTR(mesh_find_surface(m, "u1"))->n, (nv - 1) * L);
-        mesh_free(m);
+        OK_INT(hg_mesh_block_add_surface(m, &b, HG_MESH_SIDE_U1, "u1"));
+        assert_int_equal(OK_PTR(hg_mesh_find_surface(m, "u1"))->n, (nv - 1) * L);
+        hg_mesh_free(m);
         free(base);
         free(dir);
     }
@@ -127,7 +127,7 @@ static void test_periodic_tube(void **state) {
             double th = 2 * M_PI * i / nu, *q = base + 3 * (j * nu + i);
             q[0] = 10 * cos(th); q[1] = 10 * sin(th); q[2] = j;
         }
-    OK_INT(mesh_grid_normals(nu, nv, true, base, nrm));
+    OK_INT(hg_mesh_grid_normals(nu, nv, true, base, nrm));
     for (int k = 0; k < nu * nv; k++) {   /* outward radial, exactly (symmetric differences) */
         const double *q = base + 3 * k, *n = nrm + 3 * k;
         double r = hypot(q[0], q[1]);
@@ -137,47 +137,47 @@ static void test_periodic_tube(void **state) {
         for (int c = 0; c < 3; c++) nrm[3 * k + c] *= 2.0;
     }
     const double frac[3] = {0, 0.3, 1};
-    mesh *m = OK_PTR(mesh_extrude_grid(nu, nv, true, L, base, nrm, frac));
+    hg_mesh *m = OK_PTR(hg_mesh_extrude_grid(nu, nv, true, L, base, nrm, frac));
     assert_int_equal(m->n_elems, nu * (nv - 1) * L);   /* the seam closes the tube */
-    mesh_block b = {.nu = nu, .nv = nv, .layers = L, .periodic_u = true};
-    assert_near(hypot(m->nodes[3 * mesh_block_node(&b, 3, 2, 1)], m->nodes[3 * mesh_block_node(&b, 3, 2, 1) + 1]),
+    hg_mesh_block b = {.nu = nu, .nv = nv, .layers = L, .periodic_u = true};
+    assert_near(hypot(m->nodes[3 * hg_mesh_block_node(&b, 3, 2, 1)], m->nodes[3 * hg_mesh_block_node(&b, 3, 2, 1) + 1]),
                 10.6, 1e-12);
     /* the seam cell joins i = nu-1 to i = 0 */
-    const int64_t *e = m->elems + 8 * mesh_block_elem(&b, nu - 1, 0, 0);
-    assert_int_equal(e[0], mesh_block_node(&b, nu - 1, 0, 0));
-    assert_int_equal(e[1], mesh_block_node(&b, 0, 0, 0));
+    const int64_t *e = m->elems + 8 * hg_mesh_block_elem(&b, nu - 1, 0, 0);
+    assert_int_equal(e[0], hg_mesh_block_node(&b, nu - 1, 0, 0));
+    assert_int_equal(e[1], hg_mesh_block_node(&b, 0, 0, 0));
     for (int64_t k = 0; k < m->n_elems; k++) {
         double sj = elem_sj(m, k);
         assert_true(sj > 0.95 && sj <= 1.0 + 1e-12);
     }
-    assert_int_equal(mesh_block_side_faces(&b, MESH_SIDE_U0, NULL, NULL), 0);   /* no u sides */
-    mesh_free(m);
+    assert_int_equal(hg_mesh_block_side_faces(&b, HG_MESH_SIDE_U0, NULL, NULL), 0); /* no u sides */
+    hg_mesh_free(m);
     free(base);
     free(nrm);
 }
 
 static void test_bad_input(void **state) {
     double *base = flat_grid(3, 3, 1, 1), *dir = const_dir(9, 0, 0, 1);
-    assert_null(mesh_extrude_grid(1, 3, false, 1, base, dir, NULL));
+    assert_null(hg_mesh_extrude_grid(1, 3, false, 1, base, dir, NULL));
     assert_non_null(strstr(hg_error(), "bad grid"));
-    assert_null(mesh_extrude_grid(3, 3, false, 0, base, dir, NULL));
+    assert_null(hg_mesh_extrude_grid(3, 3, false, 0, base, dir, NULL));
     const double bad_frac[3] = {0, 0.7, 0.5};
-    assert_null(mesh_extrude_grid(3, 3, false, 2, base, dir, bad_frac));
+    assert_null(hg_mesh_extrude_grid(3, 3, false, 2, base, dir, bad_frac));
     assert_non_null(strstr(hg_error(), "fractions"));
     base[4] = NAN;
-    assert_null(mesh_extrude_grid(3, 3, false, 1, base, dir, NULL));
+    assert_null(hg_mesh_extrude_grid(3, 3, false, 1, base, dir, NULL));
     assert_non_null(strstr(hg_error(), "non-finite"));
     base[4] = 1;
     /* a block that does not fit its mesh */
-    mesh *m = OK_PTR(mesh_new(10, MESH_HEX8, 4));
-    mesh_block b = {.nu = 3, .nv = 3, .layers = 1};
-    assert_int_equal(mesh_block_extrude(m, &b, base, dir, NULL), -1);
+    hg_mesh *m = OK_PTR(hg_mesh_new(10, HG_MESH_HEX8, 4));
+    hg_mesh_block b = {.nu = 3, .nv = 3, .layers = 1};
+    assert_int_equal(hg_mesh_block_extrude(m, &b, base, dir, NULL), -1);
     assert_non_null(strstr(hg_error(), "does not fit"));
-    mesh_free(m);
+    hg_mesh_free(m);
     /* coincident points: no normal */
     double same[12] = {0};
     double n[12];
-    assert_int_equal(mesh_grid_normals(2, 2, false, same, n), -1);
+    assert_int_equal(hg_mesh_grid_normals(2, 2, false, same, n), -1);
     free(base);
     free(dir);
 }

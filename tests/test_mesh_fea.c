@@ -21,30 +21,30 @@ static void test_principal_known_tensors(void **state) {
     for (int k = 0; k < 3; k++) {
         double s[6] = {0};
         s[k] = 0.25;
-        fea_principal(s, eig);
+        hg_fea_principal(s, eig);
         assert_near(eig[0], 0.25, 1e-15);
         assert_near(eig[1], 0.0, 1e-15);
         assert_near(eig[2], 0.0, 1e-15);
-        assert_near(fea_von_mises(s), 0.25, 1e-15);
+        assert_near(hg_fea_von_mises(s), 0.25, 1e-15);
     }
     /* uniaxial compression: the largest principal stress is 0, not the magnitude */
-    assert_near(fea_max_principal((double[6]){-3, 0, 0, 0, 0, 0}), 0.0, 1e-15);
+    assert_near(hg_fea_max_principal((double[6]){-3, 0, 0, 0, 0, 0}), 0.0, 1e-15);
     /* hydrostatic: all three equal, no deviatoric part */
-    fea_principal((double[6]){-0.7, -0.7, -0.7, 0, 0, 0}, eig);
+    hg_fea_principal((double[6]){-0.7, -0.7, -0.7, 0, 0, 0}, eig);
     for (int k = 0; k < 3; k++) assert_near(eig[k], -0.7, 1e-15);
-    assert_near(fea_von_mises((double[6]){-0.7, -0.7, -0.7, 0, 0, 0}), 0.0, 1e-15);
+    assert_near(hg_fea_von_mises((double[6]){-0.7, -0.7, -0.7, 0, 0, 0}), 0.0, 1e-15);
     /* pure shear tau in each plane: eigenvalues tau, 0, -tau; von Mises sqrt(3) tau */
     for (int k = 3; k < 6; k++) {
         double s[6] = {0};
         s[k] = 0.4;
-        fea_principal(s, eig);
+        hg_fea_principal(s, eig);
         assert_near(eig[0], 0.4, 1e-15);
         assert_near(eig[1], 0.0, 1e-15);
         assert_near(eig[2], -0.4, 1e-15);
-        assert_near(fea_von_mises(s), sqrt(3.0) * 0.4, 1e-15);
+        assert_near(hg_fea_von_mises(s), sqrt(3.0) * 0.4, 1e-15);
     }
     /* plane stress with shear: (sx + sy)/2 + sqrt(((sx - sy)/2)^2 + txy^2) */
-    assert_near(fea_max_principal((double[6]){3, 1, 0, 2, 0, 0}), 2 + sqrt(5.0), 1e-14);
+    assert_near(hg_fea_max_principal((double[6]){3, 1, 0, 2, 0, 0}), 2 + sqrt(5.0), 1e-14);
 }
 
 /* R diag(d) R^T for a rotation about axis (unit) by angle t (Rodrigues). */
@@ -74,7 +74,7 @@ static void test_principal_rotated(void **state) {
             for (int k = 0; k < 3; k++) ax[k] /= sqrt(n);
             double s[6], eig[3];
             rotated(cases[c], ax, 6.28 * hg_rng_uniform(&rng), s);
-            fea_principal(s, eig);
+            hg_fea_principal(s, eig);
             double want[3] = {cases[c][0], cases[c][1], cases[c][2]}, t;
             if (want[0] < want[1]) { t = want[0]; want[0] = want[1]; want[1] = t; }
             if (want[1] < want[2]) { t = want[1]; want[1] = want[2]; want[2] = t; }
@@ -89,28 +89,28 @@ static void test_principal_rotated(void **state) {
 static void test_percentile(void **state) {
     const double v[6] = {5, 1, NAN, 3, 2, 4};
     /* numpy.percentile([1,2,3,4,5], 99) = 4.96, 50 -> 3, 0 -> 1, 100 -> 5 */
-    assert_near(fea_percentile(v, NULL, 6, 99), 4.96, 1e-12);
-    assert_near(fea_percentile(v, NULL, 6, 50), 3.0, 1e-12);
-    assert_near(fea_percentile(v, NULL, 6, 0), 1.0, 1e-12);
-    assert_near(fea_percentile(v, NULL, 6, 100), 5.0, 1e-12);
+    assert_near(hg_fea_percentile(v, NULL, 6, 99), 4.96, 1e-12);
+    assert_near(hg_fea_percentile(v, NULL, 6, 50), 3.0, 1e-12);
+    assert_near(hg_fea_percentile(v, NULL, 6, 0), 1.0, 1e-12);
+    assert_near(hg_fea_percentile(v, NULL, 6, 100), 5.0, 1e-12);
     const int64_t ids[2] = {1, 4};   /* {1, 2}: 25th percentile 1.25 */
-    assert_near(fea_percentile(v, ids, 2, 25), 1.25, 1e-12);
-    assert_true(isnan(fea_percentile(v, (const int64_t[]){2}, 1, 50)));
+    assert_near(hg_fea_percentile(v, ids, 2, 25), 1.25, 1e-12);
+    assert_true(isnan(hg_fea_percentile(v, (const int64_t[]){2}, 1, 50)));
 }
 
 /* ---- parsing the committed ccx result ------------------------------------------------- */
 
 /* The fixture's mesh: 12 nodes, elements 101 (left) and 205 (right). */
-static mesh *bar_mesh(void) {
-    mesh *m = OK_PTR(mesh_read_inp(FIX "bar.inp"));
+static hg_mesh *bar_mesh(void) {
+    hg_mesh *m = OK_PTR(hg_mesh_read_inp(FIX "bar.inp"));
     assert_int_equal(m->n_elems, 2);
     assert_int_equal(m->n_nodes, 12);
     return m;
 }
 
 static void test_read_sta(void **state) {
-    fea_sta s;
-    OK_INT(fea_read_sta(FIX "bar.sta", &s));
+    hg_fea_sta s;
+    OK_INT(hg_fea_read_sta(FIX "bar.sta", &s));
     assert_int_equal(s.n_increments, 2);
     assert_int_equal(s.n_attempts_max, 1);
     assert_int_equal(s.n_iterations, 4);
@@ -126,22 +126,22 @@ static void test_read_sta(void **state) {
           "     1          2     1U   12  0.325000E+00  0.325000E+00  0.225000E+00\n"
           "     1          2     2     6  0.156250E+00  0.156250E+00  0.562500E-01\n", f);
     fclose(f);
-    OK_INT(fea_read_sta(path, &s));
+    OK_INT(hg_fea_read_sta(path, &s));
     remove(path);
     assert_int_equal(s.n_increments, 2);
     assert_int_equal(s.n_cutbacks, 1);
     assert_int_equal(s.n_attempts_max, 2);
     assert_int_equal(s.n_iterations, 23);
     assert_near(s.step_time, 0.15625, 1e-12);
-    assert_int_equal(fea_read_sta(FIX "missing.sta", &s), -1);
+    assert_int_equal(hg_fea_read_sta(FIX "missing.sta", &s), -1);
     assert_non_null(strstr(hg_error(), "missing.sta"));
 }
 
 static void test_read_dat_stress(void **state) {
-    mesh *m = bar_mesh();
+    hg_mesh *m = bar_mesh();
     double s1[2], vm[2], mean[12], t;
     int64_t np;
-    OK_INT(fea_read_dat_stress(FIX "bar.dat", m, s1, vm, mean, &t, &np));
+    OK_INT(hg_fea_read_dat_stress(FIX "bar.dat", m, s1, vm, mean, &t, &np));
     /* the last time (1.0) wins over 0.5: sxx = 0.016 exactly (follower pressure, uniaxial) */
     assert_near(t, 1.0, 1e-12);
     assert_int_equal(np, 16);
@@ -152,14 +152,14 @@ static void test_read_dat_stress(void **state) {
         for (int k = 1; k < 6; k++) assert_near(mean[6 * e + k], 0.0, 1e-12);
     }
     double u[36], tu;
-    OK_INT(fea_read_dat_displacements(FIX "bar.dat", m, u, &tu));
+    OK_INT(hg_fea_read_dat_displacements(FIX "bar.dat", m, u, &tu));
     assert_near(tu, 1.0, 1e-12);
     /* node 3 at x = 2: ux = 2 sxx / E = 3.2e-5 (small strain), uy of node 6 = -nu sxx / E */
     assert_near(u[3 * 2 + 0], 3.2e-5, 1e-8);
     assert_near(u[3 * 5 + 1], -0.3 * 0.016 / 1000, 1e-9);
     /* nodes not printed (z = 1) stay 0 */
     for (int v = 6; v < 12; v++) assert_near(u[3 * v + 0], 0.0, 0);
-    mesh_free(m);
+    hg_mesh_free(m);
 }
 
 static void write_text(const char *path, const char *text) {
@@ -170,7 +170,7 @@ static void write_text(const char *path, const char *text) {
 }
 
 static void test_read_dat_errors(void **state) {
-    mesh *m = bar_mesh();
+    hg_mesh *m = bar_mesh();
     double s1[2];
     char path[] = "/tmp/hg_fea_dat_XXXXXX";
     int fd = mkstemp(path);
@@ -179,26 +179,26 @@ static void test_read_dat_errors(void **state) {
     /* an element the mesh does not have */
     write_text(path, "\n stresses (elem, integ.pnt.,sxx,syy,szz,sxy,sxz,syz) for set X and time  0.1E+01\n\n"
                      "       999   1  1.0E-03 0 0 0 0 0\n");
-    assert_int_equal(fea_read_dat_stress(path, m, s1, NULL, NULL, NULL, NULL), -1);
+    assert_int_equal(hg_fea_read_dat_stress(path, m, s1, NULL, NULL, NULL, NULL), -1);
     assert_non_null(strstr(hg_error(), "element 999"));
     assert_non_null(strstr(hg_error(), ":4:"));
     /* a truncated line */
     write_text(path, " stresses (elem, integ.pnt.,sxx,syy,szz,sxy,sxz,syz) for set X and time  0.1E+01\n"
                      "       101   1  1.0E-03 2.0E-03\n");
-    assert_int_equal(fea_read_dat_stress(path, m, s1, NULL, NULL, NULL, NULL), -1);
+    assert_int_equal(hg_fea_read_dat_stress(path, m, s1, NULL, NULL, NULL, NULL), -1);
     assert_non_null(strstr(hg_error(), ":2:"));
     /* no stress block: an empty .dat, as ccx leaves after a failure */
     write_text(path, "");
-    assert_int_equal(fea_read_dat_stress(path, m, s1, NULL, NULL, NULL, NULL), -1);
+    assert_int_equal(hg_fea_read_dat_stress(path, m, s1, NULL, NULL, NULL, NULL), -1);
     assert_non_null(strstr(hg_error(), "no stress block"));
     /* elements not printed stay NAN */
     write_text(path, " stresses (elem, integ.pnt.,sxx,syy,szz,sxy,sxz,syz) for set X and time  0.1E+01\n\n"
                      "       205   1  0 0 0 0 0 -2.0E-03\n       205   2  0 0 0 0 0 1.0E-03\n");
-    OK_INT(fea_read_dat_stress(path, m, s1, NULL, NULL, NULL, NULL));
+    OK_INT(hg_fea_read_dat_stress(path, m, s1, NULL, NULL, NULL, NULL));
     assert_true(isnan(s1[0]));
     assert_near(s1[1], 2.0e-3, 1e-15);   /* pure shear of 2e-3 at point 1, the larger */
     remove(path);
-    mesh_free(m);
+    hg_mesh_free(m);
 }
 
 /* ---- a block mesh for the writer and the checks --------------------------------------- */
@@ -206,9 +206,9 @@ static void test_read_dat_errors(void **state) {
 /* nx x ny x nz unit hexes; elsets "left" (x < nx/2) and "right", nsets "x0", "x1" (the end
  * faces' nodes), surfaces "xmax" (face 4 of the last column), "mid_l" / "mid_r" (the two sides
  * of the middle plane). */
-static mesh *block(int nx, int ny, int nz) {
+static hg_mesh *block(int nx, int ny, int nz) {
     int64_t nn = (int64_t)(nx + 1) * (ny + 1) * (nz + 1), ne = (int64_t)nx * ny * nz;
-    mesh *m = OK_PTR(mesh_new(nn, MESH_HEX8, ne));
+    hg_mesh *m = OK_PTR(hg_mesh_new(nn, HG_MESH_HEX8, ne));
 #define NID(i, j, k) ((int64_t)(i) + (int64_t)(nx + 1) * ((j) + (int64_t)(ny + 1) * (k)))
     for (int k = 0; k <= nz; k++)
         for (int j = 0; j <= ny; j++)
@@ -232,46 +232,46 @@ static mesh *block(int nx, int ny, int nz) {
                 if (2 * i + 2 == nx) { sl[nml] = e; fl[nml++] = 4; }   /* +x face of the left half */
                 if (2 * i == nx) { sr[nmr] = e; f6[nmr++] = 6; }            /* -x face of the right half */
             }
-    OK_INT(mesh_add_elset(m, "left", left, nl));
-    OK_INT(mesh_add_elset(m, "right", right, nr));
+    OK_INT(hg_mesh_add_elset(m, "left", left, nl));
+    OK_INT(hg_mesh_add_elset(m, "right", right, nr));
     int64_t *x0 = malloc((size_t)nn * sizeof(int64_t)), *x1 = malloc((size_t)nn * sizeof(int64_t));
     int64_t n0 = 0, n1 = 0;
     for (int64_t v = 0; v < nn; v++) {
         if (m->nodes[3 * v] == 0) x0[n0++] = v;
         if (m->nodes[3 * v] == nx) x1[n1++] = v;
     }
-    OK_INT(mesh_add_nset(m, "x0", x0, n0));
-    OK_INT(mesh_add_nset(m, "x1", x1, n1));
-    OK_INT(mesh_add_surface(m, "xmax", se, f4, ns));
-    OK_INT(mesh_add_surface(m, "mid_l", sl, fl, nml));
-    OK_INT(mesh_add_surface(m, "mid_r", sr, f6, nmr));
+    OK_INT(hg_mesh_add_nset(m, "x0", x0, n0));
+    OK_INT(hg_mesh_add_nset(m, "x1", x1, n1));
+    OK_INT(hg_mesh_add_surface(m, "xmax", se, f4, ns));
+    OK_INT(hg_mesh_add_surface(m, "mid_l", sl, fl, nml));
+    OK_INT(hg_mesh_add_surface(m, "mid_r", sr, f6, nmr));
 #undef NID
     free(left); free(right); free(se); free(sl); free(sr); free(f4); free(fl); free(f6); free(x0); free(x1);
     return m;
 }
 
-static fea_material two_materials[2] = {
-    {.name = "SOFT", .elset = "left", .kind = FEA_NEO_HOOKE, .c10 = 0.3, .d1 = 0.2},
-    {.name = "STIFF", .elset = "right", .kind = FEA_LINEAR_ELASTIC, .young = 5.0, .poisson = 0.3},
+static hg_fea_material two_materials[2] = {
+    {.name = "SOFT", .elset = "left", .kind = HG_FEA_NEO_HOOKE, .c10 = 0.3, .d1 = 0.2},
+    {.name = "STIFF", .elset = "right", .kind = HG_FEA_LINEAR_ELASTIC, .young = 5.0, .poisson = 0.3},
 };
 
-static fea_model full_model(void) {
-    static const fea_fix fixes[1] = {{"x0", 1, 3}};
-    static const fea_pressure pr[1] = {{"xmax", -0.01}};
-    static const fea_contact ct[1] = {{"mid_r", "mid_l"}};
-    static const fea_tie ties[1] = {{"x1", "mid_l", 0.05}};
-    return (fea_model){.elem_name = "C3D8I", .n_materials = 2, .materials = two_materials,
+static hg_fea_model full_model(void) {
+    static const hg_fea_fix fixes[1] = {{"x0", 1, 3}};
+    static const hg_fea_pressure pr[1] = {{"xmax", -0.01}};
+    static const hg_fea_contact ct[1] = {{"mid_r", "mid_l"}};
+    static const hg_fea_tie ties[1] = {{"x1", "mid_l", 0.05}};
+    return (hg_fea_model){.elem_name = "C3D8I", .n_materials = 2, .materials = two_materials,
                        .n_fixes = 1, .fixes = fixes, .n_pressures = 1, .pressures = pr,
                        .n_contacts = 1, .contacts = ct, .contact_stiffness = 100,
-                       .n_ties = 1, .ties = ties, .step = fea_step_default(),
+                       .n_ties = 1, .ties = ties, .step = hg_fea_step_default(),
                        .print_displacements = true, .print_frequency = 1000};
 }
 
 static void test_deck_keywords_and_line_rule(void **state) {
-    mesh *m = block(8, 3, 2);   /* 48 elements, 108 nodes: sets longer than 16 entries */
-    fea_model md = full_model();
+    hg_mesh *m = block(8, 3, 2); /* 48 elements, 108 nodes: sets longer than 16 entries */
+    hg_fea_model md = full_model();
     const char *path = "/tmp/hg_fea_deck_test.inp";
-    OK_INT(fea_write_deck(m, &md, path));
+    OK_INT(hg_fea_write_deck(m, &md, path));
     char *s = OK_PTR(test_slurp(path, NULL));
     const char *must[] = {"*NODE\n", "*ELEMENT, TYPE=C3D8I", "*ELSET, ELSET=left", "*NSET, NSET=x0",
                           "*SURFACE, TYPE=ELEMENT, NAME=xmax", "*MATERIAL, NAME=SOFT",
@@ -308,92 +308,92 @@ static void test_deck_keywords_and_line_rule(void **state) {
     assert_null(strstr(s, "*FRICTION"));   /* frictionless unless asked */
     free(s);
     /* the deck reads back as the same mesh (other keywords are skipped) */
-    mesh *back = OK_PTR(mesh_read_inp(path));
+    hg_mesh *back = OK_PTR(hg_mesh_read_inp(path));
     assert_int_equal(back->n_nodes, m->n_nodes);
     assert_int_equal(back->n_elems, m->n_elems);
     assert_string_equal(back->elem_name, "C3D8I");
-    assert_non_null(mesh_find_surface(back, "mid_r"));
-    mesh_free(back);
+    assert_non_null(hg_mesh_find_surface(back, "mid_r"));
+    hg_mesh_free(back);
     /* Coulomb friction goes into the interaction, right after the normal behaviour */
     md.friction = 0.1;
     md.stick_slope = 5;
-    OK_INT(fea_write_deck(m, &md, path));
+    OK_INT(hg_fea_write_deck(m, &md, path));
     s = OK_PTR(test_slurp(path, NULL));
     if (!strstr(s, "*SURFACE BEHAVIOR, PRESSURE-OVERCLOSURE=LINEAR\n100\n*FRICTION\n0.1, 5\n*CONTACT PAIR"))
         fail_msg("deck lacks the friction of the contact interaction");
     free(s);
     remove(path);
-    mesh_free(m);
+    hg_mesh_free(m);
 }
 
 static void test_deck_refuses_bad_models(void **state) {
-    mesh *m = block(2, 1, 1);
+    hg_mesh *m = block(2, 1, 1);
     const char *path = "/tmp/hg_fea_deck_bad.inp";
-    fea_model md = full_model();
+    hg_fea_model md = full_model();
     md.n_contacts = 0;
     md.n_ties = 0;
-    fea_material mats[2] = {two_materials[0], two_materials[1]};
+    hg_fea_material mats[2] = {two_materials[0], two_materials[1]};
     md.materials = mats;
     mats[0].d1 = 0;   /* ccx would silently replace it */
-    assert_int_equal(fea_write_deck(m, &md, path), -1);
+    assert_int_equal(hg_fea_write_deck(m, &md, path), -1);
     assert_non_null(strstr(hg_error(), "D1"));
     mats[0].d1 = 0.2;
     mats[1].elset = "nowhere";
-    assert_int_equal(fea_write_deck(m, &md, path), -1);
+    assert_int_equal(hg_fea_write_deck(m, &md, path), -1);
     assert_non_null(strstr(hg_error(), "nowhere"));
     mats[1].elset = "right";
-    fea_pressure bad_p = {"no_such_surface", 0.01};
+    hg_fea_pressure bad_p = {"no_such_surface", 0.01};
     md.pressures = &bad_p;
-    assert_int_equal(fea_write_deck(m, &md, path), -1);
+    assert_int_equal(hg_fea_write_deck(m, &md, path), -1);
     assert_non_null(strstr(hg_error(), "no_such_surface"));
     md = full_model();
     md.materials = mats;
     md.elem_name = "C3D20";
-    assert_int_equal(fea_write_deck(m, &md, path), -1);
+    assert_int_equal(hg_fea_write_deck(m, &md, path), -1);
     assert_non_null(strstr(hg_error(), "C3D20"));
     md.elem_name = NULL;
     md.friction = -0.1;
-    assert_int_equal(fea_write_deck(m, &md, path), -1);
+    assert_int_equal(hg_fea_write_deck(m, &md, path), -1);
     assert_non_null(strstr(hg_error(), "friction"));
     md.friction = 0.1;   /* friction without a stick slope */
-    assert_int_equal(fea_write_deck(m, &md, path), -1);
+    assert_int_equal(hg_fea_write_deck(m, &md, path), -1);
     assert_non_null(strstr(hg_error(), "stick slope"));
     md.friction = 0;
     md.step.min_inc = 0;
-    assert_int_equal(fea_write_deck(m, &md, path), -1);
+    assert_int_equal(hg_fea_write_deck(m, &md, path), -1);
     assert_non_null(strstr(hg_error(), "step"));
     /* nothing was left behind */
     assert_int_equal(access(path, F_OK), -1);
-    mesh_free(m);
+    hg_mesh_free(m);
 }
 
 /* ---- pre-check ------------------------------------------------------------------------ */
 
 static void test_check_mesh(void **state) {
-    mesh *m = block(4, 2, 1);
-    fea_mesh_check c;
-    OK_INT(fea_check_mesh(m, 0.2, &c));
+    hg_mesh *m = block(4, 2, 1);
+    hg_fea_mesh_check c;
+    OK_INT(hg_fea_check_mesh(m, 0.2, &c));
     assert_int_equal(c.n_inverted + c.n_degenerate + c.n_poor, 0);
     assert_near(c.min_scaled_jacobian, 1.0, 1e-12);
     /* strongly sheared elements (x += 5 z): scaled Jacobian 1 / sqrt(26) = 0.196 < 0.2:
        poor, reported, not refused */
-    mesh *p = OK_PTR(mesh_clone(m));
+    hg_mesh *p = OK_PTR(hg_mesh_clone(m));
     for (int64_t v = 0; v < p->n_nodes; v++) p->nodes[3 * v] += 5 * p->nodes[3 * v + 2];
-    OK_INT(fea_check_mesh(p, 0.2, &c));
+    OK_INT(hg_fea_check_mesh(p, 0.2, &c));
     assert_int_equal(c.n_poor, p->n_elems);
     assert_int_equal(c.n_inverted, 0);
     assert_near(c.min_scaled_jacobian, 1 / sqrt(26.0), 1e-9);
     assert_int_equal(c.n_worst, 5);
-    OK_INT(fea_check_mesh(p, 0.1, &c));   /* the threshold is the caller's */
+    OK_INT(hg_fea_check_mesh(p, 0.1, &c)); /* the threshold is the caller's */
     assert_int_equal(c.n_poor, 0);
-    mesh_free(p);
+    hg_mesh_free(p);
     /* an inverted element (top and bottom swapped; element 1, file id 41): refused, named */
-    mesh *inv = OK_PTR(mesh_clone(m));
+    hg_mesh *inv = OK_PTR(hg_mesh_clone(m));
     inv->elem_ids = malloc((size_t)inv->n_elems * sizeof(int64_t));
     for (int64_t e = 0; e < inv->n_elems; e++) inv->elem_ids[e] = 40 + e;
     int64_t *c2 = &inv->elems[8 * 1];
     for (int a = 0; a < 4; a++) { int64_t t = c2[a]; c2[a] = c2[a + 4]; c2[a + 4] = t; }
-    assert_int_equal(fea_check_mesh(inv, 0.2, &c), -1);
+    assert_int_equal(hg_fea_check_mesh(inv, 0.2, &c), -1);
     assert_int_equal(c.n_inverted, 1);
     assert_int_equal(c.worst[0].id, 41);
     assert_string_equal(c.worst[0].component, "left");
@@ -402,16 +402,16 @@ static void test_check_mesh(void **state) {
     /* a collapsed (degenerate) element in the right half: refused too */
     int64_t *c7 = &inv->elems[8 * 7];
     for (int a = 4; a < 8; a++) c7[a] = c7[a - 4];
-    assert_int_equal(fea_check_mesh(inv, 0.2, &c), -1);
+    assert_int_equal(hg_fea_check_mesh(inv, 0.2, &c), -1);
     assert_int_equal(c.n_degenerate, 1);
     assert_non_null(strstr(hg_error(), "element 47 (right): degenerate"));
-    mesh_free(inv);
-    mesh_free(m);
+    hg_mesh_free(inv);
+    hg_mesh_free(m);
 }
 
 /* ---- running ccx ---------------------------------------------------------------------- */
 
-static bool have_ccx(void) { return fea_find_ccx() != NULL; }
+static bool have_ccx(void) { return hg_fea_find_ccx() != NULL; }
 
 static char *make_dir(void) {
     char *d = strdup("/tmp/hg_fea_run_XXXXXX");
@@ -421,67 +421,67 @@ static char *make_dir(void) {
 /* The fixture's bar, written by our deck writer and solved: the uniaxial stress comes back. */
 static void test_run_bar(void **state) {
     if (!have_ccx()) { print_message("ccx (calculix-ccx) not installed: run test skipped\n"); skip(); }
-    mesh *m = block(2, 1, 1);
+    hg_mesh *m = block(2, 1, 1);
     char *d = make_dir();
-    static const fea_fix fx[3] = {{"x0", 1, 1}, {"y0", 2, 2}, {"z0", 3, 3}};
+    static const hg_fea_fix fx[3] = {{"x0", 1, 1}, {"y0", 2, 2}, {"z0", 3, 3}};
     /* symmetry planes as in the fixture */
     int64_t y0[12], z0[12], ny = 0, nz = 0;
     for (int64_t v = 0; v < m->n_nodes; v++) {
         if (m->nodes[3 * v + 1] == 0) y0[ny++] = v;
         if (m->nodes[3 * v + 2] == 0) z0[nz++] = v;
     }
-    OK_INT(mesh_add_nset(m, "y0", y0, ny));
-    OK_INT(mesh_add_nset(m, "z0", z0, nz));
-    fea_material mat = {.name = "M", .elset = "left", .kind = FEA_NEO_HOOKE, .c10 = 0.2, .d1 = 0.5};
-    fea_material mats[2] = {mat, mat};
+    OK_INT(hg_mesh_add_nset(m, "y0", y0, ny));
+    OK_INT(hg_mesh_add_nset(m, "z0", z0, nz));
+    hg_fea_material mat = {.name = "M", .elset = "left", .kind = HG_FEA_NEO_HOOKE, .c10 = 0.2, .d1 = 0.5};
+    hg_fea_material mats[2] = {mat, mat};
     mats[1].name = "M2";
     mats[1].elset = "right";
-    fea_pressure pr = {"xmax", -0.016};
-    fea_model md = {.elem_name = "C3D8", .n_materials = 2, .materials = mats, .n_fixes = 3, .fixes = fx,
-                    .n_pressures = 1, .pressures = &pr, .step = fea_step_default(),
+    hg_fea_pressure pr = {"xmax", -0.016};
+    hg_fea_model md = {.elem_name = "C3D8", .n_materials = 2, .materials = mats, .n_fixes = 3, .fixes = fx,
+                    .n_pressures = 1, .pressures = &pr, .step = hg_fea_step_default(),
                     .print_displacements = true};
     char deck[256];
     snprintf(deck, sizeof deck, "%s/bar.inp", d);
-    OK_INT(fea_write_deck(m, &md, deck));
-    fea_run_result r;
-    if (fea_run_ccx(d, "bar", 60, &r)) fail_msg("ccx failed: %s\n%s", hg_error(), r.log_tail);
+    OK_INT(hg_fea_write_deck(m, &md, deck));
+    hg_fea_run_result r;
+    if (hg_fea_run_ccx(d, "bar", 60, &r)) fail_msg("ccx failed: %s\n%s", hg_error(), r.log_tail);
     assert_int_equal(r.exit_status, 0);
     assert_false(r.timed_out);
     assert_true(r.seconds > 0);
     char p[300];
     snprintf(p, sizeof p, "%s/bar.sta", d);
-    fea_sta sta;
-    OK_INT(fea_read_sta(p, &sta));
+    hg_fea_sta sta;
+    OK_INT(hg_fea_read_sta(p, &sta));
     assert_true(sta.n_increments >= 4);   /* 0.1, then at most 0.25 per increment */
     assert_near(sta.step_time, 1.0, 1e-9);
     snprintf(p, sizeof p, "%s/bar.dat", d);
     double s1[2], t;
     int64_t np;
-    OK_INT(fea_read_dat_stress(p, m, s1, NULL, NULL, &t, &np));
+    OK_INT(hg_fea_read_dat_stress(p, m, s1, NULL, NULL, &t, &np));
     assert_near(t, 1.0, 1e-9);
     assert_int_equal(np, 16);
     assert_near(s1[0], 0.016, 1e-7);
     assert_near(s1[1], 0.016, 1e-7);
     assert_int_equal(test_rm_rf(d), 0);
     free(d);
-    mesh_free(m);
+    hg_mesh_free(m);
 }
 
 /* An unconstrained body: ccx cannot solve it; the failure comes back with its log. */
 static void test_run_failure_reported(void **state) {
     if (!have_ccx()) { print_message("ccx (calculix-ccx) not installed: run test skipped\n"); skip(); }
-    mesh *m = block(2, 1, 1);
+    hg_mesh *m = block(2, 1, 1);
     char *d = make_dir();
-    fea_material mats[2] = {{.name = "A", .elset = "left", .kind = FEA_LINEAR_ELASTIC, .young = 1, .poisson = 0.3},
-                            {.name = "B", .elset = "right", .kind = FEA_LINEAR_ELASTIC, .young = 1, .poisson = 0.3}};
-    fea_pressure pr = {"xmax", 0.01};
-    fea_model md = {.elem_name = "C3D8", .n_materials = 2, .materials = mats, .n_pressures = 1,
-                    .pressures = &pr, .step = fea_step_default()};
+    hg_fea_material mats[2] = {{.name = "A", .elset = "left", .kind = HG_FEA_LINEAR_ELASTIC, .young = 1, .poisson = 0.3},
+                            {.name = "B", .elset = "right", .kind = HG_FEA_LINEAR_ELASTIC, .young = 1, .poisson = 0.3}};
+    hg_fea_pressure pr = {"xmax", 0.01};
+    hg_fea_model md = {.elem_name = "C3D8", .n_materials = 2, .materials = mats, .n_pressures = 1,
+                    .pressures = &pr, .step = hg_fea_step_default()};
     char deck[256];
     snprintf(deck, sizeof deck, "%s/free.inp", d);
-    OK_INT(fea_write_deck(m, &md, deck));
-    fea_run_result r;
-    assert_int_equal(fea_run_ccx(d, "free", 60, &r), -1);
+    OK_INT(hg_fea_write_deck(m, &md, deck));
+    hg_fea_run_result r;
+    assert_int_equal(hg_fea_run_ccx(d, "free", 60, &r), -1);
     assert_false(r.timed_out);
     assert_true(r.exit_status != 0);
     assert_non_null(strstr(hg_error(), "exit status"));
@@ -489,11 +489,11 @@ static void test_run_failure_reported(void **state) {
     /* whatever ccx printed last, its results are not usable: no full load in the .sta */
     char p[300];
     snprintf(p, sizeof p, "%s/free.sta", d);
-    fea_sta sta = {0};
-    if (fea_read_sta(p, &sta) == 0) assert_true(sta.step_time < 1.0);
+    hg_fea_sta sta = {0};
+    if (hg_fea_read_sta(p, &sta) == 0) assert_true(sta.step_time < 1.0);
     assert_int_equal(test_rm_rf(d), 0);
     free(d);
-    mesh_free(m);
+    hg_mesh_free(m);
 }
 
 /* The time limit kills a run (a stand-in ccx that sleeps), and a missing ccx is named. */
@@ -508,15 +508,15 @@ static void test_run_time_limit_and_missing(void **state) {
     const char *old = getenv("CCX");
     char *saved = old ? strdup(old) : NULL;
     setenv("CCX", fake, 1);
-    fea_run_result r;
-    assert_int_equal(fea_run_ccx(d, "job", 0.5, &r), -1);
+    hg_fea_run_result r;
+    assert_int_equal(hg_fea_run_ccx(d, "job", 0.5, &r), -1);
     assert_true(r.timed_out);
     assert_true(r.seconds >= 0.5 && r.seconds < 10);
     assert_non_null(strstr(hg_error(), "time limit"));
     assert_non_null(strstr(r.log_tail, "fake ccx starting"));
     setenv("CCX", "/nonexistent/ccx", 1);
-    assert_null(fea_find_ccx());
-    assert_int_equal(fea_run_ccx(d, "job", 5, &r), -1);
+    assert_null(hg_fea_find_ccx());
+    assert_int_equal(hg_fea_run_ccx(d, "job", 5, &r), -1);
     assert_non_null(strstr(hg_error(), "not found"));
     if (saved) { setenv("CCX", saved, 1); free(saved); }
     else unsetenv("CCX");
@@ -525,22 +525,22 @@ static void test_run_time_limit_and_missing(void **state) {
 }
 
 static void test_result_vtu(void **state) {
-    mesh *m = block(2, 1, 1);
+    hg_mesh *m = block(2, 1, 1);
     double a[2] = {1.5, NAN}, u[36] = {0};
     const char *names[1] = {"max_principal_kPa"};
     const double *vals[1] = {a};
     const char *path = "/tmp/hg_fea_result_test.vtu";
-    OK_INT(fea_write_result_vtu(m, path, 1, names, vals, u));
+    OK_INT(hg_fea_write_result_vtu(m, path, 1, names, vals, u));
     char *s = OK_PTR(test_slurp(path, NULL));
     assert_non_null(strstr(s, "Name=\"max_principal_kPa\""));
     assert_non_null(strstr(s, "Name=\"displacement\""));
     assert_non_null(strstr(s, "Name=\"component\""));
     free(s);
-    mesh *back = OK_PTR(mesh_read_vtu(path));
+    hg_mesh *back = OK_PTR(hg_mesh_read_vtu(path));
     assert_int_equal(back->n_elems, 2);
-    mesh_free(back);
+    hg_mesh_free(back);
     remove(path);
-    mesh_free(m);
+    hg_mesh_free(m);
 }
 
 int main(void) {

@@ -5,32 +5,32 @@
 #include "mesh/io.h"
 
 /* Two meshes hold the same nodes, elements, ids, sets and surfaces. */
-static void assert_same_mesh(const mesh *a, const mesh *b) {
+static void assert_same_mesh(const hg_mesh *a, const hg_mesh *b) {
     assert_int_equal(a->type, b->type);
     assert_int_equal(a->n_nodes, b->n_nodes);
     assert_int_equal(a->n_elems, b->n_elems);
     assert_memory_equal(a->nodes, b->nodes, (size_t)a->n_nodes * 3 * sizeof(double));
-    assert_memory_equal(a->elems, b->elems, (size_t)(a->n_elems * mesh_nodes_per_elem(a->type)) * sizeof(int64_t));
+    assert_memory_equal(a->elems, b->elems, (size_t)(a->n_elems * hg_mesh_nodes_per_elem(a->type)) * sizeof(int64_t));
     for (int64_t i = 0; i < a->n_nodes; i++)
         assert_int_equal(a->node_ids ? a->node_ids[i] : i + 1, b->node_ids ? b->node_ids[i] : i + 1);
     for (int64_t i = 0; i < a->n_elems; i++)
         assert_int_equal(a->elem_ids ? a->elem_ids[i] : i + 1, b->elem_ids ? b->elem_ids[i] : i + 1);
     for (int s = 0; s < a->n_elsets; s++) {
-        const mesh_set *x = &a->elsets[s], *y = mesh_find_elset(b, x->name);
+        const hg_mesh_set *x = &a->elsets[s], *y = hg_mesh_find_elset(b, x->name);
         if (!y) fail_msg("elset %s lost", x->name);
         assert_int_equal(x->n, y->n);
         assert_memory_equal(x->ids, y->ids, (size_t)x->n * sizeof(int64_t));
     }
     assert_int_equal(a->n_nsets, b->n_nsets);
     for (int s = 0; s < a->n_nsets; s++) {
-        const mesh_set *x = &a->nsets[s], *y = mesh_find_nset(b, x->name);
+        const hg_mesh_set *x = &a->nsets[s], *y = hg_mesh_find_nset(b, x->name);
         if (!y) fail_msg("nset %s lost", x->name);
         assert_int_equal(x->n, y->n);
         assert_memory_equal(x->ids, y->ids, (size_t)x->n * sizeof(int64_t));
     }
     assert_int_equal(a->n_surfaces, b->n_surfaces);
     for (int s = 0; s < a->n_surfaces; s++) {
-        const mesh_surface *x = &a->surfaces[s], *y = mesh_find_surface(b, x->name);
+        const hg_mesh_surface *x = &a->surfaces[s], *y = hg_mesh_find_surface(b, x->name);
         if (!y) fail_msg("surface %s lost", x->name);
         assert_int_equal(x->n, y->n);
         assert_memory_equal(x->elem, y->elem, (size_t)x->n * sizeof(int64_t));
@@ -39,7 +39,7 @@ static void assert_same_mesh(const mesh *a, const mesh *b) {
 }
 
 static void test_round_trip(void **state) {
-    mesh *m = OK_PTR(hg_mesh_box(5, 4, 2, (const double[3]){5, 4, 2}, NULL));
+    hg_mesh *m = OK_PTR(hg_mesh_box(5, 4, 2, (const double[3]){5, 4, 2}, NULL));
     /* Non-contiguous file ids, coordinates that need all 17 digits. */
     m->node_ids = malloc((size_t)m->n_nodes * sizeof(int64_t));
     m->elem_ids = malloc((size_t)m->n_elems * sizeof(int64_t));
@@ -48,17 +48,17 @@ static void test_round_trip(void **state) {
     for (int64_t i = 0; i < 3 * m->n_nodes; i++) m->nodes[i] = m->nodes[i] * 0.1 + 1.0 / 3.0;
     int64_t big[37], few[] = {3, 1, 2};
     for (int i = 0; i < 37; i++) big[i] = i;
-    OK_INT(mesh_add_elset(m, "wall", big, 37));
-    OK_INT(mesh_add_elset(m, "leaflet1", few, 3));
+    OK_INT(hg_mesh_add_elset(m, "wall", big, 37));
+    OK_INT(hg_mesh_add_elset(m, "leaflet1", few, 3));
     int64_t ring[20];
     for (int i = 0; i < 20; i++) ring[i] = 2 * i;
-    OK_INT(mesh_add_nset(m, "ring", ring, 20));
+    OK_INT(hg_mesh_add_nset(m, "ring", ring, 20));
     int64_t el[] = {0, 1, 2};
     int8_t fc[] = {1, 5, 6};
-    OK_INT(mesh_add_surface(m, "leaflet1_base", el, fc, 3));
+    OK_INT(hg_mesh_add_surface(m, "leaflet1_base", el, fc, 3));
     const char *p = tmp_path("rt.inp");
-    mesh_inp_opts o = {.heading = "round trip test"};
-    OK_INT(mesh_write_inp(m, p, &o));
+    hg_mesh_inp_opts o = {.heading = "round trip test"};
+    OK_INT(hg_mesh_write_inp(m, p, &o));
     assert_false(file_exists(tmp_path("rt.inp.tmp")));
     /* CalculiX refuses data lines with more than 16 entries. */
     FILE *f = fopen(p, "r");
@@ -74,19 +74,19 @@ static void test_round_trip(void **state) {
     }
     fclose(f);
     assert_int_equal(max_fields, 16);
-    mesh *r = OK_PTR(mesh_read_inp(p));
+    hg_mesh *r = OK_PTR(hg_mesh_read_inp(p));
     assert_string_equal(r->elem_name, "C3D8I");
     assert_same_mesh(m, r);
-    assert_int_equal(mesh_find_elset(r, "EALL")->n, m->n_elems);
+    assert_int_equal(hg_mesh_find_elset(r, "EALL")->n, m->n_elems);
     /* Writing what was read gives the same file content again (EALL is not duplicated). */
     const char *p2 = tmp_path("rt2.inp");
-    OK_INT(mesh_write_inp(r, p2, &o));
-    mesh *r2 = OK_PTR(mesh_read_inp(p2));
+    OK_INT(hg_mesh_write_inp(r, p2, &o));
+    hg_mesh *r2 = OK_PTR(hg_mesh_read_inp(p2));
     assert_same_mesh(r, r2);
     assert_int_equal(r2->n_elsets, r->n_elsets);
-    mesh_free(r2);
-    mesh_free(r);
-    mesh_free(m);
+    hg_mesh_free(r2);
+    hg_mesh_free(r);
+    hg_mesh_free(m);
     remove(p);
     remove(p2);
 }
@@ -143,8 +143,8 @@ static const char *hypermesh_deck =
 
 static void test_hypermesh_and_full_deck(void **state) {
     const char *p = write_text("hm.inp", hypermesh_deck);
-    mesh *m = OK_PTR(mesh_read_inp(p));
-    assert_int_equal(m->type, MESH_HEX8);
+    hg_mesh *m = OK_PTR(hg_mesh_read_inp(p));
+    assert_int_equal(m->type, HG_MESH_HEX8);
     assert_int_equal(m->n_nodes, 12);
     assert_int_equal(m->n_elems, 2);
     assert_string_equal(m->elem_name, "C3D8I");
@@ -154,29 +154,29 @@ static void test_hypermesh_and_full_deck(void **state) {
     for (int k = 0; k < 8; k++) assert_int_equal(m->elems[k], k);
     assert_int_equal(m->elems[8 + 1], 8);
     assert_near(m->nodes[3 * 11 + 2], 1.0, 0);
-    const mesh_set *s = OK_PTR(mesh_find_elset(m, "LEAFLET1"));
+    const hg_mesh_set *s = OK_PTR(hg_mesh_find_elset(m, "LEAFLET1"));
     assert_int_equal(s->n, 1);
     assert_int_equal(s->ids[0], 0);
-    s = OK_PTR(mesh_find_elset(m, "all_gen"));
+    s = OK_PTR(hg_mesh_find_elset(m, "all_gen"));
     assert_int_equal(s->n, 2);
-    s = OK_PTR(mesh_find_elset(m, "both"));
+    s = OK_PTR(hg_mesh_find_elset(m, "both"));
     assert_int_equal(s->n, 2);
     assert_int_equal(s->ids[1], 1);
-    s = OK_PTR(mesh_find_nset(m, "bottom"));
+    s = OK_PTR(hg_mesh_find_nset(m, "bottom"));
     assert_int_equal(s->n, 4);
     assert_int_equal(s->ids[3], 3);
-    s = OK_PTR(mesh_find_nset(m, "wallnodes"));
+    s = OK_PTR(hg_mesh_find_nset(m, "wallnodes"));
     assert_int_equal(s->n, 8);
-    s = OK_PTR(mesh_find_nset(m, "pins"));
+    s = OK_PTR(hg_mesh_find_nset(m, "pins"));
     assert_int_equal(s->n, 2);
     assert_int_equal(s->ids[1], 11);
-    const mesh_surface *b = OK_PTR(mesh_find_surface(m, "leaflet1_base"));
+    const hg_mesh_surface *b = OK_PTR(hg_mesh_find_surface(m, "leaflet1_base"));
     assert_int_equal(b->n, 2);
     assert_int_equal(b->elem[0], 0);
     assert_int_equal(b->face[0], 1);
     assert_int_equal(b->elem[1], 1);
     assert_int_equal(b->face[1], 3);
-    mesh_free(m);
+    hg_mesh_free(m);
     remove(p);
 }
 
@@ -185,35 +185,35 @@ static void test_shells_and_tets(void **state) {
         "*NODE\n1, 0, 0, 0\n2, 1, 0, 0\n3, 1, 1, 0\n4, 0, 1, 0\n"
         "*ELEMENT, TYPE=S4R, ELSET=skin\n1, 1, 2, 3, 4\n"
         "*SURFACE, NAME=top\nskin, SPOS\n1, SNEG\n");
-    mesh *m = OK_PTR(mesh_read_inp(p));
-    assert_int_equal(m->type, MESH_QUAD4);
+    hg_mesh *m = OK_PTR(hg_mesh_read_inp(p));
+    assert_int_equal(m->type, HG_MESH_QUAD4);
     assert_string_equal(m->elem_name, "S4R");
-    assert_int_equal(mesh_find_surface(m, "top")->face[1], 2);
+    assert_int_equal(hg_mesh_find_surface(m, "top")->face[1], 2);
     remove(p);
     const char *ps = tmp_path("shell2.inp");
-    OK_INT(mesh_write_inp(m, ps, NULL)); /* SPOS / SNEG written back, type S4R kept */
-    mesh *rs = OK_PTR(mesh_read_inp(ps));
+    OK_INT(hg_mesh_write_inp(m, ps, NULL)); /* SPOS / SNEG written back, type S4R kept */
+    hg_mesh *rs = OK_PTR(hg_mesh_read_inp(ps));
     assert_string_equal(rs->elem_name, "S4R");
     assert_same_mesh(m, rs);
-    mesh_free(rs);
+    hg_mesh_free(rs);
     remove(ps);
-    mesh_free(m);
+    hg_mesh_free(m);
     p = write_text("tet.inp", "*NODE\n1, 0, 0, 0\n2, 1, 0, 0\n3, 0, 1, 0\n4, 0, 0, 1\n"
                               "*ELEMENT, TYPE=C3D4\n1, 1, 2, 3, 4\n");
-    m = OK_PTR(mesh_read_inp(p));
-    assert_int_equal(m->type, MESH_TET4);
+    m = OK_PTR(hg_mesh_read_inp(p));
+    assert_int_equal(m->type, HG_MESH_TET4);
     assert_int_equal(m->elems[3], 3);
     remove(p);
     const char *p2 = tmp_path("tet2.inp");
-    OK_INT(mesh_write_inp(m, p2, NULL));
-    mesh *r = OK_PTR(mesh_read_inp(p2));
+    OK_INT(hg_mesh_write_inp(m, p2, NULL));
+    hg_mesh *r = OK_PTR(hg_mesh_read_inp(p2));
     assert_same_mesh(m, r);
-    mesh_free(r);
-    mesh_free(m);
+    hg_mesh_free(r);
+    hg_mesh_free(m);
     p = write_text("tri.inp", "*NODE\n1, 0, 0, 0\n2, 1, 0, 0\n3, 0, 1, 0\n*ELEMENT, TYPE=S3\n5, 1, 2, 3\n");
-    m = OK_PTR(mesh_read_inp(p));
-    assert_int_equal(m->type, MESH_TRI3);
-    mesh_free(m);
+    m = OK_PTR(hg_mesh_read_inp(p));
+    assert_int_equal(m->type, HG_MESH_TRI3);
+    hg_mesh_free(m);
     remove(p);
     remove(p2);
 }
@@ -222,8 +222,8 @@ static void test_shells_and_tets(void **state) {
 static void expect_bad(const char *name, const char *text, const char *line_tag, const char *what) {
     const char *p = write_text(name, text);
     hg_clear_error();
-    mesh *m = mesh_read_inp(p);
-    if (m) { mesh_free(m); fail_msg("%s: read a bad deck", name); }
+    hg_mesh *m = hg_mesh_read_inp(p);
+    if (m) { hg_mesh_free(m); fail_msg("%s: read a bad deck", name); }
     char where[300];
     snprintf(where, sizeof where, "%s%s", p, line_tag);
     assert_error_has(where, what);
@@ -259,7 +259,7 @@ static void test_bad_files(void **state) {
     expect_bad("include.inp", "** mesh in another file\n*INCLUDE, INPUT=mesh.inp\n", ":2:", "*INCLUDE");
     expect_bad("data.inp", "1, 0, 0, 0\n", ":1:", "outside any keyword");
     hg_clear_error();
-    assert_null(mesh_read_inp("/nonexistent/dir/x.inp"));
+    assert_null(hg_mesh_read_inp("/nonexistent/dir/x.inp"));
     assert_error_has("/nonexistent/dir/x.inp", "cannot open");
 }
 
@@ -273,8 +273,8 @@ static void test_truncated_prefixes(void **state) {
         fwrite(hypermesh_deck, 1, cut, f);
         fclose(f);
         hg_clear_error();
-        mesh *m = mesh_read_inp(p);
-        if (m) { ok++; mesh_free(m); continue; }
+        hg_mesh *m = hg_mesh_read_inp(p);
+        if (m) { ok++; hg_mesh_free(m); continue; }
         failed++;
         assert_error_has(p, NULL);
     }
@@ -283,22 +283,22 @@ static void test_truncated_prefixes(void **state) {
 }
 
 static void test_writer_leaves_nothing_partial(void **state) {
-    mesh *m = OK_PTR(hg_mesh_box(1, 1, 1, (const double[3]){1, 1, 1}, NULL));
-    assert_int_equal(mesh_write_inp(m, "/nonexistent/dir/x.inp", NULL), -1);
+    hg_mesh *m = OK_PTR(hg_mesh_box(1, 1, 1, (const double[3]){1, 1, 1}, NULL));
+    assert_int_equal(hg_mesh_write_inp(m, "/nonexistent/dir/x.inp", NULL), -1);
     assert_error_has("/nonexistent/dir/x.inp", NULL);
     m->nodes[4] = NAN;
     const char *p = tmp_path("nan_out.inp");
     remove(p);
-    assert_int_equal(mesh_write_inp(m, p, NULL), -1);
+    assert_int_equal(hg_mesh_write_inp(m, p, NULL), -1);
     assert_error_has(p, "non-finite");
     assert_false(file_exists(p));
     assert_false(file_exists(tmp_path("nan_out.inp.tmp")));
     m->nodes[4] = 0;
-    mesh_inp_opts o = {.elem_name = "C3D4"};
-    assert_int_equal(mesh_write_inp(m, p, &o), -1);
+    hg_mesh_inp_opts o = {.elem_name = "C3D4"};
+    assert_int_equal(hg_mesh_write_inp(m, p, &o), -1);
     assert_error_has("C3D4", "hex8");
     assert_false(file_exists(p));
-    mesh_free(m);
+    hg_mesh_free(m);
 }
 
 int main(void) {

@@ -78,14 +78,14 @@ static model make_model(hg_dtype dt, uint64_t seed, bool with_extra, bool transp
     m.p = OK_PTR(hg_params_new(dt, 1 << 16));
     hg_rng r;
     hg_rng_seed(&r, seed);
-    tensor *a = OK_PTR(hg_param_new(m.p, "enc.conv.weight", HG_SHAPE(4, 2, 3, 3, 3)));
-    tensor *b = transpose_b ? OK_PTR(hg_param_new(m.p, "head.weight", HG_SHAPE(3, 2)))
+    hg_tensor *a = OK_PTR(hg_param_new(m.p, "enc.conv.weight", HG_SHAPE(4, 2, 3, 3, 3)));
+    hg_tensor *b = transpose_b ? OK_PTR(hg_param_new(m.p, "head.weight", HG_SHAPE(3, 2)))
                             : OK_PTR(hg_param_new(m.p, "head.weight", HG_SHAPE(2, 3)));
-    tensor *c = OK_PTR(hg_param_new(m.p, "head.bias", HG_SHAPE(2)));
-    tensor_uniform(a, &r, -1, 1);
-    tensor_uniform(b, &r, -1, 1);
-    tensor_uniform(c, &r, -1, 1);
-    if (with_extra) tensor_uniform(OK_PTR(hg_param_new(m.p, "extra.scale", HG_SHAPE(1))), &r, 1, 2);
+    hg_tensor *c = OK_PTR(hg_param_new(m.p, "head.bias", HG_SHAPE(2)));
+    hg_tensor_uniform(a, &r, -1, 1);
+    hg_tensor_uniform(b, &r, -1, 1);
+    hg_tensor_uniform(c, &r, -1, 1);
+    if (with_extra) hg_tensor_uniform(OK_PTR(hg_param_new(m.p, "extra.scale", HG_SHAPE(1))), &r, 1, 2);
     m.adam = OK_PTR(hg_adam_new(m.p, 1e-3));
     return m;
 }
@@ -100,7 +100,7 @@ static void train_a_bit(model *m, uint64_t seed) {
     hg_rng r;
     hg_rng_seed(&r, seed);
     for (int s = 0; s < 2; s++) {
-        for (int i = 0; i < m->p->n; i++) tensor_uniform(m->p->items[i].value->grad, &r, -1, 1);
+        for (int i = 0; i < m->p->n; i++) hg_tensor_uniform(m->p->items[i].value->grad, &r, -1, 1);
         OK_INT(hg_adam_step(m->adam));
     }
 }
@@ -221,14 +221,14 @@ static void test_mismatch_messages(void **state) {
     /* Partial loads when asked: missing keeps its value, unexpected is ignored. */
     model c = make_model(HG_F32, 3, false, false);
     OK_PTR(hg_param_new(c.p, "new.gain", HG_SHAPE(5)));
-    tensor_fill(hg_params_find(c.p, "new.gain")->value, 0.5);
+    hg_tensor_fill(hg_params_find(c.p, "new.gain")->value, 0.5);
     hg_checkpoint ck3 = {.params = c.p};
     assert_int_equal(hg_checkpoint_load(p, &ck3, HG_CKPT_ALLOW_MISSING, NULL), -1);
     assert_non_null(strstr(hg_error(), "unexpected extra.scale"));
     assert_null(strstr(hg_error(), "missing"));
     OK_INT(hg_checkpoint_load(p, &ck3, HG_CKPT_ALLOW_MISSING | HG_CKPT_ALLOW_UNEXPECTED, NULL));
     assert_memory_equal(hg_params_find(c.p, "head.weight")->value->data, hg_params_find(a.p, "head.weight")->value->data, 24);
-    assert_true(tensor_get(hg_params_find(c.p, "new.gain")->value, 4) == 0.5);
+    assert_true(hg_tensor_get(hg_params_find(c.p, "new.gain")->value, 4) == 0.5);
 
     /* rng asked for but not stored; reserved metadata keys refused on save. */
     hg_rng r;
@@ -326,7 +326,7 @@ static void test_atomic_write(void **state) {
     unsigned char *old = slurp(path, &n0);
 
     model big = make_model(HG_F32, 2, false, false);
-    tensor_uniform(OK_PTR(hg_param_new(big.p, "big", HG_SHAPE(20000))), &(hg_rng){{1, 2, 3, 4}}, 0, 1);
+    hg_tensor_uniform(OK_PTR(hg_param_new(big.p, "big", HG_SHAPE(20000))), &(hg_rng){{1, 2, 3, 4}}, 0, 1);
     hg_adam_free(big.adam); /* its moments must cover the new parameter too */
     big.adam = OK_PTR(hg_adam_new(big.p, 1e-3));
     hg_checkpoint ckb = {.params = big.p, .adam = big.adam};
@@ -418,11 +418,11 @@ static void test_legacy_unet_names_with_moments(void **state) {
         snprintf(full, sizeof full, "unet.%s", hg_unet_weight_name((hg_unet_weight)i));
         OK_PTR(hg_unet_legacy_name(full, buf, sizeof buf));
         assert_int_equal(strncmp(buf, "unet.", 5), 0);
-        tensor_uniform(OK_PTR(hg_param_new(old, buf, 5, shape)), &r, -1, 1);
+        hg_tensor_uniform(OK_PTR(hg_param_new(old, buf, 5, shape)), &r, -1, 1);
     }
     hg_adam *oa = OK_PTR(hg_adam_new(old, 1e-3));
     for (int s = 0; s < 2; s++) {
-        for (int i = 0; i < old->n; i++) tensor_uniform(old->items[i].value->grad, &r, -1, 1);
+        for (int i = 0; i < old->n; i++) hg_tensor_uniform(old->items[i].value->grad, &r, -1, 1);
         OK_INT(hg_adam_step(oa));
     }
     const char *path = tmp_path("legacy_unet.safetensors");
@@ -587,7 +587,7 @@ static void test_bad_values_refused(void **state) {
     hg_checkpoint ckb = {.params = b.p, .adam = b.adam};
     OK_INT(hg_checkpoint_load(bad, &ckb, HG_CKPT_STRICT, NULL));
     assert_true(b.adam->step == (int64_t)1 << 53);
-    for (int i = 0; i < b.p->n; i++) tensor_fill(b.p->items[i].value->grad, 0.5);
+    for (int i = 0; i < b.p->n; i++) hg_tensor_fill(b.p->items[i].value->grad, 0.5);
     assert_int_equal(hg_adam_step(b.adam), -1); /* no overflow, no NaN: a message */
     free_model(&b);
     /* float64 1e300 into a float32 model */

@@ -27,14 +27,14 @@ static void test_param_names_count_and_init(void **state) {
     assert_string_equal(p->items[3].name, "gcn.0.w1.bias");
     assert_string_equal(p->items[14].name, "gcn.3.w1.weight");
     char s[96];
-    assert_string_equal(tensor_shape_str(g.w0[0], s, sizeof s), "(128, 227)");
-    assert_string_equal(tensor_shape_str(g.w1[3], s, sizeof s), "(3, 128)");
+    assert_string_equal(hg_tensor_shape_str(g.w0[0], s, sizeof s), "(128, 227)");
+    assert_string_equal(hg_tensor_shape_str(g.w1[3], s, sizeof s), "(3, 128)");
     /* weights normal(0, 0.01), biases 0 */
     double sq = 0;
     int64_t n = 0;
     for (int l = 0; l < 4; l++) {
-        for (int64_t i = 0; i < g.w0[l]->numel; i++, n++) sq += pow(tensor_get(g.w0[l], i), 2) + pow(tensor_get(g.w1[l], i), 2);
-        for (int64_t i = 0; i < g.b0[l]->numel; i++) assert_true(tensor_get(g.b0[l], i) == 0 && tensor_get(g.b1[l], i) == 0);
+        for (int64_t i = 0; i < g.w0[l]->numel; i++, n++) sq += pow(hg_tensor_get(g.w0[l], i), 2) + pow(hg_tensor_get(g.w1[l], i), 2);
+        for (int64_t i = 0; i < g.b0[l]->numel; i++) assert_true(hg_tensor_get(g.b0[l], i) == 0 && hg_tensor_get(g.b1[l], i) == 0);
     }
     assert_near(sqrt(sq / (2.0 * (double)n)), 0.01, 2e-4);
     assert_int_equal(hg_params_count_prefix(p, "gcn.3."), 2 * (3 * 128 + 3));
@@ -46,13 +46,13 @@ typedef struct gcn_fixture {
     hg_params *p;
     hg_gcn g;
     hg_graph *graph;
-    tensor *pos, *vols[3];
+    hg_tensor *pos, *vols[3];
 } gcn_fixture;
 
-static tensor *fixture_tensor(hg_ctx *c, const hg_st_file *f, const char *name, hg_dtype dt) {
+static hg_tensor *fixture_tensor(hg_ctx *c, const hg_st_file *f, const char *name, hg_dtype dt) {
     const hg_st_tensor *t = hg_st_find(f, name);
     if (!t) fail_msg("fixture %s lacks %s", FIXTURE, name);
-    tensor *x = OK_PTR(tensor_new(c->step, dt, t->ndim, t->shape));
+    hg_tensor *x = OK_PTR(hg_tensor_new(c->step, dt, t->ndim, t->shape));
     OK_INT(hg_st_copy_to(f, t, x->data, dt == HG_F64 ? HG_ST_F64 : HG_ST_F32));
     return x;
 }
@@ -85,14 +85,14 @@ static gcn_fixture load_fixture(hg_ctx *c, hg_dtype dt) {
 static void parity(hg_dtype dt, double rtol) {
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
     gcn_fixture x = load_fixture(c, dt);
-    OK_INT(tensor_requires_grad(c->step, x.pos));
-    for (int k = 0; k < 3; k++) OK_INT(tensor_requires_grad(c->step, x.vols[k]));
+    OK_INT(hg_tensor_requires_grad(c->step, x.pos));
+    for (int k = 0; k < 3; k++) OK_INT(hg_tensor_requires_grad(c->step, x.vols[k]));
     hg_unet_out u = {.feat = {x.vols[0], x.vols[1], x.vols[2]}};
-    tensor *out = OK_PTR(hg_gcn_displacement(c, &x.g, x.graph, x.pos, &u));
-    tensor *want = fixture_tensor(c, x.f, "out", dt);
+    hg_tensor *out = OK_PTR(hg_gcn_displacement(c, &x.g, x.graph, x.pos, &u));
+    hg_tensor *want = fixture_tensor(c, x.f, "out", dt);
     assert_close(out, want, rtol, rtol * 10);
-    tensor *seed = OK_PTR(tensor_new(c->step, dt, out->ndim, out->shape));
-    for (int64_t i = 0; i < seed->numel; i++) tensor_set(seed, i, (float)sin(0.37 * (double)i + 0.1));
+    hg_tensor *seed = OK_PTR(hg_tensor_new(c->step, dt, out->ndim, out->shape));
+    for (int64_t i = 0; i < seed->numel; i++) hg_tensor_set(seed, i, (float)sin(0.37 * (double)i + 0.1));
     hg_params_zero_grad(x.p);
     OK_INT(hg_backward_with(c, out, seed));
     char nm[64];
@@ -120,7 +120,7 @@ typedef struct gc_user {
     const hg_graph *graph;
 } gc_user;
 
-static tensor *f_head(hg_ctx *c, tensor *const *in, void *user) {
+static hg_tensor *f_head(hg_ctx *c, hg_tensor *const *in, void *user) {
     const gc_user *u = user;
     hg_gcn g = *u->g;
     for (int l = 0; l < g.n_layers; l++) {
@@ -138,8 +138,8 @@ static void test_gradcheck_float64(void **state) {
     gcn_fixture x = load_fixture(c, HG_F64);
     hg_rng r;
     hg_rng_seed(&r, 4);
-    for (int i = 0; i < x.p->n; i++) tensor_uniform(x.p->items[i].value, &r, -0.5, 0.5);
-    tensor *in[20] = {x.pos, x.vols[0], x.vols[1], x.vols[2]};
+    for (int i = 0; i < x.p->n; i++) hg_tensor_uniform(x.p->items[i].value, &r, -0.5, 0.5);
+    hg_tensor *in[20] = {x.pos, x.vols[0], x.vols[1], x.vols[2]};
     for (int i = 0; i < 16; i++) in[4 + i] = x.p->items[i].value;
     gc_user u = {&x.g, x.graph};
     hg_gc_opts o = {.eps = 1e-6, .atol = 1e-7, .rtol = 1e-6, .kink = 1e-4, .max_coords = 40};
@@ -163,19 +163,19 @@ static void test_on_unet(void **state) {
     assert_int_equal(hg_params_count_prefix(p, "unet."), hg_unet_param_count(ucfg));
     assert_int_equal(hg_params_count_prefix(p, "gcn."), hg_gcn_param_count(HG_GCN_PAPER(1)));
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
-    tensor *img = rand_tensor(c->step, &r, HG_F32, HG_SHAPE(1, 1, 16, 16, 16), 0, 1);
-    tensor *pos = rand_tensor(c->step, &r, HG_F32, HG_SHAPE(6, 3), -0.8, 0.8);
+    hg_tensor *img = rand_tensor(c->step, &r, HG_F32, HG_SHAPE(1, 1, 16, 16, 16), 0, 1);
+    hg_tensor *pos = rand_tensor(c->step, &r, HG_F32, HG_SHAPE(6, 3), -0.8, 0.8);
     const int64_t edges[] = {0, 1, 1, 2, 2, 3, 3, 4, 4, 5, 5, 0};
     hg_graph *graph = OK_PTR(hg_graph_from_edges(c->step, 6, edges, 6));
     hg_unet_out u;
     OK_INT(hg_unet_forward(c, &net, img, &r, &u));
-    tensor *d = OK_PTR(hg_gcn_displacement(c, &head, graph, pos, &u));
+    hg_tensor *d = OK_PTR(hg_gcn_displacement(c, &head, graph, pos, &u));
     char s[64];
-    assert_string_equal(tensor_shape_str(d, s, sizeof s), "(6, 3)");
+    assert_string_equal(hg_tensor_shape_str(d, s, sizeof s), "(6, 3)");
     hg_params_zero_grad(p);
     OK_INT(hg_backward(c, OK_PTR(hg_sum(c, OK_PTR(hg_mul(c, d, d))))));
     double g_enc = 0;
-    for (int64_t i = 0; i < net.w[HG_UNET_C1_1]->numel; i++) g_enc += fabs(tensor_get(net.w[HG_UNET_C1_1]->grad, i));
+    for (int64_t i = 0; i < net.w[HG_UNET_C1_1]->numel; i++) g_enc += fabs(hg_tensor_get(net.w[HG_UNET_C1_1]->grad, i));
     assert_true(g_enc > 0);
     /* Train the head alone: freeze the U-Net by prefix; Adam leaves it untouched. */
     assert_int_equal(hg_params_freeze(p, "unet.", true), HG_UNET_N_WEIGHTS);
@@ -190,11 +190,11 @@ static void test_on_unet(void **state) {
     c->training = ci->training = false;
     OK_INT(hg_unet_forward(c, &net, img, NULL, &u));
     d = OK_PTR(hg_gcn_displacement(c, &head, graph, pos, &u));
-    tensor *img2 = OK_PTR(tensor_copy(ci->step, img)), *pos2 = OK_PTR(tensor_copy(ci->step, pos));
+    hg_tensor *img2 = OK_PTR(hg_tensor_copy(ci->step, img)), *pos2 = OK_PTR(hg_tensor_copy(ci->step, pos));
     hg_unet_out v;
     OK_INT(hg_unet_infer(ci, &net, img2, true, &v));
     bool was = hg_set_grad_enabled(ci, false);
-    tensor *d2 = OK_PTR(hg_gcn_displacement(ci, &head, graph, pos2, &v));
+    hg_tensor *d2 = OK_PTR(hg_gcn_displacement(ci, &head, graph, pos2, &v));
     hg_set_grad_enabled(ci, was);
     assert_close(d2, d, 1e-6, 1e-9);
     /* Without taps the head says what is missing. */
@@ -209,14 +209,14 @@ static void test_on_unet(void **state) {
 static void test_bad_input(void **state) {
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
     gcn_fixture x = load_fixture(c, HG_F32);
-    tensor *bad = OK_PTR(tensor_zeros(c->step, HG_F32, HG_SHAPE(12, 16)));
+    hg_tensor *bad = OK_PTR(hg_tensor_zeros(c->step, HG_F32, HG_SHAPE(12, 16)));
     assert_null(hg_gcn_forward(c, &x.g, x.graph, bad));
     assert_non_null(strstr(hg_error(), "expected (12, 17)"));
-    tensor *pos2 = OK_PTR(tensor_zeros(c->step, HG_F32, HG_SHAPE(12, 2)));
+    hg_tensor *pos2 = OK_PTR(hg_tensor_zeros(c->step, HG_F32, HG_SHAPE(12, 2)));
     assert_null(hg_gcn_node_inputs(c, &x.g.cfg, pos2, 3, x.vols));
     assert_non_null(strstr(hg_error(), "expected (V, 3)"));
-    tensor *two = OK_PTR(tensor_zeros(c->step, HG_F32, HG_SHAPE(2, 2, 4, 4, 4)));
-    tensor *vols[3] = {two, x.vols[1], x.vols[2]};
+    hg_tensor *two = OK_PTR(hg_tensor_zeros(c->step, HG_F32, HG_SHAPE(2, 2, 4, 4, 4)));
+    hg_tensor *vols[3] = {two, x.vols[1], x.vols[2]};
     assert_null(hg_gcn_node_inputs(c, &x.g.cfg, x.pos, 3, vols));
     assert_non_null(strstr(hg_error(), "batch 1"));
     hg_gcn_config cfg = HG_GCN_PAPER(16);

@@ -6,14 +6,14 @@
 
 #define FIX "tests/fixtures/nn_layers/"
 
-static tensor *fixture(arena *a, const char *name) {
+static hg_tensor *fixture(hg_arena *a, const char *name) {
     char path[256];
     snprintf(path, sizeof path, FIX "%s.npy", name);
     return load_npy(a, path, HG_F32);
 }
 
 static void test_graph_from_edges_csr(void **state) {
-    arena *a = OK_PTR(arena_new("t", 1 << 20));
+    hg_arena *a = OK_PTR(hg_arena_new("t", 1 << 20));
     /* 0-1, 1-2, 1-2 again, 3-3 (self-loop), node 4 isolated */
     const int64_t edges[] = {0, 1, 1, 2, 2, 1, 3, 3};
     hg_graph *g = OK_PTR(hg_graph_from_edges(a, 5, edges, 4));
@@ -25,11 +25,11 @@ static void test_graph_from_edges_csr(void **state) {
     for (int i = 0; i < 8; i++) assert_int_equal(g->col[i], col[i]);
     hg_graph *empty = OK_PTR(hg_graph_from_edges(a, 3, NULL, 0));
     assert_int_equal(empty->row_ptr[3], 0);
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 static void test_graph_from_edges_errors(void **state) {
-    arena *a = OK_PTR(arena_new("t", 1 << 20));
+    hg_arena *a = OK_PTR(hg_arena_new("t", 1 << 20));
     const int64_t bad[] = {0, 1, 1, 5};
     assert_null(hg_graph_from_edges(a, 5, bad, 2));
     assert_non_null(strstr(hg_error(), "edge 1 has node 5"));
@@ -38,23 +38,23 @@ static void test_graph_from_edges_errors(void **state) {
     assert_non_null(strstr(hg_error(), "outside [0, 5)"));
     assert_null(hg_graph_from_edges(a, -1, NULL, 0));
     assert_null(hg_graph_from_edges(a, 3, NULL, 2));
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 typedef struct gc_case { const hg_graph *g; bool b0, b1; } gc_case;
 
-static tensor *f_graph_conv(hg_ctx *c, tensor *const *in, void *user) {
+static hg_tensor *f_graph_conv(hg_ctx *c, hg_tensor *const *in, void *user) {
     const gc_case *k = user;
     int i = 1;
-    tensor *w0 = in[i++];
-    tensor *b0 = k->b0 ? in[i++] : NULL;
-    tensor *w1 = in[i++];
-    tensor *b1 = k->b1 ? in[i++] : NULL;
+    hg_tensor *w0 = in[i++];
+    hg_tensor *b0 = k->b0 ? in[i++] : NULL;
+    hg_tensor *w1 = in[i++];
+    hg_tensor *b1 = k->b1 ? in[i++] : NULL;
     return hg_graph_conv(c, k->g, in[0], w0, b0, w1, b1);
 }
 
-static hg_graph *random_graph(arena *a, hg_rng *r, int64_t V, int64_t E) {
-    int64_t *e = arena_alloc(a, sizeof(int64_t) * (size_t)(2 * E));
+static hg_graph *random_graph(hg_arena *a, hg_rng *r, int64_t V, int64_t E) {
+    int64_t *e = hg_arena_alloc(a, sizeof(int64_t) * (size_t)(2 * E));
     for (int64_t k = 0; k < 2 * E; k++) e[k] = (int64_t)hg_rng_below(r, (uint64_t)V);
     e[2] = e[0]; e[3] = e[1]; /* a repeated edge */
     e[4] = e[5];              /* a self-loop */
@@ -62,17 +62,17 @@ static hg_graph *random_graph(arena *a, hg_rng *r, int64_t V, int64_t E) {
 }
 
 static void test_graph_conv_gradcheck(void **state) {
-    arena *a = OK_PTR(arena_new("t", 1 << 22));
+    hg_arena *a = OK_PTR(hg_arena_new("t", 1 << 22));
     hg_rng r; hg_rng_seed(&r, 51);
     hg_graph *g = OK_PTR(random_graph(a, &r, 9, 14));
-    tensor *x = rand_tensor(a, &r, HG_F64, HG_SHAPE(9, 4), -1, 1);
-    tensor *w0 = rand_tensor(a, &r, HG_F64, HG_SHAPE(3, 4), -1, 1);
-    tensor *b0 = rand_tensor(a, &r, HG_F64, HG_SHAPE(3), -1, 1);
-    tensor *w1 = rand_tensor(a, &r, HG_F64, HG_SHAPE(3, 4), -1, 1);
-    tensor *b1 = rand_tensor(a, &r, HG_F64, HG_SHAPE(3), -1, 1);
+    hg_tensor *x = rand_tensor(a, &r, HG_F64, HG_SHAPE(9, 4), -1, 1);
+    hg_tensor *w0 = rand_tensor(a, &r, HG_F64, HG_SHAPE(3, 4), -1, 1);
+    hg_tensor *b0 = rand_tensor(a, &r, HG_F64, HG_SHAPE(3), -1, 1);
+    hg_tensor *w1 = rand_tensor(a, &r, HG_F64, HG_SHAPE(3, 4), -1, 1);
+    hg_tensor *b1 = rand_tensor(a, &r, HG_F64, HG_SHAPE(3), -1, 1);
     gc_case cases[3] = {{g, true, true}, {g, false, false}, {g, false, true}};
     for (int k = 0; k < 3; k++) {
-        tensor *in[5];
+        hg_tensor *in[5];
         int n = 0;
         in[n++] = x; in[n++] = w0;
         if (cases[k].b0) in[n++] = b0;
@@ -80,7 +80,7 @@ static void test_graph_conv_gradcheck(void **state) {
         if (cases[k].b1) in[n++] = b1;
         GRADCHECK(f_graph_conv, n, in, &cases[k], NULL);
     }
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 /* Against the definition evaluated edge by edge: out_i = W0 x_i + b0 + sum over edges (u,v)
@@ -92,12 +92,12 @@ static void test_graph_conv_definition(void **state) {
     int64_t e[2 * 60];
     for (int64_t k = 0; k < 2 * E; k++) e[k] = (int64_t)hg_rng_below(&r, V);
     hg_graph *g = OK_PTR(hg_graph_from_edges(c->step, V, e, E));
-    tensor *x = rand_tensor(c->step, &r, HG_F64, HG_SHAPE(V, Fin), -1, 1);
-    tensor *w0 = rand_tensor(c->step, &r, HG_F64, HG_SHAPE(Fout, Fin), -1, 1);
-    tensor *w1 = rand_tensor(c->step, &r, HG_F64, HG_SHAPE(Fout, Fin), -1, 1);
-    tensor *b0 = rand_tensor(c->step, &r, HG_F64, HG_SHAPE(Fout), -1, 1);
-    tensor *b1 = rand_tensor(c->step, &r, HG_F64, HG_SHAPE(Fout), -1, 1);
-    tensor *out = OK_PTR(hg_graph_conv(c, g, x, w0, b0, w1, b1));
+    hg_tensor *x = rand_tensor(c->step, &r, HG_F64, HG_SHAPE(V, Fin), -1, 1);
+    hg_tensor *w0 = rand_tensor(c->step, &r, HG_F64, HG_SHAPE(Fout, Fin), -1, 1);
+    hg_tensor *w1 = rand_tensor(c->step, &r, HG_F64, HG_SHAPE(Fout, Fin), -1, 1);
+    hg_tensor *b0 = rand_tensor(c->step, &r, HG_F64, HG_SHAPE(Fout), -1, 1);
+    hg_tensor *b1 = rand_tensor(c->step, &r, HG_F64, HG_SHAPE(Fout), -1, 1);
+    hg_tensor *out = OK_PTR(hg_graph_conv(c, g, x, w0, b0, w1, b1));
     double ref[30 * 5];
     const double *X = x->data, *W0 = w0->data, *W1 = w1->data, *B0 = b0->data, *B1 = b1->data;
     for (int64_t i = 0; i < V; i++)
@@ -115,24 +115,24 @@ static void test_graph_conv_definition(void **state) {
             ref[v * Fout + f] += yu;
         }
     }
-    tensor *rt = tensor_from(c->step, HG_F64, HG_SHAPE(V, Fout), ref);
+    hg_tensor *rt = hg_tensor_from(c->step, HG_F64, HG_SHAPE(V, Fout), ref);
     assert_close(out, rt, 1e-12, 1e-12);
     hg_ctx_free(c);
 }
 
 static void test_graph_conv_pytorch(void **state) {
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
-    arena *a = c->step;
-    tensor *et = load_npy(a, FIX "gc_edges.npy", HG_F64);
+    hg_arena *a = c->step;
+    hg_tensor *et = load_npy(a, FIX "gc_edges.npy", HG_F64);
     const int64_t E = et->shape[0];
-    int64_t *edges = arena_alloc(a, sizeof(int64_t) * (size_t)(2 * E));
-    for (int64_t k = 0; k < 2 * E; k++) edges[k] = (int64_t)tensor_get(et, k);
-    tensor *x = fixture(a, "gc_x"), *w0 = fixture(a, "gc_w0"), *b0 = fixture(a, "gc_b0");
-    tensor *w1 = fixture(a, "gc_w1"), *b1 = fixture(a, "gc_b1");
+    int64_t *edges = hg_arena_alloc(a, sizeof(int64_t) * (size_t)(2 * E));
+    for (int64_t k = 0; k < 2 * E; k++) edges[k] = (int64_t)hg_tensor_get(et, k);
+    hg_tensor *x = fixture(a, "gc_x"), *w0 = fixture(a, "gc_w0"), *b0 = fixture(a, "gc_b0");
+    hg_tensor *w1 = fixture(a, "gc_w1"), *b1 = fixture(a, "gc_b1");
     hg_graph *g = OK_PTR(hg_graph_from_edges(a, x->shape[0], edges, E));
-    tensor *ins[5] = {x, w0, b0, w1, b1};
-    for (int k = 0; k < 5; k++) OK_INT(tensor_requires_grad(a, ins[k]));
-    tensor *y = OK_PTR(hg_graph_conv(c, g, x, w0, b0, w1, b1));
+    hg_tensor *ins[5] = {x, w0, b0, w1, b1};
+    for (int k = 0; k < 5; k++) OK_INT(hg_tensor_requires_grad(a, ins[k]));
+    hg_tensor *y = OK_PTR(hg_graph_conv(c, g, x, w0, b0, w1, b1));
     assert_close(y, fixture(a, "gc_y"), 1e-4, 1e-5);
     OK_INT(hg_backward_with(c, y, fixture(a, "gc_gy")));
     assert_close(x->grad, fixture(a, "gc_gx"), 1e-4, 1e-5);
@@ -147,12 +147,12 @@ static void test_graph_conv_errors(void **state) {
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
     const int64_t e[] = {0, 1, 1, 2};
     hg_graph *g = OK_PTR(hg_graph_from_edges(c->step, 3, e, 2));
-    tensor *x = OK_PTR(tensor_zeros(c->step, HG_F32, HG_SHAPE(3, 4)));
-    tensor *x4 = OK_PTR(tensor_zeros(c->step, HG_F32, HG_SHAPE(4, 4)));
-    tensor *w = OK_PTR(tensor_zeros(c->step, HG_F32, HG_SHAPE(2, 4)));
-    tensor *wbad = OK_PTR(tensor_zeros(c->step, HG_F32, HG_SHAPE(2, 3)));
-    tensor *w64 = OK_PTR(tensor_zeros(c->step, HG_F64, HG_SHAPE(2, 4)));
-    tensor *bbad = OK_PTR(tensor_zeros(c->step, HG_F32, HG_SHAPE(3)));
+    hg_tensor *x = OK_PTR(hg_tensor_zeros(c->step, HG_F32, HG_SHAPE(3, 4)));
+    hg_tensor *x4 = OK_PTR(hg_tensor_zeros(c->step, HG_F32, HG_SHAPE(4, 4)));
+    hg_tensor *w = OK_PTR(hg_tensor_zeros(c->step, HG_F32, HG_SHAPE(2, 4)));
+    hg_tensor *wbad = OK_PTR(hg_tensor_zeros(c->step, HG_F32, HG_SHAPE(2, 3)));
+    hg_tensor *w64 = OK_PTR(hg_tensor_zeros(c->step, HG_F64, HG_SHAPE(2, 4)));
+    hg_tensor *bbad = OK_PTR(hg_tensor_zeros(c->step, HG_F32, HG_SHAPE(3)));
     assert_null(hg_graph_conv(c, g, x4, w, NULL, w, NULL));
     assert_non_null(strstr(hg_error(), "V = 3 nodes"));
     assert_null(hg_graph_conv(c, g, x, w, NULL, wbad, NULL));

@@ -7,12 +7,12 @@
 
 #define FIX "tests/fixtures/nn_layers/"
 
-static tensor *fixture(arena *a, const char *name) {
+static hg_tensor *fixture(hg_arena *a, const char *name) {
     char path[256];
     snprintf(path, sizeof path, FIX "%s.npy", name);
     return load_npy(a, path, HG_F32);
 }
-static tensor *fixture2(arena *a, const char *tag, const char *name) {
+static hg_tensor *fixture2(hg_arena *a, const char *tag, const char *name) {
     char s[128];
     snprintf(s, sizeof s, "%s_%s", tag, name);
     return fixture(a, s);
@@ -22,11 +22,11 @@ typedef struct gs_mode { bool align; hg_padding pad; } gs_mode;
 static const gs_mode all_modes[4] = {{true, HG_PAD_ZEROS}, {true, HG_PAD_BORDER},
                                      {false, HG_PAD_ZEROS}, {false, HG_PAD_BORDER}};
 
-static tensor *f_grid_sample(hg_ctx *c, tensor *const *in, void *user) {
+static hg_tensor *f_grid_sample(hg_ctx *c, hg_tensor *const *in, void *user) {
     const gs_mode *m = user;
     return hg_grid_sample3d(c, in[0], in[1], m->align, m->pad);
 }
-static tensor *f_sample_points(hg_ctx *c, tensor *const *in, void *user) {
+static hg_tensor *f_sample_points(hg_ctx *c, hg_tensor *const *in, void *user) {
     const gs_mode *m = user;
     return hg_sample_points3d(c, in[0], in[1], m->align, m->pad);
 }
@@ -35,69 +35,69 @@ static tensor *f_sample_points(hg_ctx *c, tensor *const *in, void *user) {
  * outside, and (border) clamped. Trilinear is linear along each axis inside a cell, so the
  * kink filter only ever skips coordinates within eps of a cell boundary. */
 static void test_grid_sample_gradcheck_all_modes(void **state) {
-    arena *a = OK_PTR(arena_new("t", 1 << 24));
+    hg_arena *a = OK_PTR(hg_arena_new("t", 1 << 24));
     hg_rng r; hg_rng_seed(&r, 11);
-    tensor *vol = rand_tensor(a, &r, HG_F64, HG_SHAPE(2, 2, 3, 4, 5), -1, 1);
-    tensor *grid = rand_tensor(a, &r, HG_F64, HG_SHAPE(2, 2, 3, 2, 3), -1.4, 1.4);
+    hg_tensor *vol = rand_tensor(a, &r, HG_F64, HG_SHAPE(2, 2, 3, 4, 5), -1, 1);
+    hg_tensor *grid = rand_tensor(a, &r, HG_F64, HG_SHAPE(2, 2, 3, 2, 3), -1.4, 1.4);
     for (int m = 0; m < 4; m++) {
         gs_mode mode = all_modes[m];
         hg_gc_opts o = {.eps = 1e-6, .atol = 1e-8, .rtol = 1e-6, .kink = 1e-4};
         hg_gc_result res;
-        if (hg_gradcheck(f_grid_sample, 2, (tensor *[]){vol, grid}, &mode, &o, &res) != 0)
+        if (hg_gradcheck(f_grid_sample, 2, (hg_tensor *[]){vol, grid}, &mode, &o, &res) != 0)
             fail_msg("gradcheck grid_sample3d (align %d, pad %d): %s", mode.align, mode.pad, hg_error());
         assert_int_equal(res.checked + res.skipped, 240 + 72);
         assert_true(res.skipped <= 2); /* random points are not on cell boundaries */
     }
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 static void test_sample_points_gradcheck_all_modes(void **state) {
-    arena *a = OK_PTR(arena_new("t", 1 << 24));
+    hg_arena *a = OK_PTR(hg_arena_new("t", 1 << 24));
     hg_rng r; hg_rng_seed(&r, 12);
-    tensor *vol = rand_tensor(a, &r, HG_F64, HG_SHAPE(1, 3, 4, 3, 5), -1, 1);
-    tensor *pts = rand_tensor(a, &r, HG_F64, HG_SHAPE(1, 17, 3), -1.3, 1.3);
+    hg_tensor *vol = rand_tensor(a, &r, HG_F64, HG_SHAPE(1, 3, 4, 3, 5), -1, 1);
+    hg_tensor *pts = rand_tensor(a, &r, HG_F64, HG_SHAPE(1, 17, 3), -1.3, 1.3);
     for (int m = 0; m < 4; m++) {
         gs_mode mode = all_modes[m];
         hg_gc_opts o = {.kink = 1e-4};
-        GRADCHECK(f_sample_points, 2, ((tensor *[]){vol, pts}), &mode, &o);
+        GRADCHECK(f_sample_points, 2, ((hg_tensor *[]){vol, pts}), &mode, &o);
     }
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 /* sample_points is grid_sample on a (N,1,1,P,3) grid with the output transposed to (N,P,C). */
 static void test_sample_points_is_grid_sample(void **state) {
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
     hg_rng r; hg_rng_seed(&r, 13);
-    tensor *vol = rand_tensor(c->step, &r, HG_F64, HG_SHAPE(2, 3, 4, 5, 6), -1, 1);
-    tensor *pts = rand_tensor(c->step, &r, HG_F64, HG_SHAPE(2, 10, 3), -1.2, 1.2);
-    tensor *grid = tensor_wrap(c->step, HG_F64, HG_SHAPE(2, 1, 1, 10, 3), pts->data);
+    hg_tensor *vol = rand_tensor(c->step, &r, HG_F64, HG_SHAPE(2, 3, 4, 5, 6), -1, 1);
+    hg_tensor *pts = rand_tensor(c->step, &r, HG_F64, HG_SHAPE(2, 10, 3), -1.2, 1.2);
+    hg_tensor *grid = hg_tensor_wrap(c->step, HG_F64, HG_SHAPE(2, 1, 1, 10, 3), pts->data);
     for (int m = 0; m < 4; m++) {
-        tensor *s = OK_PTR(hg_sample_points3d(c, vol, pts, all_modes[m].align, all_modes[m].pad));
-        tensor *g = OK_PTR(hg_grid_sample3d(c, vol, grid, all_modes[m].align, all_modes[m].pad));
+        hg_tensor *s = OK_PTR(hg_sample_points3d(c, vol, pts, all_modes[m].align, all_modes[m].pad));
+        hg_tensor *g = OK_PTR(hg_grid_sample3d(c, vol, grid, all_modes[m].align, all_modes[m].pad));
         assert_int_equal(s->ndim, 3);
         assert_int_equal(s->shape[1], 10);
         assert_int_equal(s->shape[2], 3);
         for (int64_t n = 0; n < 2; n++)
             for (int64_t p = 0; p < 10; p++)
                 for (int64_t ch = 0; ch < 3; ch++)
-                    assert_near(tensor_get(s, (n * 10 + p) * 3 + ch), tensor_get(g, (n * 3 + ch) * 10 + p), 0);
+                    assert_near(hg_tensor_get(s, (n * 10 + p) * 3 + ch), hg_tensor_get(g, (n * 3 + ch) * 10 + p), 0);
     }
     hg_ctx_free(c);
 }
 
 /* Analytic d out / d grid at one point, through the tape. */
-static double grid_grad_at(hg_ctx *c, tensor *vol, double xyz[3], int axis, bool align, hg_padding pad) {
-    tensor *pts = tensor_from(c->step, HG_F64, HG_SHAPE(1, 1, 3), xyz);
-    tensor_requires_grad(c->step, pts);
-    tensor *out = hg_sample_points3d(c, vol, pts, align, pad);
+static double grid_grad_at(hg_ctx *c, hg_tensor *vol, double xyz[3], int axis, bool align, hg_padding pad) {
+    hg_tensor *pts = hg_tensor_from(c->step, HG_F64, HG_SHAPE(1, 1, 3), xyz);
+    hg_tensor_requires_grad(c->step, pts);
+    hg_tensor *out = hg_sample_points3d(c, vol, pts, align, pad);
     if (!out || hg_backward(c, out)) fail_msg("sample_points3d: %s", hg_error());
-    return tensor_get(pts->grad, axis);
+    return hg_tensor_get(pts->grad, axis);
 }
-static double value_at(hg_ctx *c, tensor *vol, double xyz[3], bool align, hg_padding pad) {
-    tensor *pts = tensor_from(c->step, HG_F64, HG_SHAPE(1, 1, 3), xyz);
-    tensor *out = hg_sample_points3d(c, vol, pts, align, pad);
+static double value_at(hg_ctx *c, hg_tensor *vol, double xyz[3], bool align, hg_padding pad) {
+    hg_tensor *pts = hg_tensor_from(c->step, HG_F64, HG_SHAPE(1, 1, 3), xyz);
+    hg_tensor *out = hg_sample_points3d(c, vol, pts, align, pad);
     if (!out) fail_msg("sample_points3d: %s", hg_error());
-    return tensor_item(out);
+    return hg_tensor_item(out);
 }
 
 /* On a cell boundary (integer pix) PyTorch's floor puts the point in the cell to the right,
@@ -106,7 +106,7 @@ static double value_at(hg_ctx *c, tensor *vol, double xyz[3], bool align, hg_pad
 static void test_boundary_points_like_pytorch(void **state) {
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
     hg_rng r; hg_rng_seed(&r, 14);
-    tensor *vol = rand_tensor(c->step, &r, HG_F64, HG_SHAPE(1, 1, 5, 5, 5), -1, 1);
+    hg_tensor *vol = rand_tensor(c->step, &r, HG_F64, HG_SHAPE(1, 1, 5, 5, 5), -1, 1);
     const double h = 1e-7;
     /* align_corners, 5 voxels: pix = 2 (c + 1); c = -0.5 is pix 1, c = 1 is pix 4 (the end) */
     for (int axis = 0; axis < 3; axis++) {
@@ -138,18 +138,18 @@ static void test_boundary_points_like_pytorch(void **state) {
     /* values: the voxel centre itself at integer pix, zero far outside (zeros), the edge
      * voxel far outside (border) */
     double centre[3] = {-0.5, 0.0, 0.5}; /* pix (1, 2, 3) */
-    assert_near(value_at(c, vol, centre, true, HG_PAD_ZEROS), tensor_get(vol, (3 * 5 + 2) * 5 + 1), 1e-15);
+    assert_near(value_at(c, vol, centre, true, HG_PAD_ZEROS), hg_tensor_get(vol, (3 * 5 + 2) * 5 + 1), 1e-15);
     double far[3] = {3.0, -7.0, 0.0};
     assert_near(value_at(c, vol, far, true, HG_PAD_ZEROS), 0, 0);
-    assert_near(value_at(c, vol, far, true, HG_PAD_BORDER), tensor_get(vol, (2 * 5 + 0) * 5 + 4), 1e-15);
+    assert_near(value_at(c, vol, far, true, HG_PAD_BORDER), hg_tensor_get(vol, (2 * 5 + 0) * 5 + 4), 1e-15);
     hg_ctx_free(c);
 }
 
 /* Half a voxel outside: trilinear blends with zero (zeros) or repeats the edge (border). */
 static void test_outside_blend(void **state) {
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
-    tensor *vol = OK_PTR(tensor_zeros(c->step, HG_F64, HG_SHAPE(1, 1, 1, 1, 3)));
-    tensor_set(vol, 0, 2.0); tensor_set(vol, 1, 4.0); tensor_set(vol, 2, 8.0);
+    hg_tensor *vol = OK_PTR(hg_tensor_zeros(c->step, HG_F64, HG_SHAPE(1, 1, 1, 1, 3)));
+    hg_tensor_set(vol, 0, 2.0); hg_tensor_set(vol, 1, 4.0); hg_tensor_set(vol, 2, 8.0);
     /* align_corners true, W = 3: pix = c + 1; c = -1.5 is pix -0.5; on D = H = 1 any c is pix 0 */
     double p[3] = {-1.5, 0.3, -0.7};
     assert_near(value_at(c, vol, p, true, HG_PAD_ZEROS), 1.0, 1e-15);
@@ -166,41 +166,41 @@ static void test_outside_blend(void **state) {
 static void test_identity_grid_reproduces_volume(void **state) {
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
     hg_rng r; hg_rng_seed(&r, 15);
-    tensor *vol = rand_tensor(c->step, &r, HG_F64, HG_SHAPE(1, 2, 4, 5, 6), -1, 1);
+    hg_tensor *vol = rand_tensor(c->step, &r, HG_F64, HG_SHAPE(1, 2, 4, 5, 6), -1, 1);
     for (int m = 0; m < 4; m++) {
-        tensor *g = OK_PTR(hg_identity_grid3d(c, HG_F64, 4, 5, 6, all_modes[m].align));
+        hg_tensor *g = OK_PTR(hg_identity_grid3d(c, HG_F64, 4, 5, 6, all_modes[m].align));
         assert_int_equal(g->ndim, 5);
         assert_int_equal(g->shape[0], 1);
         assert_int_equal(g->shape[4], 3);
         assert_false(g->requires_grad);
-        tensor *out = OK_PTR(hg_grid_sample3d(c, vol, g, all_modes[m].align, all_modes[m].pad));
+        hg_tensor *out = OK_PTR(hg_grid_sample3d(c, vol, g, all_modes[m].align, all_modes[m].pad));
         assert_close(out, vol, 0, 1e-12);
     }
     hg_ctx_free(c);
 }
 
-static tensor *f_affine(hg_ctx *c, tensor *const *in, void *user) {
+static hg_tensor *f_affine(hg_ctx *c, hg_tensor *const *in, void *user) {
     const int64_t *s = user; /* D, H, W, align */
     return hg_affine_grid3d(c, in[0], s[0], s[1], s[2], s[3] != 0);
 }
 
 static void test_affine_grid_gradcheck(void **state) {
-    arena *a = OK_PTR(arena_new("t", 1 << 20));
+    hg_arena *a = OK_PTR(hg_arena_new("t", 1 << 20));
     hg_rng r; hg_rng_seed(&r, 16);
-    tensor *theta = rand_tensor(a, &r, HG_F64, HG_SHAPE(2, 3, 4), -1, 1);
+    hg_tensor *theta = rand_tensor(a, &r, HG_F64, HG_SHAPE(2, 3, 4), -1, 1);
     int64_t sizes[4][4] = {{3, 4, 5, 1}, {3, 4, 5, 0}, {1, 2, 3, 1}, {2, 1, 3, 0}};
     for (int k = 0; k < 4; k++) GRADCHECK(f_affine, 1, &theta, sizes[k], NULL);
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 /* affine_grid with the identity theta is the identity grid, exactly. */
 static void test_affine_identity_matches_identity_grid(void **state) {
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
-    tensor *theta = OK_PTR(tensor_zeros(c->step, HG_F32, HG_SHAPE(1, 3, 4)));
-    for (int i = 0; i < 3; i++) tensor_set(theta, i * 4 + i, 1);
+    hg_tensor *theta = OK_PTR(hg_tensor_zeros(c->step, HG_F32, HG_SHAPE(1, 3, 4)));
+    for (int i = 0; i < 3; i++) hg_tensor_set(theta, i * 4 + i, 1);
     for (int al = 0; al < 2; al++) {
-        tensor *g1 = OK_PTR(hg_affine_grid3d(c, theta, 7, 4, 9, al));
-        tensor *g2 = OK_PTR(hg_identity_grid3d(c, HG_F32, 7, 4, 9, al));
+        hg_tensor *g1 = OK_PTR(hg_affine_grid3d(c, theta, 7, 4, 9, al));
+        hg_tensor *g2 = OK_PTR(hg_identity_grid3d(c, HG_F32, 7, 4, 9, al));
         assert_close(g1, g2, 0, 0);
     }
     hg_ctx_free(c);
@@ -210,13 +210,13 @@ static void test_affine_identity_matches_identity_grid(void **state) {
 
 static void run_gs_fixture(const char *tag, bool align, hg_padding pad) {
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
-    arena *a = c->step;
-    tensor *vol = fixture2(a, tag, "vol"), *grid = fixture2(a, tag, "grid");
-    tensor *gy = fixture2(a, tag, "gy"), *y = fixture2(a, tag, "y");
-    tensor *gvol = fixture2(a, tag, "gvol"), *ggrid = fixture2(a, tag, "ggrid");
-    OK_INT(tensor_requires_grad(a, vol));
-    OK_INT(tensor_requires_grad(a, grid));
-    tensor *out = OK_PTR(hg_grid_sample3d(c, vol, grid, align, pad));
+    hg_arena *a = c->step;
+    hg_tensor *vol = fixture2(a, tag, "vol"), *grid = fixture2(a, tag, "grid");
+    hg_tensor *gy = fixture2(a, tag, "gy"), *y = fixture2(a, tag, "y");
+    hg_tensor *gvol = fixture2(a, tag, "gvol"), *ggrid = fixture2(a, tag, "ggrid");
+    OK_INT(hg_tensor_requires_grad(a, vol));
+    OK_INT(hg_tensor_requires_grad(a, grid));
+    hg_tensor *out = OK_PTR(hg_grid_sample3d(c, vol, grid, align, pad));
     assert_close(out, y, 1e-4, 1e-6);
     OK_INT(hg_backward_with(c, out, gy));
     assert_close(vol->grad, gvol, 1e-4, 1e-5);
@@ -230,11 +230,11 @@ static void test_grid_sample_pytorch_nac_border(void **state) { run_gs_fixture("
 
 static void test_sample_points_pytorch(void **state) {
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
-    arena *a = c->step;
-    tensor *vol = fixture(a, "sp_vol"), *pts = fixture(a, "sp_pts");
-    OK_INT(tensor_requires_grad(a, vol));
-    OK_INT(tensor_requires_grad(a, pts));
-    tensor *out = OK_PTR(hg_sample_points3d(c, vol, pts, true, HG_PAD_ZEROS));
+    hg_arena *a = c->step;
+    hg_tensor *vol = fixture(a, "sp_vol"), *pts = fixture(a, "sp_pts");
+    OK_INT(hg_tensor_requires_grad(a, vol));
+    OK_INT(hg_tensor_requires_grad(a, pts));
+    hg_tensor *out = OK_PTR(hg_sample_points3d(c, vol, pts, true, HG_PAD_ZEROS));
     assert_close(out, fixture(a, "sp_y"), 1e-4, 1e-6);
     OK_INT(hg_backward_with(c, out, fixture(a, "sp_gy")));
     assert_close(vol->grad, fixture(a, "sp_gvol"), 1e-4, 1e-5);
@@ -244,15 +244,15 @@ static void test_sample_points_pytorch(void **state) {
 
 static void test_affine_grid_pytorch(void **state) {
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
-    arena *a = c->step;
+    hg_arena *a = c->step;
     const char *tags[4] = {"ag_ac_a", "ag_ac_b", "ag_nac_a", "ag_nac_b"};
     const int64_t size[2][3] = {{4, 5, 6}, {1, 3, 2}};
     for (int k = 0; k < 4; k++) {
-        tensor *theta = fixture(a, "ag_theta");
-        OK_INT(tensor_requires_grad(a, theta));
+        hg_tensor *theta = fixture(a, "ag_theta");
+        OK_INT(hg_tensor_requires_grad(a, theta));
         bool align = k < 2;
         const int64_t *s = size[k % 2];
-        tensor *g = OK_PTR(hg_affine_grid3d(c, theta, s[0], s[1], s[2], align));
+        hg_tensor *g = OK_PTR(hg_affine_grid3d(c, theta, s[0], s[1], s[2], align));
         assert_close(g, fixture2(a, tags[k], "y"), 1e-5, 1e-6);
         OK_INT(hg_backward_with(c, g, fixture2(a, tags[k], "gy")));
         assert_close(theta->grad, fixture2(a, tags[k], "gtheta"), 1e-4, 1e-5);
@@ -264,12 +264,12 @@ static void test_affine_grid_pytorch(void **state) {
 
 static void test_errors(void **state) {
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
-    tensor *vol = OK_PTR(tensor_zeros(c->step, HG_F32, HG_SHAPE(1, 2, 3, 3, 3)));
-    tensor *grid = OK_PTR(tensor_zeros(c->step, HG_F32, HG_SHAPE(1, 2, 2, 2, 3)));
-    tensor *grid2 = OK_PTR(tensor_zeros(c->step, HG_F32, HG_SHAPE(1, 2, 2, 2, 2)));
-    tensor *gridN = OK_PTR(tensor_zeros(c->step, HG_F32, HG_SHAPE(2, 2, 2, 2, 3)));
-    tensor *grid64 = OK_PTR(tensor_zeros(c->step, HG_F64, HG_SHAPE(1, 2, 2, 2, 3)));
-    tensor *vol4 = OK_PTR(tensor_zeros(c->step, HG_F32, HG_SHAPE(2, 3, 3, 3)));
+    hg_tensor *vol = OK_PTR(hg_tensor_zeros(c->step, HG_F32, HG_SHAPE(1, 2, 3, 3, 3)));
+    hg_tensor *grid = OK_PTR(hg_tensor_zeros(c->step, HG_F32, HG_SHAPE(1, 2, 2, 2, 3)));
+    hg_tensor *grid2 = OK_PTR(hg_tensor_zeros(c->step, HG_F32, HG_SHAPE(1, 2, 2, 2, 2)));
+    hg_tensor *gridN = OK_PTR(hg_tensor_zeros(c->step, HG_F32, HG_SHAPE(2, 2, 2, 2, 3)));
+    hg_tensor *grid64 = OK_PTR(hg_tensor_zeros(c->step, HG_F64, HG_SHAPE(1, 2, 2, 2, 3)));
+    hg_tensor *vol4 = OK_PTR(hg_tensor_zeros(c->step, HG_F32, HG_SHAPE(2, 3, 3, 3)));
     assert_null(hg_grid_sample3d(c, vol, grid2, true, HG_PAD_ZEROS));
     assert_non_null(strstr(hg_error(), "grid must be (N,Do,Ho,Wo,3)"));
     assert_null(hg_grid_sample3d(c, vol, gridN, true, HG_PAD_ZEROS));
@@ -280,26 +280,26 @@ static void test_errors(void **state) {
     assert_non_null(strstr(hg_error(), "(N,C,D,H,W)"));
     assert_null(hg_grid_sample3d(c, vol, grid, true, (hg_padding)7));
     assert_non_null(strstr(hg_error(), "padding"));
-    tensor_set(grid, 5, NAN);
+    hg_tensor_set(grid, 5, NAN);
     assert_null(hg_grid_sample3d(c, vol, grid, true, HG_PAD_BORDER));
     assert_non_null(strstr(hg_error(), "NaN"));
-    tensor_set(grid, 5, INFINITY);
+    hg_tensor_set(grid, 5, INFINITY);
     assert_null(hg_grid_sample3d(c, vol, grid, false, HG_PAD_ZEROS));
     assert_non_null(strstr(hg_error(), "Inf"));
     for (int m = 0; m < 4; m++) { /* huge but finite (the pixel coordinate overflows float): outside */
-        tensor_set(grid, 5, m % 2 ? -3.0e38 : 3.0e38);
-        tensor *o = OK_PTR(hg_grid_sample3d(c, vol, grid, all_modes[m].align, all_modes[m].pad));
-        for (int64_t i = 0; i < o->numel; i++) assert_true(isfinite(tensor_get(o, i)));
+        hg_tensor_set(grid, 5, m % 2 ? -3.0e38 : 3.0e38);
+        hg_tensor *o = OK_PTR(hg_grid_sample3d(c, vol, grid, all_modes[m].align, all_modes[m].pad));
+        for (int64_t i = 0; i < o->numel; i++) assert_true(isfinite(hg_tensor_get(o, i)));
     }
-    tensor *pts = OK_PTR(tensor_zeros(c->step, HG_F32, HG_SHAPE(1, 4, 2)));
+    hg_tensor *pts = OK_PTR(hg_tensor_zeros(c->step, HG_F32, HG_SHAPE(1, 4, 2)));
     assert_null(hg_sample_points3d(c, vol, pts, true, HG_PAD_ZEROS));
     assert_non_null(strstr(hg_error(), "pts must be (N,P,3)"));
     assert_null(hg_grid_sample3d(c, NULL, grid, true, HG_PAD_ZEROS));
     assert_null(hg_sample_points3d(c, vol, NULL, true, HG_PAD_ZEROS));
-    tensor *theta = OK_PTR(tensor_zeros(c->step, HG_F32, HG_SHAPE(1, 3, 3)));
+    hg_tensor *theta = OK_PTR(hg_tensor_zeros(c->step, HG_F32, HG_SHAPE(1, 3, 3)));
     assert_null(hg_affine_grid3d(c, theta, 2, 2, 2, true));
     assert_non_null(strstr(hg_error(), "(N,3,4)"));
-    tensor *theta2 = OK_PTR(tensor_zeros(c->step, HG_F32, HG_SHAPE(1, 3, 4)));
+    hg_tensor *theta2 = OK_PTR(hg_tensor_zeros(c->step, HG_F32, HG_SHAPE(1, 3, 4)));
     assert_null(hg_affine_grid3d(c, theta2, 0, 2, 2, true));
     assert_non_null(strstr(hg_error(), "grid size"));
     assert_null(hg_identity_grid3d(c, HG_F32, 2, -1, 2, true));
@@ -309,26 +309,26 @@ static void test_errors(void **state) {
 
 /* The backward scatters many points into few voxels (collisions everywhere): g vol, g pts and
  * the affine grid's g theta are equal bit for bit on 1, 2 and 3 threads. */
-static tensor *f_sample_zeros(hg_ctx *c, tensor *const *in, void *user) {
+static hg_tensor *f_sample_zeros(hg_ctx *c, hg_tensor *const *in, void *user) {
     return hg_sample_points3d(c, in[0], in[1], true, HG_PAD_ZEROS);
 }
-static tensor *f_grid_border(hg_ctx *c, tensor *const *in, void *user) {
+static hg_tensor *f_grid_border(hg_ctx *c, hg_tensor *const *in, void *user) {
     return hg_grid_sample3d(c, in[0], in[1], false, HG_PAD_BORDER);
 }
-static tensor *f_affine_big(hg_ctx *c, tensor *const *in, void *user) { return hg_affine_grid3d(c, in[0], 40, 36, 44, false); }
+static hg_tensor *f_affine_big(hg_ctx *c, hg_tensor *const *in, void *user) { return hg_affine_grid3d(c, in[0], 40, 36, 44, false); }
 static void test_backward_thread_invariant(void **state) {
     for (int dt = 0; dt < 2; dt++) {
         const hg_dtype t = dt ? HG_F32 : HG_F64;
-        arena *a = OK_PTR(arena_new("t", 1 << 26));
+        hg_arena *a = OK_PTR(hg_arena_new("t", 1 << 26));
         hg_rng r; hg_rng_seed(&r, 21);
-        tensor *vol = rand_tensor(a, &r, t, HG_SHAPE(1, 3, 12, 10, 11), -1, 1);
-        tensor *pts = rand_tensor(a, &r, t, HG_SHAPE(1, 30000, 3), -1.1, 1.1);
-        assert_thread_invariant("sample_points3d", f_sample_zeros, 2, (tensor *[]){vol, pts}, NULL);
-        tensor *grid = rand_tensor(a, &r, t, HG_SHAPE(1, 16, 20, 24, 3), -1.1, 1.1);
-        assert_thread_invariant("grid_sample3d", f_grid_border, 2, (tensor *[]){vol, grid}, NULL);
-        tensor *theta = rand_tensor(a, &r, t, HG_SHAPE(2, 3, 4), -1, 1);
+        hg_tensor *vol = rand_tensor(a, &r, t, HG_SHAPE(1, 3, 12, 10, 11), -1, 1);
+        hg_tensor *pts = rand_tensor(a, &r, t, HG_SHAPE(1, 30000, 3), -1.1, 1.1);
+        assert_thread_invariant("sample_points3d", f_sample_zeros, 2, (hg_tensor *[]){vol, pts}, NULL);
+        hg_tensor *grid = rand_tensor(a, &r, t, HG_SHAPE(1, 16, 20, 24, 3), -1.1, 1.1);
+        assert_thread_invariant("grid_sample3d", f_grid_border, 2, (hg_tensor *[]){vol, grid}, NULL);
+        hg_tensor *theta = rand_tensor(a, &r, t, HG_SHAPE(2, 3, 4), -1, 1);
         assert_thread_invariant("affine_grid3d", f_affine_big, 1, &theta, NULL);
-        arena_free(a);
+        hg_arena_free(a);
     }
 }
 
@@ -338,40 +338,40 @@ static void test_backward_thread_invariant(void **state) {
  * is not a multiple of 8, more than 4096 points (the backward's chunks), a NaN (reported, as
  * the scalar path does), both layouts, both align modes, 1 and 3 channels. */
 static void test_simd_is_scalar(void **state) {
-    arena *a = OK_PTR(arena_new("t", 1 << 27));
+    hg_arena *a = OK_PTR(hg_arena_new("t", 1 << 27));
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
     hg_rng r; hg_rng_seed(&r, 5);
     const float special[] = {-1, 1, 0, -1.4f, 1.4f, 0.5f, -0.6f, 1.0f / 3};
     for (int chans = 1; chans <= 3; chans += 2) {
-        tensor *vol = rand_tensor(a, &r, HG_F32, HG_SHAPE(2, chans, 5, 6, 7), -1, 1);
-        tensor *grid = rand_tensor(a, &r, HG_F32, HG_SHAPE(2, 9, 21, 13, 3), -1.4, 1.4); /* 2457 points each */
+        hg_tensor *vol = rand_tensor(a, &r, HG_F32, HG_SHAPE(2, chans, 5, 6, 7), -1, 1);
+        hg_tensor *grid = rand_tensor(a, &r, HG_F32, HG_SHAPE(2, 9, 21, 13, 3), -1.4, 1.4); /* 2457 points each */
         float *g = grid->data;
         for (int i = 0; i < 300; i++) g[i * 7 % grid->numel] = special[i % 8];
-        tensor *pts = rand_tensor(a, &r, HG_F32, HG_SHAPE(2, 61, 3), -1.2, 1.2);
-        assert_int_equal(tensor_requires_grad(a, vol), 0);
-        assert_int_equal(tensor_requires_grad(a, grid), 0);
-        assert_int_equal(tensor_requires_grad(a, pts), 0);
+        hg_tensor *pts = rand_tensor(a, &r, HG_F32, HG_SHAPE(2, 61, 3), -1.2, 1.2);
+        assert_int_equal(hg_tensor_requires_grad(a, vol), 0);
+        assert_int_equal(hg_tensor_requires_grad(a, grid), 0);
+        assert_int_equal(hg_tensor_requires_grad(a, pts), 0);
         for (int al = 0; al < 2; al++)
             for (int which = 0; which < 2; which++) {
-                tensor *at = which ? pts : grid, *y[2], *gv[2], *gp[2];
+                hg_tensor *at = which ? pts : grid, *y[2], *gv[2], *gp[2];
                 for (int simd = 0; simd < 2; simd++) {
                     hg_grid_sample_use_simd(simd);
-                    tensor_zero_grad(vol);
-                    tensor_zero_grad(at);
+                    hg_tensor_zero_grad(vol);
+                    hg_tensor_zero_grad(at);
                     y[simd] = OK_PTR(which ? hg_sample_points3d(c, vol, pts, al, HG_PAD_ZEROS)
                                            : hg_grid_sample3d(c, vol, grid, al, HG_PAD_ZEROS));
                     hg_rng sr; hg_rng_seed(&sr, 9);
-                    tensor *seed = rand_tensor(c->step, &sr, HG_F32, y[simd]->ndim, y[simd]->shape, -1, 1);
+                    hg_tensor *seed = rand_tensor(c->step, &sr, HG_F32, y[simd]->ndim, y[simd]->shape, -1, 1);
                     assert_int_equal(hg_backward_with(c, y[simd], seed), 0);
-                    gv[simd] = OK_PTR(tensor_copy(a, vol->grad));
-                    gp[simd] = OK_PTR(tensor_copy(a, at->grad));
+                    gv[simd] = OK_PTR(hg_tensor_copy(a, vol->grad));
+                    gp[simd] = OK_PTR(hg_tensor_copy(a, at->grad));
                 }
                 assert_memory_equal(y[0]->data, y[1]->data, sizeof(float) * (size_t)y[0]->numel);
                 assert_memory_equal(gv[0]->data, gv[1]->data, sizeof(float) * (size_t)gv[0]->numel);
                 assert_memory_equal(gp[0]->data, gp[1]->data, sizeof(float) * (size_t)gp[0]->numel);
                 double sum = 0, gsum = 0;
-                for (int64_t i = 0; i < y[1]->numel; i++) sum += fabs(tensor_get(y[1], i));
-                for (int64_t i = 0; i < gp[1]->numel; i++) gsum += fabs(tensor_get(gp[1], i));
+                for (int64_t i = 0; i < y[1]->numel; i++) sum += fabs(hg_tensor_get(y[1], i));
+                for (int64_t i = 0; i < gp[1]->numel; i++) gsum += fabs(hg_tensor_get(gp[1], i));
                 assert_true(sum > 1 && gsum > 1); /* not all zero */
                 hg_ctx_reset(c);
             }
@@ -382,7 +382,7 @@ static void test_simd_is_scalar(void **state) {
         hg_ctx_reset(c);
     }
     hg_ctx_free(c);
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 int main(void) {

@@ -6,7 +6,7 @@
 
 #define FIX "tests/fixtures/nn_layers/"
 
-static tensor *fixture(arena *a, const char *name) {
+static hg_tensor *fixture(hg_arena *a, const char *name) {
     char path[256];
     snprintf(path, sizeof path, FIX "%s.npy", name);
     return load_npy(a, path, HG_F32);
@@ -16,41 +16,41 @@ static tensor *fixture(arena *a, const char *name) {
 
 typedef struct inorm_case { bool gamma, beta; double eps; } inorm_case;
 
-static tensor *f_inorm(hg_ctx *c, tensor *const *in, void *user) {
+static hg_tensor *f_inorm(hg_ctx *c, hg_tensor *const *in, void *user) {
     const inorm_case *k = user;
     int i = 1;
-    tensor *g = k->gamma ? in[i++] : NULL;
-    tensor *b = k->beta ? in[i++] : NULL;
+    hg_tensor *g = k->gamma ? in[i++] : NULL;
+    hg_tensor *b = k->beta ? in[i++] : NULL;
     return hg_instance_norm3d(c, in[0], g, b, k->eps);
 }
 
 static void test_inorm_gradcheck(void **state) {
-    arena *a = OK_PTR(arena_new("t", 1 << 22));
+    hg_arena *a = OK_PTR(hg_arena_new("t", 1 << 22));
     hg_rng r; hg_rng_seed(&r, 21);
-    tensor *x = rand_tensor(a, &r, HG_F64, HG_SHAPE(2, 3, 2, 3, 4), -2, 3);
-    tensor *g = rand_tensor(a, &r, HG_F64, HG_SHAPE(3), 0.5, 1.5);
-    tensor *b = rand_tensor(a, &r, HG_F64, HG_SHAPE(3), -1, 1);
+    hg_tensor *x = rand_tensor(a, &r, HG_F64, HG_SHAPE(2, 3, 2, 3, 4), -2, 3);
+    hg_tensor *g = rand_tensor(a, &r, HG_F64, HG_SHAPE(3), 0.5, 1.5);
+    hg_tensor *b = rand_tensor(a, &r, HG_F64, HG_SHAPE(3), -1, 1);
     inorm_case cases[4] = {{true, true, 1e-5}, {false, false, 1e-5}, {true, false, 1e-3}, {false, true, 0.1}};
     for (int k = 0; k < 4; k++) {
-        tensor *in[3] = {x};
+        hg_tensor *in[3] = {x};
         int n = 1;
         if (cases[k].gamma) in[n++] = g;
         if (cases[k].beta) in[n++] = b;
         hg_gc_opts o = {.eps = 1e-6, .atol = 1e-8, .rtol = 1e-6};
         GRADCHECK(f_inorm, n, in, &cases[k], &o);
     }
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 /* Normalized per (n, c): mean 0 and biased variance var / (var + eps). */
 static void test_inorm_statistics(void **state) {
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
     hg_rng r; hg_rng_seed(&r, 22);
-    tensor *x = rand_tensor(c->step, &r, HG_F32, HG_SHAPE(1, 2, 8, 8, 8), 100, 104); /* big offset */
-    tensor *y = OK_PTR(hg_instance_norm3d(c, x, NULL, NULL, 1e-5));
+    hg_tensor *x = rand_tensor(c->step, &r, HG_F32, HG_SHAPE(1, 2, 8, 8, 8), 100, 104); /* big offset */
+    hg_tensor *y = OK_PTR(hg_instance_norm3d(c, x, NULL, NULL, 1e-5));
     for (int ch = 0; ch < 2; ch++) {
         double s = 0, ss = 0;
-        for (int64_t i = 0; i < 512; i++) { double v = tensor_get(y, ch * 512 + i); s += v; ss += v * v; }
+        for (int64_t i = 0; i < 512; i++) { double v = hg_tensor_get(y, ch * 512 + i); s += v; ss += v * v; }
         assert_near(s / 512, 0, 1e-5);
         assert_near(ss / 512, 1, 1e-4); /* var of U(100,104) is 4/3 >> eps */
     }
@@ -59,20 +59,20 @@ static void test_inorm_statistics(void **state) {
 
 static void test_inorm_pytorch(void **state) {
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
-    arena *a = c->step;
-    tensor *x = fixture(a, "inorm_x"), *g = fixture(a, "inorm_gamma"), *b = fixture(a, "inorm_beta");
-    tensor *gy = fixture(a, "inorm_gy");
-    OK_INT(tensor_requires_grad(a, x));
-    OK_INT(tensor_requires_grad(a, g));
-    OK_INT(tensor_requires_grad(a, b));
-    tensor *y = OK_PTR(hg_instance_norm3d(c, x, g, b, 1e-5));
+    hg_arena *a = c->step;
+    hg_tensor *x = fixture(a, "inorm_x"), *g = fixture(a, "inorm_gamma"), *b = fixture(a, "inorm_beta");
+    hg_tensor *gy = fixture(a, "inorm_gy");
+    OK_INT(hg_tensor_requires_grad(a, x));
+    OK_INT(hg_tensor_requires_grad(a, g));
+    OK_INT(hg_tensor_requires_grad(a, b));
+    hg_tensor *y = OK_PTR(hg_instance_norm3d(c, x, g, b, 1e-5));
     assert_close(y, fixture(a, "inorm_y"), 1e-4, 1e-5);
     OK_INT(hg_backward_with(c, y, gy));
     assert_close(x->grad, fixture(a, "inorm_gx"), 1e-4, 1e-5);
     assert_close(g->grad, fixture(a, "inorm_ggamma"), 1e-4, 1e-5);
     assert_close(b->grad, fixture(a, "inorm_gbeta"), 1e-4, 1e-5);
-    tensor_zero_grad(x);
-    tensor *y2 = OK_PTR(hg_instance_norm3d(c, x, NULL, NULL, 1e-5));
+    hg_tensor_zero_grad(x);
+    hg_tensor *y2 = OK_PTR(hg_instance_norm3d(c, x, NULL, NULL, 1e-5));
     assert_close(y2, fixture(a, "inorm_plain_y"), 1e-4, 1e-5);
     OK_INT(hg_backward_with(c, y2, gy));
     assert_close(x->grad, fixture(a, "inorm_plain_gx"), 1e-4, 1e-5);
@@ -81,10 +81,10 @@ static void test_inorm_pytorch(void **state) {
 
 static void test_inorm_errors(void **state) {
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
-    tensor *x = OK_PTR(tensor_zeros(c->step, HG_F32, HG_SHAPE(1, 3, 2, 2, 2)));
-    tensor *x4 = OK_PTR(tensor_zeros(c->step, HG_F32, HG_SHAPE(3, 2, 2, 2)));
-    tensor *g2 = OK_PTR(tensor_zeros(c->step, HG_F32, HG_SHAPE(2)));
-    tensor *g64 = OK_PTR(tensor_zeros(c->step, HG_F64, HG_SHAPE(3)));
+    hg_tensor *x = OK_PTR(hg_tensor_zeros(c->step, HG_F32, HG_SHAPE(1, 3, 2, 2, 2)));
+    hg_tensor *x4 = OK_PTR(hg_tensor_zeros(c->step, HG_F32, HG_SHAPE(3, 2, 2, 2)));
+    hg_tensor *g2 = OK_PTR(hg_tensor_zeros(c->step, HG_F32, HG_SHAPE(2)));
+    hg_tensor *g64 = OK_PTR(hg_tensor_zeros(c->step, HG_F64, HG_SHAPE(3)));
     assert_null(hg_instance_norm3d(c, x4, NULL, NULL, 1e-5));
     assert_non_null(strstr(hg_error(), "(N,C,D,H,W)"));
     assert_null(hg_instance_norm3d(c, x, g2, NULL, 1e-5));
@@ -93,7 +93,7 @@ static void test_inorm_errors(void **state) {
     assert_non_null(strstr(hg_error(), "beta is float64"));
     assert_null(hg_instance_norm3d(c, x, NULL, NULL, -1));
     assert_non_null(strstr(hg_error(), "eps"));
-    tensor_set(x, 3, NAN);
+    hg_tensor_set(x, 3, NAN);
     assert_null(hg_instance_norm3d(c, x, NULL, NULL, 1e-5));
     assert_non_null(strstr(hg_error(), "NaN"));
     assert_null(hg_instance_norm3d(c, NULL, NULL, NULL, 1e-5));
@@ -103,10 +103,10 @@ static void test_inorm_errors(void **state) {
 /* ---- dropout3d ------------------------------------------------------------------------------ */
 
 /* ---- instance_norm3d + leaky_relu, fused ---------------------------------------------------- */
-static tensor *f_inorm_lrelu(hg_ctx *c, tensor *const *in, void *user) {
+static hg_tensor *f_inorm_lrelu(hg_ctx *c, hg_tensor *const *in, void *user) {
     return hg_instance_norm_lrelu3d(c, in[0], 1e-5, 0.01);
 }
-static tensor *f_inorm_then_lrelu(hg_ctx *c, tensor *const *in, void *user) {
+static hg_tensor *f_inorm_then_lrelu(hg_ctx *c, hg_tensor *const *in, void *user) {
     return hg_leaky_relu(c, hg_instance_norm3d(c, in[0], NULL, NULL, 1e-5), 0.01);
 }
 
@@ -116,11 +116,11 @@ static tensor *f_inorm_then_lrelu(hg_ctx *c, tensor *const *in, void *user) {
 static void test_inorm_lrelu_is_the_composition(void **state) {
     hg_rng r;
     hg_rng_seed(&r, 71);
-    arena *a = OK_PTR(arena_new("t", 1 << 26));
+    hg_arena *a = OK_PTR(hg_arena_new("t", 1 << 26));
     for (int dt = 0; dt < 2; dt++)
         for (int big = 0; big < 2; big++) {
             const hg_dtype t = dt ? HG_F32 : HG_F64;
-            tensor *x = big ? rand_tensor(a, &r, t, HG_SHAPE(1, 6, 20, 18, 22), -2, 3)
+            hg_tensor *x = big ? rand_tensor(a, &r, t, HG_SHAPE(1, 6, 20, 18, 22), -2, 3)
                             : rand_tensor(a, &r, t, HG_SHAPE(2, 3, 4, 3, 5), -2, 3);
             thread_run fused = thread_run_once(f_inorm_lrelu, 1, &x, NULL);
             thread_run both = thread_run_once(f_inorm_then_lrelu, 1, &x, NULL);
@@ -130,7 +130,7 @@ static void test_inorm_lrelu_is_the_composition(void **state) {
             free(fused.bytes);
             free(both.bytes);
         }
-    tensor *x = rand_tensor(a, &r, HG_F64, HG_SHAPE(1, 2, 3, 4, 3), -1, 1);
+    hg_tensor *x = rand_tensor(a, &r, HG_F64, HG_SHAPE(1, 2, 3, 4, 3), -1, 1);
     hg_gc_opts o = {.eps = 1e-6, .atol = 1e-7, .rtol = 1e-6, .kink = 1e-3};
     GRADCHECK(f_inorm_lrelu, 1, &x, NULL, &o);
     hg_ctx *c = OK_PTR(hg_ctx_new(1 << 24, 1 << 24));
@@ -138,18 +138,18 @@ static void test_inorm_lrelu_is_the_composition(void **state) {
     assert_non_null(strstr(hg_error(), "instance_norm_lrelu3d"));
     assert_null(hg_instance_norm_lrelu3d(c, x, -1, 0.01));
     assert_null(hg_instance_norm_lrelu3d(c, x, 1e-5, NAN));
-    tensor *bad = OK_PTR(tensor_copy(a, x));
-    tensor_set(bad, 3, NAN);
+    hg_tensor *bad = OK_PTR(hg_tensor_copy(a, x));
+    hg_tensor_set(bad, 3, NAN);
     assert_null(hg_instance_norm_lrelu3d(c, bad, 1e-5, 0.01));
     hg_ctx_free(c);
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 static void test_dropout_eval_is_identity(void **state) {
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
     hg_rng r; hg_rng_seed(&r, 31);
-    tensor *x = rand_tensor(c->step, &r, HG_F32, HG_SHAPE(2, 3, 2, 2, 2), -1, 1);
-    OK_INT(tensor_requires_grad(c->step, x));
+    hg_tensor *x = rand_tensor(c->step, &r, HG_F32, HG_SHAPE(2, 3, 2, 2, 2), -1, 1);
+    OK_INT(hg_tensor_requires_grad(c->step, x));
     c->training = false;
     hg_rng before = r;
     assert_ptr_equal(hg_dropout3d(c, x, 0.4, &r), x);
@@ -166,16 +166,16 @@ static void test_dropout_train_rule_and_rate(void **state) {
     c->training = true;
     hg_rng r; hg_rng_seed(&r, 32);
     const int64_t N = 4, C = 250, S = 8;
-    tensor *x = rand_tensor(c->step, &r, HG_F32, HG_SHAPE(N, C, 2, 2, 2), 0.5, 1.5);
-    tensor *y = OK_PTR(hg_dropout3d(c, x, 0.4, &r));
+    hg_tensor *x = rand_tensor(c->step, &r, HG_F32, HG_SHAPE(N, C, 2, 2, 2), 0.5, 1.5);
+    hg_tensor *y = OK_PTR(hg_dropout3d(c, x, 0.4, &r));
     const float scale = (float)(1.0 / 0.6);
     int64_t dropped = 0;
     for (int64_t k = 0; k < N * C; k++) {
-        bool zero = tensor_get(y, k * S) == 0;
+        bool zero = hg_tensor_get(y, k * S) == 0;
         dropped += zero;
         for (int64_t i = 0; i < S; i++) {
-            float xv = (float)tensor_get(x, k * S + i);
-            assert_near(tensor_get(y, k * S + i), zero ? 0.0f : xv * scale, 0);
+            float xv = (float)hg_tensor_get(x, k * S + i);
+            assert_near(hg_tensor_get(y, k * S + i), zero ? 0.0f : xv * scale, 0);
         }
     }
     /* 1000 draws of p = 0.4: mean 400, sd 15.5; 5 sd either side */
@@ -188,49 +188,49 @@ static void test_dropout_mask_reproducible(void **state) {
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
     c->training = true;
     hg_rng r; hg_rng_seed(&r, 33);
-    tensor *x = rand_tensor(c->step, &r, HG_F64, HG_SHAPE(2, 32, 1, 2, 2), 0.5, 1.5);
+    hg_tensor *x = rand_tensor(c->step, &r, HG_F64, HG_SHAPE(2, 32, 1, 2, 2), 0.5, 1.5);
     hg_rng r1, r2, r3;
     hg_rng_seed(&r1, 7); hg_rng_seed(&r2, 7); hg_rng_seed(&r3, 8);
-    tensor *y1 = OK_PTR(hg_dropout3d(c, x, 0.5, &r1));
-    tensor *y2 = OK_PTR(hg_dropout3d(c, x, 0.5, &r2));
-    tensor *y3 = OK_PTR(hg_dropout3d(c, x, 0.5, &r3));
+    hg_tensor *y1 = OK_PTR(hg_dropout3d(c, x, 0.5, &r1));
+    hg_tensor *y2 = OK_PTR(hg_dropout3d(c, x, 0.5, &r2));
+    hg_tensor *y3 = OK_PTR(hg_dropout3d(c, x, 0.5, &r3));
     assert_close(y1, y2, 0, 0);
     assert_memory_equal(&r1, &r2, sizeof r1);
     int64_t differ = 0;
-    for (int64_t i = 0; i < x->numel; i += 4) differ += (tensor_get(y1, i) == 0) != (tensor_get(y3, i) == 0);
+    for (int64_t i = 0; i < x->numel; i += 4) differ += (hg_tensor_get(y1, i) == 0) != (hg_tensor_get(y3, i) == 0);
     assert_true(differ > 0);
     /* p = 1: everything dropped */
-    tensor *z = OK_PTR(hg_dropout3d(c, x, 1.0, &r1));
-    for (int64_t i = 0; i < z->numel; i++) assert_near(tensor_get(z, i), 0, 0);
+    hg_tensor *z = OK_PTR(hg_dropout3d(c, x, 1.0, &r1));
+    for (int64_t i = 0; i < z->numel; i++) assert_near(hg_tensor_get(z, i), 0, 0);
     hg_ctx_free(c);
 }
 
 /* The backward applies the forward's own mask: the function reseeds its generator, so every
  * gradcheck evaluation draws the same mask. */
-static tensor *f_dropout(hg_ctx *c, tensor *const *in, void *user) {
+static hg_tensor *f_dropout(hg_ctx *c, hg_tensor *const *in, void *user) {
     hg_rng r;
     hg_rng_seed(&r, *(uint64_t *)user);
     bool was = c->training;
     c->training = true;
-    tensor *y = hg_dropout3d(c, in[0], 0.3, &r);
+    hg_tensor *y = hg_dropout3d(c, in[0], 0.3, &r);
     c->training = was;
     return y;
 }
 
 static void test_dropout_gradcheck(void **state) {
-    arena *a = OK_PTR(arena_new("t", 1 << 20));
+    hg_arena *a = OK_PTR(hg_arena_new("t", 1 << 20));
     hg_rng r; hg_rng_seed(&r, 34);
-    tensor *x = rand_tensor(a, &r, HG_F64, HG_SHAPE(2, 6, 2, 1, 2), -1, 1);
+    hg_tensor *x = rand_tensor(a, &r, HG_F64, HG_SHAPE(2, 6, 2, 1, 2), -1, 1);
     uint64_t seed = 5;
     GRADCHECK(f_dropout, 1, &x, &seed, NULL);
     /* and the mask does drop something there, so the check is not of the identity */
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
-    tensor *y = OK_PTR(f_dropout(c, &x, &seed));
+    hg_tensor *y = OK_PTR(f_dropout(c, &x, &seed));
     int64_t zeros = 0;
-    for (int64_t i = 0; i < y->numel; i++) zeros += tensor_get(y, i) == 0;
+    for (int64_t i = 0; i < y->numel; i++) zeros += hg_tensor_get(y, i) == 0;
     assert_true(zeros > 0 && zeros < y->numel);
     hg_ctx_free(c);
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 /* PyTorch's rule: its kept channels are x / (1 - p), the same factor as ours, its dropped
@@ -238,17 +238,17 @@ static void test_dropout_gradcheck(void **state) {
 static void test_dropout_pytorch_scaling(void **state) {
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
     c->training = true;
-    tensor *x = fixture(c->step, "dropout_x"), *yt = fixture(c->step, "dropout_y");
+    hg_tensor *x = fixture(c->step, "dropout_x"), *yt = fixture(c->step, "dropout_y");
     hg_rng r; hg_rng_seed(&r, 35);
-    tensor *y = OK_PTR(hg_dropout3d(c, x, 0.4, &r));
+    hg_tensor *y = OK_PTR(hg_dropout3d(c, x, 0.4, &r));
     const int64_t NC = x->shape[0] * x->shape[1], S = x->numel / NC;
     int kept_both = 0;
     for (int64_t k = 0; k < NC; k++) {
-        bool t_kept = tensor_get(yt, k * S) != 0, o_kept = tensor_get(y, k * S) != 0;
+        bool t_kept = hg_tensor_get(yt, k * S) != 0, o_kept = hg_tensor_get(y, k * S) != 0;
         for (int64_t i = 0; i < S; i++) {
-            double xv = tensor_get(x, k * S + i);
-            if (!t_kept) assert_near(tensor_get(yt, k * S + i), 0, 0);
-            if (t_kept && o_kept) assert_near(tensor_get(y, k * S + i), tensor_get(yt, k * S + i), 1e-6 * fabs(xv));
+            double xv = hg_tensor_get(x, k * S + i);
+            if (!t_kept) assert_near(hg_tensor_get(yt, k * S + i), 0, 0);
+            if (t_kept && o_kept) assert_near(hg_tensor_get(y, k * S + i), hg_tensor_get(yt, k * S + i), 1e-6 * fabs(xv));
         }
         kept_both += t_kept && o_kept;
     }
@@ -260,8 +260,8 @@ static void test_dropout_errors(void **state) {
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
     c->training = true;
     hg_rng r; hg_rng_seed(&r, 36);
-    tensor *x = OK_PTR(tensor_zeros(c->step, HG_F32, HG_SHAPE(1, 2, 2, 2, 2)));
-    tensor *x3 = OK_PTR(tensor_zeros(c->step, HG_F32, HG_SHAPE(2, 2, 2)));
+    hg_tensor *x = OK_PTR(hg_tensor_zeros(c->step, HG_F32, HG_SHAPE(1, 2, 2, 2, 2)));
+    hg_tensor *x3 = OK_PTR(hg_tensor_zeros(c->step, HG_F32, HG_SHAPE(2, 2, 2)));
     assert_null(hg_dropout3d(c, x, 1.5, &r));
     assert_non_null(strstr(hg_error(), "p must be in [0, 1]"));
     assert_null(hg_dropout3d(c, x, NAN, &r));
@@ -275,30 +275,30 @@ static void test_dropout_errors(void **state) {
 
 /* ---- upsample_nearest3d --------------------------------------------------------------------- */
 
-static tensor *f_upsample(hg_ctx *c, tensor *const *in, void *user) {
+static hg_tensor *f_upsample(hg_ctx *c, hg_tensor *const *in, void *user) {
     return hg_upsample_nearest3d(c, in[0], *(int *)user);
 }
 
 static void test_upsample_gradcheck(void **state) {
-    arena *a = OK_PTR(arena_new("t", 1 << 20));
+    hg_arena *a = OK_PTR(hg_arena_new("t", 1 << 20));
     hg_rng r; hg_rng_seed(&r, 41);
-    tensor *x = rand_tensor(a, &r, HG_F64, HG_SHAPE(2, 2, 2, 3, 2), -1, 1);
+    hg_tensor *x = rand_tensor(a, &r, HG_F64, HG_SHAPE(2, 2, 2, 3, 2), -1, 1);
     for (int s = 1; s <= 3; s++) GRADCHECK(f_upsample, 1, &x, &s, NULL);
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 static void test_upsample_pytorch(void **state) {
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
-    arena *a = c->step;
+    hg_arena *a = c->step;
     const char *tags[2] = {"up2", "up3"};
     for (int k = 0; k < 2; k++) {
         char name[64];
         snprintf(name, sizeof name, "%s_x", tags[k]);
-        tensor *x = fixture(a, name);
-        OK_INT(tensor_requires_grad(a, x));
-        tensor *y = OK_PTR(hg_upsample_nearest3d(c, x, k + 2));
+        hg_tensor *x = fixture(a, name);
+        OK_INT(hg_tensor_requires_grad(a, x));
+        hg_tensor *y = OK_PTR(hg_upsample_nearest3d(c, x, k + 2));
         snprintf(name, sizeof name, "%s_y", tags[k]);
-        tensor *yt = fixture(a, name);
+        hg_tensor *yt = fixture(a, name);
         assert_int_equal(y->shape[2], yt->shape[2]);
         assert_int_equal(y->shape[4], yt->shape[4]);
         assert_close(y, yt, 0, 0);
@@ -312,8 +312,8 @@ static void test_upsample_pytorch(void **state) {
 
 static void test_upsample_errors(void **state) {
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
-    tensor *x = OK_PTR(tensor_zeros(c->step, HG_F32, HG_SHAPE(1, 2, 2, 2, 2)));
-    tensor *x2 = OK_PTR(tensor_zeros(c->step, HG_F32, HG_SHAPE(2, 2)));
+    hg_tensor *x = OK_PTR(hg_tensor_zeros(c->step, HG_F32, HG_SHAPE(1, 2, 2, 2, 2)));
+    hg_tensor *x2 = OK_PTR(hg_tensor_zeros(c->step, HG_F32, HG_SHAPE(2, 2)));
     assert_null(hg_upsample_nearest3d(c, x, 0));
     assert_non_null(strstr(hg_error(), "scale"));
     assert_null(hg_upsample_nearest3d(c, x2, 2));

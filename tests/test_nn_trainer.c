@@ -24,7 +24,7 @@ static char root[256];
 
 typedef struct mlp {
     hg_params *p;
-    tensor *w1, *b1, *w2, *b2;
+    hg_tensor *w1, *b1, *w2, *b2;
     double xs[N], ys[N];
     double jitter;   /* input noise std from the sample's stream */
     int calls_val;
@@ -39,10 +39,10 @@ static void mlp_init(mlp *m, uint64_t seed) {
     m->b2 = OK_PTR(hg_param_new(m->p, "fc2.bias", HG_SHAPE(1)));
     hg_rng r;
     hg_rng_seed(&r, hg_train_seed(seed, HG_STREAM_INIT, 0));
-    tensor_normal(m->w1, &r, 0, 1);
-    tensor_normal(m->w2, &r, 0, 1 / sqrt((double)H));
-    tensor_normal(m->b1, &r, 0, 0.5); /* not 0: the data are odd, zero biases get no gradient but rounding */
-    tensor_normal(m->b2, &r, 0, 0.5);
+    hg_tensor_normal(m->w1, &r, 0, 1);
+    hg_tensor_normal(m->w2, &r, 0, 1 / sqrt((double)H));
+    hg_tensor_normal(m->b1, &r, 0, 0.5); /* not 0: the data are odd, zero biases get no gradient but rounding */
+    hg_tensor_normal(m->b2, &r, 0, 0.5);
     for (int i = 0; i < N; i++) {
         m->xs[i] = -1 + 2.0 * i / (N - 1);
         m->ys[i] = sin(3 * m->xs[i]);
@@ -51,32 +51,32 @@ static void mlp_init(mlp *m, uint64_t seed) {
 }
 
 /* (B, 1) inputs -> (B, 1) predictions */
-static tensor *mlp_forward(hg_ctx *c, const mlp *m, tensor *x) {
-    tensor *h = hg_tanh(c, hg_add(c, hg_matmul(c, x, m->w1), m->b1));
+static hg_tensor *mlp_forward(hg_ctx *c, const mlp *m, hg_tensor *x) {
+    hg_tensor *h = hg_tanh(c, hg_add(c, hg_matmul(c, x, m->w1), m->b1));
     return hg_add(c, hg_matmul(c, h, m->w2), m->b2);
 }
 
 /* mean squared error of rows idx[0..n) (x jittered by jit[k]) */
-static tensor *mse(hg_ctx *c, const mlp *m, const int64_t *idx, const double *jit, int n) {
-    tensor *x = tensor_new(c->step, HG_F32, HG_SHAPE(n, 1)), *y = tensor_new(c->step, HG_F32, HG_SHAPE(n, 1));
+static hg_tensor *mse(hg_ctx *c, const mlp *m, const int64_t *idx, const double *jit, int n) {
+    hg_tensor *x = hg_tensor_new(c->step, HG_F32, HG_SHAPE(n, 1)), *y = hg_tensor_new(c->step, HG_F32, HG_SHAPE(n, 1));
     if (!x || !y) return NULL;
     for (int k = 0; k < n; k++) {
-        tensor_set(x, k, m->xs[idx[k]] + jit[k]);
-        tensor_set(y, k, m->ys[idx[k]]);
+        hg_tensor_set(x, k, m->xs[idx[k]] + jit[k]);
+        hg_tensor_set(y, k, m->ys[idx[k]]);
     }
-    tensor *d = hg_sub(c, mlp_forward(c, m, x), y);
+    hg_tensor *d = hg_sub(c, mlp_forward(c, m, x), y);
     return hg_mean(c, hg_mul(c, d, d));
 }
 
 /* columns: the squared error, whether it is below 0.01 (a count) */
 static const hg_train_column columns[] = {{"sq_err", 6, false, "err"}, {"hits", 0, true, NULL}};
 
-static tensor *sample_loss(void *user, hg_ctx *c, const hg_train_sample *s, double *cols) {
+static hg_tensor *sample_loss(void *user, hg_ctx *c, const hg_train_sample *s, double *cols) {
     const mlp *m = user;
     double jit = m->jitter * hg_rng_normal(s->rng);
-    tensor *loss = mse(c, m, &s->index, &jit, 1);
+    hg_tensor *loss = mse(c, m, &s->index, &jit, 1);
     if (!loss) return NULL;
-    cols[0] = tensor_item(loss);
+    cols[0] = hg_tensor_item(loss);
     cols[1] = cols[0] < 0.01;
     return loss;
 }
@@ -91,13 +91,13 @@ static const char *sample_name(void *user, int64_t i) {
 static int validate(void *user, hg_ctx *c, int64_t i, hg_rng *r, double *value) {
     mlp *m = user;
     m->calls_val++;
-    tensor *x = tensor_new(c->step, HG_F32, HG_SHAPE(1, 1));
+    hg_tensor *x = hg_tensor_new(c->step, HG_F32, HG_SHAPE(1, 1));
     if (!x) return -1;
     double xv = -0.9 + 0.45 * (double)i;
-    tensor_set(x, 0, xv);
-    tensor *y = mlp_forward(c, m, x);
+    hg_tensor_set(x, 0, xv);
+    hg_tensor *y = mlp_forward(c, m, x);
     if (!y) return -1;
-    double d = tensor_item(y) - sin(3 * xv);
+    double d = hg_tensor_item(y) - sin(3 * xv);
     *value = d * d;
     return 0;
 }
@@ -339,7 +339,7 @@ static void test_global_batch_is_one_big_batch(void **state) {
     int64_t idx[N];
     double jit[N] = {0};
     for (int i = 0; i < N; i++) idx[i] = i;
-    tensor *loss = OK_PTR(mse(c, &ref, idx, jit, N));
+    hg_tensor *loss = OK_PTR(mse(c, &ref, idx, jit, N));
     OK_INT(hg_backward(c, loss));
     const float *g = ref.p->grad;
     double scale = 0;

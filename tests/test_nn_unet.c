@@ -42,15 +42,15 @@ static void test_param_names_count_and_init(void **state) {
         assert_ptr_equal(m.w[i], p->items[i].value);
     }
     char s[96];
-    assert_string_equal(tensor_shape_str(m.w[HG_UNET_L0U], s, sizeof s), "(128, 256, 3, 3, 3)");
-    assert_string_equal(tensor_shape_str(m.w[HG_UNET_DS2], s, sizeof s), "(3, 128, 1, 1, 1)");
+    assert_string_equal(hg_tensor_shape_str(m.w[HG_UNET_L0U], s, sizeof s), "(128, 256, 3, 3, 3)");
+    assert_string_equal(hg_tensor_shape_str(m.w[HG_UNET_DS2], s, sizeof s), "(3, 128, 1, 1, 1)");
     /* Init: final 1x1 convs in +-1e-3; others U(+-1/sqrt(fan_in)) with the uniform's std. */
     for (int i = 0; i < HG_UNET_N_WEIGHTS; i++) {
-        const tensor *w = m.w[i];
+        const hg_tensor *w = m.w[i];
         bool small = i == HG_UNET_L4 || i == HG_UNET_DS2 || i == HG_UNET_DS3;
         double bound = small ? 1e-3 : 1 / sqrt((double)(w->numel / w->shape[0])) * (1 + 1e-6), sq = 0, mx = 0;
         for (int64_t k = 0; k < w->numel; k++) {
-            double v = tensor_get(w, k);
+            double v = hg_tensor_get(w, k);
             sq += v * v;
             mx = fmax(mx, fabs(v));
         }
@@ -102,19 +102,19 @@ static void test_param_names_count_and_init(void **state) {
 }
 
 /* The loss seed of the fixtures: G[i] = sin(0.37 i + 0.1) over the flat index. */
-static tensor *seed_like(arena *a, const tensor *t) {
-    tensor *g = OK_PTR(tensor_new(a, t->dtype, t->ndim, t->shape));
-    for (int64_t i = 0; i < g->numel; i++) tensor_set(g, i, (float)sin(0.37 * (double)i + 0.1));
+static hg_tensor *seed_like(hg_arena *a, const hg_tensor *t) {
+    hg_tensor *g = OK_PTR(hg_tensor_new(a, t->dtype, t->ndim, t->shape));
+    for (int64_t i = 0; i < g->numel; i++) hg_tensor_set(g, i, (float)sin(0.37 * (double)i + 0.1));
     return g;
 }
 
 /* max |a - b| <= rtol * max |b|, and element-wise |a - b| <= rtol |b| + rtol/10 max |b|. */
-static void expect_close(const char *what, const tensor *a, const tensor *b, double rtol) {
+static void expect_close(const char *what, const hg_tensor *a, const hg_tensor *b, double rtol) {
     if (a->numel != b->numel) fail_msg("%s: %lld elements vs %lld", what, (long long)a->numel, (long long)b->numel);
     double scale = 0, worst = 0;
-    for (int64_t i = 0; i < b->numel; i++) scale = fmax(scale, fabs(tensor_get(b, i)));
+    for (int64_t i = 0; i < b->numel; i++) scale = fmax(scale, fabs(hg_tensor_get(b, i)));
     for (int64_t i = 0; i < b->numel; i++) {
-        double x = tensor_get(a, i), y = tensor_get(b, i), e = fabs(x - y);
+        double x = hg_tensor_get(a, i), y = hg_tensor_get(b, i), e = fabs(x - y);
         worst = fmax(worst, e);
         if (!(e <= rtol * fabs(y) + 0.1 * rtol * scale))
             fail_msg("%s: element %lld is %.9g, torch %.9g (max |torch| %.4g)", what, (long long)i, x, y, scale);
@@ -142,10 +142,10 @@ static fixture_model load_fixture_model_as(hg_dtype dt) {
 static fixture_model load_fixture_model(void) { return load_fixture_model_as(HG_F32); }
 
 /* ||a - b|| / ||b|| */
-static double rel_l2(const tensor *a, const tensor *b) {
+static double rel_l2(const hg_tensor *a, const hg_tensor *b) {
     double d = 0, n = 0;
     for (int64_t i = 0; i < b->numel; i++) {
-        double y = tensor_get(b, i), e = tensor_get(a, i) - y;
+        double y = hg_tensor_get(b, i), e = hg_tensor_get(a, i) - y;
         d += e * e;
         n += y * y;
     }
@@ -165,15 +165,15 @@ static void torch_parity(hg_dtype dt) {
     fixture_model f = load_fixture_model_as(dt);
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
     c->training = false;
-    tensor *x = load_npy(c->step, FIXTURES "unet_x.npy", dt);
-    OK_INT(tensor_requires_grad(c->step, x));
+    hg_tensor *x = load_npy(c->step, FIXTURES "unet_x.npy", dt);
+    OK_INT(hg_tensor_requires_grad(c->step, x));
     hg_unet_out o;
     OK_INT(hg_unet_forward(c, &f.m, x, NULL, &o));
     char s[96];
-    assert_string_equal(tensor_shape_str(o.field, s, sizeof s), "(1, 3, 32, 32, 32)");
-    assert_string_equal(tensor_shape_str(o.feat[0], s, sizeof s), "(1, 4, 32, 32, 32)");
-    assert_string_equal(tensor_shape_str(o.feat[1], s, sizeof s), "(1, 8, 16, 16, 16)");
-    assert_string_equal(tensor_shape_str(o.feat[2], s, sizeof s), "(1, 16, 8, 8, 8)");
+    assert_string_equal(hg_tensor_shape_str(o.field, s, sizeof s), "(1, 3, 32, 32, 32)");
+    assert_string_equal(hg_tensor_shape_str(o.feat[0], s, sizeof s), "(1, 4, 32, 32, 32)");
+    assert_string_equal(hg_tensor_shape_str(o.feat[1], s, sizeof s), "(1, 8, 16, 16, 16)");
+    assert_string_equal(hg_tensor_shape_str(o.feat[2], s, sizeof s), "(1, 16, 8, 8, 8)");
     expect_close("field", o.field, load_npy(c->step, FIXTURES "unet_out.npy", dt), f64 ? 1e-6 : 1e-4);
 
     hg_params_zero_grad(f.p);
@@ -182,10 +182,10 @@ static void torch_parity(hg_dtype dt) {
     double worst = 0, worst_torch = 0, errs[HG_UNET_N_WEIGHTS + 1], torch_errs[HG_UNET_N_WEIGHTS + 1];
     for (int i = 0; i <= HG_UNET_N_WEIGHTS; i++) {
         const char *name = i < HG_UNET_N_WEIGHTS ? torch_names[i] : "input";
-        tensor *want, *got;
+        hg_tensor *want, *got;
         if (i < HG_UNET_N_WEIGHTS) {
             const hg_st_tensor *t = OK_PTR(hg_st_find(g, legacy_names[i])); /* the fixture's names */
-            want = OK_PTR(tensor_new(c->step, dt, t->ndim, t->shape));
+            want = OK_PTR(hg_tensor_new(c->step, dt, t->ndim, t->shape));
             OK_INT(hg_st_copy_to(g, t, want->data, f64 ? HG_ST_F64 : HG_ST_F32));
             got = f.m.w[i]->grad;
         } else {
@@ -224,8 +224,8 @@ static void test_inference_path(void **state) {
     fixture_model f = load_fixture_model();
     hg_ctx *train = OK_PTR(hg_ctx_new(0, 0)), *inf = OK_PTR(hg_ctx_new(0, 0));
     train->training = false;
-    tensor *x = load_npy(train->step, FIXTURES "unet_x.npy", HG_F32);
-    tensor *x2 = OK_PTR(tensor_copy(inf->step, x));
+    hg_tensor *x = load_npy(train->step, FIXTURES "unet_x.npy", HG_F32);
+    hg_tensor *x2 = OK_PTR(hg_tensor_copy(inf->step, x));
     hg_unet_out a, b;
     OK_INT(hg_unet_forward(train, &f.m, x, NULL, &a));
     assert_true(train->n_nodes > 50);
@@ -245,7 +245,7 @@ static void test_inference_path(void **state) {
         fail_msg("inference held %zu bytes at its peak, the recorded forward %zu: intermediates not released", peak_inf, peak_train);
     /* Without taps only the field is left past the input. */
     hg_ctx_reset(inf);
-    x2 = OK_PTR(tensor_copy(inf->step, x));
+    x2 = OK_PTR(hg_tensor_copy(inf->step, x));
     size_t mark = inf->step->used;
     OK_INT(hg_unet_infer(inf, &f.m, x2, false, &b));
     assert_null(b.feat[0]);
@@ -276,12 +276,12 @@ static void test_ds3_bias_and_authors_init(void **state) {
     hg_unet_config nob = cfg;
     nob.ds3_bias = false;
     assert_int_equal(hg_unet_param_count(cfg), hg_unet_param_count(nob) + 3);
-    for (int64_t k = 0; k < m.w[HG_UNET_L4]->numel; k++) assert_true(tensor_get(m.w[HG_UNET_L4], k) == 0);
-    for (int64_t k = 0; k < m.w[HG_UNET_DS2]->numel; k++) assert_true(tensor_get(m.w[HG_UNET_DS2], k) == 0);
+    for (int64_t k = 0; k < m.w[HG_UNET_L4]->numel; k++) assert_true(hg_tensor_get(m.w[HG_UNET_L4], k) == 0);
+    for (int64_t k = 0; k < m.w[HG_UNET_DS2]->numel; k++) assert_true(hg_tensor_get(m.w[HG_UNET_DS2], k) == 0);
     double bound = 1 / sqrt(8.0), mx = 0; /* fan_in 4B = 8 */
-    for (int64_t k = 0; k < m.w[HG_UNET_DS3]->numel; k++) mx = fmax(mx, fabs(tensor_get(m.w[HG_UNET_DS3], k)));
+    for (int64_t k = 0; k < m.w[HG_UNET_DS3]->numel; k++) mx = fmax(mx, fabs(hg_tensor_get(m.w[HG_UNET_DS3], k)));
     assert_true(mx > 0.05 && mx <= bound);
-    for (int k = 0; k < 3; k++) assert_true(fabs(tensor_get(m.ds3_bias, k)) <= bound && tensor_get(m.ds3_bias, k) != 0);
+    for (int k = 0; k < 3; k++) assert_true(fabs(hg_tensor_get(m.ds3_bias, k)) <= bound && hg_tensor_get(m.ds3_bias, k) != 0);
     hg_unet b;
     OK_INT(hg_unet_bind(&b, p, "unet.", cfg));
     assert_ptr_equal(b.ds3_bias, m.ds3_bias);
@@ -295,26 +295,26 @@ static void test_ds3_bias_and_authors_init(void **state) {
     hg_checkpoint ck = {.params = p, .legacy_name = hg_unet_legacy_name};
     OK_INT(hg_checkpoint_load(FIXTURES "unet_b2.safetensors", &ck, HG_CKPT_ALLOW_MISSING, NULL));
     const double bias[3] = {0.125, -0.25, 0.5};
-    for (int k = 0; k < 3; k++) tensor_set(m.ds3_bias, k, bias[k]);
+    for (int k = 0; k < 3; k++) hg_tensor_set(m.ds3_bias, k, bias[k]);
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0)), *inf = OK_PTR(hg_ctx_new(0, 0));
     c->training = false;
-    tensor *x = load_npy(c->step, FIXTURES "unet_x.npy", HG_F32);
+    hg_tensor *x = load_npy(c->step, FIXTURES "unet_x.npy", HG_F32);
     hg_unet_out o0, o1, oi;
     OK_INT(hg_unet_forward(c, &f.m, x, NULL, &o0));
     OK_INT(hg_unet_forward(c, &m, x, NULL, &o1));
     int64_t per = o1.field->numel / 3;
     for (int64_t k = 0; k < o1.field->numel; k++) {
-        double d = tensor_get(o1.field, k) - tensor_get(o0.field, k) - bias[k / per];
+        double d = hg_tensor_get(o1.field, k) - hg_tensor_get(o0.field, k) - bias[k / per];
         if (fabs(d) > 1e-5) fail_msg("field element %lld: bias shift off by %g", (long long)k, d);
     }
-    tensor *G = seed_like(c->step, o1.field);
+    hg_tensor *G = seed_like(c->step, o1.field);
     OK_INT(hg_backward_with(c, o1.field, G));
     for (int ch = 0; ch < 3; ch++) {
         double want = 0;
-        for (int64_t k = 0; k < per; k++) want += tensor_get(G, ch * per + k);
-        assert_near(tensor_get(m.ds3_bias->grad, ch), want, 1e-3 * fabs(want) + 1e-3);
+        for (int64_t k = 0; k < per; k++) want += hg_tensor_get(G, ch * per + k);
+        assert_near(hg_tensor_get(m.ds3_bias->grad, ch), want, 1e-3 * fabs(want) + 1e-3);
     }
-    OK_INT(hg_unet_infer(inf, &m, OK_PTR(tensor_copy(inf->step, x)), false, &oi));
+    OK_INT(hg_unet_infer(inf, &m, OK_PTR(hg_tensor_copy(inf->step, x)), false, &oi));
     assert_memory_equal(oi.field->data, o1.field->data, (size_t)o1.field->numel * 4);
     hg_ctx_free(c);
     hg_ctx_free(inf);
@@ -325,7 +325,7 @@ static void test_ds3_bias_and_authors_init(void **state) {
 static void test_dropout_training_mode(void **state) {
     fixture_model f = load_fixture_model();
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
-    tensor *x = load_npy(c->step, FIXTURES "unet_x.npy", HG_F32);
+    hg_tensor *x = load_npy(c->step, FIXTURES "unet_x.npy", HG_F32);
     hg_rng r;
     hg_unet_out e, a, b, d;
     c->training = false;
@@ -342,8 +342,8 @@ static void test_dropout_training_mode(void **state) {
     assert_memory_equal(a.field->data, b.field->data, (size_t)a.field->numel * 4); /* same seed, same masks */
     double diff_seed = 0, diff_eval = 0;
     for (int64_t i = 0; i < a.field->numel; i++) {
-        diff_seed = fmax(diff_seed, fabs(tensor_get(a.field, i) - tensor_get(d.field, i)));
-        diff_eval = fmax(diff_eval, fabs(tensor_get(a.field, i) - tensor_get(e.field, i)));
+        diff_seed = fmax(diff_seed, fabs(hg_tensor_get(a.field, i) - hg_tensor_get(d.field, i)));
+        diff_eval = fmax(diff_eval, fabs(hg_tensor_get(a.field, i) - hg_tensor_get(e.field, i)));
     }
     assert_true(diff_seed > 1e-3);
     assert_true(diff_eval > 1e-3);
@@ -358,7 +358,7 @@ typedef struct gc_user {
     bool training;
 } gc_user;
 
-static tensor *f_unet(hg_ctx *c, tensor *const *in, void *user) {
+static hg_tensor *f_unet(hg_ctx *c, hg_tensor *const *in, void *user) {
     const gc_user *u = user;
     hg_unet m = {.cfg = u->cfg};
     for (int i = 0; i < HG_UNET_N_WEIGHTS; i++) m.w[i] = in[i + 1];
@@ -380,9 +380,9 @@ static void gradcheck_unet(int64_t S, bool training, int64_t max_coords, uint32_
     hg_rng_seed(&r, 3);
     hg_unet m;
     OK_INT(hg_unet_init(&m, p, NULL, cfg, &r));
-    for (int i = HG_UNET_L4; i <= HG_UNET_DS3; i++) tensor_uniform(m.w[i], &r, -0.5, 0.5);
-    arena *a = OK_PTR(arena_new("gc", (size_t)1 << 30));
-    tensor *in[HG_UNET_N_WEIGHTS + 1];
+    for (int i = HG_UNET_L4; i <= HG_UNET_DS3; i++) hg_tensor_uniform(m.w[i], &r, -0.5, 0.5);
+    hg_arena *a = OK_PTR(hg_arena_new("gc", (size_t)1 << 30));
+    hg_tensor *in[HG_UNET_N_WEIGHTS + 1];
     in[0] = rand_tensor(a, &r, HG_F64, HG_SHAPE(1, 1, S, S, S), 0, 1);
     for (int i = 0; i < HG_UNET_N_WEIGHTS; i++) in[i + 1] = m.w[i];
     gc_user u = {cfg, training};
@@ -394,7 +394,7 @@ static void gradcheck_unet(int64_t S, bool training, int64_t max_coords, uint32_
     if (hg_gradcheck(f_unet, HG_UNET_N_WEIGHTS + 1, in, &u, &o, &res) != 0) fail_msg("gradcheck: %s", hg_error());
     if (res.checked < 5) fail_msg("gradcheck checked only %lld coordinates (%lld skipped as kinks)", (long long)res.checked, (long long)res.skipped);
     if (getenv("HG_VERBOSE")) print_message("checked %lld, skipped %lld, max error %.3g\n", (long long)res.checked, (long long)res.skipped, res.max_abs_err);
-    arena_free(a);
+    hg_arena_free(a);
     hg_params_free(p);
 }
 
@@ -411,14 +411,14 @@ static void test_bad_input(void **state) {
     hg_ctx *c = OK_PTR(hg_ctx_new(0, 0));
     c->training = false;
     hg_unet_out o;
-    tensor *x = OK_PTR(tensor_zeros(c->step, HG_F32, HG_SHAPE(1, 1, 16, 20, 16)));
+    hg_tensor *x = OK_PTR(hg_tensor_zeros(c->step, HG_F32, HG_SHAPE(1, 1, 16, 20, 16)));
     assert_int_equal(hg_unet_forward(c, &f.m, x, NULL, &o), -1);
     assert_non_null(strstr(hg_error(), "multiples of 16"));
-    x = OK_PTR(tensor_zeros(c->step, HG_F32, HG_SHAPE(1, 2, 16, 16, 16)));
+    x = OK_PTR(hg_tensor_zeros(c->step, HG_F32, HG_SHAPE(1, 2, 16, 16, 16)));
     assert_int_equal(hg_unet_infer(c, &f.m, x, false, &o), -1);
     assert_non_null(strstr(hg_error(), "expected (N, 1, D, H, W)"));
     assert_true(c->grad_enabled); /* flags restored on failure too */
-    x = OK_PTR(tensor_zeros(c->step, HG_F64, HG_SHAPE(1, 1, 16, 16, 16)));
+    x = OK_PTR(hg_tensor_zeros(c->step, HG_F64, HG_SHAPE(1, 1, 16, 16, 16)));
     assert_int_equal(hg_unet_forward(c, &f.m, x, NULL, &o), -1);
     assert_non_null(strstr(hg_error(), "input is float64, weights are float32"));
     assert_int_equal(hg_unet_forward(c, &f.m, NULL, NULL, &o), -1);
@@ -428,8 +428,8 @@ static void test_bad_input(void **state) {
     assert_int_equal(hg_unet_init(&m, f.p, "x.", bad, NULL), -1);
     assert_non_null(strstr(hg_error(), "base width 0"));
     /* A batch of two runs each sample on its own (instance norm per sample). */
-    tensor *one = load_npy(c->step, FIXTURES "unet_x.npy", HG_F32);
-    tensor *two = OK_PTR(tensor_new(c->step, HG_F32, HG_SHAPE(2, 1, 32, 32, 32)));
+    hg_tensor *one = load_npy(c->step, FIXTURES "unet_x.npy", HG_F32);
+    hg_tensor *two = OK_PTR(hg_tensor_new(c->step, HG_F32, HG_SHAPE(2, 1, 32, 32, 32)));
     memcpy(two->data, one->data, (size_t)one->numel * 4);
     for (int64_t i = 0; i < one->numel; i++) ((float *)two->data)[one->numel + i] = 1 - ((float *)one->data)[i];
     OK_INT(hg_unet_infer(c, &f.m, two, false, &o));

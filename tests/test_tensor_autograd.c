@@ -9,7 +9,7 @@ typedef enum { RULE_RIGHT, RULE_SIGN, RULE_MISSING_TERM, RULE_OFF_1PCT } rule_ki
 static rule_kind planted = RULE_RIGHT;
 
 static void cube_backward(hg_ctx *c, hg_node *n) {
-    tensor *x = n->in[0], *gx = hg_grad(c, x);
+    hg_tensor *x = n->in[0], *gx = hg_grad(c, x);
     const double *xd = x->data, *gy = n->out->grad->data;
     double *g = gx->data;
     for (int64_t i = 0; i < x->numel; i++) {
@@ -24,31 +24,31 @@ static void cube_backward(hg_ctx *c, hg_node *n) {
     }
 }
 
-static tensor *cube(hg_ctx *c, tensor *x) {
-    tensor *y = hg_out(c, x->dtype, x->ndim, x->shape);
+static hg_tensor *cube(hg_ctx *c, hg_tensor *x) {
+    hg_tensor *y = hg_out(c, x->dtype, x->ndim, x->shape);
     if (!y) return NULL;
     for (int64_t i = 0; i < x->numel; i++) {
-        double v = tensor_get(x, i);
-        tensor_set(y, i, v * v * v);
+        double v = hg_tensor_get(x, i);
+        hg_tensor_set(y, i, v * v * v);
     }
     return hg_record_custom(c, "cube", cube_backward, y, 1, &x, NULL);
 }
 
-static tensor *f_cube(hg_ctx *c, tensor *const *in, void *user) { return cube(c, in[0]); }
+static hg_tensor *f_cube(hg_ctx *c, hg_tensor *const *in, void *user) { return cube(c, in[0]); }
 
 static void test_gradcheck_accepts_right_rule(void **state) {
-    arena *a = OK_PTR(arena_new("t", 1 << 20));
+    hg_arena *a = OK_PTR(hg_arena_new("t", 1 << 20));
     hg_rng r; hg_rng_seed(&r, 1);
-    tensor *x = rand_tensor(a, &r, HG_F64, HG_SHAPE(3, 4), -2, 2);
+    hg_tensor *x = rand_tensor(a, &r, HG_F64, HG_SHAPE(3, 4), -2, 2);
     planted = RULE_RIGHT;
     GRADCHECK(f_cube, 1, &x, NULL, NULL);
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 static void test_gradcheck_catches_planted_errors(void **state) {
-    arena *a = OK_PTR(arena_new("t", 1 << 20));
+    hg_arena *a = OK_PTR(hg_arena_new("t", 1 << 20));
     hg_rng r; hg_rng_seed(&r, 2);
-    tensor *x = rand_tensor(a, &r, HG_F64, HG_SHAPE(5), 0.5, 2);
+    hg_tensor *x = rand_tensor(a, &r, HG_F64, HG_SHAPE(5), 0.5, 2);
     rule_kind kinds[] = {RULE_SIGN, RULE_MISSING_TERM, RULE_OFF_1PCT};
     for (size_t k = 0; k < 3; k++) {
         planted = kinds[k];
@@ -58,78 +58,78 @@ static void test_gradcheck_catches_planted_errors(void **state) {
         assert_non_null(strstr(hg_error(), "analytic"));
     }
     planted = RULE_RIGHT;
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 static void test_gradcheck_rejects_float32(void **state) {
-    arena *a = OK_PTR(arena_new("t", 1 << 20));
-    tensor *x = OK_PTR(tensor_zeros(a, HG_F32, HG_SHAPE(2)));
+    hg_arena *a = OK_PTR(hg_arena_new("t", 1 << 20));
+    hg_tensor *x = OK_PTR(hg_tensor_zeros(a, HG_F32, HG_SHAPE(2)));
     assert_int_equal(hg_gradcheck(f_cube, 1, &x, NULL, NULL, NULL), -1);
     assert_non_null(strstr(hg_error(), "float64"));
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 /* A kink: |x| at 0 is skipped by the kink filter instead of failing. */
 static void abs_backward(hg_ctx *c, hg_node *n) {
-    tensor *x = n->in[0], *gx = hg_grad(c, x);
+    hg_tensor *x = n->in[0], *gx = hg_grad(c, x);
     for (int64_t i = 0; i < x->numel; i++) {
-        double v = tensor_get(x, i);
-        ((double *)gx->data)[i] += (v >= 0 ? 1 : -1) * tensor_get(n->out->grad, i); /* 1 at the kink */
+        double v = hg_tensor_get(x, i);
+        ((double *)gx->data)[i] += (v >= 0 ? 1 : -1) * hg_tensor_get(n->out->grad, i); /* 1 at the kink */
     }
 }
-static tensor *f_abs(hg_ctx *c, tensor *const *in, void *user) {
-    tensor *x = in[0], *y = hg_out(c, HG_F64, x->ndim, x->shape);
-    for (int64_t i = 0; i < x->numel; i++) tensor_set(y, i, fabs(tensor_get(x, i)));
+static hg_tensor *f_abs(hg_ctx *c, hg_tensor *const *in, void *user) {
+    hg_tensor *x = in[0], *y = hg_out(c, HG_F64, x->ndim, x->shape);
+    for (int64_t i = 0; i < x->numel; i++) hg_tensor_set(y, i, fabs(hg_tensor_get(x, i)));
     return hg_record_custom(c, "abs", abs_backward, y, 1, &x, NULL);
 }
 static void test_gradcheck_kink_filter(void **state) {
-    arena *a = OK_PTR(arena_new("t", 1 << 20));
-    tensor *x = OK_PTR(tensor_from(a, HG_F64, HG_SHAPE(3), (double[]){-1, 0, 2}));
+    hg_arena *a = OK_PTR(hg_arena_new("t", 1 << 20));
+    hg_tensor *x = OK_PTR(hg_tensor_from(a, HG_F64, HG_SHAPE(3), (double[]){-1, 0, 2}));
     hg_gc_result res;
     assert_int_equal(hg_gradcheck(f_abs, 1, &x, NULL, NULL, &res), 1); /* numeric 0 vs analytic 1 */
     hg_gc_opts o = {.kink = 1e-3};
     assert_int_equal(hg_gradcheck(f_abs, 1, &x, NULL, &o, &res), 0);
     assert_int_equal(res.skipped, 1);
     assert_int_equal(res.checked, 2);
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 static void test_arena_high_water_and_reset(void **state) {
-    arena *a = OK_PTR(arena_new("t", 1 << 20));
-    void *p = OK_PTR(arena_alloc(a, 1000));
+    hg_arena *a = OK_PTR(hg_arena_new("t", 1 << 20));
+    void *p = OK_PTR(hg_arena_alloc(a, 1000));
     assert_int_equal((uintptr_t)p % 64, 0);
-    size_t m = arena_mark(a);
-    OK_PTR(arena_alloc(a, 5000));
+    size_t m = hg_arena_mark(a);
+    OK_PTR(hg_arena_alloc(a, 5000));
     size_t hw = a->high_water;
-    arena_release(a, m);
+    hg_arena_release(a, m);
     assert_int_equal(a->used, m);
-    OK_PTR(arena_alloc(a, 5000));
+    OK_PTR(hg_arena_alloc(a, 5000));
     assert_int_equal(a->high_water, hw); /* same allocations, same peak */
-    arena_reset(a);
+    hg_arena_reset(a);
     assert_int_equal(a->used, 0);
-    assert_null(arena_alloc(a, 2 << 20)); /* over the reservation: an error, not a crash */
+    assert_null(hg_arena_alloc(a, 2 << 20)); /* over the reservation: an error, not a crash */
     assert_non_null(strstr(hg_error(), "reservation"));
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 static void test_tensor_errors(void **state) {
-    arena *a = OK_PTR(arena_new("t", 1 << 20));
-    assert_null(tensor_new(a, HG_F32, 7, (int64_t[]){1, 1, 1, 1, 1, 1, 1}));
+    hg_arena *a = OK_PTR(hg_arena_new("t", 1 << 20));
+    assert_null(hg_tensor_new(a, HG_F32, 7, (int64_t[]){1, 1, 1, 1, 1, 1, 1}));
     assert_non_null(strstr(hg_error(), "at most 6"));
-    assert_null(tensor_new(a, HG_F32, 1, (int64_t[]){-3}));
+    assert_null(hg_tensor_new(a, HG_F32, 1, (int64_t[]){-3}));
     assert_non_null(strstr(hg_error(), "negative"));
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 /* Only inputs that require grad get one; a node is recorded only when some input needs it;
  * no-grad mode records nothing; a loss with more than one element is refused. */
 static void test_recording_rules(void **state) {
     hg_ctx *c = OK_PTR(hg_ctx_new(1 << 24, 1 << 24));
-    arena *a = OK_PTR(arena_new("p", 1 << 20));
-    tensor *x = OK_PTR(tensor_from(a, HG_F64, HG_SHAPE(2), (double[]){1, 2}));
-    tensor *k = OK_PTR(tensor_from(a, HG_F64, HG_SHAPE(2), (double[]){3, 4}));
-    OK_INT(tensor_requires_grad(a, x));
-    tensor *y = OK_PTR(cube(c, k));
+    hg_arena *a = OK_PTR(hg_arena_new("p", 1 << 20));
+    hg_tensor *x = OK_PTR(hg_tensor_from(a, HG_F64, HG_SHAPE(2), (double[]){1, 2}));
+    hg_tensor *k = OK_PTR(hg_tensor_from(a, HG_F64, HG_SHAPE(2), (double[]){3, 4}));
+    OK_INT(hg_tensor_requires_grad(a, x));
+    hg_tensor *y = OK_PTR(cube(c, k));
     assert_false(y->requires_grad);
     assert_int_equal(c->n_nodes, 0);
     hg_set_grad_enabled(c, false);
@@ -140,42 +140,42 @@ static void test_recording_rules(void **state) {
     assert_int_equal(c->n_nodes, 1);
     assert_int_equal(hg_backward(c, y), -1);
     assert_non_null(strstr(hg_error(), "one element"));
-    tensor *seed = OK_PTR(tensor_from(a, HG_F64, HG_SHAPE(2), (double[]){1, 1}));
+    hg_tensor *seed = OK_PTR(hg_tensor_from(a, HG_F64, HG_SHAPE(2), (double[]){1, 1}));
     OK_INT(hg_backward_with(c, y, seed));
-    assert_near(tensor_get(x->grad, 0), 3.0, 1e-12);
-    assert_near(tensor_get(x->grad, 1), 12.0, 1e-12);
+    assert_near(hg_tensor_get(x->grad, 0), 3.0, 1e-12);
+    assert_near(hg_tensor_get(x->grad, 1), 12.0, 1e-12);
     /* Gradients accumulate. */
     y = OK_PTR(cube(c, x));
     OK_INT(hg_backward_with(c, y, seed));
-    assert_near(tensor_get(x->grad, 1), 24.0, 1e-12);
-    tensor_zero_grad(x);
-    assert_near(tensor_get(x->grad, 1), 0.0, 0);
+    assert_near(hg_tensor_get(x->grad, 1), 24.0, 1e-12);
+    hg_tensor_zero_grad(x);
+    assert_near(hg_tensor_get(x->grad, 1), 0.0, 0);
     /* Detach cuts the graph. */
-    tensor *d = OK_PTR(hg_detach(c, x));
+    hg_tensor *d = OK_PTR(hg_detach(c, x));
     assert_false(d->requires_grad);
     assert_ptr_equal(d->data, x->data);
     hg_ctx_reset(c);
     assert_int_equal(c->n_nodes, 0);
     assert_null(c->tape);
     hg_ctx_free(c);
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 /* A rule that leaves a gradient of the wrong shape is caught after it runs. */
 static void bad_shape_backward(hg_ctx *c, hg_node *n) {
-    n->in[0]->grad = tensor_zeros(c->step, HG_F64, HG_SHAPE(3));
+    n->in[0]->grad = hg_tensor_zeros(c->step, HG_F64, HG_SHAPE(3));
 }
 static void test_gradient_shape_is_checked(void **state) {
     hg_ctx *c = OK_PTR(hg_ctx_new(1 << 24, 1 << 24));
-    arena *a = OK_PTR(arena_new("p", 1 << 20));
-    tensor *x = OK_PTR(tensor_zeros(a, HG_F64, HG_SHAPE(2)));
+    hg_arena *a = OK_PTR(hg_arena_new("p", 1 << 20));
+    hg_tensor *x = OK_PTR(hg_tensor_zeros(a, HG_F64, HG_SHAPE(2)));
     x->requires_grad = true; /* no buffer yet: the rule makes a wrong one */
-    tensor *y = OK_PTR(hg_out(c, HG_F64, HG_SHAPE(1)));
+    hg_tensor *y = OK_PTR(hg_out(c, HG_F64, HG_SHAPE(1)));
     y = OK_PTR(hg_record_custom(c, "bad", bad_shape_backward, y, 1, &x, NULL));
     assert_int_equal(hg_backward(c, y), -1);
     assert_non_null(strstr(hg_error(), "backward of bad: gradient of input 0 has shape (3)"));
     hg_ctx_free(c);
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 static void test_rng_reproducible(void **state) {

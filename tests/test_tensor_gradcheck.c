@@ -7,16 +7,16 @@
  * samples points with a generator that keeps running), or the same draw on every call. */
 typedef struct noisy { hg_rng rng; bool reseed; double amplitude; } noisy;
 
-static tensor *f_noisy(hg_ctx *c, tensor *const *in, void *user) {
+static hg_tensor *f_noisy(hg_ctx *c, hg_tensor *const *in, void *user) {
     noisy *n = user;
     if (n->reseed) hg_rng_seed(&n->rng, 7);
-    tensor *s = hg_sum(c, hg_mul(c, in[0], in[0]));
+    hg_tensor *s = hg_sum(c, hg_mul(c, in[0], in[0]));
     return hg_add_scalar(c, s, n->amplitude * hg_rng_uniform(&n->rng));
 }
 
 static void test_nondeterministic_refused(void **state) {
-    arena *a = OK_PTR(arena_new("t", 1 << 20));
-    tensor *x = OK_PTR(tensor_from(a, HG_F64, HG_SHAPE(4), (double[]){0.5, -1, 2, 0.25}));
+    hg_arena *a = OK_PTR(hg_arena_new("t", 1 << 20));
+    hg_tensor *x = OK_PTR(hg_tensor_from(a, HG_F64, HG_SHAPE(4), (double[]){0.5, -1, 2, 0.25}));
     noisy n = {.amplitude = 1e-3};
     hg_rng_seed(&n.rng, 1);
     hg_gc_opts o = {.kink = 1e-2};
@@ -36,11 +36,11 @@ static void test_nondeterministic_refused(void **state) {
     n.reseed = false;
     n.amplitude = 1e-16;
     assert_int_equal(hg_gradcheck(f_noisy, 1, &x, &n, NULL, &res), 0);
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 /* Run hg_gradcheck with stderr captured into buf. */
-static int gradcheck_capturing(hg_gc_fn f, tensor *x, const hg_gc_opts *o, hg_gc_result *res,
+static int gradcheck_capturing(hg_gc_fn f, hg_tensor *x, const hg_gc_opts *o, hg_gc_result *res,
                                char *buf, size_t n) {
     char path[64];
     snprintf(path, sizeof path, "/tmp/hg_gradcheck_%d.err", (int)getpid());
@@ -62,15 +62,15 @@ static int gradcheck_capturing(hg_gc_fn f, tensor *x, const hg_gc_opts *o, hg_gc
 }
 
 /* |x| elementwise, built from the engine's ops (a kink at 0) */
-static tensor *f_abs(hg_ctx *c, tensor *const *in, void *user) { return hg_abs(c, in[0]); }
+static hg_tensor *f_abs(hg_ctx *c, hg_tensor *const *in, void *user) { return hg_abs(c, in[0]); }
 
 static void test_mostly_skipped_warns(void **state) {
-    arena *a = OK_PTR(arena_new("t", 1 << 20));
+    hg_arena *a = OK_PTR(hg_arena_new("t", 1 << 20));
     char err[512];
     hg_gc_opts o = {.kink = 1e-3};
     hg_gc_result res;
     /* 3 of 4 coordinates at the kink: skipped, and said so */
-    tensor *x = OK_PTR(tensor_from(a, HG_F64, HG_SHAPE(4), (double[]){0, 0, 1.5, 0}));
+    hg_tensor *x = OK_PTR(hg_tensor_from(a, HG_F64, HG_SHAPE(4), (double[]){0, 0, 1.5, 0}));
     assert_int_equal(gradcheck_capturing(f_abs, x, &o, &res, err, sizeof err), 0);
     assert_int_equal(res.skipped, 3);
     assert_int_equal(res.checked, 1);
@@ -78,11 +78,11 @@ static void test_mostly_skipped_warns(void **state) {
         fail_msg("stderr was '%s'", err);
     assert_non_null(strstr(err, "kinks"));
     /* 1 of 4: no warning */
-    x = OK_PTR(tensor_from(a, HG_F64, HG_SHAPE(4), (double[]){0, -2, 1.5, 3}));
+    x = OK_PTR(hg_tensor_from(a, HG_F64, HG_SHAPE(4), (double[]){0, -2, 1.5, 3}));
     assert_int_equal(gradcheck_capturing(f_abs, x, &o, &res, err, sizeof err), 0);
     assert_int_equal(res.skipped, 1);
     assert_string_equal(err, "");
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 int main(void) {

@@ -11,39 +11,39 @@
 #include "testutil.h"
 
 /* A float32 copy of a float64 tensor in arena a. */
-static inline tensor *to_f32(arena *a, const tensor *t) {
-    tensor *r = tensor_new(a, HG_F32, t->ndim, t->shape);
-    for (int64_t i = 0; i < t->numel; i++) tensor_set(r, i, tensor_get(t, i));
+static inline hg_tensor *to_f32(hg_arena *a, const hg_tensor *t) {
+    hg_tensor *r = hg_tensor_new(a, HG_F32, t->ndim, t->shape);
+    for (int64_t i = 0; i < t->numel; i++) hg_tensor_set(r, i, hg_tensor_get(t, i));
     return r;
 }
 
 /* |y32 - y64| <= rtol (|y64| + max|y64|): float32 rounding of inputs and arithmetic, measured
  * against the output's scale (sums of mixed signs can cancel). */
-static inline void check_f32_forward(const char *name, hg_gc_fn f, int n, tensor *const *in64,
+static inline void check_f32_forward(const char *name, hg_gc_fn f, int n, hg_tensor *const *in64,
                                      void *user, double rtol) {
     hg_ctx *c = hg_ctx_new(1 << 24, 1 << 24);
-    arena *a = arena_new("f32", 1 << 24);
-    tensor *in32[8];
+    hg_arena *a = hg_arena_new("f32", 1 << 24);
+    hg_tensor *in32[8];
     for (int i = 0; i < n; i++) in32[i] = to_f32(a, in64[i]);
-    tensor *y64 = f(c, in64, user);
+    hg_tensor *y64 = f(c, in64, user);
     if (!y64) fail_msg("%s: float64 forward failed: %s", name, hg_error());
-    tensor *y32 = f(c, in32, user);
+    hg_tensor *y32 = f(c, in32, user);
     if (!y32) fail_msg("%s: float32 forward failed: %s", name, hg_error());
     assert_int_equal(y32->dtype, HG_F32);
     assert_int_equal(y64->dtype, HG_F64);
-    assert_true(tensor_same_shape(y32, y64));
+    assert_true(hg_tensor_same_shape(y32, y64));
     double scale = 0;
-    for (int64_t i = 0; i < y64->numel; i++) scale = fmax(scale, fabs(tensor_get(y64, i)));
+    for (int64_t i = 0; i < y64->numel; i++) scale = fmax(scale, fabs(hg_tensor_get(y64, i)));
     for (int64_t i = 0; i < y64->numel; i++) {
-        double u = tensor_get(y32, i), v = tensor_get(y64, i);
+        double u = hg_tensor_get(y32, i), v = hg_tensor_get(y64, i);
         if (!(fabs(u - v) <= rtol * (fabs(v) + scale)))
             fail_msg("%s: float32 element %lld is %.9g, float64 %.9g", name, (long long)i, u, v);
     }
     hg_ctx_free(c);
-    arena_free(a);
+    hg_arena_free(a);
 }
 
-static inline void check_op_opts(const char *name, hg_gc_fn f, int n, tensor *const *in, void *user,
+static inline void check_op_opts(const char *name, hg_gc_fn f, int n, hg_tensor *const *in, void *user,
                                  const hg_gc_opts *opts) {
     hg_gc_result r;
     int s = hg_gradcheck(f, n, in, user, opts, &r);
@@ -56,7 +56,7 @@ static inline void check_op_opts(const char *name, hg_gc_fn f, int n, tensor *co
 /* Several ops on the same inputs checked as one function (their outputs flattened and
  * concatenated): one gradcheck instead of many, which matters under ASan where each gradcheck
  * costs ~0.5 s. If the joint check fails, each op is checked alone to name the culprit. */
-typedef tensor *(*which_fn)(hg_ctx *c, tensor *const *in, void *user, int which);
+typedef hg_tensor *(*which_fn)(hg_ctx *c, hg_tensor *const *in, void *user, int which);
 typedef struct op_group {
     which_fn f;
     void *user;
@@ -65,9 +65,9 @@ typedef struct op_group {
     int only;           /* -1: all ops; else index into ops */
 } op_group;
 
-static inline tensor *op_group_eval(hg_ctx *c, tensor *const *in, void *u) {
+static inline hg_tensor *op_group_eval(hg_ctx *c, hg_tensor *const *in, void *u) {
     const op_group *g = u;
-    tensor *parts[32];
+    hg_tensor *parts[32];
     int m = 0;
     for (int i = 0; i < g->n_ops && m < 32; i++) {
         if (g->only >= 0 && i != g->only) continue;
@@ -77,7 +77,7 @@ static inline tensor *op_group_eval(hg_ctx *c, tensor *const *in, void *u) {
 }
 
 static inline void check_ops(const char *name, which_fn f, void *user, int n_ops, const int *ops,
-                             const char *const *op_names, int n, tensor *const *in,
+                             const char *const *op_names, int n, hg_tensor *const *in,
                              const hg_gc_opts *opts) {
     op_group g = {f, user, n_ops, ops, -1};
     hg_gc_result r;
@@ -116,9 +116,9 @@ static inline void check_ops(const char *name, which_fn f, void *user, int n_ops
     } while (0)
 
 /* A fixture for one test: a context and an arena for inputs, seeded generator. */
-typedef struct fx { hg_ctx *c; arena *a; hg_rng r; } fx;
+typedef struct fx { hg_ctx *c; hg_arena *a; hg_rng r; } fx;
 static inline fx fx_new(uint64_t seed) {
-    fx f = {hg_ctx_new(1 << 24, 1 << 24), arena_new("inputs", 1 << 24), {{0}}};
+    fx f = {hg_ctx_new(1 << 24, 1 << 24), hg_arena_new("inputs", 1 << 24), {{0}}};
     assert_non_null(f.c);
     assert_non_null(f.a);
     hg_rng_seed(&f.r, seed);
@@ -126,7 +126,7 @@ static inline fx fx_new(uint64_t seed) {
 }
 static inline void fx_free(fx *f) {
     hg_ctx_free(f->c);
-    arena_free(f->a);
+    hg_arena_free(f->a);
 }
 /* A float64 input of the given shape, uniform in [lo, hi). */
 #define RAND(F, lo, hi, ...) rand_tensor((F)->a, &(F)->r, HG_F64, HG_SHAPE(__VA_ARGS__), (lo), (hi))

@@ -8,9 +8,9 @@
 
 #define FIX "tests/fixtures/tensor/"
 
-typedef struct mlp { hg_params *p; tensor *w1, *b1, *w2, *b2; } mlp;
+typedef struct mlp { hg_params *p; hg_tensor *w1, *b1, *w2, *b2; } mlp;
 
-static mlp mlp_new(hg_dtype dt, const tensor *init) {
+static mlp mlp_new(hg_dtype dt, const hg_tensor *init) {
     mlp m = {OK_PTR(hg_params_new(dt, 1 << 12)), NULL, NULL, NULL, NULL};
     m.w1 = OK_PTR(hg_param_new(m.p, "fc1.weight", HG_SHAPE(4, 8)));
     m.b1 = OK_PTR(hg_param_new(m.p, "fc1.bias", HG_SHAPE(8)));
@@ -18,16 +18,16 @@ static mlp mlp_new(hg_dtype dt, const tensor *init) {
     m.b2 = OK_PTR(hg_param_new(m.p, "fc2.bias", HG_SHAPE(2)));
     assert_int_equal(hg_params_count(m.p), init->numel);
     for (int64_t i = 0; i < init->numel; i++) {
-        if (dt == HG_F64) ((double *)m.p->data)[i] = tensor_get(init, i);
-        else ((float *)m.p->data)[i] = (float)tensor_get(init, i);
+        if (dt == HG_F64) ((double *)m.p->data)[i] = hg_tensor_get(init, i);
+        else ((float *)m.p->data)[i] = (float)hg_tensor_get(init, i);
     }
     return m;
 }
 
 /* mean((tanh(X W1 + b1) W2 + b2 - Y)^2) */
-static tensor *mlp_loss(hg_ctx *c, const mlp *m, tensor *x, tensor *y) {
-    tensor *h = hg_tanh(c, hg_add(c, hg_matmul(c, x, m->w1), m->b1));
-    tensor *d = hg_sub(c, hg_add(c, hg_matmul(c, h, m->w2), m->b2), y);
+static hg_tensor *mlp_loss(hg_ctx *c, const mlp *m, hg_tensor *x, hg_tensor *y) {
+    hg_tensor *h = hg_tanh(c, hg_add(c, hg_matmul(c, x, m->w1), m->b1));
+    hg_tensor *d = hg_sub(c, hg_add(c, hg_matmul(c, h, m->w2), m->b2), y);
     return hg_mean(c, hg_mul(c, d, d));
 }
 
@@ -41,14 +41,14 @@ typedef struct opt_case {
 } opt_case;
 
 static void run_case(const opt_case *oc) {
-    arena *a = OK_PTR(arena_new("fixtures", 1 << 22));
-    tensor *x = load_npy(a, FIX "opt_x.npy", HG_F64), *y = load_npy(a, FIX "opt_y.npy", HG_F64);
-    tensor *init = load_npy(a, FIX "opt_init.npy", HG_F64);
+    hg_arena *a = OK_PTR(hg_arena_new("fixtures", 1 << 22));
+    hg_tensor *x = load_npy(a, FIX "opt_x.npy", HG_F64), *y = load_npy(a, FIX "opt_y.npy", HG_F64);
+    hg_tensor *init = load_npy(a, FIX "opt_init.npy", HG_F64);
     char path[256];
     snprintf(path, sizeof path, FIX "opt_%s_params.npy", oc->name);
-    tensor *want = load_npy(a, path, HG_F64);
+    hg_tensor *want = load_npy(a, path, HG_F64);
     snprintf(path, sizeof path, FIX "opt_%s_losses.npy", oc->name);
-    tensor *losses = load_npy(a, path, HG_F64);
+    hg_tensor *losses = load_npy(a, path, HG_F64);
     mlp m = mlp_new(HG_F64, init);
     if (oc->frozen) assert_int_equal(hg_params_freeze(m.p, oc->frozen, true), 1);
     hg_adam *adam = NULL;
@@ -66,15 +66,15 @@ static void run_case(const opt_case *oc) {
     hg_ctx *c = OK_PTR(hg_ctx_new(1 << 24, 1 << 24));
     for (int step = 0; step < 20; step++) {
         hg_params_zero_grad(m.p);
-        tensor *loss = OK_PTR(mlp_loss(c, &m, x, y));
-        assert_near(tensor_item(loss), tensor_get(losses, step), 1e-9 * tensor_get(losses, step));
+        hg_tensor *loss = OK_PTR(mlp_loss(c, &m, x, y));
+        assert_near(hg_tensor_item(loss), hg_tensor_get(losses, step), 1e-9 * hg_tensor_get(losses, step));
         OK_INT(hg_backward(c, loss));
         OK_INT(adam ? hg_adam_step(adam) : hg_sgd_step(sgd));
         hg_ctx_reset(c);
     }
-    tensor *got = OK_PTR(tensor_wrap(a, HG_F64, HG_SHAPE(m.p->numel), m.p->data));
+    hg_tensor *got = OK_PTR(hg_tensor_wrap(a, HG_F64, HG_SHAPE(m.p->numel), m.p->data));
     for (int64_t i = 0; i < want->numel; i++) {
-        double g = tensor_get(got, i), w = tensor_get(want, i);
+        double g = hg_tensor_get(got, i), w = hg_tensor_get(want, i);
         if (!(fabs(g - w) <= 1e-9 * fabs(w) + 1e-12))
             fail_msg("%s: parameter element %lld is %.17g, torch %.17g", oc->name, (long long)i, g, w);
     }
@@ -82,13 +82,13 @@ static void run_case(const opt_case *oc) {
     if (oc->frozen) {
         const hg_param *fp = hg_params_find(m.p, oc->frozen);
         for (int64_t i = 0; i < fp->value->numel; i++)
-            assert_near(tensor_get(fp->value, i), tensor_get(init, fp->offset + i), 0);
+            assert_near(hg_tensor_get(fp->value, i), hg_tensor_get(init, fp->offset + i), 0);
     }
     hg_ctx_free(c);
     hg_adam_free(adam);
     hg_sgd_free(sgd);
     hg_params_free(m.p);
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 static void test_adam_matches_torch(void **state) {
@@ -110,14 +110,14 @@ static void test_sgd_matches_torch(void **state) {
  * lr * g / (|g| + eps) (bias correction cancels), i.e. by about lr against the gradient sign. */
 static void test_adam_first_step_float32(void **state) {
     hg_params *p = OK_PTR(hg_params_new(HG_F32, 64));
-    tensor *w = OK_PTR(hg_param_new(p, "w", HG_SHAPE(3)));
+    hg_tensor *w = OK_PTR(hg_param_new(p, "w", HG_SHAPE(3)));
     float *g = w->grad->data;
     g[0] = 2; g[1] = -0.5f; g[2] = 0;
     hg_adam *o = OK_PTR(hg_adam_new(p, 0.1));
     OK_INT(hg_adam_step(o));
-    assert_near(tensor_get(w, 0), -0.1 * 2 / (2 + 1e-8), 1e-7);
-    assert_near(tensor_get(w, 1), 0.1 * 0.5 / (0.5 + 1e-8), 1e-7);
-    assert_near(tensor_get(w, 2), 0, 0);
+    assert_near(hg_tensor_get(w, 0), -0.1 * 2 / (2 + 1e-8), 1e-7);
+    assert_near(hg_tensor_get(w, 1), 0.1 * 0.5 / (0.5 + 1e-8), 1e-7);
+    assert_near(hg_tensor_get(w, 2), 0, 0);
     assert_int_equal(o->step, 1);
     hg_adam_free(o);
     hg_params_free(p);
@@ -127,8 +127,8 @@ static void test_adam_first_step_float32(void **state) {
  * step count included). A frozen parameter's NaN gradient is not read. */
 static void test_nonfinite_gradients(void **state) {
     hg_params *p = OK_PTR(hg_params_new(HG_F64, 64));
-    tensor *a = OK_PTR(hg_param_new(p, "enc.a", HG_SHAPE(2)));
-    tensor *b = OK_PTR(hg_param_new(p, "dec.b", HG_SHAPE(2)));
+    hg_tensor *a = OK_PTR(hg_param_new(p, "enc.a", HG_SHAPE(2)));
+    hg_tensor *b = OK_PTR(hg_param_new(p, "dec.b", HG_SHAPE(2)));
     double *g = p->grad;
     g[0] = 1; g[1] = 1; g[2] = 1; g[3] = NAN;
     hg_adam *adam = OK_PTR(hg_adam_new(p, 0.1));
@@ -144,11 +144,11 @@ static void test_nonfinite_gradients(void **state) {
     /* freeze the bad one: the others train */
     assert_int_equal(hg_params_freeze(p, "dec.", true), 1);
     OK_INT(hg_sgd_step(sgd));
-    assert_near(tensor_get(a, 0), -0.1, 1e-15);
-    assert_near(tensor_get(b, 0), 0, 0);
+    assert_near(hg_tensor_get(a, 0), -0.1, 1e-15);
+    assert_near(hg_tensor_get(b, 0), 0, 0);
     OK_INT(hg_adam_step(adam));
-    assert_near(tensor_get(a, 1), -0.2, 1e-8);
-    assert_near(tensor_get(b, 1), 0, 0);
+    assert_near(hg_tensor_get(a, 1), -0.2, 1e-8);
+    assert_near(hg_tensor_get(b, 1), 0, 0);
     hg_adam_free(adam);
     hg_sgd_free(sgd);
     hg_params_free(p);

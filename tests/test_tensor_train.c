@@ -5,7 +5,7 @@
 #include "test_tensor_ops.h"
 #include "tensor/optim.h"
 
-typedef struct net { hg_params *p; tensor *w1, *b1, *w2, *b2; } net;
+typedef struct net { hg_params *p; hg_tensor *w1, *b1, *w2, *b2; } net;
 
 /* 2 -> hidden -> 1, weights normal / sqrt(fan_in), biases 0. */
 static net net_new(hg_dtype dt, int hidden, hg_rng *r) {
@@ -14,25 +14,25 @@ static net net_new(hg_dtype dt, int hidden, hg_rng *r) {
     n.b1 = OK_PTR(hg_param_new(n.p, "fc1.bias", HG_SHAPE(hidden)));
     n.w2 = OK_PTR(hg_param_new(n.p, "fc2.weight", HG_SHAPE(hidden, 1)));
     n.b2 = OK_PTR(hg_param_new(n.p, "fc2.bias", HG_SHAPE(1)));
-    tensor_normal(n.w1, r, 0, 1 / sqrt(2.0));
-    tensor_normal(n.w2, r, 0, 1 / sqrt((double)hidden));
+    hg_tensor_normal(n.w1, r, 0, 1 / sqrt(2.0));
+    hg_tensor_normal(n.w2, r, 0, 1 / sqrt((double)hidden));
     return n;
 }
 
 /* mean((fc2(tanh(fc1(x))) - y)^2) */
-static tensor *net_loss(hg_ctx *c, const net *n, tensor *x, tensor *y) {
-    tensor *h = hg_tanh(c, hg_add(c, hg_matmul(c, x, n->w1), n->b1));
-    tensor *d = hg_sub(c, hg_add(c, hg_matmul(c, h, n->w2), n->b2), y);
+static hg_tensor *net_loss(hg_ctx *c, const net *n, hg_tensor *x, hg_tensor *y) {
+    hg_tensor *h = hg_tanh(c, hg_add(c, hg_matmul(c, x, n->w1), n->b1));
+    hg_tensor *d = hg_sub(c, hg_add(c, hg_matmul(c, h, n->w2), n->b2), y);
     return hg_mean(c, hg_mul(c, d, d));
 }
 
 /* x uniform in [-1, 1]^2, y = sin(2 x0) cos(x1) + x0 x1 */
-static void make_data(arena *a, hg_rng *r, hg_dtype dt, int64_t batch, tensor **x, tensor **y) {
+static void make_data(hg_arena *a, hg_rng *r, hg_dtype dt, int64_t batch, hg_tensor **x, hg_tensor **y) {
     *x = rand_tensor(a, r, dt, HG_SHAPE(batch, 2), -1, 1);
-    *y = OK_PTR(tensor_new(a, dt, HG_SHAPE(batch, 1)));
+    *y = OK_PTR(hg_tensor_new(a, dt, HG_SHAPE(batch, 1)));
     for (int64_t i = 0; i < batch; i++) {
-        double x0 = tensor_get(*x, 2 * i), x1 = tensor_get(*x, 2 * i + 1);
-        tensor_set(*y, i, sin(2 * x0) * cos(x1) + x0 * x1);
+        double x0 = hg_tensor_get(*x, 2 * i), x1 = hg_tensor_get(*x, 2 * i + 1);
+        hg_tensor_set(*y, i, sin(2 * x0) * cos(x1) + x0 * x1);
     }
 }
 
@@ -40,8 +40,8 @@ static void make_data(arena *a, hg_rng *r, hg_dtype dt, int64_t batch, tensor **
 static double train(bool use_adam, int steps) {
     hg_rng r;
     hg_rng_seed(&r, 7);
-    arena *a = OK_PTR(arena_new("data", 1 << 20));
-    tensor *x, *y;
+    hg_arena *a = OK_PTR(hg_arena_new("data", 1 << 20));
+    hg_tensor *x, *y;
     make_data(a, &r, HG_F32, 128, &x, &y);
     net n = net_new(HG_F32, 32, &r);
     hg_adam *adam = use_adam ? OK_PTR(hg_adam_new(n.p, 0.01)) : NULL;
@@ -50,8 +50,8 @@ static double train(bool use_adam, int steps) {
     double first = 0, last = 0;
     for (int s = 0; s < steps; s++) {
         hg_params_zero_grad(n.p);
-        tensor *loss = OK_PTR(net_loss(c, &n, x, y));
-        last = tensor_item(loss);
+        hg_tensor *loss = OK_PTR(net_loss(c, &n, x, y));
+        last = hg_tensor_item(loss);
         if (s == 0) first = last;
         OK_INT(hg_backward(c, loss));
         OK_INT(adam ? hg_adam_step(adam) : hg_sgd_step(sgd));
@@ -61,7 +61,7 @@ static double train(bool use_adam, int steps) {
     hg_adam_free(adam);
     hg_sgd_free(sgd);
     hg_params_free(n.p);
-    arena_free(a);
+    hg_arena_free(a);
     print_message("%s: loss %.4g -> %.4g (%.0fx)\n", use_adam ? "adam" : "sgd+momentum", first, last, first / last);
     return first / last;
 }
@@ -72,8 +72,8 @@ static void test_mlp_learns_with_sgd_momentum(void **state) { assert_true(train(
 static void test_constant_memory(void **state) {
     hg_rng r;
     hg_rng_seed(&r, 11);
-    arena *a = OK_PTR(arena_new("data", 1 << 20));
-    tensor *x, *y;
+    hg_arena *a = OK_PTR(hg_arena_new("data", 1 << 20));
+    hg_tensor *x, *y;
     make_data(a, &r, HG_F32, 32, &x, &y);
     net n = net_new(HG_F32, 16, &r);
     hg_adam *adam = OK_PTR(hg_adam_new(n.p, 0.01));
@@ -83,7 +83,7 @@ static void test_constant_memory(void **state) {
     void *m10 = NULL, *data10 = NULL;
     for (int s = 1; s <= 10000; s++) {
         hg_params_zero_grad(n.p);
-        tensor *loss = OK_PTR(net_loss(c, &n, x, y));
+        hg_tensor *loss = OK_PTR(net_loss(c, &n, x, y));
         OK_INT(hg_backward(c, loss));
         OK_INT(hg_adam_step(adam));
         assert_true(c->step->used > 0); /* the step really allocated in the arena */
@@ -109,7 +109,7 @@ static void test_constant_memory(void **state) {
     hg_ctx_free(c);
     hg_adam_free(adam);
     hg_params_free(n.p);
-    arena_free(a);
+    hg_arena_free(a);
 }
 
 int main(void) {

@@ -46,13 +46,13 @@
     } while (0)
 
 /* Element-wise |a - b| <= atol + rtol |b|, reporting the first offender. */
-static inline void assert_close_arrays(const char *what, int64_t n, const tensor *a,
-                                       const tensor *b, double rtol, double atol) {
+static inline void assert_close_arrays(const char *what, int64_t n, const hg_tensor *a,
+                                       const hg_tensor *b, double rtol, double atol) {
     if (a->numel != n || b->numel != n)
         fail_msg("%s: sizes %lld and %lld, expected %lld", what, (long long)a->numel,
                  (long long)b->numel, (long long)n);
     for (int64_t i = 0; i < n; i++) {
-        double x = tensor_get(a, i), y = tensor_get(b, i);
+        double x = hg_tensor_get(a, i), y = hg_tensor_get(b, i);
         if (!(fabs(x - y) <= atol + rtol * fabs(y)))
             fail_msg("%s: element %lld is %.9g, expected %.9g", what, (long long)i, x, y);
     }
@@ -60,17 +60,17 @@ static inline void assert_close_arrays(const char *what, int64_t n, const tensor
 #define assert_close(a, b, rtol, atol) assert_close_arrays(#a, (b)->numel, (a), (b), (rtol), (atol))
 
 /* Random tensor in [lo, hi) in arena `a`. */
-static inline tensor *rand_tensor(arena *a, hg_rng *r, hg_dtype dt, int ndim, const int64_t *shape,
-                                  double lo, double hi) {
-    tensor *t = tensor_new(a, dt, ndim, shape);
-    if (t) tensor_uniform(t, r, lo, hi);
+static inline hg_tensor *rand_tensor(hg_arena *a, hg_rng *r, hg_dtype dt, int ndim, const int64_t *shape,
+                                     double lo, double hi) {
+    hg_tensor *t = hg_tensor_new(a, dt, ndim, shape);
+    if (t) hg_tensor_uniform(t, r, lo, hi);
     return t;
 }
 
 /* Read a NumPy .npy file (little-endian float32, float64 or int64, C order, version 1/2)
  * into a tensor of dtype `as` (int64 data is converted). Returns NULL and fails the test on
  * any problem. Fixtures are written by the scripts in tests/fixtures/ with /usr/bin/python3. */
-static inline tensor *load_npy(arena *a, const char *path, hg_dtype as) {
+static inline hg_tensor *load_npy(hg_arena *a, const char *path, hg_dtype as) {
     FILE *f = fopen(path, "rb");
     if (!f) { fail_msg("fixture %s: cannot open", path); return NULL; }
     unsigned char magic[8];
@@ -99,7 +99,7 @@ static inline tensor *load_npy(arena *a, const char *path, hg_dtype as) {
         p = end;
     }
     free(h);
-    tensor *t = tensor_new(a, as, nd, shape);
+    hg_tensor *t = hg_tensor_new(a, as, nd, shape);
     size_t es = (size_t)(src < 0 ? -src : src);
     unsigned char *buf = malloc(es * (size_t)(t->numel ? t->numel : 1));
     if (fread(buf, es, (size_t)t->numel, f) != (size_t)t->numel) {
@@ -111,7 +111,7 @@ static inline tensor *load_npy(arena *a, const char *path, hg_dtype as) {
         if (src == 4) { float x; memcpy(&x, buf + 4 * i, 4); v = x; }
         else if (src == 8) memcpy(&v, buf + 8 * i, 8);
         else { int64_t x; memcpy(&x, buf + 8 * i, 8); v = (double)x; }
-        tensor_set(t, i, v);
+        hg_tensor_set(t, i, v);
     }
     free(buf);
     return t;
@@ -123,27 +123,27 @@ static inline tensor *load_npy(arena *a, const char *path, hg_dtype as) {
  * gradients are set up and reset here. */
 #include <omp.h>
 typedef struct thread_run { int64_t n; unsigned char *bytes; } thread_run;
-static inline thread_run thread_run_once(hg_gc_fn f, int n_in, tensor *const *in, void *user) {
+static inline thread_run thread_run_once(hg_gc_fn f, int n_in, hg_tensor *const *in, void *user) {
     hg_ctx *c = hg_ctx_new(1 << 28, 1 << 28);
     if (!c) fail_msg("context: %s", hg_error());
     for (int i = 0; i < n_in; i++) {
         in[i]->requires_grad = true;
-        if (!in[i]->grad && !(in[i]->grad = tensor_like(c->step, in[i]))) fail_msg("%s", hg_error());
-        tensor_zero_grad(in[i]);
+        if (!in[i]->grad && !(in[i]->grad = hg_tensor_like(c->step, in[i]))) fail_msg("%s", hg_error());
+        hg_tensor_zero_grad(in[i]);
     }
-    tensor *out = f(c, in, user);
+    hg_tensor *out = f(c, in, user);
     if (!out) fail_msg("f: %s", hg_error());
-    tensor *w = tensor_new(c->step, out->dtype, out->ndim, out->shape);
+    hg_tensor *w = hg_tensor_new(c->step, out->dtype, out->ndim, out->shape);
     hg_rng r;
     hg_rng_seed(&r, 99);
-    tensor_uniform(w, &r, -1, 1);
+    hg_tensor_uniform(w, &r, -1, 1);
     if (hg_backward_with(c, out, w)) fail_msg("backward: %s", hg_error());
     thread_run run = {0, NULL};
     for (int i = -1; i < n_in; i++) run.n += (i < 0 ? out : in[i]->grad)->numel * (int64_t)hg_dtype_size(out->dtype);
     run.bytes = malloc((size_t)run.n);
     int64_t at = 0;
     for (int i = -1; i < n_in; i++) {
-        const tensor *t = i < 0 ? out : in[i]->grad;
+        const hg_tensor *t = i < 0 ? out : in[i]->grad;
         size_t b = (size_t)t->numel * hg_dtype_size(t->dtype);
         memcpy(run.bytes + at, t->data, b);
         at += (int64_t)b;
@@ -152,7 +152,7 @@ static inline thread_run thread_run_once(hg_gc_fn f, int n_in, tensor *const *in
     hg_ctx_free(c);
     return run;
 }
-static inline void assert_thread_invariant(const char *what, hg_gc_fn f, int n_in, tensor *const *in,
+static inline void assert_thread_invariant(const char *what, hg_gc_fn f, int n_in, hg_tensor *const *in,
                                            void *user) {
     const int saved = omp_get_max_threads();
     omp_set_num_threads(1);

@@ -113,12 +113,12 @@ char *valve_eval_report(const char *const *labels, int n_models, const valve_cas
 }
 
 /* The undeformed template in the image's world frame (the "template" model). */
-static mesh *template_prediction(const valve_templates *t, const volume *img) {
-    mesh *m = mesh_clone(t->closed);
+static hg_mesh *template_prediction(const valve_templates *t, const hg_volume *img) {
+    hg_mesh *m = hg_mesh_clone(t->closed);
     if (!m) return NULL;
     for (int64_t i = 0; i < m->n_nodes; i++) {
-        double ijk[3] = {tensor_get(t->x0_vox, 3 * i), tensor_get(t->x0_vox, 3 * i + 1), tensor_get(t->x0_vox, 3 * i + 2)};
-        volume_voxel_to_world(img, ijk, m->nodes + 3 * i);
+        double ijk[3] = {hg_tensor_get(t->x0_vox, 3 * i), hg_tensor_get(t->x0_vox, 3 * i + 1), hg_tensor_get(t->x0_vox, 3 * i + 2)};
+        hg_volume_voxel_to_world(img, ijk, m->nodes + 3 * i);
     }
     return m;
 }
@@ -213,7 +213,7 @@ int cmd_eval(int argc, char **argv) {
         double secs = 0;
         for (int i = 0; i < ds.n && cm[m]; i++) {
             double s = 0;
-            mesh *pred = is_template ? template_prediction(t, ds.cases[i].image)
+            hg_mesh *pred = is_template ? template_prediction(t, ds.cases[i].image)
                                      : valve_run_predict(&run, c, ds.cases[i].image, ds.cases[i].name, &s);
             secs += s;
             uint64_t seed = valve_seed(7, 5, (uint64_t)i);   /* the same points for raw and written */
@@ -227,7 +227,7 @@ int cmd_eval(int argc, char **argv) {
                 cd_raw[m][i] = per_case(&cm_raw[m][i], M_CD);
                 cd_written[m][i] = per_case(&cm[m][i], M_CD);
             }
-            mesh_free(pred);
+            hg_mesh_free(pred);
             if (bad) {
                 valve_run_free(&run);
                 valve_templates_free(&ref);

@@ -75,13 +75,13 @@ valve_fea_stress valve_fea_stress_of(const char *name, const double *s1, const i
         r.count++;
     }
     if (r.count) r.mean = sum / (double)r.count;
-    r.p99 = fea_percentile(s1, ids, n, 99.0);
+    r.p99 = hg_fea_percentile(s1, ids, n, 99.0);
     return r;
 }
 
-static void print_report(FILE *f, const char *src, const mesh *m, const valve_fea_params *fp,
-                         const fea_mesh_check *chk, const fea_sta *sta, double period,
-                         const fea_run_result *run, const valve_fea_stress *rows, int n_rows) {
+static void print_report(FILE *f, const char *src, const hg_mesh *m, const valve_fea_params *fp,
+                         const hg_fea_mesh_check *chk, const hg_fea_sta *sta, double period,
+                         const hg_fea_run_result *run, const valve_fea_stress *rows, int n_rows) {
     fprintf(f, "mesh: %s: %lld nodes, %lld elements (%s)\n", src, (long long)m->n_nodes,
             (long long)m->n_elems, fp->elem_name);
     if (fp->friction > 0)
@@ -102,22 +102,22 @@ static void print_report(FILE *f, const char *src, const mesh *m, const valve_fe
 
 /* The mesh pre-check and the deck of m's closure analysis at `deck` (m gains the FE
  * surfaces); *chk and *model get what the report needs. 0, or -1 with hg_error set. */
-static int write_deck(mesh *m, const valve_fea_params *fp, const char *deck, fea_mesh_check *chk,
+static int write_deck(hg_mesh *m, const valve_fea_params *fp, const char *deck, hg_fea_mesh_check *chk,
                       valve_fea_model *model) {
-    if (fea_check_mesh(m, 0.2, chk)) return hg_fail("refused: %s", hg_error());
+    if (hg_fea_check_mesh(m, 0.2, chk)) return hg_fail("refused: %s", hg_error());
     if (valve_fea_prepare(m, fp, model)) return -1;
-    return fea_write_deck(m, &model->model, deck);
+    return hg_fea_write_deck(m, &model->model, deck);
 }
 
-int valve_fea_deck(mesh *m, const valve_fea_params *fp, const char *deck) {
-    fea_mesh_check chk;
+int valve_fea_deck(hg_mesh *m, const valve_fea_params *fp, const char *deck) {
+    hg_fea_mesh_check chk;
     valve_fea_model model;
     return write_deck(m, fp, deck, &chk, &model);
 }
 
 /* The analysis of one mesh into `out` (created): deck, ccx, report. *o (may be NULL) gets
  * what happened. Returns the exit status (CLI_OK or CLI_FAIL after printing why). */
-int valve_fea_analyse(mesh *m, const char *src, const char *out, const char *job, const valve_fea_params *fp_in,
+int valve_fea_analyse(hg_mesh *m, const char *src, const char *out, const char *job, const valve_fea_params *fp_in,
                       double time_limit, bool no_run, valve_fea_outcome *o) {
     valve_fea_params fp = *fp_in;
     valve_fea_outcome dummy;
@@ -131,8 +131,8 @@ int valve_fea_analyse(mesh *m, const char *src, const char *out, const char *job
         rc = cli_fail(NAME, "%s: path too long", out);
         goto done;
     }
-    fea_mesh_check chk;
-    if (fea_check_mesh(m, 0.2, &chk)) {   /* refused before anything is created */
+    hg_fea_mesh_check chk;
+    if (hg_fea_check_mesh(m, 0.2, &chk)) { /* refused before anything is created */
         snprintf(o->message, sizeof o->message, "refused: %s", hg_error());
         rc = cli_fail(NAME, "%s: %s", src, hg_error());
         goto done;
@@ -140,7 +140,7 @@ int valve_fea_analyse(mesh *m, const char *src, const char *out, const char *job
     if (chk.n_poor) {
         fprintf(stderr, "valve %s: warning: %lld elements with scaled Jacobian < 0.2; lowest: ", NAME,
                 (long long)chk.n_poor);
-        fea_print_worst(stderr, &chk);
+        hg_fea_print_worst(stderr, &chk);
     }
     if (cli_mkdirs(out)) {
         rc = cli_fail(NAME, "%s: cannot create: %s", out, strerror(errno));
@@ -156,19 +156,19 @@ int valve_fea_analyse(mesh *m, const char *src, const char *out, const char *job
            (long long)vm_model.n_wall_ventricular);
     if (no_run) { rc = CLI_OK; goto done; }
 
-    if (!fea_find_ccx()) {
+    if (!hg_fea_find_ccx()) {
         rc = cli_fail(NAME, "ccx (CalculiX) not found on PATH (install calculix-ccx, or set CCX); the deck %s is written", deck);
         goto done;
     }
     printf("running ccx on %s (time limit %g s) ...\n", deck, time_limit);
     fflush(stdout);
-    fea_run_result run;
-    int run_rc = fea_run_ccx(out, job, time_limit, &run);
+    hg_fea_run_result run;
+    int run_rc = hg_fea_run_ccx(out, job, time_limit, &run);
     char run_msg[1024];
     snprintf(run_msg, sizeof run_msg, "%s", run_rc ? hg_error() : "ccx stopped before the full load");
-    fea_sta sta = {0};
+    hg_fea_sta sta = {0};
     snprintf(file, sizeof file, "%s/%s.sta", out, job);
-    bool have_sta = fea_read_sta(file, &sta) == 0;
+    bool have_sta = hg_fea_read_sta(file, &sta) == 0;
     double period = fp.step.period;
     bool reached = have_sta && sta.step_time >= period * (1 - 1e-9);
     o->ran = true;
@@ -203,8 +203,8 @@ int valve_fea_analyse(mesh *m, const char *src, const char *out, const char *job
     snprintf(file, sizeof file, "%s/%s.dat", out, job);
     double t_dat, t_u;
     int64_t n_ip;
-    if (fea_read_dat_stress(file, m, s1, vm, NULL, &t_dat, &n_ip) ||
-        fea_read_dat_displacements(file, m, u, &t_u)) {
+    if (hg_fea_read_dat_stress(file, m, s1, vm, NULL, &t_dat, &n_ip) ||
+        hg_fea_read_dat_displacements(file, m, u, &t_u)) {
         rc = cli_fail(NAME, "%s", hg_error());
         goto done;
     }
@@ -214,7 +214,7 @@ int valve_fea_analyse(mesh *m, const char *src, const char *out, const char *job
     for (int64_t e = 0; e < ne; e++) { s1[e] *= 1000.0; vm[e] *= 1000.0; }   /* MPa -> kPa */
     valve_fea_stress rows[5];
     for (int c = 0; c < 4; c++) {
-        const mesh_set *s = mesh_find_elset(m, valve_fea_components[c]);
+        const hg_mesh_set *s = hg_mesh_find_elset(m, valve_fea_components[c]);
         rows[c] = valve_fea_stress_of(s->name, s1, s->ids, s->n);
     }
     rows[4] = valve_fea_stress_of("all", s1, NULL, ne);
@@ -222,7 +222,7 @@ int valve_fea_analyse(mesh *m, const char *src, const char *out, const char *job
     int64_t n_leaf = 0, *leaf = malloc(sizeof(int64_t) * (size_t)ne);
     if (!leaf) { rc = cli_fail(NAME, "out of memory"); goto done; }
     for (int c = 1; c < 4; c++) {
-        const mesh_set *s = mesh_find_elset(m, valve_fea_components[c]);
+        const hg_mesh_set *s = hg_mesh_find_elset(m, valve_fea_components[c]);
         memcpy(leaf + n_leaf, s->ids, sizeof(int64_t) * (size_t)s->n);
         n_leaf += s->n;
     }
@@ -237,7 +237,7 @@ int valve_fea_analyse(mesh *m, const char *src, const char *out, const char *job
     snprintf(file, sizeof file, "%s/%s_stress.vtu", out, job);
     const char *names[2] = {"max_principal_kPa", "von_mises_kPa"};
     const double *vals[2] = {s1, vm};
-    if (fea_write_result_vtu(m, file, 2, names, vals, u)) { rc = cli_fail(NAME, "%s", hg_error()); goto done; }
+    if (hg_fea_write_result_vtu(m, file, 2, names, vals, u)) { rc = cli_fail(NAME, "%s", hg_error()); goto done; }
     printf("wrote %s and %s/%s_report.txt\n", file, out, job);
     rc = CLI_OK;
 done:
@@ -363,7 +363,7 @@ int cmd_fea(int argc, char **argv) {
         if (valve_template_set(&tp, user_params[k])) return cli_usage(NAME, "--param: %s", hg_error());
 
     char src[4200];
-    mesh *m = NULL;
+    hg_mesh *m = NULL;
     if (use_template || coarse) {
         if (valve_template_check(&tp)) return cli_usage(NAME, "--param: %s", hg_error());
         m = valve_template_build(&tp, 0.0);
@@ -371,7 +371,7 @@ int cmd_fea(int argc, char **argv) {
         snprintf(src, sizeof src, "%s closed template%s", coarse ? "coarse" : "default",
                  n_user ? " with --param changes" : "");
     } else {
-        m = mesh_read(path);
+        m = hg_mesh_read(path);
         if (!m) {
             if (strstr(hg_error(), path)) return cli_fail(NAME, "%s", hg_error());
             return cli_fail(NAME, "%s: %s", path, hg_error());
@@ -379,6 +379,6 @@ int cmd_fea(int argc, char **argv) {
         snprintf(src, sizeof src, "%s", path);
     }
     int rc = valve_fea_analyse(m, src, out, job, &fp, time_limit, no_run, NULL);
-    mesh_free(m);
+    hg_mesh_free(m);
     return rc;
 }

@@ -38,19 +38,19 @@ static const char *usage =
     "decision is printed. Meshes are in the image's world (scanner mm for a prepped scan).\n";
 
 /* Write mesh + quality files for one prediction; name: output path without extension. */
-int valve_write_prediction(const mesh *m, const volume *image, const char *name, bool preview) {
+int valve_write_prediction(const hg_mesh *m, const hg_volume *image, const char *name, bool preview) {
     char path[4300];
     snprintf(path, sizeof path, "%s.inp", name);
-    mesh_inp_opts io = {.heading = "valve prediction (hexgrad)"}; /* the template's type (C3D8I) */
-    if (mesh_write_inp(m, path, &io)) return -1;
+    hg_mesh_inp_opts io = {.heading = "valve prediction (hexgrad)"}; /* the template's type (C3D8I) */
+    if (hg_mesh_write_inp(m, path, &io)) return -1;
     double *sj = malloc(sizeof(double) * (size_t)m->n_elems), *sk = malloc(sizeof(double) * (size_t)m->n_elems);
     int rc = -1;
     if (!sj || !sk) { hg_fail("out of memory"); goto done; }
-    if (mesh_quality(m, MESH_Q_SCALED_JACOBIAN, sj) || mesh_quality(m, MESH_Q_SKEW, sk)) goto done;
-    mesh_array cells[2] = {{"scaled_jacobian", 1, sj}, {"skew", 1, sk}};
-    mesh_vtk_opts vo = {.binary = true, .n_cell = 2, .cell = cells, .elset_labels = true};
+    if (hg_mesh_quality(m, HG_MESH_Q_SCALED_JACOBIAN, sj) || hg_mesh_quality(m, HG_MESH_Q_SKEW, sk)) goto done;
+    hg_mesh_array cells[2] = {{"scaled_jacobian", 1, sj}, {"skew", 1, sk}};
+    hg_mesh_vtk_opts vo = {.binary = true, .n_cell = 2, .cell = cells, .elset_labels = true};
     snprintf(path, sizeof path, "%s.vtu", name);
-    if (mesh_write_vtu(m, path, &vo)) goto done;
+    if (hg_mesh_write_vtu(m, path, &vo)) goto done;
     snprintf(path, sizeof path, "%s.png", name);
     if (preview && valve_write_preview(path, image, m, 4)) goto done;
     rc = 0;
@@ -114,10 +114,10 @@ int cmd_predict(int argc, char **argv) {
     for (int i = first_image; i < argc && status == CLI_OK; i++) {
         if (argv[i][0] == '-') { if (strcmp(argv[i], "--no-preview") && strcmp(argv[i], "--raw")) i++; continue; }
         char decision[9000];
-        volume *img = valve_image_for_model(&run, argv[i], decision, sizeof decision);
+        hg_volume *img = valve_image_for_model(&run, argv[i], decision, sizeof decision);
         if (img) printf("%s\n", decision);
         double secs = 0;
-        mesh *m = img ? valve_run_predict(&run, c, img, argv[i], &secs) : NULL;
+        hg_mesh *m = img ? valve_run_predict(&run, c, img, argv[i], &secs) : NULL;
         char name[4096], base[4300];
         stem(argv[i], name, sizeof name);
         snprintf(base, sizeof base, "%s/%s", out, name);
@@ -125,8 +125,8 @@ int cmd_predict(int argc, char **argv) {
         if (fe < 0 || valve_write_prediction(m, img, base, preview)) status = cli_fail(cmd, "%s", hg_error());
         else printf("%s: %.3f s -> %s.inp, %s.vtu%s\n", argv[i], secs, base, base, preview ? ", .png" : "");
         untangle_failed |= fe == 1;
-        mesh_free(m);
-        volume_free(img);
+        hg_mesh_free(m);
+        hg_volume_free(img);
     }
     /* a mesh left with bad elements is still written (the best one found), then exit 1 */
     if (c && valve_outputs_end(&outs, status == CLI_OK)) status = cli_fail(cmd, "%s", hg_error());

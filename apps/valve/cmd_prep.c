@@ -86,7 +86,7 @@ static cJSON *json_mat4(const double A[4][4]) {
 
 int cmd_prep(int argc, char **argv) {
     const char *cmd = "prep", *in_path = NULL, *lm_path = NULL, *out_path = NULL;
-    prep_opts o = prep_default_opts();
+    hg_prep_opts o = hg_prep_default_opts();
     char names[3][64] = {"commissure1", "commissure2", "commissure3"};
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i], *v;
@@ -128,17 +128,17 @@ int cmd_prep(int argc, char **argv) {
     /* the reference frame: the default template's landmarks of the same names */
     valve_template_params tp;
     valve_template_defaults(&tp);
-    mesh *tm = valve_template_build(&tp, 0.0);
+    hg_mesh *tm = valve_template_build(&tp, 0.0);
     if (!tm) return cli_fail(cmd, "template: %s", hg_error());
     for (int k = 0; k < 3; k++) {
-        const mesh_set *ns = mesh_find_nset(tm, names[k]);
+        const hg_mesh_set *ns = hg_mesh_find_nset(tm, names[k]);
         if (!ns || ns->n < 1) {
-            mesh_free(tm);
+            hg_mesh_free(tm);
             return cli_usage(cmd, "--names: the template has no landmark '%s'", names[k]);
         }
         memcpy(o.reference[k], tm->nodes + 3 * ns->ids[0], sizeof(double[3]));
     }
-    mesh_free(tm);
+    hg_mesh_free(tm);
     o.use_reference = 1;
     o.cube_center[0] = tp.center_x;
     o.cube_center[1] = tp.center_y;
@@ -147,15 +147,15 @@ int cmd_prep(int argc, char **argv) {
     double lm[3][3];
     if (read_landmarks(lm_path, names, lm)) return cli_fail(cmd, "%s", hg_error());
     double s2a_check[4][4]; /* collinear landmarks are the landmarks file's fault */
-    if (prep_alignment(lm, &o, s2a_check)) return cli_fail(cmd, "%s: %s", lm_path, hg_error());
-    volume *in = volume_is_dicom(in_path) ? volume_read_dicom(in_path) : volume_read_nifti(in_path);
+    if (hg_prep_alignment(lm, &o, s2a_check)) return cli_fail(cmd, "%s: %s", lm_path, hg_error());
+    hg_volume *in = hg_volume_is_dicom(in_path) ? hg_volume_read_dicom(in_path) : hg_volume_read_nifti(in_path);
     if (!in) return cli_fail(cmd, "%s", hg_error());
     double v2s[4][4], a2s[4][4], s2a[4][4], s2v[4][4];
-    volume *out = prep_ct(in, lm, &o, v2s, a2s);
-    volume_free(in);
+    hg_volume *out = hg_prep_ct(in, lm, &o, v2s, a2s);
+    hg_volume_free(in);
     if (!out) return cli_fail(cmd, "%s: %s", in_path, hg_error());
-    affine4_invert(a2s, s2a);
-    affine4_invert(v2s, s2v);
+    hg_affine4_invert(a2s, s2a);
+    hg_affine4_invert(v2s, s2v);
     /* the image is written in the scanner's frame; its voxels in the aligned (template)
      * frame go to the transform file */
     double v2a[4][4];
@@ -163,12 +163,12 @@ int cmd_prep(int argc, char **argv) {
     memcpy(out->affine, v2s, sizeof v2s);
     /* the image and its transform JSON: one set, renamed into place together (util.h) */
     valve_outputs outs;
-    if (valve_outputs_begin(&outs, NULL) || volume_write_nifti(out, out_path)) {
+    if (valve_outputs_begin(&outs, NULL) || hg_volume_write_nifti(out, out_path)) {
         valve_outputs_end(&outs, false);
-        volume_free(out);
+        hg_volume_free(out);
         return cli_fail(cmd, "%s", hg_error());
     }
-    volume_free(out);
+    hg_volume_free(out);
     cJSON *root = cJSON_CreateObject();
     cJSON_AddStringToObject(root, "input", in_path);
     cJSON_AddStringToObject(root, "landmarks_file", lm_path);
@@ -189,7 +189,7 @@ int cmd_prep(int argc, char **argv) {
     for (int k = 0; k < 3; k++) {
         cJSON *e = cJSON_CreateObject(), *sc = cJSON_CreateArray(), *al = cJSON_CreateArray();
         double q[3];
-        affine4_apply(s2a, lm[k], q);
+        hg_affine4_apply(s2a, lm[k], q);
         for (int d = 0; d < 3; d++) {
             cJSON_AddItemToArray(sc, cJSON_CreateNumber(lm[k][d]));
             cJSON_AddItemToArray(al, cJSON_CreateNumber(q[d]));

@@ -27,7 +27,7 @@ static void help(FILE *f) {
 }
 
 /* Element sets that are components: not the ones holding every element (e.g. EALL). */
-static bool is_component(const mesh *m, int s) { return m->elsets[s].n < m->n_elems || m->n_elsets == 1; }
+static bool is_component(const hg_mesh *m, int s) { return m->elsets[s].n < m->n_elems || m->n_elsets == 1; }
 
 static void json_str(FILE *f, const char *s) {
     fputc('"', f);
@@ -44,7 +44,7 @@ static void json_num(FILE *f, double v) {
     else fprintf(f, "null");
 }
 
-static int write_csv(const char *path, const mesh *m, const double *sj, const double *skew) {
+static int write_csv(const char *path, const hg_mesh *m, const double *sj, const double *skew) {
     /* component of each element: the first component set holding it */
     int *comp = malloc((size_t)(m->n_elems ? m->n_elems : 1) * sizeof *comp);
     if (!comp) return cli_fail(NAME, "%s: out of memory", path);
@@ -93,24 +93,24 @@ int cmd_quality(int argc, char **argv) {
         }
     }
     if (!path) return cli_usage(NAME, "MESH file missing");
-    mesh *m = mesh_read(path);
+    hg_mesh *m = hg_mesh_read(path);
     if (!m) {   /* the readers' messages start with the file name already */
         if (strstr(hg_error(), path)) return cli_fail(NAME, "%s", hg_error());
         return cli_fail(NAME, "%s: %s", path, hg_error());
     }
-    if (m->type != MESH_HEX8 && m->type != MESH_TET4) {
+    if (m->type != HG_MESH_HEX8 && m->type != HG_MESH_TET4) {
         int rc = cli_fail(NAME, "%s: quality needs hexahedra or tetrahedra, the mesh has %s elements",
-                          path, mesh_elem_type_name(m->type));
-        mesh_free(m);
+                          path, hg_mesh_elem_type_name(m->type));
+        hg_mesh_free(m);
         return rc;
     }
-    bool hex = m->type == MESH_HEX8;
+    bool hex = m->type == HG_MESH_HEX8;
     int64_t ne = m->n_elems;
     double *sj = malloc((size_t)(ne ? ne : 1) * sizeof *sj);
     double *skew = hex ? malloc((size_t)(ne ? ne : 1) * sizeof *skew) : NULL;
     int rc = CLI_OK;
     if (!sj || (hex && !skew)) { rc = cli_fail(NAME, "%s: out of memory", path); goto done; }
-    if (mesh_quality(m, MESH_Q_SCALED_JACOBIAN, sj) || (hex && mesh_quality(m, MESH_Q_SKEW, skew))) {
+    if (hg_mesh_quality(m, HG_MESH_Q_SCALED_JACOBIAN, sj) || (hex && hg_mesh_quality(m, HG_MESH_Q_SKEW, skew))) {
         rc = cli_fail(NAME, "%s: %s", path, hg_error());
         goto done;
     }
@@ -119,10 +119,10 @@ int cmd_quality(int argc, char **argv) {
         printf("{\"mesh\": ");
         json_str(stdout, path);
         printf(", \"type\": \"%s\", \"nodes\": %lld, \"elements\": %lld, \"components\": [",
-               mesh_elem_type_name(m->type), (long long)m->n_nodes, (long long)ne);
+               hg_mesh_elem_type_name(m->type), (long long)m->n_nodes, (long long)ne);
     } else {
         printf("%s: %lld nodes, %lld %s elements\n", path, (long long)m->n_nodes, (long long)ne,
-               mesh_elem_type_name(m->type));
+               hg_mesh_elem_type_name(m->type));
         printf("%-16s %8s %9s %9s %9s %9s %9s %9s %8s\n", "component", "count", "sj_mean", "sj_std",
                "sj_min", "skew_mean", "skew_std", "skew_max", "inverted");
     }
@@ -138,8 +138,8 @@ int cmd_quality(int argc, char **argv) {
                               (long long)ids[k], (long long)ne);
                 goto done;
             }
-        mesh_stats a = mesh_stats_of(sj, ids, n);
-        mesh_stats b = hex ? mesh_stats_of(skew, ids, n) : (mesh_stats){.mean = NAN, .std = NAN, .min = NAN, .max = NAN};
+        hg_mesh_stats a = hg_mesh_stats_of(sj, ids, n);
+        hg_mesh_stats b = hex ? hg_mesh_stats_of(skew, ids, n) : (hg_mesh_stats){.mean = NAN, .std = NAN, .min = NAN, .max = NAN};
         if (json) {
             printf("%s{\"name\": ", first ? "" : ", ");
             json_str(stdout, name);
@@ -161,6 +161,6 @@ int cmd_quality(int argc, char **argv) {
 done:
     free(sj);
     free(skew);
-    mesh_free(m);
+    hg_mesh_free(m);
     return rc;
 }

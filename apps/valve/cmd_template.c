@@ -48,15 +48,15 @@ static int parse_formats(const char *s, formats *f) {
 /* Build at `opening` and write DIR/<stem>.<ext> for each format. */
 static int write_state(const valve_template_params *p, double opening, const char *dir,
                        const char *stem, const formats *f) {
-    mesh *m = valve_template_build(p, opening);
+    hg_mesh *m = valve_template_build(p, opening);
     if (!m) return cli_fail(NAME, "%s", hg_error());
     int rc = CLI_OK;
     const char *exts[3] = {"inp", "vtu", "vtk"};
     bool want[3] = {f->inp, f->vtu, f->vtk};
     char heading[96];
     snprintf(heading, sizeof heading, "hexgrad aortic valve template, opening %g", opening);
-    mesh_inp_opts io = {.heading = heading};
-    mesh_vtk_opts vo = {.binary = true, .elset_labels = true};
+    hg_mesh_inp_opts io = {.heading = heading};
+    hg_mesh_vtk_opts vo = {.binary = true, .elset_labels = true};
     for (int k = 0; k < 3 && rc == CLI_OK; k++) {
         if (!want[k]) continue;
         char path[4096];
@@ -64,12 +64,12 @@ static int write_state(const valve_template_params *p, double opening, const cha
             rc = cli_fail(NAME, "%s/%s.%s: path too long", dir, stem, exts[k]);
             break;
         }
-        int w = k == 0 ? mesh_write_inp(m, path, &io) : k == 1 ? mesh_write_vtu(m, path, &vo)
-                                                              : mesh_write_vtk(m, path, &vo);
+        int w = k == 0 ? hg_mesh_write_inp(m, path, &io) : k == 1 ? hg_mesh_write_vtu(m, path, &vo)
+                                                              : hg_mesh_write_vtk(m, path, &vo);
         if (w) rc = cli_fail(NAME, "%s: %s", path, hg_error());
         else printf("wrote %s (%lld nodes, %lld hexes)\n", path, (long long)m->n_nodes, (long long)m->n_elems);
     }
-    mesh_free(m);
+    hg_mesh_free(m);
     return rc;
 }
 

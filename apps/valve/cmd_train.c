@@ -110,7 +110,7 @@ enum { C_CHAMFER, C_REG, C_COMP, C_ALPHA = C_COMP + VALVE_N_COMP, C_MIXED, C_VAL
 
 /* One training sample: augmentation (its chance and field from the sample's stream), the
  * model with dropout, points on the ground truth, the loss. */
-static tensor *sample_loss(void *user, hg_ctx *c, const hg_train_sample *s, double *cols) {
+static hg_tensor *sample_loss(void *user, hg_ctx *c, const hg_train_sample *s, double *cols) {
     const valve_run_ctx *v = user;
     const valve_config *cfg = v->cfg;
     const valve_case *cs = &v->train->cases[s->index];
@@ -125,8 +125,8 @@ static tensor *sample_loss(void *user, hg_ctx *c, const hg_train_sample *s, doub
         cs = &aug;
     }
     /* the augmented image is freed below: the graph gets a copy in the step arena */
-    tensor *image = valve_image_tensor(c, cs->image), *gt[VALVE_N_COMP], *loss = NULL;
-    if (augmented && image) image = tensor_copy(c->step, image);
+    hg_tensor *image = valve_image_tensor(c, cs->image), *gt[VALVE_N_COMP], *loss = NULL;
+    if (augmented && image) image = hg_tensor_copy(c->step, image);
     valve_forward f;
     valve_loss_terms terms = {0};
     if (image && !valve_model_forward(c, v->model, image, s->rng, &f) &&
@@ -152,7 +152,7 @@ static int val_chamfer(void *user, hg_ctx *c, int64_t i, hg_rng *r, double *valu
     const valve_run_ctx *v = user;
     const valve_case *cs = &v->val->cases[i];
     valve_forward f;
-    tensor *gt[VALVE_N_COMP];
+    hg_tensor *gt[VALVE_N_COMP];
     valve_loss_terms terms;
     if (valve_model_forward(c, v->model, valve_image_tensor(c, cs->image), NULL, &f) ||
         valve_gt_points(c, cs, v->cfg, r, v->model->tpl->world_to_voxel, gt) ||

@@ -39,15 +39,15 @@ int cmd_untangle(int argc, char **argv) {
     if (!n_meshes) return cli_usage(cmd, "no mesh given");
     valve_template_params p;
     valve_template_defaults(&p);
-    mesh *tpl = valve_template_build(&p, 0.0);
+    hg_mesh *tpl = valve_template_build(&p, 0.0);
     if (!tpl) return cli_fail(cmd, "template: %s", hg_error());
     int status = CLI_OK, left = 0;
     bool made_dir = false;
     for (int i = 1; i < argc && status == CLI_OK; i++) {
         if (!strcmp(argv[i], "--out") || !strcmp(argv[i], "--min-quality")) { i++; continue; }
-        mesh *m = mesh_read(argv[i]);
+        hg_mesh *m = hg_mesh_read(argv[i]);
         if (!m) { status = cli_fail(cmd, "%s", hg_error()); break; }
-        if (valve_check_topology(m, tpl, argv[i])) { status = cli_fail(cmd, "%s", hg_error()); mesh_free(m); break; }
+        if (valve_check_topology(m, tpl, argv[i])) { status = cli_fail(cmd, "%s", hg_error()); hg_mesh_free(m); break; }
         int rc = valve_make_fe_ready(m, tpl, cmd, argv[i], min_quality, false);
         char buf[4096], base[4300];
         snprintf(buf, sizeof buf, "%s", argv[i]);
@@ -62,8 +62,8 @@ int cmd_untangle(int argc, char **argv) {
             printf("%s -> %s.inp, %s.vtu\n", argv[i], base, base);
             left |= rc == 1;
         }
-        mesh_free(m);
+        hg_mesh_free(m);
     }
-    mesh_free(tpl);
+    hg_mesh_free(tpl);
     return status == CLI_OK && left ? CLI_FAIL : status;
 }

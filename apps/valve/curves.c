@@ -108,7 +108,7 @@ int valve_write_curves(const char *run_dir, const char *reg) {
     int rc = -1;
     int64_t n = lt.n;
     double *mx = malloc((size_t)(3 * n + 1) * sizeof *mx), *my = malloc((size_t)(3 * n + 1) * sizeof *my);
-    canvas *c = NULL;
+    hg_canvas *c = NULL;
     if (!mx || !my) { hg_fail("%s: out of memory", png_path); goto done; }
     /* epoch means of loss, chamfer, reg: three blocks of mx / my */
     int64_t ne = 0;
@@ -117,25 +117,25 @@ int valve_write_curves(const char *run_dir, const char *reg) {
     unsigned char light[3][3];
     for (int k = 0; k < 3; k++) lighter(colour[k], light[k]);
     const char *label[3] = {"loss", "chamfer (mm^2)", reg_label};
-    plot_series left[6];
+    hg_plot_series left[6];
     for (int k = 0; k < 3; k++) {
-        left[k] = (plot_series){NULL, lt.col[0], lt.col[2 + k], n, {light[k][0], light[k][1], light[k][2]}, 1, false};
-        left[3 + k] = (plot_series){label[k], mx + k * n, my + k * n, ne, {colour[k][0], colour[k][1], colour[k][2]}, 3, ne < 30};
+        left[k] = (hg_plot_series){NULL, lt.col[0], lt.col[2 + k], n, {light[k][0], light[k][1], light[k][2]}, 1, false};
+        left[3 + k] = (hg_plot_series){label[k], mx + k * n, my + k * n, ne, {colour[k][0], colour[k][1], colour[k][2]}, 3, ne < 30};
     }
-    plot_series right[2] = {
+    hg_plot_series right[2] = {
         {"validation chamfer", vt.col[0], vt.col[1], vt.n, {colour[3][0], colour[3][1], colour[3][2]}, 3, true},
         {"training chamfer (epoch mean)", mx + n, my + n, ne, {colour[1][0], colour[1][1], colour[1][2]}, 2, false},
     };
     const int W = 1400, H = 560, sc = 2;
-    if (!(c = canvas_new(W, H, NULL))) goto done;
-    plot_axes la = {.title = "loss per step (light) and epoch mean (bold)", .xlabel = "step",
+    if (!(c = hg_canvas_new(W, H, NULL))) goto done;
+    hg_plot_axes la = {.title = "loss per step (light) and epoch mean (bold)", .xlabel = "step",
                     .ylabel = "loss terms (log scale)", .log_y = true, .text_scale = sc};
-    plot_axes ra = {.title = "validation chamfer (after each epoch)", .xlabel = "step",
+    hg_plot_axes ra = {.title = "validation chamfer (after each epoch)", .xlabel = "step",
                     .ylabel = "chamfer, mm^2 (log scale)", .log_y = true, .text_scale = sc};
-    if (plot_draw(c, 0, 0, W / 2, H, &la, left, 6) || plot_draw(c, W / 2, 0, W / 2, H, &ra, right, 2)) goto done;
-    rc = canvas_write_png(c, png_path);
+    if (hg_plot_draw(c, 0, 0, W / 2, H, &la, left, 6) || hg_plot_draw(c, W / 2, 0, W / 2, H, &ra, right, 2)) goto done;
+    rc = hg_canvas_write_png(c, png_path);
 done:
-    canvas_free(c);
+    hg_canvas_free(c);
     free(mx);
     free(my);
     table_free(&lt);

@@ -43,8 +43,8 @@ int valve_read_landmarks(const char *path, double lm[VALVE_N_LANDMARKS][3]) {
 }
 
 void valve_case_free(valve_case *c) {
-    volume_free(c->image);
-    for (int k = 0; k < VALVE_N_COMP; k++) mesh_free(c->gt[k]);
+    hg_volume_free(c->image);
+    for (int k = 0; k < VALVE_N_COMP; k++) hg_mesh_free(c->gt[k]);
     memset(c, 0, sizeof *c);
 }
 
@@ -52,7 +52,7 @@ int valve_case_load(valve_case *c, const char *name, const char *image, const ch
                     const char *landmarks) {
     memset(c, 0, sizeof *c);
     snprintf(c->name, sizeof c->name, "%s", name);
-    c->image = volume_read_nifti(image);
+    c->image = hg_volume_read_nifti(image);
     if (!c->image) return -1;
     /* A prepped scan (valve prep's transform file beside it): its files are in scanner mm;
      * the case is carried into the aligned frame, the model's world (docs/frames.md). */
@@ -61,14 +61,14 @@ int valve_case_load(valve_case *c, const char *name, const char *image, const ch
     int prepped = valve_image_model_frame(image, c->image, v2a, note, sizeof note);
     if (prepped < 0) { valve_case_free(c); return -1; }
     if (prepped) {
-        if (affine4_invert(c->image->affine, s2v)) {
+        if (hg_affine4_invert(c->image->affine, s2v)) {
             valve_case_free(c);
             return hg_fail("%s: the voxel-to-world affine is singular", image);
         }
-        affine4_mul(v2a, s2v, scanner_to_model);
+        hg_affine4_mul(v2a, s2v, scanner_to_model);
         memcpy(c->image->affine, v2a, sizeof v2a);
     }
-    if (affine4_invert(c->image->affine, c->world_to_voxel)) {
+    if (hg_affine4_invert(c->image->affine, c->world_to_voxel)) {
         valve_case_free(c);
         return hg_fail("%s: the voxel-to-world affine is singular", image);
     }
@@ -84,19 +84,19 @@ int valve_case_load(valve_case *c, const char *name, const char *image, const ch
                 valve_case_free(c);
                 return hg_fail("%s: path too long", gt_dir);
             }
-            c->gt[k] = mesh_read(path);
+            c->gt[k] = hg_mesh_read(path);
             if (!c->gt[k]) { valve_case_free(c); return -1; }
             if (c->gt[k]->n_nodes == 0) {
                 valve_case_free(c);
                 return hg_fail("%s: the ground truth has no points", path);
             }
             for (int64_t i = 0; prepped && i < c->gt[k]->n_nodes; i++)
-                affine4_apply(scanner_to_model, c->gt[k]->nodes + 3 * i, c->gt[k]->nodes + 3 * i);
+                hg_affine4_apply(scanner_to_model, c->gt[k]->nodes + 3 * i, c->gt[k]->nodes + 3 * i);
         }
     }
     if (landmarks) {
         if (valve_read_landmarks(landmarks, c->landmarks)) { valve_case_free(c); return -1; }
-        for (int k = 0; prepped && k < VALVE_N_LANDMARKS; k++) affine4_apply(scanner_to_model, c->landmarks[k], c->landmarks[k]);
+        for (int k = 0; prepped && k < VALVE_N_LANDMARKS; k++) hg_affine4_apply(scanner_to_model, c->landmarks[k], c->landmarks[k]);
         c->has_landmarks = true;
     }
     return 0;

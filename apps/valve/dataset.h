@@ -2,7 +2,7 @@
  * landmarks, optionally the full volumetric mesh), as `valve phantoms` writes it or as one
  * prepares real data:  DIR/manifest.json + DIR/<case>/{image.nii.gz, gt_<component>.vtk,
  * landmarks.json, gt_mesh.inp}. The ground-truth surfaces may be any surface or point file
- * mesh_read() takes (.vtk, .vtu, .vtp, .inp). */
+ * hg_mesh_read() takes (.vtk, .vtu, .vtp, .inp). */
 #ifndef VALVE_DATASET_H
 #define VALVE_DATASET_H
 #include <stdbool.h>
@@ -17,9 +17,9 @@ extern const char *const valve_landmarks[VALVE_N_LANDMARKS]; /* commissure1..3, 
 typedef struct valve_case {
     char name[64];
     char dir[4096];
-    volume *image;                   /* [0, 1], world mm through image->affine */
+    hg_volume *image;                /* [0, 1], world mm through image->affine */
     double world_to_voxel[4][4];
-    mesh *gt[VALVE_N_COMP];          /* ground-truth base surfaces, world mm */
+    hg_mesh *gt[VALVE_N_COMP];       /* ground-truth base surfaces, world mm */
     bool has_landmarks;
     double landmarks[VALVE_N_LANDMARKS][3]; /* world mm */
 } valve_case;

@@ -10,6 +10,6 @@ char *valve_eval_report(const char *const *labels, int n_models, const valve_cas
 int cmd_eval(int argc, char **argv);
 int cmd_predict(int argc, char **argv);
 /* Write NAME.inp, NAME.vtu (with quality) and, if preview, NAME.png for a prediction. */
-int valve_write_prediction(const mesh *m, const volume *image, const char *name, bool preview);
+int valve_write_prediction(const hg_mesh *m, const hg_volume *image, const char *name, bool preview);
 
 #endif

@@ -10,8 +10,8 @@
 #include <stdlib.h>
 #include <string.h>
 
-int valve_check_topology(const mesh *m, const mesh *tpl, const char *name) {
-    if (m->type != MESH_HEX8) return hg_fail("%s: not a hexahedral mesh (the template's elements are hexahedra)", name);
+int valve_check_topology(const hg_mesh *m, const hg_mesh *tpl, const char *name) {
+    if (m->type != HG_MESH_HEX8) return hg_fail("%s: not a hexahedral mesh (the template's elements are hexahedra)", name);
     if (m->n_nodes != tpl->n_nodes || m->n_elems != tpl->n_elems)
         return hg_fail("%s: %lld nodes and %lld elements, the template has %lld and %lld: not the template's topology",
                        name, (long long)m->n_nodes, (long long)m->n_elems, (long long)tpl->n_nodes,
@@ -23,7 +23,7 @@ int valve_check_topology(const mesh *m, const mesh *tpl, const char *name) {
     return 0;
 }
 
-static double scaled_jacobian(const double p[8][3], void *user) { return mesh_hex_scaled_jacobian(p); }
+static double scaled_jacobian(const double p[8][3], void *user) { return hg_mesh_hex_scaled_jacobian(p); }
 
 bool valve_parse_min_quality(const char *s, double *q) {
     char *end;
@@ -33,7 +33,7 @@ bool valve_parse_min_quality(const char *s, double *q) {
     return true;
 }
 
-int valve_untangle(mesh *m, const mesh *tpl, double min_quality, hg_untangle_stats *st, unsigned char *remaining) {
+int valve_untangle(hg_mesh *m, const hg_mesh *tpl, double min_quality, hg_untangle_stats *st, unsigned char *remaining) {
     if (valve_check_topology(m, tpl, "mesh")) return -1;
     for (int64_t i = 0; i < 3 * m->n_nodes; i++)
         if (!isfinite(m->nodes[i]))
@@ -43,7 +43,7 @@ int valve_untangle(mesh *m, const mesh *tpl, double min_quality, hg_untangle_sta
     for (int k = 0; k < VALVE_N_COMP; k++) {
         char sname[64];
         snprintf(sname, sizeof sname, "%s_base", valve_components[k]);
-        const mesh_surface *s = mesh_find_surface(m, sname);
+        const hg_mesh_surface *s = hg_mesh_find_surface(m, sname);
         if (s) n_quads += s->n;
     }
     int64_t *quads = malloc(sizeof(int64_t) * 4 * (size_t)(n_quads + 1));
@@ -52,9 +52,9 @@ int valve_untangle(mesh *m, const mesh *tpl, double min_quality, hg_untangle_sta
     for (int k = 0; k < VALVE_N_COMP; k++) {
         char sname[64];
         snprintf(sname, sizeof sname, "%s_base", valve_components[k]);
-        const mesh_surface *s = mesh_find_surface(m, sname);
+        const hg_mesh_surface *s = hg_mesh_find_surface(m, sname);
         for (int64_t i = 0; s && i < s->n; i++)
-            if (mesh_face_nodes(m, s->elem[i], s->face[i], quads + 4 * n_quads) == 4) n_quads++;
+            if (hg_mesh_face_nodes(m, s->elem[i], s->face[i], quads + 4 * n_quads) == 4) n_quads++;
     }
     hg_untangle_opts o = hg_untangle_defaults();
     o.min_quality = min_quality;
@@ -64,9 +64,9 @@ int valve_untangle(mesh *m, const mesh *tpl, double min_quality, hg_untangle_sta
     return rc;
 }
 
-static const char *component_of(const mesh *m, int64_t e) {
+static const char *component_of(const hg_mesh *m, int64_t e) {
     for (int k = 0; k < VALVE_N_COMP; k++) {
-        const mesh_set *s = mesh_find_elset(m, valve_components[k]);
+        const hg_mesh_set *s = hg_mesh_find_elset(m, valve_components[k]);
         for (int64_t i = 0; s && i < s->n; i++)
             if (s->ids[i] == e) return s->name;
     }
@@ -81,7 +81,7 @@ void valve_untangle_print(FILE *f, const char *name, const hg_untangle_stats *st
             st->mean_shift, st->max_shift, (long long)st->moved, st->seconds);
 }
 
-void valve_untangle_print_remaining(FILE *f, const char *name, const mesh *m, double min_quality,
+void valve_untangle_print_remaining(FILE *f, const char *name, const hg_mesh *m, double min_quality,
                                     const hg_untangle_stats *st, const unsigned char *remaining) {
     if (!st->bad_after || !remaining) return;
     fprintf(f, "%s: %lld elements below scaled Jacobian %g remain (the best mesh found is written):", name,
@@ -92,12 +92,12 @@ void valve_untangle_print_remaining(FILE *f, const char *name, const mesh *m, do
         double p[8][3];
         for (int k = 0; k < 8; k++) memcpy(p[k], m->nodes + 3 * m->elems[8 * e + k], sizeof p[k]);
         fprintf(f, " %lld (%s) %.3f", (long long)(m->elem_ids ? m->elem_ids[e] : e + 1), component_of(m, e),
-                mesh_hex_scaled_jacobian(p));
+                hg_mesh_hex_scaled_jacobian(p));
     }
     fputc('\n', f);
 }
 
-int valve_make_fe_ready(mesh *m, const mesh *tpl, const char *cmd, const char *name, double min_quality, bool raw) {
+int valve_make_fe_ready(hg_mesh *m, const hg_mesh *tpl, const char *cmd, const char *name, double min_quality, bool raw) {
     if (raw) {
         int64_t inverted;
         double worst = valve_worst_scaled_jacobian(m, &inverted);
@@ -124,14 +124,14 @@ int valve_make_fe_ready(mesh *m, const mesh *tpl, const char *cmd, const char *n
     return rc;
 }
 
-hg_tet_rest *valve_validity_rest(arena *a, const valve_templates *t) {
-    const mesh *m = t->closed;
+hg_tet_rest *valve_validity_rest(hg_arena *a, const valve_templates *t) {
+    const hg_mesh *m = t->closed;
     int64_t n_tets = HG_VALIDITY_TETS_PER_HEX * m->n_elems;
     double *x = malloc(sizeof(double) * 3 * (size_t)m->n_nodes);
     int64_t *tets = malloc(sizeof(int64_t) * 4 * (size_t)n_tets);
     hg_tet_rest *r = NULL;
     if (x && tets) {
-        for (int64_t i = 0; i < 3 * m->n_nodes; i++) x[i] = tensor_get(t->x0_vox, i);
+        for (int64_t i = 0; i < 3 * m->n_nodes; i++) x[i] = hg_tensor_get(t->x0_vox, i);
         hg_hex_validity_tets(m->elems, m->n_elems, tets);
         r = hg_tet_rest_new(a, x, m->n_nodes, tets, n_tets);
     } else {
@@ -142,11 +142,11 @@ hg_tet_rest *valve_validity_rest(arena *a, const valve_templates *t) {
     return r;
 }
 
-double valve_worst_scaled_jacobian(const mesh *m, int64_t *inverted) {
+double valve_worst_scaled_jacobian(const hg_mesh *m, int64_t *inverted) {
     double *sj = malloc(sizeof(double) * (size_t)m->n_elems), worst = INFINITY;
     *inverted = 0;
     if (!sj) { hg_fail("out of memory"); return NAN; }
-    if (mesh_quality(m, MESH_Q_SCALED_JACOBIAN, sj)) { free(sj); return NAN; }
+    if (hg_mesh_quality(m, HG_MESH_Q_SCALED_JACOBIAN, sj)) { free(sj); return NAN; }
     for (int64_t e = 0; e < m->n_elems; e++) {
         double q = sj[e] > 1 ? -1 : sj[e];    /* Verdict's 1e30: degenerate */
         worst = fmin(worst, q);
@@ -156,7 +156,7 @@ double valve_worst_scaled_jacobian(const mesh *m, int64_t *inverted) {
     return worst;
 }
 
-int valve_fe_case_compute(mesh *pred, const mesh *tpl, double min_quality, valve_fe_case *out) {
+int valve_fe_case_compute(hg_mesh *pred, const hg_mesh *tpl, double min_quality, valve_fe_case *out) {
     memset(out, 0, sizeof *out);
     hg_untangle_stats st;
     int rc = valve_untangle(pred, tpl, min_quality, &st, NULL);

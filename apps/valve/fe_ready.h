@@ -13,13 +13,13 @@
 
 /* Does m have tpl's topology (node and element counts, element type, every hex's nodes)?
  * 0, or -1 with hg_error "NAME: ..." saying what differs. */
-int valve_check_topology(const mesh *m, const mesh *tpl, const char *name);
+int valve_check_topology(const hg_mesh *m, const hg_mesh *tpl, const char *name);
 
 /* Repair m in place against the template tpl (same topology; its node positions are the rest
  * shape). remaining (m->n_elems bytes, may be NULL) flags the elements still below
  * min_quality. Returns 0 (all reach it), 1 (some do not; m holds the best mesh found) or -1
  * (bad input: non-finite coordinates, topology, min_quality outside (0, 1); hg_error). */
-int valve_untangle(mesh *m, const mesh *tpl, double min_quality, hg_untangle_stats *st,
+int valve_untangle(hg_mesh *m, const hg_mesh *tpl, double min_quality, hg_untangle_stats *st,
                    unsigned char *remaining);
 
 /* One line: "NAME: worst scaled Jacobian raw R -> written W, inverted elements A -> B, node
@@ -27,7 +27,7 @@ int valve_untangle(mesh *m, const mesh *tpl, double min_quality, hg_untangle_sta
 void valve_untangle_print(FILE *f, const char *name, const hg_untangle_stats *st);
 /* When some elements stay below the threshold: one line naming them (file id, component,
  * scaled Jacobian; the first 20). Nothing otherwise. */
-void valve_untangle_print_remaining(FILE *f, const char *name, const mesh *m, double min_quality,
+void valve_untangle_print_remaining(FILE *f, const char *name, const hg_mesh *m, double min_quality,
                                     const hg_untangle_stats *st, const unsigned char *remaining);
 
 /* valve predict's (and valve untangle's) last step on a mesh (cmd: the subcommand, name: the
@@ -35,14 +35,14 @@ void valve_untangle_print_remaining(FILE *f, const char *name, const mesh *m, do
  * prints its worst scaled Jacobian and inverted elements and leaves it; otherwise
  * valve_untangle with the report line on stdout and, if elements remain, their line on
  * stderr. Returns 0, 1 (elements remain; m is the best mesh) or -1 (hg_error names `name`). */
-int valve_make_fe_ready(mesh *m, const mesh *tpl, const char *cmd, const char *name, double min_quality, bool raw);
+int valve_make_fe_ready(hg_mesh *m, const hg_mesh *tpl, const char *cmd, const char *name, double min_quality, bool raw);
 
 int cmd_untangle(int argc, char **argv);   /* cmd_untangle.c */
 
 /* The rest shape of the validity energy in training (valve_loss): the closed template in the
  * voxel frame, 14 tets per hex (hg_hex_validity_tets), in arena a. NULL + hg_error. */
 struct valve_templates;
-hg_tet_rest *valve_validity_rest(arena *a, const struct valve_templates *t);
+hg_tet_rest *valve_validity_rest(hg_arena *a, const struct valve_templates *t);
 
 /* ---- valve eval: what the FE-ready step does to a model's predictions ------------------- */
 typedef struct valve_fe_case {
@@ -53,10 +53,10 @@ typedef struct valve_fe_case {
 } valve_fe_case;
 
 /* The worst scaled Jacobian of m and its inverted elements (<= 0, degenerate included). */
-double valve_worst_scaled_jacobian(const mesh *m, int64_t *inverted);
+double valve_worst_scaled_jacobian(const hg_mesh *m, int64_t *inverted);
 /* pred: in the raw prediction, out the written (FE-ready) mesh; fills *out. 0, or -1 on
  * bad input (hg_error); elements that cannot be made valid are counted, not an error. */
-int valve_fe_case_compute(mesh *pred, const mesh *tpl, double min_quality, valve_fe_case *out);
+int valve_fe_case_compute(hg_mesh *pred, const hg_mesh *tpl, double min_quality, valve_fe_case *out);
 /* Markdown: per model, raw and written: worst scaled Jacobian per case mean(std) and min,
  * cases with an inverted element (the FEA pre-check refuses them), cases with an element
  * below min_quality; the Chamfer change the

@@ -18,7 +18,7 @@ typedef struct fea_case {
     char name[256], dir[4400];
     valve_fea_outcome o;
     bool have_stress; /* stresses read back for the figure */
-    mesh *m;          /* read back for the figure (converged cases) */
+    hg_mesh *m;       /* read back for the figure (converged cases) */
     double *s1;       /* kPa per element */
     pid_t pid;
     bool exited_ok;   /* the child's exit status was 0 */
@@ -89,7 +89,7 @@ static bool same_file(const char *a, const char *b) {
 /* --resume: did an earlier run in c->dir converge on the very deck m gives now? Then c->o is
  * its outcome. The deck is the analysis's whole input, so it is what is compared; the check
  * deck is written beside the old one and removed. */
-static bool earlier_run_holds(fea_case *c, const char *job, mesh *m, const valve_fea_params *fp) {
+static bool earlier_run_holds(fea_case *c, const char *job, hg_mesh *m, const valve_fea_params *fp) {
     char deck[4600], check[4700], dat[4600];
     snprintf(deck, sizeof deck, "%s/%s.inp", c->dir, job);
     snprintf(check, sizeof check, "%s/%s.resume-check.inp", c->dir, job);
@@ -104,10 +104,10 @@ static bool earlier_run_holds(fea_case *c, const char *job, mesh *m, const valve
 static void run_child(fea_case *c, const char *job, const valve_fea_params *fp, double time_limit, bool no_run,
                       bool resume) {
     setenv("OMP_NUM_THREADS", "1", 1);
-    mesh *m = mesh_read(c->path);
+    hg_mesh *m = hg_mesh_read(c->path);
     if (m && resume && earlier_run_holds(c, job, m, fp)) {
         c->o.reused = true;
-        mesh_free(m);
+        hg_mesh_free(m);
         char log[4500];
         snprintf(log, sizeof log, "%s/fea.log", c->dir);
         FILE *f = fopen(log, "a");
@@ -115,8 +115,8 @@ static void run_child(fea_case *c, const char *job, const valve_fea_params *fp, 
         _exit(write_outcome(c, job) ? CLI_FAIL : CLI_OK);
     }
     if (resume) {   /* a fresh start: the check may have added surfaces to m, and filled c->o */
-        mesh_free(m);
-        m = mesh_read(c->path);
+        hg_mesh_free(m);
+        m = hg_mesh_read(c->path);
         memset(&c->o, 0, sizeof c->o);
     }
     char log[4500];
@@ -130,7 +130,7 @@ static void run_child(fea_case *c, const char *job, const valve_fea_params *fp, 
     } else {
         rc = valve_fea_analyse(m, c->path, c->dir, job, fp, time_limit, no_run, &c->o);
     }
-    mesh_free(m);
+    hg_mesh_free(m);
     fflush(stdout);
     if (write_outcome(c, job)) rc = CLI_FAIL;
     _exit(rc);
@@ -141,13 +141,13 @@ static void run_child(fea_case *c, const char *job, const valve_fea_params *fp, 
 static int collect_stress(fea_case *c, const char *job) {
     char dat[4600];
     snprintf(dat, sizeof dat, "%s/%s.dat", c->dir, job);
-    c->m = mesh_read(c->path);
+    c->m = hg_mesh_read(c->path);
     if (!c->m) return -1;
     c->s1 = malloc(sizeof(double) * (size_t)c->m->n_elems);
     if (!c->s1) return hg_fail("out of memory");
     double t;
     int64_t n_ip;
-    if (fea_read_dat_stress(dat, c->m, c->s1, NULL, NULL, &t, &n_ip)) return -1;
+    if (hg_fea_read_dat_stress(dat, c->m, c->s1, NULL, NULL, &t, &n_ip)) return -1;
     for (int64_t e = 0; e < c->m->n_elems; e++) c->s1[e] *= 1000.0;   /* MPa -> kPa */
     c->have_stress = true;
     return 0;
@@ -157,8 +157,8 @@ static int collect_stress(fea_case *c, const char *job) {
 
 /* Drawing: mesh/image/canvas.h (its 5x7 font and atomic PNG writer, shared with the previews and
  * the training curves). */
-static void text(canvas *cv, int x, int y, const char *s, const unsigned char colour[3]) {
-    canvas_text(cv, x, y, s, 1, colour);
+static void text(hg_canvas *cv, int x, int y, const char *s, const unsigned char colour[3]) {
+    hg_canvas_text(cv, x, y, s, 1, colour);
 }
 
 /* blue (0) -> cyan -> green -> yellow -> red (1), clipped */
@@ -181,18 +181,18 @@ static const view VIEW_SIDE = {0, 2, 1, -1.0};  /* from -y, x right, z up */
 
 /* The boundary faces of the element sets `sets` drawn into the panel at (x0, y0) of size pw x
  * ph: orthographic, z-buffered, coloured by s1 / vmax, shaded by the face's tilt. */
-static int draw_panel(canvas *cv, int x0, int y0, int pw, int ph, const mesh *m, const double *s1, const char *const *sets,
+static int draw_panel(hg_canvas *cv, int x0, int y0, int pw, int ph, const hg_mesh *m, const double *s1, const char *const *sets,
                       int n_sets, const view *vw, const double centre[2], double px_per_mm, double vmax) {
     float *z = malloc(sizeof(float) * (size_t)pw * ph);
     if (!z) return hg_fail("out of memory");
     for (int i = 0; i < pw * ph; i++) z[i] = -INFINITY;
     for (int k = 0; k < n_sets; k++) {
-        const mesh_set *es = mesh_find_elset(m, sets[k]);
-        mesh_surface surf = {0};
-        if (!es || mesh_boundary_faces(m, es, &surf)) { free(z); return hg_fail("figure: element set %s", sets[k]); }
+        const hg_mesh_set *es = hg_mesh_find_elset(m, sets[k]);
+        hg_mesh_surface surf = {0};
+        if (!es || hg_mesh_boundary_surface(m, es, &surf)) { free(z); return hg_fail("figure: element set %s", sets[k]); }
         for (int64_t f = 0; f < surf.n; f++) {
             int64_t q[4];
-            if (mesh_face_nodes(m, surf.elem[f], surf.face[f], q) != 4) continue;
+            if (hg_mesh_face_nodes(m, surf.elem[f], surf.face[f], q) != 4) continue;
             double P[4][3], S[4][3];   /* world, screen (x px, y px, depth) */
             for (int a = 0; a < 4; a++) {
                 memcpy(P[a], m->nodes + 3 * q[a], sizeof P[a]);
@@ -229,11 +229,11 @@ static int draw_panel(canvas *cv, int x0, int y0, int pw, int ph, const mesh *m,
                         float d = (float)(wa * A[2] + wb * B[2] + wc * C[2]);
                         if (d <= z[y * pw + x]) continue;
                         z[y * pw + x] = d;
-                        canvas_set(cv, x0 + x, y0 + y, c);
+                        hg_canvas_set(cv, x0 + x, y0 + y, c);
                     }
             }
         }
-        mesh_surface_clear(&surf);
+        hg_mesh_surface_clear(&surf);
     }
     free(z);
     return 0;
@@ -245,7 +245,7 @@ static double view_extent(fea_case *cs, int n, const view *vw) {
     for (int i = 0; i < n; i++) {
         if (!cs[i].m) continue;
         double lo[3], hi[3];
-        if (mesh_bbox(cs[i].m, lo, hi)) continue;
+        if (hg_mesh_bbox(cs[i].m, lo, hi)) continue;
         ext = fmax(ext, fmax(hi[vw->u] - lo[vw->u], hi[vw->v] - lo[vw->v]));
     }
     return ext;
@@ -259,7 +259,7 @@ static int write_figure(const char *path, fea_case *cs, int n) {
         if (cs[i].have_stress) { n_draw++; vmax = fmax(vmax, fmax(cs[i].o.leaflets.p99, cs[i].o.wall.p99)); }
     vmax = 100 * ceil(vmax / 100);
     int cols = n_draw < PER_ROW ? (n_draw ? n_draw : 1) : PER_ROW, rows = n_draw ? (n_draw + PER_ROW - 1) / PER_ROW : 1;
-    canvas *cv = canvas_new(GAP + cols * (PANEL + GAP) + BAR_W, HEADER + rows * (TITLE + 2 * PANEL + 2 * GAP), NULL);
+    hg_canvas *cv = hg_canvas_new(GAP + cols * (PANEL + GAP) + BAR_W, HEADER + rows * (TITLE + 2 * PANEL + 2 * GAP), NULL);
     if (!cv) return -1;
     const unsigned char black[3] = {0, 0, 0}, grey[3] = {235, 235, 235};
     text(cv, GAP, 8, "maximum principal stress (kPa) at the full closure load", black);
@@ -279,15 +279,15 @@ static int write_figure(const char *path, fea_case *cs, int n) {
         text(cv, x0, y0 + 12, label, black);
         for (int p = 0; p < 2; p++) {
             int py = y0 + TITLE + p * (PANEL + GAP);
-            canvas_rect(cv, x0, py, PANEL, PANEL, grey);
+            hg_canvas_rect(cv, x0, py, PANEL, PANEL, grey);
             const view *vw = p ? &VIEW_SIDE : &VIEW_TOP;
             double lo[3], hi[3], centre[2];
-            mesh_bbox(cs[i].m, lo, hi);
+            hg_mesh_bbox(cs[i].m, lo, hi);
             centre[0] = (lo[vw->u] + hi[vw->u]) / 2;
             centre[1] = (lo[vw->v] + hi[vw->v]) / 2;
             if (draw_panel(cv, x0, py, PANEL, PANEL, cs[i].m, cs[i].s1, p ? wall_set : leaflet_sets, p ? 1 : 3, vw,
                            centre, ppm, vmax)) {
-                canvas_free(cv);
+                hg_canvas_free(cv);
                 return -1;
             }
         }
@@ -297,7 +297,7 @@ static int write_figure(const char *path, fea_case *cs, int n) {
     for (int y = 0; y < bh; y++) {
         unsigned char c[3];
         colour_map(1 - (double)y / (bh - 1), c);
-        canvas_rect(cv, bx, by + y, 18, 1, c);
+        hg_canvas_rect(cv, bx, by + y, 18, 1, c);
     }
     for (int t = 0; t <= 2; t++) {
         char tick[32];
@@ -305,8 +305,8 @@ static int write_figure(const char *path, fea_case *cs, int n) {
         text(cv, bx + 22, by + bh - 1 - t * (bh - 1) / 2 - 3, tick, black);
     }
     text(cv, bx + 22, by + bh + 8, "kPa", black);
-    int rc = canvas_write_png(cv, path);
-    canvas_free(cv);
+    int rc = hg_canvas_write_png(cv, path);
+    hg_canvas_free(cv);
     return rc;
 }
 
@@ -380,7 +380,7 @@ int valve_fea_batch(const char *const *paths, int n, const char *out, const char
         snprintf(cs[i].dir, sizeof cs[i].dir, "%s/%s", out, cs[i].name);
         if (access(paths[i], R_OK)) { rc = cli_fail(NAME, "%s: cannot read: %s", paths[i], strerror(errno)); goto done; }
     }
-    if (!no_run && !fea_find_ccx()) { rc = cli_fail(NAME, "ccx (CalculiX) not found on PATH (install calculix-ccx, or set CCX)"); goto done; }
+    if (!no_run && !hg_fea_find_ccx()) { rc = cli_fail(NAME, "ccx (CalculiX) not found on PATH (install calculix-ccx, or set CCX)"); goto done; }
     if (no_run) printf("valve fea: %d meshes: the decks only (--no-run) -> %s\n", n, out);
     else printf("valve fea: %d meshes, %d at a time (ccx on one thread each) -> %s\n", n, jobs, out);
     fflush(stdout);
@@ -459,7 +459,7 @@ int valve_fea_batch(const char *const *paths, int n, const char *out, const char
     rc = conv == n ? CLI_OK : CLI_FAIL;
     if (rc) fprintf(stderr, "valve fea: %d of %d cases did not converge (%s/summary.md says why)\n", n - conv, n, out);
 done:
-    for (int i = 0; i < n; i++) { mesh_free(cs[i].m); free(cs[i].s1); }
+    for (int i = 0; i < n; i++) { hg_mesh_free(cs[i].m); free(cs[i].s1); }
     free(cs);
     return rc;
 }

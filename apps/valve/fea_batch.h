@@ -29,12 +29,12 @@ typedef struct valve_fea_outcome {
 
 /* The analysis of one mesh into `out` (cmd_fea.c: deck, ccx, stress report, .vtu). Returns
  * the exit status; *o (may be NULL) gets the outcome. */
-int valve_fea_analyse(mesh *m, const char *src, const char *out, const char *job, const valve_fea_params *fp,
+int valve_fea_analyse(hg_mesh *m, const char *src, const char *out, const char *job, const valve_fea_params *fp,
                       double time_limit, bool no_run, valve_fea_outcome *o);
 
 /* The deck valve_fea_analyse writes and runs for m (which gains the FE surfaces), at `deck`;
  * refused (-1, hg_error) like there when m has an inverted element. */
-int valve_fea_deck(mesh *m, const valve_fea_params *fp, const char *deck);
+int valve_fea_deck(hg_mesh *m, const valve_fea_params *fp, const char *deck);
 
 /* The meshes paths[0..n) (.inp / .vtu) each into out/<name>/ (name: the file name without its
  * extension; names must differ), `jobs` analyses at a time in child processes with

@@ -26,7 +26,7 @@ void valve_fea_defaults(valve_fea_params *p) {
         .contact_stiffness = 50.0,
         .friction = 0.1, .stick_slope = 5.0,   /* why: docs/fea.md, "Convergence" */
         .tie_tolerance = 1.0,
-        .step = fea_step_default(),
+        .step = hg_fea_step_default(),
     };
 }
 
@@ -37,9 +37,9 @@ void valve_fea_neo_hooke(double young, double poisson, double *c10, double *d1) 
     *d1 = 2 / bulk;
 }
 
-static void face_centroid_normal(const mesh *m, int64_t e, int face, double c[3], double n[3]) {
+static void face_centroid_normal(const hg_mesh *m, int64_t e, int face, double c[3], double n[3]) {
     int64_t v[4];
-    int k = mesh_face_nodes(m, e, face, v);   /* outward order */
+    int k = hg_mesh_face_nodes(m, e, face, v); /* outward order */
     c[0] = c[1] = c[2] = 0;
     for (int a = 0; a < k; a++)
         for (int d = 0; d < 3; d++) c[d] += m->nodes[3 * v[a] + d] / k;
@@ -69,13 +69,13 @@ static void face_centroid_normal(const mesh *m, int64_t e, int face, double c[3]
  * (pointing into the aorta). */
 typedef struct hinge_sample { double p[3], n[3]; } hinge_sample;
 
-static int split_wall_inner(mesh *m, valve_fea_model *out) {
-    const mesh_surface *inner = mesh_find_surface(m, "wall_inner");
-    if (!inner) inner = mesh_find_surface(m, "wall_base");
+static int split_wall_inner(hg_mesh *m, valve_fea_model *out) {
+    const hg_mesh_surface *inner = hg_mesh_find_surface(m, "wall_inner");
+    if (!inner) inner = hg_mesh_find_surface(m, "wall_base");
     if (!inner) return hg_fail("valve FEA: the mesh has no surface 'wall_inner' (nor 'wall_base')");
     unsigned char *attached = calloc((size_t)m->n_nodes, 1);
     int64_t cap = 0;
-    for (int k = 0; k < 3; k++) cap += mesh_find_surface(m, aortic_surf[k])->n;
+    for (int k = 0; k < 3; k++) cap += hg_mesh_find_surface(m, aortic_surf[k])->n;
     hinge_sample *hs = malloc((size_t)(cap ? cap : 1) * sizeof *hs);
     int64_t *el_a = malloc((size_t)(inner->n ? inner->n : 1) * sizeof *el_a);
     int64_t *el_v = malloc((size_t)(inner->n ? inner->n : 1) * sizeof *el_v);
@@ -85,13 +85,13 @@ static int split_wall_inner(mesh *m, valve_fea_model *out) {
     if (!attached || !hs || !el_a || !el_v || !fa || !fv) { hg_fail("valve FEA: out of memory"); goto done; }
     int64_t ns = 0;
     for (int k = 0; k < 3; k++) {
-        const mesh_set *att = mesh_find_nset(m, attached_nset[k]);
+        const hg_mesh_set *att = hg_mesh_find_nset(m, attached_nset[k]);
         for (int64_t i = 0; i < att->n; i++)
             if (att->ids[i] >= 0 && att->ids[i] < m->n_nodes) attached[att->ids[i]] = 1;
-        const mesh_surface *s = mesh_find_surface(m, aortic_surf[k]);
+        const hg_mesh_surface *s = hg_mesh_find_surface(m, aortic_surf[k]);
         for (int64_t i = 0; i < s->n; i++) {
             int64_t v[4];
-            int nv = mesh_face_nodes(m, s->elem[i], s->face[i], v);
+            int nv = hg_mesh_face_nodes(m, s->elem[i], s->face[i], v);
             if (nv < 0) { hg_fail("valve FEA: %s: bad face %d of element %lld", aortic_surf[k], s->face[i], (long long)s->elem[i]); goto done; }
             double p[3] = {0, 0, 0};
             int n_att = 0;
@@ -131,8 +131,8 @@ static int split_wall_inner(mesh *m, valve_fea_model *out) {
         goto done;
     }
     /* re-running on a mesh that has them already (e.g. read back from a deck): replace nothing */
-    if (!mesh_find_surface(m, "fea_wall_aortic") && mesh_add_surface(m, "fea_wall_aortic", el_a, fa, na)) goto done;
-    if (!mesh_find_surface(m, "fea_wall_ventricular") && mesh_add_surface(m, "fea_wall_ventricular", el_v, fv, nvn)) goto done;
+    if (!hg_mesh_find_surface(m, "fea_wall_aortic") && hg_mesh_add_surface(m, "fea_wall_aortic", el_a, fa, na)) goto done;
+    if (!hg_mesh_find_surface(m, "fea_wall_ventricular") && hg_mesh_add_surface(m, "fea_wall_ventricular", el_v, fv, nvn)) goto done;
     out->n_wall_aortic = na;
     out->n_wall_ventricular = nvn;
     rc = 0;
@@ -150,12 +150,12 @@ done:
  * neither aortic nor ventricular nor on the tied hinge edge: the free edge and the tips), so
  * that the surface wraps round the free edge where neighbouring leaflets meet; a slave point
  * sliding over a bare surface edge made Newton oscillate there. */
-static int add_contact_surface(mesh *m, int k, const char *name) {
-    const mesh_set *el = mesh_find_elset(m, valve_fea_components[1 + k]);
-    const mesh_surface *ven = mesh_find_surface(m, ventr_surf[k]), *aor = mesh_find_surface(m, aortic_surf[k]);
-    const mesh_set *att = mesh_find_nset(m, attached_nset[k]);
-    mesh_surface bnd = {0};
-    if (mesh_boundary_faces(m, el, &bnd)) return -1;
+static int add_contact_surface(hg_mesh *m, int k, const char *name) {
+    const hg_mesh_set *el = hg_mesh_find_elset(m, valve_fea_components[1 + k]);
+    const hg_mesh_surface *ven = hg_mesh_find_surface(m, ventr_surf[k]), *aor = hg_mesh_find_surface(m, aortic_surf[k]);
+    const hg_mesh_set *att = hg_mesh_find_nset(m, attached_nset[k]);
+    hg_mesh_surface bnd = {0};
+    if (hg_mesh_boundary_surface(m, el, &bnd)) return -1;
     int64_t cap = bnd.n + ven->n;
     int64_t *elem = malloc((size_t)(cap ? cap : 1) * sizeof *elem);
     int8_t *face = malloc((size_t)(cap ? cap : 1));
@@ -168,21 +168,21 @@ static int add_contact_surface(mesh *m, int k, const char *name) {
     for (int64_t i = 0; i < bnd.n; i++) {
         bool listed = false;
         for (int side = 0; side < 2 && !listed; side++) {
-            const mesh_surface *s = side ? aor : ven;
+            const hg_mesh_surface *s = side ? aor : ven;
             for (int64_t j = 0; j < s->n; j++)
                 if (s->elem[j] == bnd.elem[i] && s->face[j] == bnd.face[i]) { listed = true; break; }
         }
         if (listed) continue;
         int64_t v[4];
-        int nv = mesh_face_nodes(m, bnd.elem[i], bnd.face[i], v), n_att = 0;
+        int nv = hg_mesh_face_nodes(m, bnd.elem[i], bnd.face[i], v), n_att = 0;
         for (int a = 0; a < nv; a++) n_att += is_att[v[a]];
         if (n_att == nv) continue;   /* the hinge edge: tied to the wall */
         elem[n] = bnd.elem[i];
         face[n++] = bnd.face[i];
     }
-    rc = mesh_find_surface(m, name) ? 0 : mesh_add_surface(m, name, elem, face, n);
+    rc = hg_mesh_find_surface(m, name) ? 0 : hg_mesh_add_surface(m, name, elem, face, n);
 done:
-    mesh_surface_clear(&bnd);
+    hg_mesh_surface_clear(&bnd);
     free(elem);
     free(face);
     free(is_att);
@@ -191,45 +191,45 @@ done:
 
 static const char *const contact_surf[3] = {"fea_leaflet1_contact", "fea_leaflet2_contact", "fea_leaflet3_contact"};
 
-int valve_fea_prepare(mesh *m, const valve_fea_params *p, valve_fea_model *out) {
+int valve_fea_prepare(hg_mesh *m, const valve_fea_params *p, valve_fea_model *out) {
     if (!m || !p || !out) return hg_fail("valve FEA: NULL argument");
     memset(out, 0, sizeof *out);
-    if (m->type != MESH_HEX8)
-        return hg_fail("valve FEA: the mesh has %s elements, hexahedra expected", mesh_elem_type_name(m->type));
+    if (m->type != HG_MESH_HEX8)
+        return hg_fail("valve FEA: the mesh has %s elements, hexahedra expected", hg_mesh_elem_type_name(m->type));
     /* everything the template defines and the analysis uses */
     for (int c = 0; c < 4; c++)
-        if (!mesh_find_elset(m, valve_fea_components[c]))
+        if (!hg_mesh_find_elset(m, valve_fea_components[c]))
             return hg_fail("valve FEA: element set '%s' missing (a mesh with the template's sets is needed)",
                            valve_fea_components[c]);
     const char *nsets[2] = {"inflow_ring", "outflow_ring"};
     for (int i = 0; i < 2; i++)
-        if (!mesh_find_nset(m, nsets[i])) return hg_fail("valve FEA: node set '%s' missing", nsets[i]);
+        if (!hg_mesh_find_nset(m, nsets[i])) return hg_fail("valve FEA: node set '%s' missing", nsets[i]);
     for (int k = 0; k < 3; k++) {
-        if (!mesh_find_surface(m, aortic_surf[k])) return hg_fail("valve FEA: surface '%s' missing", aortic_surf[k]);
-        if (!mesh_find_surface(m, ventr_surf[k])) return hg_fail("valve FEA: surface '%s' missing", ventr_surf[k]);
-        if (!mesh_find_surface(m, hinge_surf[k])) return hg_fail("valve FEA: surface '%s' missing", hinge_surf[k]);
-        if (!mesh_find_nset(m, attached_nset[k])) return hg_fail("valve FEA: node set '%s' missing", attached_nset[k]);
+        if (!hg_mesh_find_surface(m, aortic_surf[k])) return hg_fail("valve FEA: surface '%s' missing", aortic_surf[k]);
+        if (!hg_mesh_find_surface(m, ventr_surf[k])) return hg_fail("valve FEA: surface '%s' missing", ventr_surf[k]);
+        if (!hg_mesh_find_surface(m, hinge_surf[k])) return hg_fail("valve FEA: surface '%s' missing", hinge_surf[k]);
+        if (!hg_mesh_find_nset(m, attached_nset[k])) return hg_fail("valve FEA: node set '%s' missing", attached_nset[k]);
     }
     if (split_wall_inner(m, out)) return -1;
 
     for (int c = 0; c < 4; c++) {
-        fea_material *a = &out->materials[c];
+        hg_fea_material *a = &out->materials[c];
         a->name = material_name[c];
         a->elset = valve_fea_components[c];
-        a->kind = FEA_NEO_HOOKE;
+        a->kind = HG_FEA_NEO_HOOKE;
         if (c == 0) valve_fea_neo_hooke(p->wall_young, p->wall_poisson, &a->c10, &a->d1);
         else valve_fea_neo_hooke(p->leaflet_young, p->leaflet_poisson, &a->c10, &a->d1);
         out->print_elsets[c] = valve_fea_components[c];
     }
-    out->fixes[0] = (fea_fix){"inflow_ring", 1, 3};
-    out->fixes[1] = (fea_fix){"outflow_ring", 1, 3};
+    out->fixes[0] = (hg_fea_fix){"inflow_ring", 1, 3};
+    out->fixes[1] = (hg_fea_fix){"outflow_ring", 1, 3};
     int np = 0;
     for (int k = 0; k < 3; k++) {
-        out->pressures[np++] = (fea_pressure){aortic_surf[k], p->p_aortic};
-        out->pressures[np++] = (fea_pressure){ventr_surf[k], p->p_ventricular};
+        out->pressures[np++] = (hg_fea_pressure){aortic_surf[k], p->p_aortic};
+        out->pressures[np++] = (hg_fea_pressure){ventr_surf[k], p->p_ventricular};
     }
-    out->pressures[np++] = (fea_pressure){"fea_wall_aortic", p->p_aortic};
-    out->pressures[np++] = (fea_pressure){"fea_wall_ventricular", p->p_ventricular};
+    out->pressures[np++] = (hg_fea_pressure){"fea_wall_aortic", p->p_aortic};
+    out->pressures[np++] = (hg_fea_pressure){"fea_wall_ventricular", p->p_ventricular};
     const char *const *csurf = ventr_surf;
     if (p->contact_rim) {
         for (int k = 0; k < 3; k++)
@@ -237,10 +237,10 @@ int valve_fea_prepare(mesh *m, const valve_fea_params *p, valve_fea_model *out) 
         csurf = contact_surf;
     }
     for (int k = 0; k < 3; k++) {
-        out->contacts[k] = (fea_contact){csurf[k], csurf[(k + 1) % 3]};
-        out->ties[k] = (fea_tie){attached_nset[k], hinge_surf[k], p->tie_tolerance};
+        out->contacts[k] = (hg_fea_contact){csurf[k], csurf[(k + 1) % 3]};
+        out->ties[k] = (hg_fea_tie){attached_nset[k], hinge_surf[k], p->tie_tolerance};
     }
-    out->model = (fea_model){
+    out->model = (hg_fea_model){
         .heading = "hexgrad valve closure: 16 kPa aortic / 10 kPa ventricular (paper section 3.4)",
         .elem_name = p->elem_name,
         .n_materials = 4, .materials = out->materials,

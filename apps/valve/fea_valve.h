@@ -32,7 +32,7 @@ typedef struct valve_fea_params {
     double tie_tolerance;         /* mm */
     bool contact_rim;             /* contact surfaces: ventricular faces + free edge and tips
                                      ("fea_leaflet<k>_contact") instead of ventricular only */
-    fea_step step;
+    hg_fea_step step;
 } valve_fea_params;
 
 void valve_fea_defaults(valve_fea_params *p);
@@ -43,13 +43,13 @@ void valve_fea_neo_hooke(double young, double poisson, double *c10, double *d1);
 
 /* The model and the storage it points into (names point into static strings or the mesh). */
 typedef struct valve_fea_model {
-    fea_material materials[4];
-    fea_fix fixes[2];
-    fea_pressure pressures[8];
-    fea_contact contacts[3];
-    fea_tie ties[3];
+    hg_fea_material materials[4];
+    hg_fea_fix fixes[2];
+    hg_fea_pressure pressures[8];
+    hg_fea_contact contacts[3];
+    hg_fea_tie ties[3];
     const char *print_elsets[4];
-    fea_model model;
+    hg_fea_model model;
     int64_t n_wall_aortic, n_wall_ventricular;   /* lumen faces on each side of the hinges */
 } valve_fea_model;
 
@@ -57,7 +57,7 @@ typedef struct valve_fea_model {
  * "fea_wall_aortic" / "fea_wall_ventricular" (the split of "wall_inner" by the hinge curves:
  * a lumen face is aortic when it lies on the aortic-normal side of the nearest leaflet
  * face at the hinge) and fills *out. 0, or -1 with hg_error naming what is missing. */
-int valve_fea_prepare(mesh *m, const valve_fea_params *p, valve_fea_model *out);
+int valve_fea_prepare(hg_mesh *m, const valve_fea_params *p, valve_fea_model *out);
 
 /* The component element sets, in report order. */
 extern const char *const valve_fea_components[4];

@@ -31,7 +31,7 @@ static double max_abs_diff(const double A[4][4], const double B[4][4], int col0,
     return m;
 }
 
-int valve_image_model_frame(const char *path, const volume *img, double M[4][4], char *note, size_t n) {
+int valve_image_model_frame(const char *path, const hg_volume *img, double M[4][4], char *note, size_t n) {
     memcpy(M, img->affine, sizeof(double[4][4]));
     char tp[4200];
     valve_transform_path(path, tp, sizeof tp);
@@ -50,7 +50,7 @@ int valve_image_model_frame(const char *path, const volume *img, double M[4][4],
         return 0;
     }
     double Vinv[4][4];
-    if (affine4_invert(V, Vinv)) return hg_fail("%s: voxel_to_aligned is singular", tp);
+    if (hg_affine4_invert(V, Vinv)) return hg_fail("%s: voxel_to_aligned is singular", tp);
     memcpy(M, V, sizeof V);
     snprintf(note, n, "voxel_to_aligned of %s", tp);
     return 1;
@@ -71,8 +71,8 @@ static void describe(int64_t nx, int64_t ny, int64_t nz, const double A[4][4], c
              s[0], s[1], s[2], axes[0], axes[1], axes[2]);
 }
 
-volume *valve_image_for_model(const valve_run *r, const char *path, char *decision, size_t n) {
-    volume *img = volume_read_nifti(path);
+hg_volume *valve_image_for_model(const valve_run *r, const char *path, char *decision, size_t n) {
+    hg_volume *img = hg_volume_read_nifti(path);
     if (!img) return NULL;
     /* intensities */
     const int64_t nv = img->nx * img->ny * img->nz;
@@ -80,20 +80,20 @@ volume *valve_image_for_model(const valve_run *r, const char *path, char *decisi
     for (int64_t t = 0; t < nv; t++) {
         double x = img->data[t];
         if (!isfinite(x)) {
-            volume_free(img);
+            hg_volume_free(img);
             hg_fail("%s: voxel %lld is %g: refused", path, (long long)t, x);
             return NULL;
         }
         lo = fmin(lo, x), hi = fmax(hi, x), sum += x;
     }
     if (lo < -0.01 || hi > 1.01) {
-        volume_free(img);
+        hg_volume_free(img);
         hg_fail("%s: refused: intensities span [%g, %g], the model takes [0, 1] (HU windowed as in training): "
                 "raw HU? window it with valve prep", path, lo, hi);
         return NULL;
     }
     if (hi - lo < 0.01) {
-        volume_free(img);
+        hg_volume_free(img);
         hg_fail("%s: refused: constant image (%g): nothing to mesh", path, lo);
         return NULL;
     }
@@ -103,12 +103,12 @@ volume *valve_image_for_model(const valve_run *r, const char *path, char *decisi
     double M[4][4], Minv[4][4], model_to_image[4][4], out_affine[4][4];
     char source[4400], was[160], want[160];
     if (valve_image_model_frame(path, img, M, source, sizeof source) < 0 ||
-        (affine4_invert(M, Minv) && hg_fail("%s: singular voxel frame", path))) {
-        volume_free(img);
+        (hg_affine4_invert(M, Minv) && hg_fail("%s: singular voxel frame", path))) {
+        hg_volume_free(img);
         return NULL;
     }
-    affine4_mul(img->affine, Minv, model_to_image);
-    affine4_mul(model_to_image, (const double (*)[4])F, out_affine);
+    hg_affine4_mul(img->affine, Minv, model_to_image);
+    hg_affine4_mul(model_to_image, (const double (*)[4])F, out_affine);
     double voxel = sqrt(F[0][0] * F[0][0] + F[1][0] * F[1][0] + F[2][0] * F[2][0]);
     describe(img->nx, img->ny, img->nz, M, was, sizeof was);
     describe(S, S, S, (const double (*)[4])F, want, sizeof want);
@@ -120,14 +120,14 @@ volume *valve_image_for_model(const valve_run *r, const char *path, char *decisi
                  path, want, source, lo, hi, stats_mean);
         return img;
     }
-    /* resample into the checkpoint's frame in the model world: prep_resample samples through
+    /* resample into the checkpoint's frame in the model world: hg_prep_resample samples through
      * the input's affine, set to M, so model voxel -> model world (F) -> image voxel (M^-1);
      * the result's affine then places the model's voxels in the image's world */
     memcpy(img->affine, M, sizeof M);
     const int64_t size[3] = {S, S, S};
     double inside = 0;
-    volume *out = prep_resample(img, size, F, 0.0, 1.0, 1, &inside);
-    volume_free(img);
+    hg_volume *out = hg_prep_resample(img, size, F, 0.0, 1.0, 1, &inside);
+    hg_volume_free(img);
     if (!out) {
         char msg[512];
         snprintf(msg, sizeof msg, "%s", hg_error());
@@ -135,7 +135,7 @@ volume *valve_image_for_model(const valve_run *r, const char *path, char *decisi
         return NULL;
     }
     if (inside < 0.8) {
-        volume_free(out);
+        hg_volume_free(out);
         hg_fail("%s: refused: in the checkpoint's frame (%s) only %.0f %% of the model's voxels fall inside the image "
                 "(%s, through %s)", path, want, 100 * inside, was, source);
         return NULL;

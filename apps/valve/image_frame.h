@@ -16,7 +16,7 @@
  *     e.g. raw HU are refused); not constant (max - min >= 0.01);
  *   frame: size and voxel_to_model equal to the checkpoint's (1e-4 of a voxel in the axes,
  *     1e-3 mm in the origin) -> used as is; otherwise (another spacing, orientation, flipped
- *     axes, origin or size) resampled into the checkpoint's frame (prep_resample: trilinear,
+ *     axes, origin or size) resampled into the checkpoint's frame (hg_prep_resample: trilinear,
  *     prefiltered when finer), unless fewer than 80 % of the model's voxels fall inside the
  *     image -> refused. */
 #ifndef VALVE_IMAGE_FRAME_H
@@ -29,12 +29,12 @@
  * that belongs to it (returns 1: the image is in scanner mm), else its affine (0); note (n
  * bytes) says which. -1 (hg_error) on a transform file that cannot be read or has no
  * voxel_to_scanner / voxel_to_aligned. */
-int valve_image_model_frame(const char *path, const volume *img, double voxel_to_model[4][4], char *note, size_t n);
+int valve_image_model_frame(const char *path, const hg_volume *img, double voxel_to_model[4][4], char *note, size_t n);
 
 /* Reads IMAGE (NIfTI) and returns it on the model's voxel grid (cfg.image_size^3, the
  * checkpoint's voxels), its affine = voxel -> the image's world (where meshes are written).
  * decision (n bytes) gets one line saying what was found and done ("as is" / "resampled
  * from ..."). NULL + hg_error() (one line naming the file) if refused or unreadable. */
-volume *valve_image_for_model(const valve_run *r, const char *path, char *decision, size_t n);
+hg_volume *valve_image_for_model(const valve_run *r, const char *path, char *decision, size_t n);
 
 #endif

@@ -21,11 +21,11 @@ typedef struct valve_case_metrics {
  * component element sets); landmark_nodes: the template's landmark nodes. n_points are
  * sampled on each surface (predicted and ground truth) with a generator seeded by `seed`.
  * 0 or -1. */
-int valve_case_metrics_compute(const mesh *pred, const valve_case *gt, const int64_t landmark_nodes[VALVE_N_LANDMARKS],
+int valve_case_metrics_compute(const hg_mesh *pred, const valve_case *gt, const int64_t landmark_nodes[VALVE_N_LANDMARKS],
                                int64_t n_points, uint64_t seed, valve_case_metrics *out);
 
 /* n area-weighted points (n, 3) on a quad/tri surface mesh (hg_sample_surface), or the nodes of a point cloud
  * drawn with replacement (malloc'd). */
-double *valve_surface_points(const mesh *surf, int64_t n, uint64_t seed);
+double *valve_surface_points(const hg_mesh *surf, int64_t n, uint64_t seed);
 
 #endif

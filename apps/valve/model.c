@@ -8,44 +8,44 @@
 #include <stdlib.h>
 #include <string.h>
 
-static tensor *nodes_tensor(arena *a, const double *xyz, int64_t n, const double M[4][4]) {
-    tensor *t = tensor_new(a, HG_F32, HG_SHAPE(n, 3));
+static hg_tensor *nodes_tensor(hg_arena *a, const double *xyz, int64_t n, const double M[4][4]) {
+    hg_tensor *t = hg_tensor_new(a, HG_F32, HG_SHAPE(n, 3));
     if (!t) return NULL;
     float *d = t->data;
     for (int64_t i = 0; i < n; i++) {
         double q[3];
-        affine4_apply(M, xyz + 3 * i, q);
+        hg_affine4_apply(M, xyz + 3 * i, q);
         for (int k = 0; k < 3; k++) d[3 * i + k] = (float)q[k];
     }
     return t;
 }
 
-static double *nodes_in_frame(const mesh *m, const double M[4][4]) {
+static double *nodes_in_frame(const hg_mesh *m, const double M[4][4]) {
     double *x = malloc(sizeof(double) * 3 * (size_t)(m->n_nodes ? m->n_nodes : 1));
     if (!x) { hg_fail("template: out of memory"); return NULL; }
-    for (int64_t i = 0; i < m->n_nodes; i++) affine4_apply(M, m->nodes + 3 * i, x + 3 * i);
+    for (int64_t i = 0; i < m->n_nodes; i++) hg_affine4_apply(M, m->nodes + 3 * i, x + 3 * i);
     return x;
 }
 
-static bool same_topology(const mesh *a, const mesh *b) {
+static bool same_topology(const hg_mesh *a, const hg_mesh *b) {
     return a->type == b->type && a->n_nodes == b->n_nodes && a->n_elems == b->n_elems &&
            !memcmp(a->elems, b->elems, sizeof(int64_t) * 8 * (size_t)a->n_elems);
 }
 
 void valve_templates_free(valve_templates *t) {
-    mesh_free(t->closed);
-    mesh_free(t->open);
+    hg_mesh_free(t->closed);
+    hg_mesh_free(t->open);
     free(t->surf_nodes);
     for (int k = 0; k < VALVE_N_COMP; k++) free(t->surf_faces[k]);
     free(t->surf_tris);
     free(t->hex_edges);
-    arena_free(t->mem);
+    hg_arena_free(t->mem);
     memset(t, 0, sizeof *t);
 }
 
 /* The base surfaces of the components as one compact quad mesh (outward faces). */
 static int build_surface(valve_templates *t) {
-    const mesh *m = t->closed;
+    const hg_mesh *m = t->closed;
     int64_t *compact = malloc(sizeof(int64_t) * (size_t)m->n_nodes);
     t->surf_nodes = malloc(sizeof(int64_t) * (size_t)m->n_nodes);
     if (!compact || !t->surf_nodes) { free(compact); return hg_fail("template: out of memory"); }
@@ -54,13 +54,13 @@ static int build_surface(valve_templates *t) {
     for (int k = 0; k < VALVE_N_COMP; k++) {
         char name[64];
         snprintf(name, sizeof name, "%s_base", valve_components[k]);
-        const mesh_surface *s = mesh_find_surface(m, name);
+        const hg_mesh_surface *s = hg_mesh_find_surface(m, name);
         if (!s || s->n == 0) { free(compact); return hg_fail("template: no surface \"%s\" (the base surface of %s)", name, valve_components[k]); }
         t->surf_faces[k] = malloc(sizeof(int64_t) * 4 * (size_t)s->n);
         if (!t->surf_faces[k]) { free(compact); return hg_fail("template: out of memory"); }
         for (int64_t f = 0; f < s->n; f++) {
             int64_t nodes[4];
-            if (mesh_face_nodes(m, s->elem[f], s->face[f], nodes) != 4) {
+            if (hg_mesh_face_nodes(m, s->elem[f], s->face[f], nodes) != 4) {
                 free(compact);
                 return hg_fail("template: surface %s: face %d of element %lld is not a quad", name, s->face[f], (long long)s->elem[f]);
             }
@@ -98,20 +98,20 @@ static int build_surface(valve_templates *t) {
 }
 
 /* Fixed points on a template's base surface (its own node positions), for the wARAP weights. */
-static tensor *template_points(valve_templates *t, const double *x_vox, int n_points) {
+static hg_tensor *template_points(valve_templates *t, const double *x_vox, int n_points) {
     hg_ctx *c = hg_ctx_in(t->mem);
-    tensor *verts = c ? tensor_new(t->mem, HG_F32, HG_SHAPE(t->n_surf_nodes, 3)) : NULL;
+    hg_tensor *verts = c ? hg_tensor_new(t->mem, HG_F32, HG_SHAPE(t->n_surf_nodes, 3)) : NULL;
     if (!verts) { hg_ctx_free(c); return NULL; }
     for (int64_t i = 0; i < t->n_surf_nodes; i++)
-        for (int d = 0; d < 3; d++) tensor_set(verts, 3 * i + d, x_vox[3 * t->surf_nodes[i] + d]);
+        for (int d = 0; d < 3; d++) hg_tensor_set(verts, 3 * i + d, x_vox[3 * t->surf_nodes[i] + d]);
     hg_rng r;
     hg_rng_seed(&r, 0x7e3a1a7e);
-    tensor *pts = hg_sample_surface(c, verts, t->surf_tris, t->n_surf_tris, 3, n_points, &r, NULL);
+    hg_tensor *pts = hg_sample_surface(c, verts, t->surf_tris, t->n_surf_tris, 3, n_points, &r, NULL);
     hg_ctx_free(c);
     return pts;
 }
 
-int valve_templates_init(valve_templates *t, mesh *closed, mesh *open, int size,
+int valve_templates_init(valve_templates *t, hg_mesh *closed, hg_mesh *open, int size,
                             const double voxel_to_world[4][4], int n_template_points) {
     memset(t, 0, sizeof *t);
     t->closed = closed;
@@ -121,11 +121,11 @@ int valve_templates_init(valve_templates *t, mesh *closed, mesh *open, int size,
     double *xc = NULL, *xo = NULL;
     int64_t *tets = NULL;
     if (!closed || !open) { hg_fail("template: missing"); goto done; }
-    if (closed->type != MESH_HEX8) { hg_fail("template: the closed template is %s, not hexahedral", mesh_elem_type_name(closed->type)); goto done; }
+    if (closed->type != HG_MESH_HEX8) { hg_fail("template: the closed template is %s, not hexahedral", hg_mesh_elem_type_name(closed->type)); goto done; }
     if (!same_topology(closed, open)) { hg_fail("template: the open and closed templates differ in topology (nodes, elements or connectivity)"); goto done; }
     memcpy(t->voxel_to_world, voxel_to_world, sizeof t->voxel_to_world);
-    if (affine4_invert(voxel_to_world, t->world_to_voxel)) { hg_fail("template: singular image affine"); goto done; }
-    t->mem = arena_new("template", (size_t)2 << 30);
+    if (hg_affine4_invert(voxel_to_world, t->world_to_voxel)) { hg_fail("template: singular image affine"); goto done; }
+    t->mem = hg_arena_new("template", (size_t)2 << 30);
     if (!t->mem) goto done;
     t->n_nodes = closed->n_nodes;
     xc = nodes_in_frame(closed, t->world_to_voxel);
@@ -133,8 +133,8 @@ int valve_templates_init(valve_templates *t, mesh *closed, mesh *open, int size,
     if (!xc || !xo) goto done;
     t->x0_vox = nodes_tensor(t->mem, closed->nodes, closed->n_nodes, t->world_to_voxel);
     t->x0_vox_open = nodes_tensor(t->mem, open->nodes, open->n_nodes, t->world_to_voxel);
-    t->x0_norm = tensor_new(t->mem, HG_F32, HG_SHAPE(1, closed->n_nodes, 3));
-    t->x0_norm_open = tensor_new(t->mem, HG_F32, HG_SHAPE(1, open->n_nodes, 3));
+    t->x0_norm = hg_tensor_new(t->mem, HG_F32, HG_SHAPE(1, closed->n_nodes, 3));
+    t->x0_norm_open = hg_tensor_new(t->mem, HG_F32, HG_SHAPE(1, open->n_nodes, 3));
     if (!t->x0_vox || !t->x0_norm || !t->x0_vox_open || !t->x0_norm_open) goto done;
     double half = (size - 1) / 2.0;
     for (int64_t i = 0; i < 3 * closed->n_nodes; i++) {
@@ -143,12 +143,12 @@ int valve_templates_init(valve_templates *t, mesh *closed, mesh *open, int size,
     }
     if (build_surface(t)) goto done;
     int64_t n_tets;
-    tets = mesh_hex_to_tets(closed, &n_tets);
+    tets = hg_mesh_hex_to_tets(closed, &n_tets);
     if (!tets) goto done;
     t->rest_closed = hg_tet_rest_new(t->mem, xc, closed->n_nodes, tets, n_tets);
     t->rest_open = hg_tet_rest_new(t->mem, xo, open->n_nodes, tets, n_tets);
     if (!t->rest_closed || !t->rest_open) goto done;
-    t->hex_edges = mesh_edges(closed, &t->n_hex_edges);
+    t->hex_edges = hg_mesh_edges(closed, &t->n_hex_edges);
     if (!t->hex_edges) goto done;
     t->graph = hg_graph_from_edges(t->mem, closed->n_nodes, t->hex_edges, t->n_hex_edges);
     if (!t->graph) goto done;
@@ -156,7 +156,7 @@ int valve_templates_init(valve_templates *t, mesh *closed, mesh *open, int size,
     t->tpl_pts_open = template_points(t, xo, n_template_points);
     if (!t->tpl_pts_closed || !t->tpl_pts_open) goto done;
     for (int k = 0; k < VALVE_N_LANDMARKS; k++) {
-        const mesh_set *s = mesh_find_nset(closed, valve_landmarks[k]);
+        const hg_mesh_set *s = hg_mesh_find_nset(closed, valve_landmarks[k]);
         if (!s || s->n != 1) { hg_fail("template: node set %s must hold one node", valve_landmarks[k]); goto done; }
         t->landmark_nodes[k] = s->ids[0];
     }
@@ -176,10 +176,10 @@ int valve_templates_builtin(valve_templates *t, int size, const double voxel_to_
                                int n_template_points) {
     valve_template_params p;
     valve_template_defaults(&p);
-    mesh *closed = valve_template_build(&p, 0.0), *open = valve_template_build(&p, 1.0);
+    hg_mesh *closed = valve_template_build(&p, 0.0), *open = valve_template_build(&p, 1.0);
     if (!closed || !open || valve_templates_init(t, closed, open, size, voxel_to_world, n_template_points)) {
-        mesh_free(closed);
-        mesh_free(open);
+        hg_mesh_free(closed);
+        hg_mesh_free(open);
         return -1;
     }
     return 0;
@@ -196,7 +196,7 @@ int valve_model_init(valve_model *m, const valve_config *cfg, const valve_templa
     if (tpl->size != cfg->image_size)
         return hg_fail("model: the template was prepared for %d^3 images, the model takes %d^3", tpl->size, cfg->image_size);
     m->params = hg_params_new(HG_F32, (int64_t)64 << 20);
-    m->consts = arena_new("model constants", (size_t)1 << 30);
+    m->consts = hg_arena_new("model constants", (size_t)1 << 30);
     if (!m->params || !m->consts) { valve_model_free(m); return -1; }
     hg_unet_config ucfg = HG_UNET_PAPER;
     ucfg.base = cfg->base_filters;
@@ -216,16 +216,16 @@ int valve_model_init(valve_model *m, const valve_config *cfg, const valve_templa
 }
 
 static bool deforms_open(const valve_model *m) { return !strcmp(m->cfg.template, "open"); }
-tensor *valve_model_x0_vox(const valve_model *m) { return deforms_open(m) ? m->tpl->x0_vox_open : m->tpl->x0_vox; }
-tensor *valve_model_x0_norm(const valve_model *m) { return deforms_open(m) ? m->tpl->x0_norm_open : m->tpl->x0_norm; }
+hg_tensor *valve_model_x0_vox(const valve_model *m) { return deforms_open(m) ? m->tpl->x0_vox_open : m->tpl->x0_vox; }
+hg_tensor *valve_model_x0_norm(const valve_model *m) { return deforms_open(m) ? m->tpl->x0_norm_open : m->tpl->x0_norm; }
 
 void valve_model_free(valve_model *m) {
     hg_params_free(m->params);
-    arena_free(m->consts);
+    hg_arena_free(m->consts);
     memset(m, 0, sizeof *m);
 }
 
-int valve_model_forward(hg_ctx *c, const valve_model *m, tensor *image, hg_rng *rng, valve_forward *out) {
+int valve_model_forward(hg_ctx *c, const valve_model *m, hg_tensor *image, hg_rng *rng, valve_forward *out) {
     memset(out, 0, sizeof *out);
     const valve_templates *t = m->tpl;
     hg_unet_out u;
@@ -233,22 +233,22 @@ int valve_model_forward(hg_ctx *c, const valve_model *m, tensor *image, hg_rng *
                              : hg_unet_infer(c, &m->unet, image, m->gcn_head, &u);
     if (rc) return -1;
     double half = (m->cfg.image_size - 1) / 2.0; /* grid units -> voxels */
-    tensor *disp;
+    hg_tensor *disp;
     if (m->gcn_head) {
-        tensor *pos = hg_reshape(c, valve_model_x0_norm(m), HG_SHAPE(t->n_nodes, 3));
+        hg_tensor *pos = hg_reshape(c, valve_model_x0_norm(m), HG_SHAPE(t->n_nodes, 3));
         if (!strcmp(m->cfg.gcn_frame, "voxels")) {
             /* the authors' (gcn_displace_regression.py): the node positions enter in voxels
              * ([0, S-1]; features still sampled at them) and the output is in voxels */
-            tensor *x = hg_gcn_node_inputs(c, &m->gcn.cfg, pos, 3, u.feat);
-            x = x ? hg_concat(c, 2, (tensor *[]){valve_model_x0_vox(m), hg_slice(c, x, 1, 3, x->shape[1])}, 1) : NULL;
+            hg_tensor *x = hg_gcn_node_inputs(c, &m->gcn.cfg, pos, 3, u.feat);
+            x = x ? hg_concat(c, 2, (hg_tensor *[]){valve_model_x0_vox(m), hg_slice(c, x, 1, 3, x->shape[1])}, 1) : NULL;
             out->X = hg_add(c, valve_model_x0_vox(m), hg_gcn_forward(c, &m->gcn, t->graph, x));
             return out->X ? 0 : -1;
         }
         disp = hg_gcn_displacement(c, &m->gcn, t->graph, pos, &u);
     } else {
-        tensor *cp = hg_bspline_control_points(c, &m->bspline, u.field);
-        tensor *flow = hg_bspline_dense(c, &m->bspline, cp);
-        tensor *d = hg_scaling_squaring(c, flow, m->cfg.squarings, m->bspline.image_grid);
+        hg_tensor *cp = hg_bspline_control_points(c, &m->bspline, u.field);
+        hg_tensor *flow = hg_bspline_dense(c, &m->bspline, cp);
+        hg_tensor *d = hg_scaling_squaring(c, flow, m->cfg.squarings, m->bspline.image_grid);
         disp = hg_reshape(c, hg_sample_points3d(c, d, valve_model_x0_norm(m), true, HG_PAD_ZEROS), HG_SHAPE(t->n_nodes, 3));
         out->field = hg_scale(c, d, half);
         if (!out->field) return -1;
@@ -264,24 +264,24 @@ int valve_model_forward(hg_ctx *c, const valve_model *m, tensor *image, hg_rng *
  *   lapl.   mesh_laplacian_smoothing_DP: per mesh, the mean over its connected vertices of
  *           the uniform Laplacian's norm; mean over the N meshes;
  *   normal  mesh_normal_consistency: per mesh the mean over face pairs; mean over meshes. */
-static tensor *geo_authors(hg_ctx *c, const valve_model *m, tensor *X, tensor *Xs) {
+static hg_tensor *geo_authors(hg_ctx *c, const valve_model *m, hg_tensor *X, hg_tensor *Xs) {
     const valve_templates *t = m->tpl;
     const valve_config *cfg = &m->cfg;
     if (t->surf_node_start[0] < 0) {
         hg_fail("geo_form authors: the template's components share surface nodes (they must be apart)");
         return NULL;
     }
-    tensor *e = hg_edge_correspondence(c, X, valve_model_x0_vox(m), t->hex_edges, t->n_hex_edges);
-    tensor *lap = NULL, *nc = NULL;
+    hg_tensor *e = hg_edge_correspondence(c, X, valve_model_x0_vox(m), t->hex_edges, t->n_hex_edges);
+    hg_tensor *lap = NULL, *nc = NULL;
     int64_t tri0 = 0;
     for (int k = 0; k < VALVE_N_COMP; k++) {
         int64_t n_tris = 2 * t->n_surf_faces[k], start = t->surf_node_start[k];
         int64_t *tris = malloc(sizeof(int64_t) * 3 * (size_t)n_tris);
         if (!tris) { hg_fail("geo: out of memory"); return NULL; }
         for (int64_t q = 0; q < 3 * n_tris; q++) tris[q] = t->surf_tris[3 * tri0 + q] - start;
-        tensor *Xk = hg_slice(c, Xs, 0, start, t->surf_node_start[k + 1]);
-        tensor *lk = hg_mesh_laplacian_smoothing(c, Xk, tris, n_tris);
-        tensor *nk = hg_mesh_normal_consistency(c, Xk, tris, n_tris);
+        hg_tensor *Xk = hg_slice(c, Xs, 0, start, t->surf_node_start[k + 1]);
+        hg_tensor *lk = hg_mesh_laplacian_smoothing(c, Xk, tris, n_tris);
+        hg_tensor *nk = hg_mesh_normal_consistency(c, Xk, tris, n_tris);
         free(tris);
         lap = lap ? hg_add(c, lap, lk) : lk;
         nc = nc ? hg_add(c, nc, nk) : nk;
@@ -292,25 +292,25 @@ static tensor *geo_authors(hg_ctx *c, const valve_model *m, tensor *X, tensor *X
                   hg_scale(c, nc, cfg->w_normal / n));
 }
 
-tensor *valve_loss(hg_ctx *c, const valve_model *m, const valve_forward *f, tensor *const gt_pts[VALVE_N_COMP],
-                   hg_rng *rng, valve_loss_terms *terms) {
+hg_tensor *valve_loss(hg_ctx *c, const valve_model *m, const valve_forward *f, hg_tensor *const gt_pts[VALVE_N_COMP],
+                      hg_rng *rng, valve_loss_terms *terms) {
     const valve_templates *t = m->tpl;
     const valve_config *cfg = &m->cfg;
     valve_loss_terms tl = {0};
     /* Eq. 4 per component on its base surface; mean over components (as the authors' batched
      * point clouds with PyTorch3D's batch mean). */
-    tensor *Xs = hg_index_select(c, f->X, 0, t->surf_nodes, t->n_surf_nodes);
-    tensor *pts[VALVE_N_COMP], *acc = NULL;
+    hg_tensor *Xs = hg_index_select(c, f->X, 0, t->surf_nodes, t->n_surf_nodes);
+    hg_tensor *pts[VALVE_N_COMP], *acc = NULL;
     for (int k = 0; k < VALVE_N_COMP; k++) {
         int n = k == 0 ? cfg->points_wall : cfg->points_leaflet;
         pts[k] = hg_sample_surface(c, Xs, t->surf_faces[k], t->n_surf_faces[k], 4, n, rng, NULL);
-        tensor *ck = hg_chamfer(c, pts[k], gt_pts[k], NULL);
+        hg_tensor *ck = hg_chamfer(c, pts[k], gt_pts[k], NULL);
         if (!ck) return NULL;
-        tl.acc_comp[k] = tensor_item(ck);
+        tl.acc_comp[k] = hg_tensor_item(ck);
         acc = acc ? hg_add(c, acc, ck) : ck;
     }
     acc = hg_scale(c, acc, 1.0 / VALVE_N_COMP);
-    tensor *reg = NULL;
+    hg_tensor *reg = NULL;
     double half = (cfg->image_size - 1) / 2.0;
     if (!strcmp(cfg->reg, "bending") && !strcmp(cfg->bending_form, "sobel")) {
         reg = hg_bending_sobel(c, hg_scale(c, f->field, 1 / half)); /* on their grid-unit field */
@@ -319,54 +319,54 @@ tensor *valve_loss(hg_ctx *c, const valve_model *m, const valve_forward *f, tens
     } else if (!strcmp(cfg->reg, "geo") && !strcmp(cfg->geo_form, "authors")) {
         reg = geo_authors(c, m, f->X, Xs);
     } else if (!strcmp(cfg->reg, "geo")) {
-        tensor *e = hg_mesh_edge_loss(c, Xs, t->surf_tris, t->n_surf_tris, 0.0);
-        tensor *l = hg_mesh_laplacian_smoothing(c, Xs, t->surf_tris, t->n_surf_tris);
-        tensor *nc = hg_mesh_normal_consistency(c, Xs, t->surf_tris, t->n_surf_tris);
+        hg_tensor *e = hg_mesh_edge_loss(c, Xs, t->surf_tris, t->n_surf_tris, 0.0);
+        hg_tensor *l = hg_mesh_laplacian_smoothing(c, Xs, t->surf_tris, t->n_surf_tris);
+        hg_tensor *nc = hg_mesh_normal_consistency(c, Xs, t->surf_tris, t->n_surf_tris);
         reg = hg_add(c, hg_add(c, hg_scale(c, e, cfg->w_edge), hg_scale(c, l, cfg->w_laplacian)),
                      hg_scale(c, nc, cfg->w_normal));
     } else if (!strcmp(cfg->reg, "arap")) {
         reg = hg_arap(c, f->X, deforms_open(m) ? t->rest_open : t->rest_closed);
     } else { /* warap, Eq. 8: weights from the distances to both templates' surfaces */
-        tensor *all = hg_concat(c, VALVE_N_COMP, pts, 0);
+        hg_tensor *all = hg_concat(c, VALVE_N_COMP, pts, 0);
         double ln_base = log(cfg->softmax_base); /* softmax in base b = softmax of x ln b */
-        tensor *acc_closed = hg_scale(c, hg_chamfer(c, all, t->tpl_pts_closed, NULL), ln_base);
-        tensor *acc_open = hg_scale(c, hg_chamfer(c, all, t->tpl_pts_open, NULL), ln_base);
-        tensor *a_closed = hg_arap(c, f->X, t->rest_closed), *a_open = hg_arap(c, f->X, t->rest_open);
+        hg_tensor *acc_closed = hg_scale(c, hg_chamfer(c, all, t->tpl_pts_closed, NULL), ln_base);
+        hg_tensor *acc_open = hg_scale(c, hg_chamfer(c, all, t->tpl_pts_open, NULL), ln_base);
+        hg_tensor *a_closed = hg_arap(c, f->X, t->rest_closed), *a_open = hg_arap(c, f->X, t->rest_open);
         reg = hg_warap(c, a_closed, a_open, acc_closed, acc_open, cfg->alpha_grad);
         if (reg) {
-            double dc = tensor_item(acc_closed), dopen = tensor_item(acc_open), mx = fmax(dc, dopen);
+            double dc = hg_tensor_item(acc_closed), dopen = hg_tensor_item(acc_open), mx = fmax(dc, dopen);
             tl.alpha_closed = 1 - exp(dc - mx) / (exp(dc - mx) + exp(dopen - mx));
         }
     }
-    tensor *total = hg_add(c, acc, hg_scale(c, reg, cfg->lambda));
+    hg_tensor *total = hg_add(c, acc, hg_scale(c, reg, cfg->lambda));
     if (total && cfg->validity_weight > 0) {
-        tensor *v = hg_validity(c, f->X, m->validity_rest, NULL);
+        hg_tensor *v = hg_validity(c, f->X, m->validity_rest, NULL);
         total = hg_add(c, total, hg_scale(c, v, cfg->validity_weight));
-        if (total) tl.validity = tensor_item(v);
+        if (total) tl.validity = hg_tensor_item(v);
     }
     if (!total) return NULL;
-    tl.acc = tensor_item(acc);
-    tl.reg = tensor_item(reg);
-    tl.total = tensor_item(total);
+    tl.acc = hg_tensor_item(acc);
+    tl.reg = hg_tensor_item(reg);
+    tl.total = hg_tensor_item(total);
     if (terms) *terms = tl;
     return total;
 }
 
-tensor *valve_image_tensor(hg_ctx *c, const volume *v) {
-    return tensor_wrap(c->step, HG_F32, HG_SHAPE(1, 1, v->nz, v->ny, v->nx), v->data);
+hg_tensor *valve_image_tensor(hg_ctx *c, const hg_volume *v) {
+    return hg_tensor_wrap(c->step, HG_F32, HG_SHAPE(1, 1, v->nz, v->ny, v->nx), v->data);
 }
 
 int valve_gt_points(hg_ctx *c, const valve_case *cs, const valve_config *cfg, hg_rng *rng,
-                    const double world_to_voxel[4][4], tensor *out[VALVE_N_COMP]) {
+                    const double world_to_voxel[4][4], hg_tensor *out[VALVE_N_COMP]) {
     for (int k = 0; k < VALVE_N_COMP; k++) {
-        const mesh *g = cs->gt[k];
+        const hg_mesh *g = cs->gt[k];
         int64_t n = k == 0 ? cfg->points_wall : cfg->points_leaflet;
-        tensor *verts = nodes_tensor(c->step, g->nodes, g->n_nodes, world_to_voxel);
+        hg_tensor *verts = nodes_tensor(c->step, g->nodes, g->n_nodes, world_to_voxel);
         if (!verts) return -1;
-        if (g->type == MESH_QUAD4 || g->type == MESH_TRI3) {
-            out[k] = hg_sample_surface(c, verts, g->elems, g->n_elems, mesh_nodes_per_elem(g->type), n, rng, NULL);
+        if (g->type == HG_MESH_QUAD4 || g->type == HG_MESH_TRI3) {
+            out[k] = hg_sample_surface(c, verts, g->elems, g->n_elems, hg_mesh_nodes_per_elem(g->type), n, rng, NULL);
         } else { /* a point cloud: n points drawn with replacement */
-            out[k] = tensor_new(c->step, HG_F32, HG_SHAPE(n, 3));
+            out[k] = hg_tensor_new(c->step, HG_F32, HG_SHAPE(n, 3));
             if (out[k])
                 for (int64_t i = 0; i < n; i++) {
                     int64_t j = (int64_t)hg_rng_below(rng, (uint64_t)g->n_nodes);

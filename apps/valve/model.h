@@ -22,12 +22,12 @@
 
 /* The template, prepared for training in the voxel frame of S^3 images. */
 typedef struct valve_templates {
-    mesh *closed, *open;           /* as built / read (world mm); owned */
+    hg_mesh *closed, *open;        /* as built / read (world mm); owned */
     int size;                      /* S */
     double world_to_voxel[4][4], voxel_to_world[4][4];
     int64_t n_nodes;
-    tensor *x0_vox, *x0_vox_open;  /* (V, 3) closed / open template, voxel frame, float32 */
-    tensor *x0_norm, *x0_norm_open; /* (1, V, 3) the same in grid coordinates */
+    hg_tensor *x0_vox, *x0_vox_open; /* (V, 3) closed / open template, voxel frame, float32 */
+    hg_tensor *x0_norm, *x0_norm_open; /* (1, V, 3) the same in grid coordinates */
     /* the base surfaces of the four components as one compact quad mesh */
     int64_t n_surf_nodes;
     int64_t *surf_nodes;           /* (Ns) compact -> volume node */
@@ -42,14 +42,14 @@ typedef struct valve_templates {
     int64_t n_hex_edges;
     hg_tet_rest *rest_closed, *rest_open;  /* ARAP rest shapes (voxel frame) */
     hg_graph *graph;               /* the hex mesh's unique edges (GCN) */
-    tensor *tpl_pts_closed, *tpl_pts_open; /* fixed points on each template's base surface */
+    hg_tensor *tpl_pts_closed, *tpl_pts_open; /* fixed points on each template's base surface */
     int64_t landmark_nodes[VALVE_N_LANDMARKS];
-    arena *mem;                    /* all of the above that is not malloc'd */
+    hg_arena *mem;                 /* all of the above that is not malloc'd */
 } valve_templates;
 
 /* Take ownership of the two templates (same topology; HEX8; surfaces "<comp>_base"; node
  * sets of the landmarks) and prepare them for images with this voxel-to-world affine. */
-int valve_templates_init(valve_templates *t, mesh *closed, mesh *open, int size,
+int valve_templates_init(valve_templates *t, hg_mesh *closed, hg_mesh *open, int size,
                             const double voxel_to_world[4][4], int n_template_points);
 /* The built-in procedural template with its default parameters. */
 int valve_templates_builtin(valve_templates *t, int size, const double voxel_to_world[4][4],
@@ -65,13 +65,13 @@ typedef struct valve_model {
     bool gcn_head;
     hg_bspline bspline;
     hg_tet_rest *validity_rest;    /* 14 tets per hex of the closed template (validity_weight > 0) */
-    arena *consts;
+    hg_arena *consts;
 } valve_model;
 
 /* The template the model deforms (cfg.template): x0 (V, 3) voxel frame and (1, V, 3) grid
  * coordinates, and plain ARAP's rest shape. */
-tensor *valve_model_x0_vox(const valve_model *m);
-tensor *valve_model_x0_norm(const valve_model *m);
+hg_tensor *valve_model_x0_vox(const valve_model *m);
+hg_tensor *valve_model_x0_norm(const valve_model *m);
 
 /* Create the parameters (initialised from init_rng as PyTorch does; NULL: zeros, to be
  * loaded from a checkpoint). */
@@ -79,13 +79,13 @@ int valve_model_init(valve_model *m, const valve_config *cfg, const valve_templa
 void valve_model_free(valve_model *m);
 
 typedef struct valve_forward {
-    tensor *X;        /* (V, 3) predicted node positions, voxel frame */
-    tensor *field;    /* unet: (1, 3, S, S, S) final displacement field, voxels; gcn: NULL */
+    hg_tensor *X;     /* (V, 3) predicted node positions, voxel frame */
+    hg_tensor *field; /* unet: (1, 3, S, S, S) final displacement field, voxels; gcn: NULL */
 } valve_forward;
 
 /* image (1, 1, S, S, S) float32. Records a graph when c->grad_enabled (dropout when
  * c->training, drawing from rng); otherwise a lean inference pass. 0 or -1. */
-int valve_model_forward(hg_ctx *c, const valve_model *m, tensor *image, hg_rng *rng, valve_forward *out);
+int valve_model_forward(hg_ctx *c, const valve_model *m, hg_tensor *image, hg_rng *rng, valve_forward *out);
 
 typedef struct valve_loss_terms {
     double total, acc, reg;
@@ -99,14 +99,14 @@ typedef struct valve_loss_terms {
  * gt_pts[k] (P_k, 3) (voxel frame), plus lambda times the regularizer (bending, geo, arap,
  * warap), plus validity_weight times the validity energy (hg_validity, eps 0.1, theta 0.5,
  * relative to the closed template). Fills terms (may be NULL). */
-tensor *valve_loss(hg_ctx *c, const valve_model *m, const valve_forward *f, tensor *const gt_pts[VALVE_N_COMP],
-                   hg_rng *rng, valve_loss_terms *terms);
+hg_tensor *valve_loss(hg_ctx *c, const valve_model *m, const valve_forward *f, hg_tensor *const gt_pts[VALVE_N_COMP],
+                      hg_rng *rng, valve_loss_terms *terms);
 
 /* (1, 1, S, S, S) float32 view of a volume (no copy). */
-tensor *valve_image_tensor(hg_ctx *c, const volume *v);
+hg_tensor *valve_image_tensor(hg_ctx *c, const hg_volume *v);
 /* Points on the ground truth surfaces of a case, in the voxel frame (constants in c->step):
  * surfaces are sampled area-weighted (n_k points), point clouds subsampled with replacement. */
 int valve_gt_points(hg_ctx *c, const valve_case *cs, const valve_config *cfg, hg_rng *rng,
-                    const double world_to_voxel[4][4], tensor *out[VALVE_N_COMP]);
+                    const double world_to_voxel[4][4], hg_tensor *out[VALVE_N_COMP]);
 
 #endif

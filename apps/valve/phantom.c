@@ -46,11 +46,11 @@ uint64_t phantom_case_seed(uint64_t seed, int64_t index) {
 
 void phantom_case_free(phantom_case *pc) {
     if (!pc) return;
-    bspline_field_free(pc->field);
-    bspline_field_free(pc->tissue_var);
-    mesh_free(pc->template_mesh);
-    mesh_free(pc->gt);
-    volume_free(pc->image);
+    hg_bspline_field_free(pc->field);
+    hg_bspline_field_free(pc->tissue_var);
+    hg_mesh_free(pc->template_mesh);
+    hg_mesh_free(pc->gt);
+    hg_volume_free(pc->image);
     memset(pc, 0, sizeof *pc);
 }
 
@@ -115,13 +115,13 @@ void phantom_world_to_template(const phantom_case *pc, const double x[3], double
     for (int q = 0; q < 3; q++) d[q] = x[q] - pc->center[q] - pc->shift[q];
     for (int q = 0; q < 3; q++) /* R^T d */
         y[q] = pc->rot[0][q] * d[0] + pc->rot[1][q] * d[1] + pc->rot[2][q] * d[2] + pc->center[q];
-    bspline_field_eval(pc->field, y, u, NULL);
+    hg_bspline_field_eval(pc->field, y, u, NULL);
     for (int q = 0; q < 3; q++) p[q] = y[q] + u[q];
 }
 
 int phantom_template_to_world(const phantom_case *pc, const double p[3], double x[3]) {
     double y[3];
-    if (bspline_field_invert(pc->field, p, y, 1e-12, 500) < 0) return -1;
+    if (hg_bspline_field_invert(pc->field, p, y, 1e-12, 500) < 0) return -1;
     for (int q = 0; q < 3; q++) y[q] -= pc->center[q];
     for (int q = 0; q < 3; q++)
         x[q] = pc->center[q] + pc->rot[q][0] * y[0] + pc->rot[q][1] * y[1] + pc->rot[q][2] * y[2] + pc->shift[q];
@@ -136,7 +136,7 @@ enum { T_TISSUE = 0, T_LUMEN = 1, T_WALL = 2, T_LEAFLET = 3 };
  * crossing the wall is surrounding tissue and the rest is lumen. Beyond the two ends of the
  * wall the last full slices are repeated, so blood and the vessel wall continue (the aorta
  * above, the outflow tract below) as in a real scan, while the ground truth stops. */
-static volume *tissue_grid(const mesh *m, double cell, double margin) {
+static hg_volume *tissue_grid(const hg_mesh *m, double cell, double margin) {
     double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
     for (int64_t n = 0; n < m->n_nodes; n++)
         for (int d = 0; d < 3; d++) {
@@ -148,7 +148,7 @@ static volume *tissue_grid(const mesh *m, double cell, double margin) {
         lo[d] -= margin;
         g[d] = (int64_t)ceil((hi[d] + margin - lo[d]) / cell) + 1;
     }
-    volume *L = volume_new(g[0], g[1], g[2]);
+    hg_volume *L = hg_volume_new(g[0], g[1], g[2]);
     if (!L) return NULL;
     for (int d = 0; d < 3; d++) {
         L->affine[d][d] = cell;
@@ -156,15 +156,15 @@ static volume *tissue_grid(const mesh *m, double cell, double margin) {
     }
     const int64_t nxy = g[0] * g[1], nvox = nxy * g[2];
     for (int64_t t = 0; t < nvox; t++) L->data[t] = T_LUMEN;
-    const mesh_set *wall = mesh_find_elset(m, "wall");
-    if (!wall) { volume_free(L); hg_fail("phantom: template has no elset 'wall'"); return NULL; }
-    if (render_hex_labels(L, m, wall, T_WALL)) { volume_free(L); return NULL; }
+    const hg_mesh_set *wall = hg_mesh_find_elset(m, "wall");
+    if (!wall) { hg_volume_free(L); hg_fail("phantom: template has no elset 'wall'"); return NULL; }
+    if (hg_render_hex_labels(L, m, wall, T_WALL)) { hg_volume_free(L); return NULL; }
     for (int k = 1; k <= 3; k++) {
         char name[32];
         snprintf(name, sizeof name, "leaflet%d", k);
-        const mesh_set *s = mesh_find_elset(m, name);
-        if (!s) { volume_free(L); hg_fail("phantom: template has no elset '%s'", name); return NULL; }
-        if (render_hex_labels(L, m, s, T_LEAFLET)) { volume_free(L); return NULL; }
+        const hg_mesh_set *s = hg_mesh_find_elset(m, name);
+        if (!s) { hg_volume_free(L); hg_fail("phantom: template has no elset '%s'", name); return NULL; }
+        if (hg_render_hex_labels(L, m, s, T_LEAFLET)) { hg_volume_free(L); return NULL; }
     }
     /* flood fill per slice (4-connected) from the border over non-wall cells */
     int64_t kmin = -1, kmax = -1;
@@ -200,13 +200,13 @@ static volume *tissue_grid(const mesh *m, double cell, double margin) {
         }
         free(stack);
     }
-    if (fail) { volume_free(L); hg_fail("phantom: out of memory"); return NULL; }
+    if (fail) { hg_volume_free(L); hg_fail("phantom: out of memory"); return NULL; }
     for (int64_t k = 0; k < g[2]; k++) {
         int has_lumen = 0;
         for (int64_t c = 0; c < nxy && !has_lumen; c++) has_lumen = L->data[k * nxy + c] == T_LUMEN;
         if (has_lumen) { if (kmin < 0) kmin = k; kmax = k; }
     }
-    if (kmin < 0) { volume_free(L); hg_fail("phantom: the template's wall encloses no lumen"); return NULL; }
+    if (kmin < 0) { hg_volume_free(L); hg_fail("phantom: the template's wall encloses no lumen"); return NULL; }
     /* a couple of cells inside the ends, where the ring is whole */
     int64_t ka = kmin + 2 <= kmax ? kmin + 2 : kmin, kb = kmax - 2 >= ka ? kmax - 2 : kmax;
     for (int64_t k = 0; k < g[2]; k++) {
@@ -221,19 +221,19 @@ static volume *tissue_grid(const mesh *m, double cell, double margin) {
 
 typedef struct render_ctx {
     const phantom_case *pc;
-    const volume *labels;
+    const hg_volume *labels;
     double inv_cell, lo[3];
-    const volume *tissue_hu;   /* the smooth variation sampled at 1 mm (template space) */
+    const hg_volume *tissue_hu; /* the smooth variation sampled at 1 mm (template space) */
     double tissue_lo[3];
 } render_ctx;
 
 /* The tissue variation (x component of pc->tissue_var) on a 1 mm grid over the field's box:
  * it is smooth at 10 mm, so trilinear lookups of it are as good as evaluating the spline at
  * every sub-sample, and much cheaper. */
-static volume *tissue_hu_grid(const bspline_field *tv) {
+static hg_volume *tissue_hu_grid(const hg_bspline_field *tv) {
     int64_t n[3];
     for (int d = 0; d < 3; d++) n[d] = (int64_t)ceil((tv->n[d] - 1) * tv->spacing) + 1;
-    volume *g = volume_new(n[0], n[1], n[2]);
+    hg_volume *g = hg_volume_new(n[0], n[1], n[2]);
     if (!g) return NULL;
     for (int d = 0; d < 3; d++) g->affine[d][3] = tv->origin[d];
     #pragma omp parallel for collapse(2) schedule(static)
@@ -241,7 +241,7 @@ static volume *tissue_hu_grid(const bspline_field *tv) {
         for (int64_t j = 0; j < n[1]; j++)
             for (int64_t i = 0; i < n[0]; i++) {
                 double x[3] = {tv->origin[0] + i, tv->origin[1] + j, tv->origin[2] + k}, u[3];
-                bspline_field_eval(tv, x, u, NULL);
+                hg_bspline_field_eval(tv, x, u, NULL);
                 g->data[(k * n[1] + j) * n[0] + i] = (float)u[0];
             }
     return g;
@@ -258,7 +258,7 @@ static double hu_at(const double x[3], void *user) {
         for (int q = 0; q < 3; q++) d2 += (p[q] - pc->calc[s][q]) * (p[q] - pc->calc[s][q]);
         if (d2 <= pc->calc[s][3] * pc->calc[s][3]) return c->hu_calcium;
     }
-    const volume *L = rc->labels;
+    const hg_volume *L = rc->labels;
     int64_t idx[3], n[3] = {L->nx, L->ny, L->nz};
     int label = T_TISSUE;
     int inside_xy = 1;
@@ -274,7 +274,7 @@ static double hu_at(const double x[3], void *user) {
     case T_LEAFLET: return c->hu_leaflet;
     default: {
         double ijk[3] = {p[0] - rc->tissue_lo[0], p[1] - rc->tissue_lo[1], p[2] - rc->tissue_lo[2]};
-        return pc->hu_tissue + volume_sample_voxel(rc->tissue_hu, ijk, 0.0);
+        return pc->hu_tissue + hg_volume_sample_voxel(rc->tissue_hu, ijk, 0.0);
     }
     }
 }
@@ -304,9 +304,9 @@ int phantom_generate(const phantom_config *cfg, uint64_t seed, phantom_case *out
     /* 2. deformation over the image's cube (plus a margin) in template space */
     double half = cfg->size / 2.0 + 4, lo[3], hi[3];
     for (int d = 0; d < 3; d++) { lo[d] = pc->center[d] - half; hi[d] = pc->center[d] + half; }
-    pc->field = bspline_field_new(lo, hi, cfg->deform_spacing);
+    pc->field = hg_bspline_field_new(lo, hi, cfg->deform_spacing);
     if (!pc->field) goto fail;
-    if (bspline_field_randomize(pc->field, &r, cfg->deform_amplitude, cfg->deform_max_lipschitz) < 0) goto fail;
+    if (hg_bspline_field_randomize(pc->field, &r, cfg->deform_amplitude, cfg->deform_max_lipschitz) < 0) goto fail;
     /* 3. rigid jitter */
     for (int d = 0; d < 3; d++) pc->rot_deg[d] = cfg->rigid_deg * clamped_normal(&r, 2);
     for (int d = 0; d < 3; d++) pc->shift[d] = cfg->rigid_mm * clamped_normal(&r, 2);
@@ -314,10 +314,10 @@ int phantom_generate(const phantom_config *cfg, uint64_t seed, phantom_case *out
     /* 4. intensities of this scan and the smooth variation of the surroundings */
     pc->hu_lumen = cfg->hu_lumen + cfg->hu_lumen_spread * clamped_normal(&r, 2);
     pc->hu_tissue = cfg->hu_tissue;
-    pc->tissue_var = bspline_field_new(lo, hi, 10.0);
+    pc->tissue_var = hg_bspline_field_new(lo, hi, 10.0);
     if (!pc->tissue_var) goto fail;
     {
-        const bspline_field *tv = pc->tissue_var;
+        const hg_bspline_field *tv = pc->tissue_var;
         int64_t ncp = tv->n[0] * tv->n[1] * tv->n[2];
         for (int64_t t = 0; t < ncp; t++) pc->tissue_var->coef[3 * t] = cfg->hu_tissue_spread * hg_rng_normal(&r);
     }
@@ -330,10 +330,10 @@ int phantom_generate(const phantom_config *cfg, uint64_t seed, phantom_case *out
         snprintf(name, sizeof name, on_edge ? "leaflet%d_attached" : "leaflet%d", k);
         int64_t node = -1;
         if (on_edge) {
-            const mesh_set *ns = mesh_find_nset(pc->template_mesh, name);
+            const hg_mesh_set *ns = hg_mesh_find_nset(pc->template_mesh, name);
             if (ns && ns->n > 0) node = ns->ids[hg_rng_below(&r, (uint64_t)ns->n)];
         } else {
-            const mesh_set *es = mesh_find_elset(pc->template_mesh, name);
+            const hg_mesh_set *es = hg_mesh_find_elset(pc->template_mesh, name);
             if (es && es->n > 0) node = pc->template_mesh->elems[8 * es->ids[hg_rng_below(&r, (uint64_t)es->n)]];
         }
         double rad = cfg->calc_radius_lo + (cfg->calc_radius_hi - cfg->calc_radius_lo) * hg_rng_uniform(&r);
@@ -342,9 +342,9 @@ int phantom_generate(const phantom_config *cfg, uint64_t seed, phantom_case *out
         pc->calc[s][3] = rad;
     }
     /* 6. ground truth: the template moved by the forward map */
-    pc->gt = mesh_clone(pc->template_mesh);
+    pc->gt = hg_mesh_clone(pc->template_mesh);
     if (!pc->gt) goto fail;
-    if (bspline_field_invert_points(pc->field, pc->gt->n_nodes, pc->template_mesh->nodes, pc->gt->nodes, 1e-12, 500))
+    if (hg_bspline_field_invert_points(pc->field, pc->gt->n_nodes, pc->template_mesh->nodes, pc->gt->nodes, 1e-12, 500))
         goto fail;
     for (int64_t n = 0; n < pc->gt->n_nodes; n++) {
         double *x = pc->gt->nodes + 3 * n, y[3];
@@ -353,7 +353,7 @@ int phantom_generate(const phantom_config *cfg, uint64_t seed, phantom_case *out
             x[q] = pc->center[q] + pc->rot[q][0] * y[0] + pc->rot[q][1] * y[1] + pc->rot[q][2] * y[2] + pc->shift[q];
     }
     for (int l = 0; l < PHANTOM_N_LANDMARKS; l++) {
-        const mesh_set *ns = mesh_find_nset(pc->gt, phantom_landmark_names[l]);
+        const hg_mesh_set *ns = hg_mesh_find_nset(pc->gt, phantom_landmark_names[l]);
         if (!ns || ns->n < 1) {
             hg_fail("phantom: template has no node set '%s'", phantom_landmark_names[l]);
             goto fail;
@@ -362,25 +362,25 @@ int phantom_generate(const phantom_config *cfg, uint64_t seed, phantom_case *out
         memcpy(pc->landmarks[l], pc->gt->nodes + 3 * ns->ids[0], sizeof(double[3]));
     }
     /* 7. render HU through the backward map, blur, noise, window */
-    pc->image = volume_new(cfg->size, cfg->size, cfg->size);
+    pc->image = hg_volume_new(cfg->size, cfg->size, cfg->size);
     if (!pc->image) goto fail;
     for (int d = 0; d < 3; d++) pc->image->affine[d][3] = pc->center[d] - (cfg->size - 1) / 2.0;
-    volume *labels = tissue_grid(pc->template_mesh, cfg->label_cell, 2.0);
+    hg_volume *labels = tissue_grid(pc->template_mesh, cfg->label_cell, 2.0);
     if (!labels) goto fail;
-    volume *tissue_hu = tissue_hu_grid(pc->tissue_var);
-    if (!tissue_hu) { volume_free(labels); goto fail; }
+    hg_volume *tissue_hu = tissue_hu_grid(pc->tissue_var);
+    if (!tissue_hu) { hg_volume_free(labels); goto fail; }
     render_ctx rc = {.pc = pc, .labels = labels, .inv_cell = 1.0 / cfg->label_cell, .tissue_hu = tissue_hu};
     for (int d = 0; d < 3; d++) {
         rc.lo[d] = labels->affine[d][3];
         rc.tissue_lo[d] = tissue_hu->affine[d][3];
     }
-    int bad = render_supersample(pc->image, cfg->supersample, hu_at, &rc);
-    volume_free(labels);
-    volume_free(tissue_hu);
+    int bad = hg_render_supersample(pc->image, cfg->supersample, hu_at, &rc);
+    hg_volume_free(labels);
+    hg_volume_free(tissue_hu);
     if (bad) goto fail;
-    if (volume_gaussian_blur(pc->image, cfg->blur_mm)) goto fail;
-    volume_add_noise(pc->image, &r, cfg->noise_hu);
-    if (prep_window(pc->image, cfg->window_lo, cfg->window_hi)) goto fail;
+    if (hg_volume_gaussian_blur(pc->image, cfg->blur_mm)) goto fail;
+    hg_volume_add_noise(pc->image, &r, cfg->noise_hu);
+    if (hg_prep_window(pc->image, cfg->window_lo, cfg->window_hi)) goto fail;
     return 0;
 fail:;
     char msg[512];
@@ -482,22 +482,22 @@ int phantom_save(const phantom_case *pc, const char *dir) {
     hg_remove_tree(tmp);
     if (mkdir(tmp, 0777) != 0) return hg_fail("%s: cannot create: %s", tmp, strerror(errno));
     snprintf(path, sizeof path, "%s/image.nii.gz", tmp);
-    if (volume_write_nifti(pc->image, path)) goto fail;
+    if (hg_volume_write_nifti(pc->image, path)) goto fail;
     snprintf(path, sizeof path, "%s/gt_mesh.inp", tmp);
-    mesh_inp_opts io = {.heading = "hexgrad phantom ground truth"};
-    if (mesh_write_inp(pc->gt, path, &io)) goto fail;
+    hg_mesh_inp_opts io = {.heading = "hexgrad phantom ground truth"};
+    if (hg_mesh_write_inp(pc->gt, path, &io)) goto fail;
     for (int c = 0; c < 4; c++) {
         char sname[64];
         snprintf(sname, sizeof sname, "%s_base", phantom_components[c]);
-        const mesh_surface *s = mesh_find_surface(pc->gt, sname);
+        const hg_mesh_surface *s = hg_mesh_find_surface(pc->gt, sname);
         if (!s) { hg_fail("phantom_save: ground truth has no surface '%s'", sname); goto fail; }
         int64_t *map = NULL;
-        mesh *surf = mesh_extract_surface(pc->gt, s, &map);
+        hg_mesh *surf = hg_mesh_extract_surface(pc->gt, s, &map);
         free(map);
         if (!surf) goto fail;
         snprintf(path, sizeof path, "%s/gt_%s.vtk", tmp, phantom_components[c]);
-        int bad = mesh_write_vtk(surf, path, NULL);
-        mesh_free(surf);
+        int bad = hg_mesh_write_vtk(surf, path, NULL);
+        hg_mesh_free(surf);
         if (bad) goto fail;
     }
     char *txt = landmarks_json(pc);

@@ -52,17 +52,17 @@ typedef struct phantom_case {
     phantom_config cfg;
     valve_template_params tp;     /* drawn anatomy */
     double opening;
-    bspline_field *field;         /* u in template space */
+    hg_bspline_field *field;      /* u in template space */
     double center[3];             /* c: template centre (rigid pivot, image centre) */
     double rot[3][3], shift[3];   /* R, t */
     double rot_deg[3];            /* the rotation's angles about x, y, z (R = Rz Ry Rx) */
     int n_calc;
     double calc[PHANTOM_MAX_CALC][4]; /* calcium spheres in template space: x, y, z, radius */
     double hu_lumen, hu_tissue;   /* this case's draws */
-    bspline_field *tissue_var;    /* smooth HU variation of the surroundings (x component) */
-    mesh *template_mesh;          /* the template at `opening`, template space */
-    mesh *gt;                     /* ground truth: the template moved to the world */
-    volume *image;                /* [0, 1] */
+    hg_bspline_field *tissue_var; /* smooth HU variation of the surroundings (x component) */
+    hg_mesh *template_mesh;       /* the template at `opening`, template space */
+    hg_mesh *gt;                  /* ground truth: the template moved to the world */
+    hg_volume *image;             /* [0, 1] */
     double landmarks[PHANTOM_N_LANDMARKS][3]; /* world mm: commissure1..3, hinge1..3 */
     int64_t landmark_nodes[PHANTOM_N_LANDMARKS];
 } phantom_case;

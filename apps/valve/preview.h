@@ -10,6 +10,6 @@
 
 /* scale: output pixels per voxel (e.g. 4). The mesh is in world mm (the image's affine).
  * Written atomically. 0 or -1 (hg_error). */
-int valve_write_preview(const char *path, const volume *image, const mesh *m, int scale);
+int valve_write_preview(const char *path, const hg_volume *image, const hg_mesh *m, int scale);
 
 #endif

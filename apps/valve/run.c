@@ -53,7 +53,7 @@ int valve_run_load(valve_run *r, const char *path) {
     return 0;
 }
 
-mesh *valve_run_predict(valve_run *r, hg_ctx *c, const volume *image, const char *image_name, double *seconds) {
+hg_mesh *valve_run_predict(valve_run *r, hg_ctx *c, const hg_volume *image, const char *image_name, double *seconds) {
     int S = r->cfg.image_size;
     if (image->nx != S || image->ny != S || image->nz != S) {
         hg_fail("%s: image is %lldx%lldx%lld, the model takes %d^3 (resample it with valve prep)", image_name,
@@ -66,11 +66,11 @@ mesh *valve_run_predict(valve_run *r, hg_ctx *c, const volume *image, const char
     valve_forward f;
     int rc = valve_model_forward(c, &r->model, valve_image_tensor(c, image), NULL, &f);
     double dt = valve_now() - t0;
-    mesh *m = rc ? NULL : mesh_clone(r->tpl.closed);
+    hg_mesh *m = rc ? NULL : hg_mesh_clone(r->tpl.closed);
     if (m) {
         for (int64_t i = 0; i < m->n_nodes; i++) {
-            double ijk[3] = {tensor_get(f.X, 3 * i), tensor_get(f.X, 3 * i + 1), tensor_get(f.X, 3 * i + 2)};
-            volume_voxel_to_world(image, ijk, m->nodes + 3 * i);
+            double ijk[3] = {hg_tensor_get(f.X, 3 * i), hg_tensor_get(f.X, 3 * i + 1), hg_tensor_get(f.X, 3 * i + 2)};
+            hg_volume_voxel_to_world(image, ijk, m->nodes + 3 * i);
         }
     }
     hg_ctx_reset(c);

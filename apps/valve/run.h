@@ -17,7 +17,7 @@ void valve_run_free(valve_run *r);
 /* Predict the volumetric mesh for an image (its voxel grid must be cfg.image_size^3): the
  * template's topology and sets with the predicted node positions, in the image's world
  * frame (its affine). *seconds (may be NULL) gets the model's time. c: a context to use. */
-mesh *valve_run_predict(valve_run *r, hg_ctx *c, const volume *image, const char *image_name, double *seconds);
+hg_mesh *valve_run_predict(valve_run *r, hg_ctx *c, const hg_volume *image, const char *image_name, double *seconds);
 
 /* 16 numbers, row-major, "%.17g" separated by spaces; parse: 0 or -1. */
 void valve_format_affine(const double A[4][4], char *buf, size_t n);

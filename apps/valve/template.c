@@ -346,16 +346,16 @@ static v3 free_edge_local(const geom *g, double u, double s) {
 
 /* ---- building ------------------------------------------------------------------------------- */
 
-static int add_range_elset(mesh *m, const char *name, int64_t first, int64_t n) {
+static int add_range_elset(hg_mesh *m, const char *name, int64_t first, int64_t n) {
     int64_t *ids = malloc((size_t)(n ? n : 1) * sizeof *ids);
     if (!ids) return hg_fail("template: out of memory");
     for (int64_t k = 0; k < n; k++) ids[k] = first + k;
-    int rc = mesh_add_elset(m, name, ids, n);
+    int rc = hg_mesh_add_elset(m, name, ids, n);
     free(ids);
     return rc;
 }
 
-static int build_wall(mesh *m, mesh_block *wb, geom *g, double *inner) {
+static int build_wall(hg_mesh *m, hg_mesh_block *wb, geom *g, double *inner) {
     const valve_template_params *p = g->p;
     int nc = p->wall_circ, nz = p->wall_axial;
     for (int j = 0; j < nz; j++)
@@ -368,7 +368,7 @@ static int build_wall(mesh *m, mesh_block *wb, geom *g, double *inner) {
     int64_t ng = (int64_t)nc * nz;
     double *dir = malloc((size_t)ng * 3 * sizeof *dir);
     if (!dir) return hg_fail("template: out of memory");
-    int rc = mesh_grid_normals(nc, nz, true, inner, dir);
+    int rc = hg_mesh_grid_normals(nc, nz, true, inner, dir);
     /* The inner surface has creases (the sinus floor along each hinge curve, the
      * commissural ridges): straight offsets would converge behind a concave crease and
      * squeeze the outer layer. Smoothing the directions a few times spreads that out. */
@@ -400,8 +400,8 @@ static int build_wall(mesh *m, mesh_block *wb, geom *g, double *inner) {
             d[0] /= len; d[1] /= len; d[2] = 0;
         }
     for (int64_t k = 0; k < 3 * ng; k++) dir[k] *= p->wall_thickness;
-    *wb = (mesh_block){.nu = nc, .nv = nz, .layers = p->wall_layers, .periodic_u = true};
-    if (!rc) rc = mesh_block_extrude(m, wb, inner, dir, NULL);
+    *wb = (hg_mesh_block){.nu = nc, .nv = nz, .layers = p->wall_layers, .periodic_u = true};
+    if (!rc) rc = hg_mesh_block_extrude(m, wb, inner, dir, NULL);
     free(dir);
     if (!rc && wb->flipped) rc = hg_fail("template: wall normals point inwards (internal error)");
     return rc;
@@ -501,7 +501,7 @@ static double orthogonal_step(const geom *g, double phi, double u, double v, dou
 
 /* Leaflet k (0-based) between commissures k and k+1. hinge_cells gets, per u node, the wall
  * cells (i, j) of its attached base point and of its attached top point. */
-static int build_leaflet(mesh *m, mesh_block *lb, const geom *g, int k, double opening,
+static int build_leaflet(hg_mesh *m, hg_mesh_block *lb, const geom *g, int k, double opening,
                          int64_t node0, int64_t elem0, int *hinge_cells) {
     const valve_template_params *p = g->p;
     int nu = p->leaflet_nu, nv = p->leaflet_nv;
@@ -547,7 +547,7 @@ static int build_leaflet(mesh *m, mesh_block *lb, const geom *g, int k, double o
             }
     }
     free(uij);
-    if ((rc = mesh_grid_normals(nu, nv, false, base, nrm))) goto done;
+    if ((rc = hg_mesh_grid_normals(nu, nv, false, base, nrm))) goto done;
     /* thickness directions: the grid normal (towards the aorta = dP/du x dP/dv), turned into
      * the wall near the attached edge, blended over a distance of two thicknesses */
     double blend = 2 * t;
@@ -572,8 +572,8 @@ static int build_leaflet(mesh *m, mesh_block *lb, const geom *g, int k, double o
             o[0] = d.x; o[1] = d.y; o[2] = d.z;
         }
     }
-    *lb = (mesh_block){.nu = nu, .nv = nv, .layers = p->leaflet_layers, .node0 = node0, .elem0 = elem0};
-    if ((rc = mesh_block_extrude(m, lb, base, dir, NULL))) goto done;
+    *lb = (hg_mesh_block){.nu = nu, .nv = nv, .layers = p->leaflet_layers, .node0 = node0, .elem0 = elem0};
+    if ((rc = hg_mesh_block_extrude(m, lb, base, dir, NULL))) goto done;
     if (lb->flipped) rc = hg_fail("template: leaflet %d thickness points to the ventricle (internal error)", k + 1);
 done:
     free(base); free(nrm); free(dir); free(attach_top);
@@ -582,19 +582,19 @@ done:
 
 /* Wall inner faces (and their nodes) that carry leaflet k's attached nodes; cells[] are
  * the wall cells (i, j) the builder evaluated those nodes in (2 per hinge point). */
-static int add_hinge_sets(mesh *m, const mesh_block *wb, const int *cells, int n_pts, int k) {
+static int add_hinge_sets(hg_mesh *m, const hg_mesh_block *wb, const int *cells, int n_pts, int k) {
     int64_t *elem = malloc((size_t)n_pts * sizeof *elem), n = 0;
     int64_t *nodes = malloc((size_t)n_pts * 4 * sizeof *nodes), nn = 0;
     int8_t *faces = malloc((size_t)n_pts);
     int rc = 0;
     if (!elem || !nodes || !faces) { rc = hg_fail("template: out of memory"); goto done; }
     for (int q = 0; q < n_pts; q++) {
-        int64_t e = mesh_block_elem(wb, cells[2 * q], cells[2 * q + 1], 0);
+        int64_t e = hg_mesh_block_elem(wb, cells[2 * q], cells[2 * q + 1], 0);
         int seen = 0;
         for (int64_t r = 0; r < n && !seen; r++) seen = elem[r] == e;
         if (seen) continue;
         elem[n] = e;
-        faces[n++] = mesh_block_face(wb, MESH_SIDE_BASE);
+        faces[n++] = hg_mesh_block_face(wb, HG_MESH_SIDE_BASE);
         for (int a = 0; a < 4; a++) {            /* the base quad = the inner face */
             int64_t id = m->elems[8 * e + a];
             int dup = 0;
@@ -604,7 +604,7 @@ static int add_hinge_sets(mesh *m, const mesh_block *wb, const int *cells, int n
     }
     char name[32];
     snprintf(name, sizeof name, "wall_hinge%d", k + 1);
-    if (!(rc = mesh_add_surface(m, name, elem, faces, n))) rc = mesh_add_nset(m, name, nodes, nn);
+    if (!(rc = hg_mesh_add_surface(m, name, elem, faces, n))) rc = hg_mesh_add_nset(m, name, nodes, nn);
 done:
     free(elem); free(nodes); free(faces);
     return rc;
@@ -613,7 +613,7 @@ done:
 /* The wall's inner faces split by the hinge curves, for the FEA loads of the paper (16 kPa
  * on the aortic side: sinuses and above; 10 kPa on the ventricular side: below the hinges,
  * the interleaflet triangles and the inflow tract). A face goes by its centre. */
-static int add_wall_sides(mesh *m, const mesh_block *wb, const geom *g) {
+static int add_wall_sides(hg_mesh *m, const hg_mesh_block *wb, const geom *g) {
     int nc = wb->nu, nz = wb->nv;
     int64_t n = (int64_t)nc * (nz - 1), na = 0, nv = 0;
     int64_t *aor = malloc((size_t)n * sizeof *aor), *ven = malloc((size_t)n * sizeof *ven);
@@ -623,19 +623,19 @@ static int add_wall_sides(mesh *m, const mesh_block *wb, const geom *g) {
     for (int j = 0; j < nz - 1; j++)
         for (int i = 0; i < nc; i++) {
             double th = g->theta0 + 2 * PI * (i + 0.5) / nc, z = g->z_in + (j + 0.5) * g->dz;
-            int64_t e = mesh_block_elem(wb, i, j, 0);
+            int64_t e = hg_mesh_block_elem(wb, i, j, 0);
             if (z > hinge_height(g, sector_angle(g, th, NULL))) aor[na++] = e;
             else ven[nv++] = e;
         }
-    memset(face, mesh_block_face(wb, MESH_SIDE_BASE), (size_t)n);
-    if (!(rc = mesh_add_surface(m, "wall_inner_aortic", aor, face, na)))
-        rc = mesh_add_surface(m, "wall_inner_ventricular", ven, face, nv);
+    memset(face, hg_mesh_block_face(wb, HG_MESH_SIDE_BASE), (size_t)n);
+    if (!(rc = hg_mesh_add_surface(m, "wall_inner_aortic", aor, face, na)))
+        rc = hg_mesh_add_surface(m, "wall_inner_ventricular", ven, face, nv);
 done:
     free(aor); free(ven); free(face);
     return rc;
 }
 
-mesh *valve_template_build(const valve_template_params *p, double opening) {
+hg_mesh *valve_template_build(const valve_template_params *p, double opening) {
     if (!p) { hg_fail("valve_template_build: NULL parameters"); return NULL; }
     if (!(opening >= 0 && opening <= 1)) {
         hg_fail("valve_template_build: opening %g outside [0, 1]", opening);
@@ -658,7 +658,7 @@ mesh *valve_template_build(const valve_template_params *p, double opening) {
 
     int64_t n_nodes, n_elems;
     valve_template_counts(p, &n_nodes, &n_elems);
-    mesh *m = mesh_new(n_nodes, MESH_HEX8, n_elems);
+    hg_mesh *m = hg_mesh_new(n_nodes, HG_MESH_HEX8, n_elems);
     double *inner = malloc((size_t)p->wall_circ * p->wall_axial * 3 * sizeof *inner);
     int *hinge_cells[3] = {NULL, NULL, NULL};   /* per leaflet: (i, j) of 2 points per hinge node */
     for (int k = 0; k < 3; k++) hinge_cells[k] = malloc((size_t)p->leaflet_nu * 4 * sizeof(int));
@@ -669,51 +669,51 @@ mesh *valve_template_build(const valve_template_params *p, double opening) {
     snprintf(m->elem_name, sizeof m->elem_name, "C3D8I");
     g.wall_inner = inner;
 
-    mesh_block wb, lb[3];
+    hg_mesh_block wb, lb[3];
     if (build_wall(m, &wb, &g, inner)) goto fail;
-    int64_t node0 = mesh_block_n_nodes(&wb), elem0 = mesh_block_n_elems(&wb);
+    int64_t node0 = hg_mesh_block_n_nodes(&wb), elem0 = hg_mesh_block_n_elems(&wb);
     for (int k = 0; k < 3; k++) {
         if (build_leaflet(m, &lb[k], &g, k, opening, node0, elem0, hinge_cells[k])) goto fail;
-        node0 += mesh_block_n_nodes(&lb[k]);
-        elem0 += mesh_block_n_elems(&lb[k]);
+        node0 += hg_mesh_block_n_nodes(&lb[k]);
+        elem0 += hg_mesh_block_n_elems(&lb[k]);
     }
 
     /* sets and surfaces */
-    if (add_range_elset(m, "wall", wb.elem0, mesh_block_n_elems(&wb))) goto fail;
+    if (add_range_elset(m, "wall", wb.elem0, hg_mesh_block_n_elems(&wb))) goto fail;
     char name[40];
     for (int k = 0; k < 3; k++) {
         snprintf(name, sizeof name, "leaflet%d", k + 1);
-        if (add_range_elset(m, name, lb[k].elem0, mesh_block_n_elems(&lb[k]))) goto fail;
+        if (add_range_elset(m, name, lb[k].elem0, hg_mesh_block_n_elems(&lb[k]))) goto fail;
     }
     for (int k = 0; k < 3; k++) {
-        int64_t id = mesh_block_node(&wb, k * p->wall_circ / 3, g.row_commissure, 0);
+        int64_t id = hg_mesh_block_node(&wb, k * p->wall_circ / 3, g.row_commissure, 0);
         snprintf(name, sizeof name, "commissure%d", k + 1);
-        if (mesh_add_nset(m, name, &id, 1)) goto fail;
+        if (hg_mesh_add_nset(m, name, &id, 1)) goto fail;
     }
     for (int k = 0; k < 3; k++) {
-        int64_t id = mesh_block_node(&lb[k], (p->leaflet_nu - 1) / 2, 0, 0);
+        int64_t id = hg_mesh_block_node(&lb[k], (p->leaflet_nu - 1) / 2, 0, 0);
         snprintf(name, sizeof name, "hinge%d", k + 1);
-        if (mesh_add_nset(m, name, &id, 1)) goto fail;
+        if (hg_mesh_add_nset(m, name, &id, 1)) goto fail;
     }
-    if (mesh_block_add_side_nset(m, &wb, MESH_SIDE_V0, "inflow_ring") ||
-        mesh_block_add_side_nset(m, &wb, MESH_SIDE_V1, "outflow_ring"))
+    if (hg_mesh_block_add_side_nset(m, &wb, HG_MESH_SIDE_V0, "inflow_ring") ||
+        hg_mesh_block_add_side_nset(m, &wb, HG_MESH_SIDE_V1, "outflow_ring"))
         goto fail;
     for (int k = 0; k < 3; k++) {
         snprintf(name, sizeof name, "leaflet%d_attached", k + 1);
-        if (mesh_block_add_side_nset(m, &lb[k], MESH_SIDE_V0, name)) goto fail;
+        if (hg_mesh_block_add_side_nset(m, &lb[k], HG_MESH_SIDE_V0, name)) goto fail;
         if (add_hinge_sets(m, &wb, hinge_cells[k], 2 * p->leaflet_nu, k)) goto fail;
     }
-    if (mesh_block_add_surface(m, &wb, MESH_SIDE_BASE, "wall_base") ||
-        mesh_block_add_surface(m, &wb, MESH_SIDE_BASE, "wall_inner") ||
-        mesh_block_add_surface(m, &wb, MESH_SIDE_TOP, "wall_outer") || add_wall_sides(m, &wb, &g))
+    if (hg_mesh_block_add_surface(m, &wb, HG_MESH_SIDE_BASE, "wall_base") ||
+        hg_mesh_block_add_surface(m, &wb, HG_MESH_SIDE_BASE, "wall_inner") ||
+        hg_mesh_block_add_surface(m, &wb, HG_MESH_SIDE_TOP, "wall_outer") || add_wall_sides(m, &wb, &g))
         goto fail;
     for (int k = 0; k < 3; k++) {
         snprintf(name, sizeof name, "leaflet%d_base", k + 1);
-        if (mesh_block_add_surface(m, &lb[k], MESH_SIDE_BASE, name)) goto fail;
+        if (hg_mesh_block_add_surface(m, &lb[k], HG_MESH_SIDE_BASE, name)) goto fail;
         snprintf(name, sizeof name, "leaflet%d_ventricular", k + 1);
-        if (mesh_block_add_surface(m, &lb[k], MESH_SIDE_BASE, name)) goto fail;
+        if (hg_mesh_block_add_surface(m, &lb[k], HG_MESH_SIDE_BASE, name)) goto fail;
         snprintf(name, sizeof name, "leaflet%d_aortic", k + 1);
-        if (mesh_block_add_surface(m, &lb[k], MESH_SIDE_TOP, name)) goto fail;
+        if (hg_mesh_block_add_surface(m, &lb[k], HG_MESH_SIDE_TOP, name)) goto fail;
     }
     /* to world coordinates: the wall's middle at the centre */
     double zmid = 0.5 * (g.z_in + g.z_in + (p->wall_axial - 1) * g.dz);
@@ -728,6 +728,6 @@ mesh *valve_template_build(const valve_template_params *p, double opening) {
 fail:
     free(inner);
     for (int k = 0; k < 3; k++) free(hinge_cells[k]);
-    mesh_free(m);
+    hg_mesh_free(m);
     return NULL;
 }

@@ -83,6 +83,6 @@ void valve_template_counts(const valve_template_params *p, int64_t *n_nodes, int
 
 /* Build the template at `opening` (0 = closed, 1 = open, in between: interpolated leaflets;
  * the wall does not move). NULL (hg_error) on bad parameters or opening outside [0,1]. */
-mesh *valve_template_build(const valve_template_params *p, double opening);
+hg_mesh *valve_template_build(const valve_template_params *p, double opening);
 
 #endif

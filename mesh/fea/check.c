@@ -6,7 +6,7 @@
 #include "mesh/quality.h"
 #include "tensor/error.h"
 
-static const char *component_of(const mesh *m, int64_t e) {
+static const char *component_of(const hg_mesh *m, int64_t e) {
     for (int s = 0; s < m->n_elsets; s++) {
         if (m->elsets[s].n >= m->n_elems && m->n_elsets > 1) continue;   /* EALL-like sets */
         for (int64_t k = 0; k < m->elsets[s].n; k++)
@@ -18,14 +18,14 @@ static const char *component_of(const mesh *m, int64_t e) {
 /* Sort key: degenerate (Verdict's 1e30) elements are the worst of all. */
 static double badness_key(double sj) { return sj > 1.5 || !isfinite(sj) ? -INFINITY : sj; }
 
-int fea_check_mesh(const mesh *m, double warn_below, fea_mesh_check *out) {
+int hg_fea_check_mesh(const hg_mesh *m, double warn_below, hg_fea_mesh_check *out) {
     if (!m || !out) return hg_fail("FEA mesh check: NULL argument");
     memset(out, 0, sizeof *out);
-    if (m->type != MESH_HEX8)
-        return hg_fail("FEA mesh check: hexahedral meshes only (got %s)", mesh_elem_type_name(m->type));
+    if (m->type != HG_MESH_HEX8)
+        return hg_fail("FEA mesh check: hexahedral meshes only (got %s)", hg_mesh_elem_type_name(m->type));
     double *sj = malloc((size_t)(m->n_elems ? m->n_elems : 1) * sizeof *sj);
     if (!sj) return hg_fail("FEA mesh check: out of memory");
-    if (mesh_quality(m, MESH_Q_SCALED_JACOBIAN, sj)) {
+    if (hg_mesh_quality(m, HG_MESH_Q_SCALED_JACOBIAN, sj)) {
         free(sj);
         return -1;
     }
@@ -43,7 +43,7 @@ int fea_check_mesh(const mesh *m, double warn_below, fea_mesh_check *out) {
         if (pos >= 5) continue;
         int last = out->n_worst < 5 ? out->n_worst : 4;
         for (int k = last; k > pos; k--) out->worst[k] = out->worst[k - 1];
-        out->worst[pos] = (fea_elem_quality){.elem = e, .scaled_jacobian = q,
+        out->worst[pos] = (hg_fea_elem_quality){.elem = e, .scaled_jacobian = q,
                                              .id = m->elem_ids ? (long long)m->elem_ids[e] : (long long)e + 1};
         if (out->n_worst < 5) out->n_worst++;
     }
@@ -53,7 +53,7 @@ int fea_check_mesh(const mesh *m, double warn_below, fea_mesh_check *out) {
         char list[1024] = "";
         size_t used = 0;
         for (int k = 0; k < out->n_worst && used < sizeof list; k++) {
-            const fea_elem_quality *w = &out->worst[k];
+            const hg_fea_elem_quality *w = &out->worst[k];
             if (w->scaled_jacobian > 0 && w->scaled_jacobian <= 1.5) break;   /* only the bad ones */
             int len = w->scaled_jacobian > 1.5
                           ? snprintf(list + used, sizeof list - used, "%selement %lld (%s): degenerate",
@@ -70,9 +70,9 @@ int fea_check_mesh(const mesh *m, double warn_below, fea_mesh_check *out) {
     return 0;
 }
 
-void fea_print_worst(FILE *f, const fea_mesh_check *c) {
+void hg_fea_print_worst(FILE *f, const hg_fea_mesh_check *c) {
     for (int k = 0; k < c->n_worst; k++) {
-        const fea_elem_quality *w = &c->worst[k];
+        const hg_fea_elem_quality *w = &c->worst[k];
         if (w->scaled_jacobian > 1.5) fprintf(f, "%selement %lld (%s): degenerate", k ? ", " : "", w->id, w->component);
         else fprintf(f, "%selement %lld (%s): %.4f", k ? ", " : "", w->id, w->component, w->scaled_jacobian);
     }

@@ -10,54 +10,54 @@
 /* CalculiX stops with "*ERROR in splitline" beyond 16 entries on a data line. */
 enum { FEA_PER_LINE = 16 };
 
-fea_step fea_step_default(void) {
-    return (fea_step){.nlgeom = true, .max_increments = 100, .initial = 0.1, .period = 1.0,
+hg_fea_step hg_fea_step_default(void) {
+    return (hg_fea_step){.nlgeom = true, .max_increments = 100, .initial = 0.1, .period = 1.0,
                       .min_inc = 1e-5, .max_inc = 0.25};
 }
 
 /* ---- deck ----------------------------------------------------------------------------- */
 
-static bool has_elset(const mesh *m, const char *name) {
+static bool has_elset(const hg_mesh *m, const char *name) {
     if (!name) return false;
     for (int s = 0; s < m->n_elsets; s++)
         if (!strcasecmp(m->elsets[s].name, name)) return true;
     return false;
 }
-static bool has_nset(const mesh *m, const char *name) {
+static bool has_nset(const hg_mesh *m, const char *name) {
     if (!name) return false;
     for (int s = 0; s < m->n_nsets; s++)
         if (!strcasecmp(m->nsets[s].name, name)) return true;
     return false;
 }
-static const mesh_surface *find_surface_ci(const mesh *m, const char *name) {
+static const hg_mesh_surface *find_surface_ci(const hg_mesh *m, const char *name) {
     if (!name) return NULL;
     for (int s = 0; s < m->n_surfaces; s++)
         if (!strcasecmp(m->surfaces[s].name, name)) return &m->surfaces[s];
     return NULL;
 }
 
-static int check_model(const mesh *m, const fea_model *md) {
+static int check_model(const hg_mesh *m, const hg_fea_model *md) {
     if (!m || !md) return hg_fail("FEA deck: NULL mesh or model");
-    if (m->type != MESH_HEX8)
-        return hg_fail("FEA deck: hexahedral meshes only (got %s)", mesh_elem_type_name(m->type));
+    if (m->type != HG_MESH_HEX8)
+        return hg_fail("FEA deck: hexahedral meshes only (got %s)", hg_mesh_elem_type_name(m->type));
     if (m->n_elems == 0) return hg_fail("FEA deck: the mesh has no elements");
     const char *en = md->elem_name ? md->elem_name : "C3D8I";
     if (strcasecmp(en, "C3D8") && strcasecmp(en, "C3D8I") && strcasecmp(en, "C3D8R"))
         return hg_fail("FEA deck: element type '%s' is not a linear hexahedron (C3D8, C3D8I, C3D8R)", en);
     if (md->n_materials < 1 || !md->materials) return hg_fail("FEA deck: no material");
     for (int i = 0; i < md->n_materials; i++) {
-        const fea_material *a = &md->materials[i];
+        const hg_fea_material *a = &md->materials[i];
         if (!a->name || !a->name[0]) return hg_fail("FEA deck: material %d has no name", i);
         if (!has_elset(m, a->elset))
             return hg_fail("FEA deck: material %s: element set '%s' not in the mesh", a->name,
                            a->elset ? a->elset : "(null)");
-        if (a->kind == FEA_NEO_HOOKE) {
+        if (a->kind == HG_FEA_NEO_HOOKE) {
             if (!(a->c10 > 0) || !isfinite(a->c10))
                 return hg_fail("FEA deck: material %s: neo-Hooke C10 = %g must be > 0", a->name, a->c10);
             /* ccx silently replaces D1 = 0 (incompressible) by its own value: demand one */
             if (!(a->d1 > 0) || !isfinite(a->d1))
                 return hg_fail("FEA deck: material %s: neo-Hooke D1 = %g must be > 0", a->name, a->d1);
-        } else if (a->kind == FEA_LINEAR_ELASTIC) {
+        } else if (a->kind == HG_FEA_LINEAR_ELASTIC) {
             if (!(a->young > 0) || !isfinite(a->young) || !(a->poisson > -1 && a->poisson < 0.5))
                 return hg_fail("FEA deck: material %s: E = %g, nu = %g out of range", a->name,
                                a->young, a->poisson);
@@ -66,7 +66,7 @@ static int check_model(const mesh *m, const fea_model *md) {
         }
     }
     for (int i = 0; i < md->n_fixes; i++) {
-        const fea_fix *b = &md->fixes[i];
+        const hg_fea_fix *b = &md->fixes[i];
         if (!has_nset(m, b->nset))
             return hg_fail("FEA deck: boundary condition on node set '%s' not in the mesh",
                            b->nset ? b->nset : "(null)");
@@ -75,13 +75,13 @@ static int check_model(const mesh *m, const fea_model *md) {
                            b->dof_first, b->dof_last);
     }
     for (int i = 0; i < md->n_pressures; i++) {
-        const fea_pressure *p = &md->pressures[i];
+        const hg_fea_pressure *p = &md->pressures[i];
         if (!find_surface_ci(m, p->surface))
             return hg_fail("FEA deck: pressure on surface '%s' not in the mesh", p->surface ? p->surface : "(null)");
         if (!isfinite(p->value)) return hg_fail("FEA deck: pressure on %s is not finite", p->surface);
     }
     for (int i = 0; i < md->n_contacts; i++) {
-        const fea_contact *c = &md->contacts[i];
+        const hg_fea_contact *c = &md->contacts[i];
         if (!find_surface_ci(m, c->slave) || !find_surface_ci(m, c->master))
             return hg_fail("FEA deck: contact pair %s / %s: surface not in the mesh",
                            c->slave ? c->slave : "(null)", c->master ? c->master : "(null)");
@@ -93,7 +93,7 @@ static int check_model(const mesh *m, const fea_model *md) {
     if (md->n_contacts && md->friction > 0 && !(md->stick_slope > 0 && isfinite(md->stick_slope)))
         return hg_fail("FEA deck: stick slope %g must be > 0 with friction", md->stick_slope);
     for (int i = 0; i < md->n_ties; i++) {
-        const fea_tie *t = &md->ties[i];
+        const hg_fea_tie *t = &md->ties[i];
         if (!has_nset(m, t->slave_nset) || !find_surface_ci(m, t->master_surface))
             return hg_fail("FEA deck: tie %s -> %s: node set or surface not in the mesh",
                            t->slave_nset ? t->slave_nset : "(null)",
@@ -102,7 +102,7 @@ static int check_model(const mesh *m, const fea_model *md) {
     for (int i = 0; i < md->n_print_elsets; i++)
         if (!has_elset(m, md->print_elsets[i]))
             return hg_fail("FEA deck: output element set '%s' not in the mesh", md->print_elsets[i]);
-    const fea_step *s = &md->step;
+    const hg_fea_step *s = &md->step;
     if (s->max_increments < 1 || !(s->initial > 0) || !(s->period > 0) || !(s->min_inc > 0) ||
         !(s->max_inc >= s->min_inc) || s->initial > s->period || s->min_inc > s->initial)
         return hg_fail("FEA deck: bad step (increments %d, initial %g, period %g, min %g, max %g)",
@@ -111,7 +111,7 @@ static int check_model(const mesh *m, const fea_model *md) {
 }
 
 /* Everything after the mesh: node surfaces, materials, sections, constraints, the step. */
-static void write_model(FILE *f, const mesh *m, const fea_model *md) {
+static void write_model(FILE *f, const hg_mesh *m, const hg_fea_model *md) {
     if (md->print_displacements) {
         fprintf(f, "** all nodes, for *NODE PRINT\n*NSET, NSET=FEA_NALL\n");
         for (int64_t v = 0; v < m->n_nodes; v++)
@@ -120,9 +120,9 @@ static void write_model(FILE *f, const mesh *m, const fea_model *md) {
     }
     fprintf(f, "** ---- materials ----\n");
     for (int i = 0; i < md->n_materials; i++) {
-        const fea_material *a = &md->materials[i];
+        const hg_fea_material *a = &md->materials[i];
         fprintf(f, "*MATERIAL, NAME=%s\n", a->name);
-        if (a->kind == FEA_NEO_HOOKE)
+        if (a->kind == HG_FEA_NEO_HOOKE)
             fprintf(f, "** neo-Hooke: shear modulus %.6g, bulk modulus %.6g\n"
                        "*HYPERELASTIC, NEO HOOKE\n%.9g, %.9g\n", 2 * a->c10, 2 / a->d1, a->c10, a->d1);
         else
@@ -135,7 +135,7 @@ static void write_model(FILE *f, const mesh *m, const fea_model *md) {
             fprintf(f, "%s, %d, %d, 0.\n", md->fixes[i].nset, md->fixes[i].dof_first, md->fixes[i].dof_last);
     }
     for (int i = 0; i < md->n_ties; i++) {
-        const fea_tie *t = &md->ties[i];
+        const hg_fea_tie *t = &md->ties[i];
         /* ccx ties a node surface (slave) to a face surface (master) */
         fprintf(f, "** tie %d: nodes of %s glued to faces of %s\n", i + 1, t->slave_nset, t->master_surface);
         fprintf(f, "*SURFACE, NAME=FEA_TIE%d_SLAVE, TYPE=NODE\n%s\n", i + 1, t->slave_nset);
@@ -153,7 +153,7 @@ static void write_model(FILE *f, const mesh *m, const fea_model *md) {
             fprintf(f, "*CONTACT PAIR, INTERACTION=FEA_CONTACT, TYPE=SURFACE TO SURFACE\n%s, %s\n",
                     md->contacts[i].slave, md->contacts[i].master);
     }
-    const fea_step *s = &md->step;
+    const hg_fea_step *s = &md->step;
     fprintf(f, "** ---- step ----\n*STEP%s, INC=%d\n*STATIC\n%.9g, %.9g, %.9g, %.9g\n",
             s->nlgeom ? ", NLGEOM" : "", s->max_increments, s->initial, s->period, s->min_inc, s->max_inc);
     if (md->n_pressures) {
@@ -172,18 +172,18 @@ static void write_model(FILE *f, const mesh *m, const fea_model *md) {
     fprintf(f, "*END STEP\n");
 }
 
-int fea_write_deck(const mesh *m, const fea_model *md, const char *path) {
+int hg_fea_write_deck(const hg_mesh *m, const hg_fea_model *md, const char *path) {
     if (!path) return hg_fail("FEA deck: NULL path");
     if (check_model(m, md)) return -1;
     for (int64_t i = 0; i < 3 * m->n_nodes; i++)
         if (!isfinite(m->nodes[i]))
             return hg_fail("%s: node %lld has a non-finite coordinate, deck not written", path,
                            (long long)(i / 3));
-    mesh_inp_opts io = {.heading = md->heading ? md->heading : "hexgrad FEA",
+    hg_mesh_inp_opts io = {.heading = md->heading ? md->heading : "hexgrad FEA",
                         .elem_name = md->elem_name ? md->elem_name : "C3D8I"};
     hg_afile out;
     if (!hg_afile_open(&out, path, "w")) return -1;
-    if (mesh_write_inp_stream(out.f, m, path, &io)) {
+    if (hg_mesh_write_inp_stream(out.f, m, path, &io)) {
         hg_afile_abort(&out);
         return -1;
     }

@@ -6,7 +6,7 @@
  * mesh_surfaces (mesh/mesh.h) and says which material, constraint or load goes on which.
  * Units are the caller's; the valve app uses mm, N, MPa (16 kPa = 0.016 MPa).
  *
- * Deck layout (fea_write_deck): the mesh as mesh_write_inp writes it (nodes, elements, every
+ * Deck layout (hg_fea_write_deck): the mesh as hg_mesh_write_inp writes it (nodes, elements, every
  * set and surface, at most 16 entries per data line), then node surfaces for ties,
  * materials + *SOLID SECTION per element set, *BOUNDARY, *TIE, contact, and one *STEP
  * (*STATIC, optionally NLGEOM) with *DSLOAD pressures and *EL PRINT (stress S per element
@@ -21,61 +21,61 @@
 #include "../mesh.h"
 
 /* ---- model description ---------------------------------------------------------------- */
-typedef enum { FEA_NEO_HOOKE = 0, FEA_LINEAR_ELASTIC = 1 } fea_material_kind;
+typedef enum { HG_FEA_NEO_HOOKE = 0, HG_FEA_LINEAR_ELASTIC = 1 } hg_fea_material_kind;
 
-typedef struct fea_material {
+typedef struct hg_fea_material {
     const char *name;         /* material name in the deck */
     const char *elset;        /* element set it is assigned to (*SOLID SECTION) */
-    fea_material_kind kind;
+    hg_fea_material_kind kind;
     double c10, d1;           /* neo-Hooke W = C10 (I1bar - 3) + (J - 1)^2 / D1:
                                  shear modulus mu = 2 C10, bulk modulus K = 2 / D1; D1 > 0 */
     double young, poisson;    /* linear elastic */
-} fea_material;
+} hg_fea_material;
 
-typedef struct fea_fix {      /* zero displacement of dofs first..last (1..3) of a node set */
+typedef struct hg_fea_fix {   /* zero displacement of dofs first..last (1..3) of a node set */
     const char *nset;
     int dof_first, dof_last;
-} fea_fix;
+} hg_fea_fix;
 
-typedef struct fea_pressure { /* uniform pressure on an element-face surface */
+typedef struct hg_fea_pressure { /* uniform pressure on an element-face surface */
     const char *surface;
     double value;             /* > 0 pushes into the elements */
-} fea_pressure;
+} hg_fea_pressure;
 
-typedef struct fea_contact {  /* *CONTACT PAIR, TYPE=SURFACE TO SURFACE (penalty, linear,
-                                  optional Coulomb friction: fea_model.friction) */
+typedef struct hg_fea_contact { /* *CONTACT PAIR, TYPE=SURFACE TO SURFACE (penalty, linear,
+                                  optional Coulomb friction: hg_fea_model.friction) */
     const char *slave, *master;   /* element-face surfaces */
-} fea_contact;
+} hg_fea_contact;
 
-typedef struct fea_tie {      /* nodes of a node set glued to an element-face surface */
+typedef struct hg_fea_tie {   /* nodes of a node set glued to an element-face surface */
     const char *slave_nset;
     const char *master_surface;
     double tolerance;         /* POSITION TOLERANCE (0: ccx's default) */
-} fea_tie;
+} hg_fea_tie;
 
-typedef struct fea_step {
+typedef struct hg_fea_step {
     bool nlgeom;
     int max_increments;       /* INC= */
     double initial, period, min_inc, max_inc;  /* *STATIC data line */
-} fea_step;
+} hg_fea_step;
 
-typedef struct fea_model {
+typedef struct hg_fea_model {
     const char *heading;          /* NULL: "hexgrad FEA" */
     const char *elem_name;        /* Abaqus type of the hexes: C3D8I (NULL), C3D8, C3D8R */
     int n_materials;
-    const fea_material *materials;
+    const hg_fea_material *materials;
     int n_fixes;
-    const fea_fix *fixes;
+    const hg_fea_fix *fixes;
     int n_pressures;
-    const fea_pressure *pressures;
+    const hg_fea_pressure *pressures;
     int n_contacts;
-    const fea_contact *contacts;
+    const hg_fea_contact *contacts;
     double contact_stiffness;     /* slope of the linear pressure-overclosure law (> 0) */
     double friction;              /* Coulomb coefficient of the contact pairs (0: frictionless) */
     double stick_slope;           /* tangential penalty slope while sticking (> 0 with friction) */
     int n_ties;
-    const fea_tie *ties;
-    fea_step step;
+    const hg_fea_tie *ties;
+    hg_fea_step step;
     /* element sets whose stresses go to JOB.dat (*EL PRINT, S); NULL: every material's set */
     int n_print_elsets;
     const char *const *print_elsets;
@@ -83,70 +83,70 @@ typedef struct fea_model {
     int print_frequency;          /* print every n-th increment (0 or 1: all); ccx always
                                      prints the last increment of the step */
     bool frd;                     /* also *NODE FILE U and *EL FILE S to JOB.frd */
-} fea_model;
+} hg_fea_model;
 
 /* A static step as seen working here: NLGEOM, 100 increments, *STATIC 0.1, 1, 1e-5, 0.25. */
-fea_step fea_step_default(void);
+hg_fea_step hg_fea_step_default(void);
 
 /* Checks the model against the mesh (sets and surfaces exist, materials valid with D1 > 0,
  * dofs in 1..3, step sane) and writes the deck to `path` (path.tmp then rename). Hexahedra
  * only. 0, or -1 with hg_error naming the problem. */
-int fea_write_deck(const mesh *m, const fea_model *model, const char *path);
+int hg_fea_write_deck(const hg_mesh *m, const hg_fea_model *model, const char *path);
 
 /* ---- pre-check ------------------------------------------------------------------------ */
-typedef struct fea_elem_quality {
+typedef struct hg_fea_elem_quality {
     int64_t elem;             /* 0-based index */
     long long id;             /* file id */
     double scaled_jacobian;   /* Verdict's; 1e30 for degenerate elements */
     const char *component;    /* first element set holding it ("" none) */
-} fea_elem_quality;
+} hg_fea_elem_quality;
 
-typedef struct fea_mesh_check {
+typedef struct hg_fea_mesh_check {
     int64_t n_inverted;       /* scaled Jacobian <= 0 */
     int64_t n_degenerate;     /* collapsed / flat: Verdict's 1e30 */
     int64_t n_poor;           /* 0 < scaled Jacobian < warn_below */
     double min_scaled_jacobian;   /* over the non-degenerate elements */
     int n_worst;
-    fea_elem_quality worst[5];    /* the lowest scaled Jacobians (degenerate first) */
-} fea_mesh_check;
+    hg_fea_elem_quality worst[5]; /* the lowest scaled Jacobians (degenerate first) */
+} hg_fea_mesh_check;
 
 /* Scaled Jacobian of every hex; fills *out. Returns 0 when the mesh can be analysed, -1 when
  * it holds inverted or degenerate elements (hg_error lists the worst five: id, component,
  * scaled Jacobian) or is not a hex mesh. */
-int fea_check_mesh(const mesh *m, double warn_below, fea_mesh_check *out);
+int hg_fea_check_mesh(const hg_mesh *m, double warn_below, hg_fea_mesh_check *out);
 /* "element 12 (leaflet1): 0.031, ..." for the warning / refusal lines. */
-void fea_print_worst(FILE *f, const fea_mesh_check *c);
+void hg_fea_print_worst(FILE *f, const hg_fea_mesh_check *c);
 
 /* ---- running ccx ---------------------------------------------------------------------- */
 /* The ccx executable: $CCX if set, else `ccx` searched on PATH. NULL when not found. The
  * returned string is static (thread-unsafe, valid until the next call). */
-const char *fea_find_ccx(void);
+const char *hg_fea_find_ccx(void);
 
-typedef struct fea_run_result {
+typedef struct hg_fea_run_result {
     int exit_status;          /* ccx's exit status; -1 when killed or not started */
     int signal;               /* the signal that ended it (0 none) */
     bool timed_out;           /* killed at the time limit */
     double seconds;           /* wall-clock run time */
     char log_tail[2048];      /* last lines of JOB.log (ccx's stdout + stderr) */
-} fea_run_result;
+} hg_fea_run_result;
 
 /* Runs `ccx -i job` in `dir` (job = deck name without .inp), stdout and stderr to
  * dir/job.log, killing it (its whole process group) after time_limit seconds (<= 0: no limit).
  * Returns 0 when ccx ran and exited 0, -1 otherwise (hg_error says why: not found, exit
  * status, signal, time limit, each with the log's last lines in res->log_tail). */
-int fea_run_ccx(const char *dir, const char *job, double time_limit, fea_run_result *res);
+int hg_fea_run_ccx(const char *dir, const char *job, double time_limit, hg_fea_run_result *res);
 
 /* ---- reading results ------------------------------------------------------------------ */
 /* The increments in JOB.sta: count, and the step time of the last one over `period` (the
  * fraction of the load reached). 0, or -1 (unreadable; an empty table gives 0 increments). */
-typedef struct fea_sta {
+typedef struct hg_fea_sta {
     int n_increments;         /* converged increments listed */
     int n_attempts_max;       /* largest attempt number of an increment (cutbacks + 1) */
     int n_iterations;         /* total equilibrium iterations of the converged increments */
     int n_cutbacks;           /* attempts that did not converge (ATT column "1U", "2U", ...) */
     double step_time;         /* step time of the last increment */
-} fea_sta;
-int fea_read_sta(const char *path, fea_sta *out);
+} hg_fea_sta;
+int hg_fea_read_sta(const char *path, hg_fea_sta *out);
 
 /* Stresses at integration points from the *EL PRINT blocks of JOB.dat ("stresses (elem,
  * integ.pnt.,sxx,syy,szz,sxy,sxz,syz) for set X and time T"). For every element of `m`
@@ -156,27 +156,27 @@ int fea_read_sta(const char *path, fea_sta *out);
  *   mean_stress[6e..] integration-point mean of sxx,syy,szz,sxy,sxz,syz (may be NULL)
  * *time = the last time read, *n_points = integration points read at that time.
  * 0, or -1 (unreadable, malformed line: "file:line: what"; no stress block at all). */
-int fea_read_dat_stress(const char *path, const mesh *m, double *max_principal,
-                        double *von_mises, double *mean_stress, double *time,
-                        int64_t *n_points);
+int hg_fea_read_dat_stress(const char *path, const hg_mesh *m, double *max_principal,
+                           double *von_mises, double *mean_stress, double *time,
+                           int64_t *n_points);
 /* Node displacements of the last *NODE PRINT U block ("displacements (vx,vy,vz) for set X and
  * time T"): u[3v..] for every node of m (0 where none printed). 0, or -1. */
-int fea_read_dat_displacements(const char *path, const mesh *m, double *u, double *time);
+int hg_fea_read_dat_displacements(const char *path, const hg_mesh *m, double *u, double *time);
 
 /* Largest eigenvalue of the symmetric tensor s = (sxx, syy, szz, sxy, sxz, syz), the order
  * of ccx's .dat (cyclic Jacobi rotations to machine precision). */
-double fea_max_principal(const double s[6]);
+double hg_fea_max_principal(const double s[6]);
 /* All three eigenvalues, descending. */
-void fea_principal(const double s[6], double eig[3]);
-double fea_von_mises(const double s[6]);
+void hg_fea_principal(const double s[6], double eig[3]);
+double hg_fea_von_mises(const double s[6]);
 
 /* Percentile (0..100, linear interpolation as numpy.percentile) of values[ids[i]] (ids NULL:
  * values[0..n)), NAN values skipped; NAN when none. */
-double fea_percentile(const double *values, const int64_t *ids, int64_t n, double pct);
+double hg_fea_percentile(const double *values, const int64_t *ids, int64_t n, double pct);
 
 /* The mesh with cell arrays (each n_elems values; NAN allowed) and an optional point array
  * "displacement" (n_nodes x 3, NULL: none) as a .vtu for ParaView (binary; the component array and its legend). */
-int fea_write_result_vtu(const mesh *m, const char *path, int n_cell, const char *const *names,
-                         const double *const *cell_values, const double *displacement);
+int hg_fea_write_result_vtu(const hg_mesh *m, const char *path, int n_cell, const char *const *names,
+                            const double *const *cell_values, const double *displacement);
 
 #endif

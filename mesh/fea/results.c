@@ -9,7 +9,7 @@
 #include "mesh/io.h"
 #include "tensor/error.h"
 
-int fea_read_sta(const char *path, fea_sta *out) {
+int hg_fea_read_sta(const char *path, hg_fea_sta *out) {
     if (!path || !out) return hg_fail("sta: NULL argument");
     memset(out, 0, sizeof *out);
     FILE *f = fopen(path, "r");
@@ -81,8 +81,8 @@ static int64_t id_map_get(const id_map *mp, long long id) {
     return mp->index[id - mp->lo];
 }
 
-int fea_read_dat_stress(const char *path, const mesh *m, double *max_principal, double *von_mises,
-                        double *mean_stress, double *time, int64_t *n_points) {
+int hg_fea_read_dat_stress(const char *path, const hg_mesh *m, double *max_principal, double *von_mises,
+                           double *mean_stress, double *time, int64_t *n_points) {
     if (!path || !m || !max_principal) return hg_fail("dat: NULL argument");
     FILE *f = fopen(path, "r");
     if (!f) return hg_fail("%s: cannot read: %s", path, strerror(errno));
@@ -147,8 +147,8 @@ int fea_read_dat_stress(const char *path, const mesh *m, double *max_principal, 
         } else if (t < when[e]) {
             continue;
         }
-        double s1 = fea_max_principal(s);
-        double vm = fea_von_mises(s);
+        double s1 = hg_fea_max_principal(s);
+        double vm = hg_fea_von_mises(s);
         if (count[e] == 0) {
             max_principal[e] = s1;
             if (von_mises) von_mises[e] = vm;
@@ -175,7 +175,7 @@ int fea_read_dat_stress(const char *path, const mesh *m, double *max_principal, 
     return 0;
 }
 
-int fea_read_dat_displacements(const char *path, const mesh *m, double *u, double *time) {
+int hg_fea_read_dat_displacements(const char *path, const hg_mesh *m, double *u, double *time) {
     if (!path || !m || !u) return hg_fail("dat: NULL argument");
     FILE *f = fopen(path, "r");
     if (!f) return hg_fail("%s: cannot read: %s", path, strerror(errno));
@@ -223,14 +223,14 @@ int fea_read_dat_displacements(const char *path, const mesh *m, double *u, doubl
     return 0;
 }
 
-int fea_write_result_vtu(const mesh *m, const char *path, int n_cell, const char *const *names,
-                         const double *const *cell_values, const double *displacement) {
+int hg_fea_write_result_vtu(const hg_mesh *m, const char *path, int n_cell, const char *const *names,
+                            const double *const *cell_values, const double *displacement) {
     if (!m || !path || n_cell < 0 || n_cell > 16 || (n_cell && (!names || !cell_values)))
         return hg_fail("FEA vtu: bad arguments");
-    mesh_array cell[16], point[1];
-    for (int a = 0; a < n_cell; a++) cell[a] = (mesh_array){names[a], 1, cell_values[a]};
-    point[0] = (mesh_array){"displacement", 3, displacement};
-    mesh_vtk_opts o = {.binary = true, .n_cell = n_cell, .cell = cell,
+    hg_mesh_array cell[16], point[1];
+    for (int a = 0; a < n_cell; a++) cell[a] = (hg_mesh_array){names[a], 1, cell_values[a]};
+    point[0] = (hg_mesh_array){"displacement", 3, displacement};
+    hg_mesh_vtk_opts o = {.binary = true, .n_cell = n_cell, .cell = cell,
                        .n_point = displacement ? 1 : 0, .point = point, .elset_labels = true};
-    return mesh_write_vtu(m, path, &o);
+    return hg_mesh_write_vtu(m, path, &o);
 }

@@ -11,7 +11,7 @@
 #include <unistd.h>
 #include "tensor/error.h"
 
-const char *fea_find_ccx(void) {
+const char *hg_fea_find_ccx(void) {
     static char found[4096];
     const char *env = getenv("CCX");
     if (env && env[0]) {
@@ -66,11 +66,11 @@ static void file_tail(const char *path, int max_lines, char *out, size_t out_siz
     if (k > 0) memmove(out, out + k, n - k + 1);
 }
 
-int fea_run_ccx(const char *dir, const char *job, double time_limit, fea_run_result *res) {
+int hg_fea_run_ccx(const char *dir, const char *job, double time_limit, hg_fea_run_result *res) {
     if (!dir || !job || !res) return hg_fail("ccx: NULL argument");
     memset(res, 0, sizeof *res);
     res->exit_status = -1;
-    const char *ccx = fea_find_ccx();
+    const char *ccx = hg_fea_find_ccx();
     if (!ccx)
         return hg_fail("ccx (CalculiX) not found: install it (Debian/Ubuntu: apt-get install "
                        "calculix-ccx) or set CCX to its path");

@@ -30,7 +30,7 @@ static void jacobi3(double a[3][3]) {
     }
 }
 
-void fea_principal(const double s[6], double eig[3]) {
+void hg_fea_principal(const double s[6], double eig[3]) {
     /* s = (xx, yy, zz, xy, xz, yz) */
     double a[3][3] = {{s[0], s[3], s[4]}, {s[3], s[1], s[5]}, {s[4], s[5], s[2]}};
     jacobi3(a);
@@ -43,13 +43,13 @@ void fea_principal(const double s[6], double eig[3]) {
     eig[2] = e2;
 }
 
-double fea_max_principal(const double s[6]) {
+double hg_fea_max_principal(const double s[6]) {
     double e[3];
-    fea_principal(s, e);
+    hg_fea_principal(s, e);
     return e[0];
 }
 
-double fea_von_mises(const double s[6]) {
+double hg_fea_von_mises(const double s[6]) {
     double dxy = s[0] - s[1], dyz = s[1] - s[2], dzx = s[2] - s[0];
     return sqrt(0.5 * (dxy * dxy + dyz * dyz + dzx * dzx) + 3 * (s[3] * s[3] + s[4] * s[4] + s[5] * s[5]));
 }
@@ -59,7 +59,7 @@ static int cmp_double(const void *a, const void *b) {
     return (x > y) - (x < y);
 }
 
-double fea_percentile(const double *values, const int64_t *ids, int64_t n, double pct) {
+double hg_fea_percentile(const double *values, const int64_t *ids, int64_t n, double pct) {
     if (!values || n <= 0) return NAN;
     double *v = malloc((size_t)n * sizeof *v);
     if (!v) return NAN;

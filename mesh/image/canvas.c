@@ -45,50 +45,50 @@ static const unsigned char font5x7[95][5] = {
     {0x00, 0x41, 0x36, 0x08, 0x00}, {0x08, 0x04, 0x08, 0x10, 0x08},                                 /* } ~ */
 };
 
-canvas *canvas_new(int w, int h, const unsigned char bg[3]) {
+hg_canvas *hg_canvas_new(int w, int h, const unsigned char bg[3]) {
     if (w < 1 || h < 1 || (int64_t)w * h > (64 << 20)) {
         hg_fail("canvas: %d x %d pixels (1 to 64 M)", w, h);
         return NULL;
     }
-    canvas *c = malloc(sizeof *c);
+    hg_canvas *c = malloc(sizeof *c);
     unsigned char *rgb = c ? malloc((size_t)3 * w * h) : NULL;
     if (!rgb) {
         free(c);
         hg_fail("canvas: out of memory for %d x %d pixels", w, h);
         return NULL;
     }
-    *c = (canvas){w, h, rgb};
+    *c = (hg_canvas){w, h, rgb};
     static const unsigned char white[3] = {255, 255, 255};
-    canvas_rect(c, 0, 0, w, h, bg ? bg : white);
+    hg_canvas_rect(c, 0, 0, w, h, bg ? bg : white);
     return c;
 }
 
-void canvas_free(canvas *c) {
+void hg_canvas_free(hg_canvas *c) {
     if (!c) return;
     free(c->rgb);
     free(c);
 }
 
-void canvas_set(canvas *c, int x, int y, const unsigned char rgb[3]) {
+void hg_canvas_set(hg_canvas *c, int x, int y, const unsigned char rgb[3]) {
     if (x < 0 || y < 0 || x >= c->w || y >= c->h) return;
-    memcpy(canvas_px(c, x, y), rgb, 3);
+    memcpy(hg_canvas_px(c, x, y), rgb, 3);
 }
 
-void canvas_rect(canvas *c, int x, int y, int w, int h, const unsigned char rgb[3]) {
+void hg_canvas_rect(hg_canvas *c, int x, int y, int w, int h, const unsigned char rgb[3]) {
     int x1 = x + w < c->w ? x + w : c->w, y1 = y + h < c->h ? y + h : c->h;
     for (int j = y < 0 ? 0 : y; j < y1; j++)
-        for (int i = x < 0 ? 0 : x; i < x1; i++) memcpy(canvas_px(c, i, j), rgb, 3);
+        for (int i = x < 0 ? 0 : x; i < x1; i++) memcpy(hg_canvas_px(c, i, j), rgb, 3);
 }
 
-void canvas_frame(canvas *c, int x, int y, int w, int h, const unsigned char rgb[3]) {
-    canvas_rect(c, x, y, w, 1, rgb);
-    canvas_rect(c, x, y + h - 1, w, 1, rgb);
-    canvas_rect(c, x, y, 1, h, rgb);
-    canvas_rect(c, x + w - 1, y, 1, h, rgb);
+void hg_canvas_frame(hg_canvas *c, int x, int y, int w, int h, const unsigned char rgb[3]) {
+    hg_canvas_rect(c, x, y, w, 1, rgb);
+    hg_canvas_rect(c, x, y + h - 1, w, 1, rgb);
+    hg_canvas_rect(c, x, y, 1, h, rgb);
+    hg_canvas_rect(c, x + w - 1, y, 1, h, rgb);
 }
 
 /* Steps of at most half a pixel along the line, a width x width square at each. */
-void canvas_line(canvas *c, double x0, double y0, double x1, double y1, int width, const unsigned char rgb[3]) {
+void hg_canvas_line(hg_canvas *c, double x0, double y0, double x1, double y1, int width, const unsigned char rgb[3]) {
     if (!isfinite(x0) || !isfinite(y0) || !isfinite(x1) || !isfinite(y1)) return;
     if (width < 1) width = 1;
     if (width > 8) width = 8;
@@ -99,13 +99,13 @@ void canvas_line(canvas *c, double x0, double y0, double x1, double y1, int widt
     for (int s = 0; s <= n; s++) {
         double t = (double)s / n;
         int x = (int)lround(x0 + t * (x1 - x0) - off), y = (int)lround(y0 + t * (y1 - y0) - off);
-        canvas_rect(c, x, y, width, width, rgb);
+        hg_canvas_rect(c, x, y, width, width, rgb);
     }
 }
 
 static const unsigned char *glyph(unsigned char ch) { return font5x7[ch >= 32 && ch <= 126 ? ch - 32 : '?' - 32]; }
 
-int canvas_text_width(const char *s, int scale) {
+int hg_canvas_text_width(const char *s, int scale) {
     int best = 0, n = 0;
     for (; *s; s++) {
         if (*s == '\n') n = 0;
@@ -115,22 +115,22 @@ int canvas_text_width(const char *s, int scale) {
     return best * 6 * scale;
 }
 
-int canvas_text(canvas *c, int x, int y, const char *s, int scale, const unsigned char rgb[3]) {
+int hg_canvas_text(hg_canvas *c, int x, int y, const char *s, int scale, const unsigned char rgb[3]) {
     if (scale < 1) scale = 1;
     if (scale > 8) scale = 8;
-    int width = canvas_text_width(s, scale), cx = x;
+    int width = hg_canvas_text_width(s, scale), cx = x;
     for (; *s; s++) {
         if (*s == '\n') { cx = x; y += 8 * scale; continue; }
         const unsigned char *g = glyph((unsigned char)*s);
         for (int col = 0; col < 5; col++)
             for (int row = 0; row < 8; row++)
-                if (g[col] >> row & 1) canvas_rect(c, cx + col * scale, y + row * scale, scale, scale, rgb);
+                if (g[col] >> row & 1) hg_canvas_rect(c, cx + col * scale, y + row * scale, scale, scale, rgb);
         cx += 6 * scale;
     }
     return width;
 }
 
-void canvas_text_up(canvas *c, int x, int y, const char *s, int scale, const unsigned char rgb[3]) {
+void hg_canvas_text_up(hg_canvas *c, int x, int y, const char *s, int scale, const unsigned char rgb[3]) {
     if (scale < 1) scale = 1;
     if (scale > 8) scale = 8;
     int len = (int)strlen(s);
@@ -140,11 +140,11 @@ void canvas_text_up(canvas *c, int x, int y, const char *s, int scale, const uns
         int base = y + (len - k) * 6 * scale;
         for (int col = 0; col < 5; col++)
             for (int row = 0; row < 8; row++)
-                if (g[col] >> row & 1) canvas_rect(c, x + row * scale, base - (col + 1) * scale, scale, scale, rgb);
+                if (g[col] >> row & 1) hg_canvas_rect(c, x + row * scale, base - (col + 1) * scale, scale, scale, rgb);
     }
 }
 
-int canvas_write_png(const canvas *c, const char *path) {
+int hg_canvas_write_png(const hg_canvas *c, const char *path) {
     hg_afile out;
     if (!hg_afile_open(&out, path, "wb")) return -1;
     png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, NULL, NULL, NULL);

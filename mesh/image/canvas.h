@@ -9,34 +9,34 @@
 #define HG_MESH_CANVAS_H
 #include <stdint.h>
 
-typedef struct canvas {
+typedef struct hg_canvas {
     int w, h;
     unsigned char *rgb;    /* w * h * 3, row-major from the top */
-} canvas;
+} hg_canvas;
 
 /* A w x h canvas filled with bg (NULL: white); NULL with hg_error() on bad sizes or memory. */
-canvas *canvas_new(int w, int h, const unsigned char bg[3]);
-void canvas_free(canvas *c);
+hg_canvas *hg_canvas_new(int w, int h, const unsigned char bg[3]);
+void hg_canvas_free(hg_canvas *c);
 
-static inline unsigned char *canvas_px(canvas *c, int x, int y) { return c->rgb + 3 * ((int64_t)y * c->w + x); }
+static inline unsigned char *hg_canvas_px(hg_canvas *c, int x, int y) { return c->rgb + 3 * ((int64_t)y * c->w + x); }
 /* One pixel (clipped). */
-void canvas_set(canvas *c, int x, int y, const unsigned char rgb[3]);
+void hg_canvas_set(hg_canvas *c, int x, int y, const unsigned char rgb[3]);
 /* Filled rectangle of w x h pixels from (x, y). */
-void canvas_rect(canvas *c, int x, int y, int w, int h, const unsigned char rgb[3]);
+void hg_canvas_rect(hg_canvas *c, int x, int y, int w, int h, const unsigned char rgb[3]);
 /* Outline of the same rectangle, one pixel wide. */
-void canvas_frame(canvas *c, int x, int y, int w, int h, const unsigned char rgb[3]);
+void hg_canvas_frame(hg_canvas *c, int x, int y, int w, int h, const unsigned char rgb[3]);
 /* Straight line between real pixel positions, `width` pixels wide (1-8). */
-void canvas_line(canvas *c, double x0, double y0, double x1, double y1, int width, const unsigned char rgb[3]);
+void hg_canvas_line(hg_canvas *c, double x0, double y0, double x1, double y1, int width, const unsigned char rgb[3]);
 /* Text at (x, y), scale 1-8 pixels per font pixel; '\n' starts a new line. Returns the
- * width in pixels of the longest line (what canvas_text_width gives). */
-int canvas_text(canvas *c, int x, int y, const char *s, int scale, const unsigned char rgb[3]);
+ * width in pixels of the longest line (what hg_canvas_text_width gives). */
+int hg_canvas_text(hg_canvas *c, int x, int y, const char *s, int scale, const unsigned char rgb[3]);
 /* Text turned 90 degrees counter-clockwise (reading upwards: a y-axis label); (x, y) is the
  * top-left corner of the turned text's box (width 8 scale, height its length). */
-void canvas_text_up(canvas *c, int x, int y, const char *s, int scale, const unsigned char rgb[3]);
-int canvas_text_width(const char *s, int scale);
+void hg_canvas_text_up(hg_canvas *c, int x, int y, const char *s, int scale, const unsigned char rgb[3]);
+int hg_canvas_text_width(const char *s, int scale);
 #define CANVAS_TEXT_HEIGHT(scale) (8 * (scale))
 
 /* The canvas as an 8-bit RGB PNG at path (written to path.tmp, renamed). 0 or -1. */
-int canvas_write_png(const canvas *c, const char *path);
+int hg_canvas_write_png(const hg_canvas *c, const char *path);
 
 #endif

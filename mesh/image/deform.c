@@ -7,12 +7,12 @@
 #include "tensor/geom3.h"
 #include "mesh/image/render.h"
 
-bspline_field *bspline_field_new(const double lo[3], const double hi[3], double spacing) {
+hg_bspline_field *hg_bspline_field_new(const double lo[3], const double hi[3], double spacing) {
     if (!(spacing > 0) || !isfinite(spacing)) {
         hg_fail("bspline_field_new: spacing %g mm, expected > 0", spacing);
         return NULL;
     }
-    bspline_field *f = calloc(1, sizeof *f);
+    hg_bspline_field *f = calloc(1, sizeof *f);
     if (!f) { hg_fail("bspline_field_new: out of memory"); return NULL; }
     int64_t total = 3;
     for (int d = 0; d < 3; d++) {
@@ -36,19 +36,19 @@ bspline_field *bspline_field_new(const double lo[3], const double hi[3], double 
     return f;
 }
 
-void bspline_field_free(bspline_field *f) {
+void hg_bspline_field_free(hg_bspline_field *f) {
     if (!f) return;
     free(f->coef);
     free(f);
 }
 
 /* Coefficient (a, b, c) component q; zero beyond the grid. */
-static inline double coef_at(const bspline_field *f, int64_t a, int64_t b, int64_t c, int q) {
+static inline double coef_at(const hg_bspline_field *f, int64_t a, int64_t b, int64_t c, int q) {
     if (a < 0 || b < 0 || c < 0 || a >= f->n[0] || b >= f->n[1] || c >= f->n[2]) return 0;
     return f->coef[((c * f->n[1] + b) * f->n[0] + a) * 3 + q];
 }
 
-double bspline_field_lipschitz_bound(const bspline_field *f) {
+double hg_bspline_field_lipschitz_bound(const hg_bspline_field *f) {
     /* D[q][d] = max over the grid (and its zero border) of |coef(+1 along d) - coef| / h */
     double D[3][3] = {{0}};
     for (int64_t c = -1; c < f->n[2]; c++)
@@ -86,7 +86,7 @@ static double spectral_norm3(const double J[3][3]) {
     return sqrt(fmax(0, top));
 }
 
-double bspline_field_max_jacobian_norm(const bspline_field *f, int per_cell) {
+double hg_bspline_field_max_jacobian_norm(const hg_bspline_field *f, int per_cell) {
     if (per_cell < 1) per_cell = 1;
     /* the field is non-zero over control cells -2 .. n+1 (support of the border points) */
     const int64_t cells[3] = {f->n[0] + 3, f->n[1] + 3, f->n[2] + 3};
@@ -102,28 +102,28 @@ double bspline_field_max_jacobian_norm(const bspline_field *f, int per_cell) {
                     double x[3], u[3], J[3][3];
                     for (int d = 0; d < 3; d++)
                         x[d] = f->origin[d] + f->spacing * (c[d] + (per_cell == 1 ? 0.5 : off[d] / (per_cell - 1.0)));
-                    bspline_field_eval(f, x, u, J);
+                    hg_bspline_field_eval(f, x, u, J);
                     worst = fmax(worst, spectral_norm3(J));
                 }
     }
     return worst;
 }
 
-double bspline_field_randomize(bspline_field *f, hg_rng *r, double amplitude, double max_lipschitz) {
+double hg_bspline_field_randomize(hg_bspline_field *f, hg_rng *r, double amplitude, double max_lipschitz) {
     if (!f || !r) return hg_fail("bspline_field_randomize: no field or generator");
     if (!(amplitude >= 0) || !(max_lipschitz > 0 && max_lipschitz < 1))
         return hg_fail("bspline_field_randomize: amplitude %g mm and max_lipschitz %g, expected >= 0 and in (0, 1)",
                        amplitude, max_lipschitz);
     int64_t total = f->n[0] * f->n[1] * f->n[2] * 3;
     for (int64_t t = 0; t < total; t++) f->coef[t] = amplitude * hg_rng_normal(r);
-    return bspline_field_limit_lipschitz(f, max_lipschitz);
+    return hg_bspline_field_limit_lipschitz(f, max_lipschitz);
 }
 
-double bspline_field_limit_lipschitz(bspline_field *f, double max_lipschitz) {
+double hg_bspline_field_limit_lipschitz(hg_bspline_field *f, double max_lipschitz) {
     if (!f || !(max_lipschitz > 0 && max_lipschitz < 1))
         return hg_fail("bspline_field_limit_lipschitz: no field, or max_lipschitz %g not in (0, 1)", max_lipschitz);
     int64_t total = f->n[0] * f->n[1] * f->n[2] * 3;
-    double L = bspline_field_max_jacobian_norm(f, 4), scale = 1;
+    double L = hg_bspline_field_max_jacobian_norm(f, 4), scale = 1;
     if (L > max_lipschitz) {
         scale = max_lipschitz / L;
         for (int64_t t = 0; t < total; t++) f->coef[t] *= scale;
@@ -145,7 +145,7 @@ static inline void cubic_weights(double u, double w[4], double dw[4]) {
     dw[3] = u2 / 2;
 }
 
-void bspline_field_eval(const bspline_field *f, const double x[3], double u[3], double J[3][3]) {
+void hg_bspline_field_eval(const hg_bspline_field *f, const double x[3], double u[3], double J[3][3]) {
     double w[3][4], dw[3][4];
     int64_t base[3];
     const double h = f->spacing;
@@ -202,11 +202,11 @@ void bspline_field_eval(const bspline_field *f, const double x[3], double u[3], 
     }
 }
 
-int bspline_field_invert(const bspline_field *f, const double p[3], double y[3], double tol, int max_iter) {
+int hg_bspline_field_invert(const hg_bspline_field *f, const double p[3], double y[3], double tol, int max_iter) {
     double cur[3] = {p[0], p[1], p[2]};
     for (int it = 1; it <= max_iter; it++) {
         double u[3], next[3], step = 0;
-        bspline_field_eval(f, cur, u, NULL);
+        hg_bspline_field_eval(f, cur, u, NULL);
         for (int d = 0; d < 3; d++) {
             next[d] = p[d] - u[d];
             step = fmax(step, fabs(next[d] - cur[d]));
@@ -223,29 +223,29 @@ int bspline_field_invert(const bspline_field *f, const double p[3], double y[3],
                    p[0], p[1], p[2]);
 }
 
-int bspline_field_invert_points(const bspline_field *f, int64_t n, const double *in, double *out,
-                                double tol, int max_iter) {
+int hg_bspline_field_invert_points(const hg_bspline_field *f, int64_t n, const double *in, double *out,
+                                   double tol, int max_iter) {
     int bad = 0;
     #pragma omp parallel for schedule(static) reduction(| : bad)
     for (int64_t t = 0; t < n; t++) {
         double p[3] = {in[3 * t], in[3 * t + 1], in[3 * t + 2]}, y[3];
-        if (bspline_field_invert(f, p, y, tol, max_iter) < 0) bad = 1;
+        if (hg_bspline_field_invert(f, p, y, tol, max_iter) < 0) bad = 1;
         memcpy(out + 3 * t, y, sizeof y);
     }
     if (bad) return hg_fail("bspline_field_invert_points: some points did not converge to %g mm in %d steps", tol, max_iter);
     return 0;
 }
 
-void bspline_field_apply_points(const bspline_field *f, int64_t n, const double *in, double *out) {
+void hg_bspline_field_apply_points(const hg_bspline_field *f, int64_t n, const double *in, double *out) {
     #pragma omp parallel for schedule(static)
     for (int64_t t = 0; t < n; t++) {
         double u[3];
-        bspline_field_eval(f, in + 3 * t, u, NULL);
+        hg_bspline_field_eval(f, in + 3 * t, u, NULL);
         for (int d = 0; d < 3; d++) out[3 * t + d] = in[3 * t + d] + u[d];
     }
 }
 
-int volume_warp(const volume *src, volume *dst, const bspline_field *f, double outside) {
+int hg_volume_warp(const hg_volume *src, hg_volume *dst, const hg_bspline_field *f, double outside) {
     if (!src || !dst || !f || !src->data || !dst->data) return hg_fail("volume_warp: missing volume or field");
     /* (nz, ny, nx) voxels of dst */
     #pragma omp parallel for collapse(2) schedule(static)
@@ -253,17 +253,17 @@ int volume_warp(const volume *src, volume *dst, const bspline_field *f, double o
         for (int64_t j = 0; j < dst->ny; j++)
             for (int64_t i = 0; i < dst->nx; i++) {
                 double ijk[3] = {(double)i, (double)j, (double)k}, x[3], u[3];
-                volume_voxel_to_world(dst, ijk, x);
-                bspline_field_eval(f, x, u, NULL);
+                hg_volume_voxel_to_world(dst, ijk, x);
+                hg_bspline_field_eval(f, x, u, NULL);
                 for (int d = 0; d < 3; d++) x[d] += u[d];
-                dst->data[(k * dst->ny + j) * dst->nx + i] = (float)volume_sample_world(src, x, outside);
+                dst->data[(k * dst->ny + j) * dst->nx + i] = (float)hg_volume_sample_world(src, x, outside);
             }
     return 0;
 }
 
-bspline_field *deform_image_and_points(const volume *src, volume *dst, int64_t n, const double *pts,
-                                       double *pts_out, hg_rng *r, double spacing, double amplitude,
-                                       double max_lipschitz, double outside) {
+hg_bspline_field *hg_deform_image_and_points(const hg_volume *src, hg_volume *dst, int64_t n, const double *pts,
+                                             double *pts_out, hg_rng *r, double spacing, double amplitude,
+                                             double max_lipschitz, double outside) {
     if (!src || !dst || !src->data || !dst->data || (n > 0 && (!pts || !pts_out)) || !r) {
         hg_fail("deform_image_and_points: missing volume, points or generator");
         return NULL;
@@ -273,14 +273,14 @@ bspline_field *deform_image_and_points(const volume *src, volume *dst, int64_t n
     for (int c = 0; c < 8; c++) {
         double ijk[3] = {(c & 1) ? (double)(src->nx - 1) : 0, (c & 2) ? (double)(src->ny - 1) : 0,
                          (c & 4) ? (double)(src->nz - 1) : 0}, x[3];
-        volume_voxel_to_world(src, ijk, x);
+        hg_volume_voxel_to_world(src, ijk, x);
         for (int d = 0; d < 3; d++) { lo[d] = fmin(lo[d], x[d]); hi[d] = fmax(hi[d], x[d]); }
     }
-    bspline_field *f = bspline_field_new(lo, hi, spacing);
+    hg_bspline_field *f = hg_bspline_field_new(lo, hi, spacing);
     if (!f) return NULL;
-    if (bspline_field_randomize(f, r, amplitude, max_lipschitz) < 0 || volume_warp(src, dst, f, outside) ||
-        (n > 0 && bspline_field_invert_points(f, n, pts, pts_out, 1e-12, 500))) {
-        bspline_field_free(f);
+    if (hg_bspline_field_randomize(f, r, amplitude, max_lipschitz) < 0 || hg_volume_warp(src, dst, f, outside) ||
+        (n > 0 && hg_bspline_field_invert_points(f, n, pts, pts_out, 1e-12, 500))) {
+        hg_bspline_field_free(f);
         return NULL;
     }
     return f;

@@ -166,7 +166,7 @@ int list_folder(const char *dir, std::vector<std::string> &files) {
 }
 
 // The checks of mesh/image/dicom.h, then the volume. slices: read, any order.
-volume *assemble(const char *where, std::vector<slice> &sl) {
+hg_volume *assemble(const char *where, std::vector<slice> &sl) {
     const slice &a = sl[0];
     for (const slice &s : sl) {
         if (s.series != a.series)
@@ -215,7 +215,7 @@ volume *assemble(const char *where, std::vector<slice> &sl) {
         }
         dz = (sl.back().pos - sl[0].pos) / (double)(sl.size() - 1);
     }
-    volume *v = volume_new(a.cols, a.rows, (int64_t)sl.size());
+    hg_volume *v = hg_volume_new(a.cols, a.rows, (int64_t)sl.size());
     if (!v) return hg_fail("%s: %s", where, hg_error()), nullptr;
     size_t plane = (size_t)a.rows * a.cols;
     for (size_t k = 0; k < sl.size(); k++) std::memcpy(v->data + k * plane, sl[k].values.data(), plane * sizeof(float));
@@ -232,7 +232,7 @@ volume *assemble(const char *where, std::vector<slice> &sl) {
 
 }  // namespace
 
-extern "C" int volume_is_dicom(const char *path) {
+extern "C" int hg_volume_is_dicom(const char *path) {
     if (!path) return 0;
     std::error_code ec;
     if (std::filesystem::is_directory(path, ec)) return 1;
@@ -244,7 +244,7 @@ extern "C" int volume_is_dicom(const char *path) {
     return got == sizeof head && !std::memcmp(head + 128, "DICM", 4);
 }
 
-extern "C" volume *volume_read_dicom(const char *path) {
+extern "C" hg_volume *hg_volume_read_dicom(const char *path) {
     if (!path) return hg_fail("volume_read_dicom: no path"), nullptr;
     try {
         dcmtk_init();

@@ -26,9 +26,9 @@ extern "C" {  /* volume.h is C: its functions keep C linkage when included from 
 #include "volume.h"
 
 /* A series folder or a single DICOM file. NULL + hg_error() naming the file on failure. */
-volume *volume_read_dicom(const char *path);
+hg_volume *hg_volume_read_dicom(const char *path);
 /* 1 if path is a folder or a file with the DICOM preamble ("DICM" at byte 128), else 0. */
-int volume_is_dicom(const char *path);
+int hg_volume_is_dicom(const char *path);
 
 #ifdef __cplusplus
 }

@@ -211,7 +211,7 @@ static int convert_voxels(const char *path, const nifti_layout *L, unsigned char
     return 0;
 }
 
-volume *volume_read_nifti(const char *path) {
+hg_volume *hg_volume_read_nifti(const char *path) {
     struct stat st;
     if (!path || stat(path, &st) != 0) {
         hg_fail("%s: cannot open NIfTI file: %s", path ? path : "(null)", strerror(errno));
@@ -231,7 +231,7 @@ volume *volume_read_nifti(const char *path) {
         return NULL;
     }
     gzbuffer(g, 1 << 17);
-    volume *v = NULL;
+    hg_volume *v = NULL;
     nifti_image *nim = NULL;
     unsigned char *raw = NULL;
     nifti_layout L;
@@ -276,7 +276,7 @@ volume *volume_read_nifti(const char *path) {
     }
     if (slope == 0 || isnan(slope)) slope = 1, inter = 0;
     if (isnan(inter)) inter = 0;
-    v = volume_new(L.dim[1], L.dim[2], L.dim[3]);
+    v = hg_volume_new(L.dim[1], L.dim[2], L.dim[3]);
     if (!v) {
         hg_fail("%s: %s", path, hg_error());
         goto done;
@@ -305,13 +305,13 @@ volume *volume_read_nifti(const char *path) {
         }
     if (check_voxel_sizes(path, v->affine, from)) goto fail;
     double ijk[3] = {0, 0, 0}, xyz[3];
-    if (volume_world_to_voxel(v, ijk, xyz) != 0) {
+    if (hg_volume_world_to_voxel(v, ijk, xyz) != 0) {
         hg_fail("%s: singular voxel-to-world affine (the %s)", path, from);
         goto fail;
     }
     goto done;
 fail:
-    volume_free(v);
+    hg_volume_free(v);
     v = NULL;
 done:
     if (g) gzclose_r(g);
@@ -344,7 +344,7 @@ static unsigned char *gzip_bytes(const unsigned char *const *parts, const size_t
     return out;
 }
 
-int volume_write_nifti(const volume *v, const char *path) {
+int hg_volume_write_nifti(const hg_volume *v, const char *path) {
     if (!v || !path) return hg_fail("volume_write_nifti: NULL volume or path");
     size_t plen = strlen(path);
     bool gz = plen > 7 && !strcmp(path + plen - 7, ".nii.gz");

@@ -8,7 +8,7 @@
 
 static const unsigned char ink[3] = {0, 0, 0}, grid[3] = {225, 225, 225}, white[3] = {255, 255, 255};
 
-static bool shown(const plot_axes *ax, double x, double y) {
+static bool shown(const hg_plot_axes *ax, double x, double y) {
     return isfinite(x) && isfinite(y) && (!ax->log_y || y > 0);
 }
 
@@ -49,7 +49,7 @@ static void tick_label(double v, char *buf, size_t cap) {
     }
 }
 
-int plot_draw(canvas *c, int x0, int y0, int w, int h, const plot_axes *ax, const plot_series *s, int n_series) {
+int hg_plot_draw(hg_canvas *c, int x0, int y0, int w, int h, const hg_plot_axes *ax, const hg_plot_series *s, int n_series) {
     int sc = ax->text_scale > 0 ? ax->text_scale : 1, ch = CANVAS_TEXT_HEIGHT(sc), cw = 6 * sc;
     /* data ranges */
     double xlo = DBL_MAX, xhi = -DBL_MAX, ylo = DBL_MAX, yhi = -DBL_MAX;
@@ -88,7 +88,7 @@ int plot_draw(canvas *c, int x0, int y0, int w, int h, const plot_axes *ax, cons
     char buf[32];
     for (int i = 0; i < nyt; i++) {
         tick_label(yt[i], buf, sizeof buf);
-        int lw = canvas_text_width(buf, sc);
+        int lw = hg_canvas_text_width(buf, sc);
         if (lw > label_w) label_w = lw;
     }
     int left = x0 + (ax->ylabel ? ch + cw : 0) + label_w + cw;
@@ -101,28 +101,28 @@ int plot_draw(canvas *c, int x0, int y0, int w, int h, const plot_axes *ax, cons
 #define PX(x) (left + ((x) - xlo) / (xhi - xlo) * pw)
 #define PY(y) (ax->log_y ? bottom - (log10(y) - log10(ylo)) / (log10(yhi) - log10(ylo)) * ph \
                          : bottom - ((y) - ylo) / (yhi - ylo) * ph)
-    canvas_rect(c, left, top, right - left + 1, bottom - top + 1, white);
+    hg_canvas_rect(c, left, top, right - left + 1, bottom - top + 1, white);
     for (int i = 0; i < nyt; i++) { /* grid, ticks, labels */
         int py = (int)lround(PY(yt[i]));
-        canvas_rect(c, left + 1, py, right - left - 1, 1, grid);
-        canvas_rect(c, left - sc * 3, py, sc * 3, sc, ink);
+        hg_canvas_rect(c, left + 1, py, right - left - 1, 1, grid);
+        hg_canvas_rect(c, left - sc * 3, py, sc * 3, sc, ink);
         tick_label(yt[i], buf, sizeof buf);
-        canvas_text(c, left - sc * 4 - canvas_text_width(buf, sc), py - ch / 2 + sc, buf, sc, ink);
+        hg_canvas_text(c, left - sc * 4 - hg_canvas_text_width(buf, sc), py - ch / 2 + sc, buf, sc, ink);
     }
     for (int i = 0; i < nxt; i++) {
         int px = (int)lround(PX(xt[i]));
-        canvas_rect(c, px, top + 1, 1, bottom - top - 1, grid);
-        canvas_rect(c, px, bottom, sc, sc * 3, ink);
+        hg_canvas_rect(c, px, top + 1, 1, bottom - top - 1, grid);
+        hg_canvas_rect(c, px, bottom, sc, sc * 3, ink);
         tick_label(xt[i], buf, sizeof buf);
-        canvas_text(c, px - canvas_text_width(buf, sc) / 2, bottom + sc * 5, buf, sc, ink);
+        hg_canvas_text(c, px - hg_canvas_text_width(buf, sc) / 2, bottom + sc * 5, buf, sc, ink);
     }
-    canvas_frame(c, left, top, right - left + 1, bottom - top + 1, ink);
-    if (ax->title) canvas_text(c, (left + right - canvas_text_width(ax->title, sc)) / 2, y0 + ch / 4, ax->title, sc, ink);
+    hg_canvas_frame(c, left, top, right - left + 1, bottom - top + 1, ink);
+    if (ax->title) hg_canvas_text(c, (left + right - hg_canvas_text_width(ax->title, sc)) / 2, y0 + ch / 4, ax->title, sc, ink);
     if (ax->xlabel)
-        canvas_text(c, (left + right - canvas_text_width(ax->xlabel, sc)) / 2, bottom + sc * 5 + ch + ch / 4, ax->xlabel, sc, ink);
+        hg_canvas_text(c, (left + right - hg_canvas_text_width(ax->xlabel, sc)) / 2, bottom + sc * 5 + ch + ch / 4, ax->xlabel, sc, ink);
     if (ax->ylabel)
-        canvas_text_up(c, x0 + cw / 2, (top + bottom) / 2 - (int)strlen(ax->ylabel) * cw / 2, ax->ylabel, sc, ink);
-    if (empty) canvas_text(c, (left + right - canvas_text_width("no data", sc)) / 2, (top + bottom - ch) / 2, "no data", sc, ink);
+        hg_canvas_text_up(c, x0 + cw / 2, (top + bottom) / 2 - (int)strlen(ax->ylabel) * cw / 2, ax->ylabel, sc, ink);
+    if (empty) hg_canvas_text(c, (left + right - hg_canvas_text_width("no data", sc)) / 2, (top + bottom - ch) / 2, "no data", sc, ink);
     /* the series (inside the frame: the ranges hold every point shown) */
     for (int k = 0; k < n_series; k++) {
         int lw = s[k].width > 0 ? s[k].width : 1;
@@ -131,9 +131,9 @@ int plot_draw(canvas *c, int x0, int y0, int w, int h, const plot_axes *ax, cons
             double x = s[k].x[i], y = s[k].y[i];
             if (!shown(ax, x, y)) { px_prev = NAN; continue; }
             double px = PX(x), py = PY(y);
-            if (isfinite(px_prev)) canvas_line(c, px_prev, py_prev, px, py, lw, s[k].rgb);
-            else if (!s[k].markers) canvas_rect(c, (int)lround(px) - lw / 2, (int)lround(py) - lw / 2, lw, lw, s[k].rgb);
-            if (s[k].markers) canvas_rect(c, (int)lround(px) - 2 * sc, (int)lround(py) - 2 * sc, 4 * sc + 1, 4 * sc + 1, s[k].rgb);
+            if (isfinite(px_prev)) hg_canvas_line(c, px_prev, py_prev, px, py, lw, s[k].rgb);
+            else if (!s[k].markers) hg_canvas_rect(c, (int)lround(px) - lw / 2, (int)lround(py) - lw / 2, lw, lw, s[k].rgb);
+            if (s[k].markers) hg_canvas_rect(c, (int)lround(px) - 2 * sc, (int)lround(py) - 2 * sc, 4 * sc + 1, 4 * sc + 1, s[k].rgb);
             px_prev = px, py_prev = py;
         }
     }
@@ -145,7 +145,7 @@ int plot_draw(canvas *c, int x0, int y0, int w, int h, const plot_axes *ax, cons
     for (int k = 0; k < n_series && k < 64; k++)
         if (listed[k]) {
             n_leg++;
-            int lw = canvas_text_width(s[k].label, sc);
+            int lw = hg_canvas_text_width(s[k].label, sc);
             if (lw > leg_w) leg_w = lw;
         }
     if (n_leg) {
@@ -170,16 +170,16 @@ int plot_draw(canvas *c, int x0, int y0, int w, int h, const plot_axes *ax, cons
                 }
             if (fewest < 0 || covered < fewest) fewest = covered, bx = cx, by = cy;
         }
-        canvas_rect(c, bx, by, bw, bh, white);
-        canvas_frame(c, bx, by, bw, bh, ink);
+        hg_canvas_rect(c, bx, by, bw, bh, white);
+        hg_canvas_frame(c, bx, by, bw, bh, ink);
         int row = 0;
         for (int k = 0; k < n_series && k < 64; k++) {
             if (!listed[k]) continue;
             int ly = by + sc * 3 + row++ * (ch + sc * 2);
             int lw = s[k].width > 0 ? s[k].width : 1;
-            canvas_rect(c, bx + cw, ly + ch / 2 - lw / 2 - sc, 3 * cw - sc, lw > sc ? lw : sc * 2, s[k].rgb);
-            if (s[k].markers) canvas_rect(c, bx + cw + 3 * cw / 2 - 2 * sc, ly + ch / 2 - 3 * sc, 4 * sc + 1, 4 * sc + 1, s[k].rgb);
-            canvas_text(c, bx + 4 * cw + sc, ly + sc, s[k].label, sc, ink);
+            hg_canvas_rect(c, bx + cw, ly + ch / 2 - lw / 2 - sc, 3 * cw - sc, lw > sc ? lw : sc * 2, s[k].rgb);
+            if (s[k].markers) hg_canvas_rect(c, bx + cw + 3 * cw / 2 - 2 * sc, ly + ch / 2 - 3 * sc, 4 * sc + 1, 4 * sc + 1, s[k].rgb);
+            hg_canvas_text(c, bx + 4 * cw + sc, ly + sc, s[k].label, sc, ink);
         }
     }
 #undef PX

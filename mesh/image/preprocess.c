@@ -8,14 +8,14 @@
 #include "tensor/geom3.h"
 #include "mesh/image/render.h"
 
-prep_opts prep_default_opts(void) {
-    prep_opts o = {.window_lo = -100, .window_hi = 700, .size = 64, .spacing = 1,
+hg_prep_opts hg_prep_default_opts(void) {
+    hg_prep_opts o = {.window_lo = -100, .window_hi = 700, .size = 64, .spacing = 1,
                    .center = {0, 0, 0}, .azimuth_rad = 0, .use_reference = 0, .cube_center = {0, 0, 0},
                    .antialias = 1};
     return o;
 }
 
-int prep_window(volume *v, double lo, double hi) {
+int hg_prep_window(hg_volume *v, double lo, double hi) {
     if (!v || !v->data) return hg_fail("prep_window: no volume");
     if (!(hi > lo)) return hg_fail("prep_window: window [%g, %g] is empty", lo, hi);
     int64_t n = v->nx * v->ny * v->nz;
@@ -30,8 +30,8 @@ int prep_window(volume *v, double lo, double hi) {
 
 static double norm3(const double a[3]) { return sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]); }
 
-int prep_landmark_frame(const double lm[3][3], const double center[3], double azimuth_rad,
-                        double scanner_to_aligned[4][4]) {
+int hg_prep_landmark_frame(const double lm[3][3], const double center[3], double azimuth_rad,
+                           double scanner_to_aligned[4][4]) {
     double c[3], d1[3], d2[3], n[3], e[3];
     for (int q = 0; q < 3; q++) {
         if (!isfinite(lm[0][q]) || !isfinite(lm[1][q]) || !isfinite(lm[2][q]))
@@ -68,25 +68,25 @@ int prep_landmark_frame(const double lm[3][3], const double center[3], double az
     return 0;
 }
 
-int prep_alignment(const double lm[3][3], const prep_opts *o, double scanner_to_aligned[4][4]) {
-    if (!o->use_reference) return prep_landmark_frame(lm, o->center, o->azimuth_rad, scanner_to_aligned);
+int hg_prep_alignment(const double lm[3][3], const hg_prep_opts *o, double scanner_to_aligned[4][4]) {
+    if (!o->use_reference) return hg_prep_landmark_frame(lm, o->center, o->azimuth_rad, scanner_to_aligned);
     /* both landmark triples to the canonical frame (centroid 0, normal +z, first on +x) */
     const double zero[3] = {0, 0, 0};
     double scan_to_canon[4][4], ref_to_canon[4][4], canon_to_ref[4][4];
-    if (prep_landmark_frame(lm, zero, 0, scan_to_canon)) return -1;
-    if (prep_landmark_frame(o->reference, zero, 0, ref_to_canon)) {
+    if (hg_prep_landmark_frame(lm, zero, 0, scan_to_canon)) return -1;
+    if (hg_prep_landmark_frame(o->reference, zero, 0, ref_to_canon)) {
         char msg[256];
         snprintf(msg, sizeof msg, "%s", hg_error());
         return hg_fail("reference landmarks: %s", msg);
     }
-    if (affine4_invert(ref_to_canon, canon_to_ref)) return hg_fail("prep_alignment: singular reference frame");
-    affine4_mul(canon_to_ref, scan_to_canon, scanner_to_aligned);
+    if (hg_affine4_invert(ref_to_canon, canon_to_ref)) return hg_fail("prep_alignment: singular reference frame");
+    hg_affine4_mul(canon_to_ref, scan_to_canon, scanner_to_aligned);
     return 0;
 }
 
 /* Trilinear interpolation at continuous voxel coordinates; 0 outside the outer voxel centres
  * (*inside = 0 then, else 1). */
-static double sample_trilinear(const volume *v, const double ijk[3], int *inside) {
+static double sample_trilinear(const hg_volume *v, const double ijk[3], int *inside) {
     const int64_t n[3] = {v->nx, v->ny, v->nz};
     int64_t i0[3];
     double f[3];
@@ -115,8 +115,8 @@ static double sample_trilinear(const volume *v, const double ijk[3], int *inside
     return acc;
 }
 
-volume *prep_resample(const volume *in, const int64_t size[3], const double voxel_to_world[4][4],
-                      double window_lo, double window_hi, int antialias, double *inside_fraction) {
+hg_volume *hg_prep_resample(const hg_volume *in, const int64_t size[3], const double voxel_to_world[4][4],
+                            double window_lo, double window_hi, int antialias, double *inside_fraction) {
     if (!in || !in->data || in->nx <= 0 || in->ny <= 0 || in->nz <= 0) {
         hg_fail("prep_resample: empty input volume");
         return NULL;
@@ -126,13 +126,13 @@ volume *prep_resample(const volume *in, const int64_t size[3], const double voxe
         return NULL;
     }
     double in_inv[4][4], v2in[4][4];
-    if (affine4_invert(in->affine, in_inv)) { hg_fail("prep_resample: the input's affine is singular"); return NULL; }
-    volume *out = volume_new(size[0], size[1], size[2]);
+    if (hg_affine4_invert(in->affine, in_inv)) { hg_fail("prep_resample: the input's affine is singular"); return NULL; }
+    hg_volume *out = hg_volume_new(size[0], size[1], size[2]);
     if (!out) return NULL;
     memcpy(out->affine, voxel_to_world, sizeof out->affine);
     /* output voxel -> world -> input voxel, one affine; the output's voxel size (its
      * smallest axis) sets the prefilter */
-    affine4_mul(in_inv, voxel_to_world, v2in);
+    hg_affine4_mul(in_inv, voxel_to_world, v2in);
     double spacing = INFINITY;
     for (int d = 0; d < 3; d++)
         spacing = fmin(spacing, sqrt(voxel_to_world[0][d] * voxel_to_world[0][d] + voxel_to_world[1][d] * voxel_to_world[1][d] +
@@ -153,7 +153,7 @@ volume *prep_resample(const volume *in, const int64_t size[3], const double voxe
         for (int c = 0; c < 8; c++) {
             double ijk[3] = {(c & 1) ? (double)(size[0] - 1) : 0, (c & 2) ? (double)(size[1] - 1) : 0,
                              (c & 4) ? (double)(size[2] - 1) : 0}, q[3];
-            affine4_apply(v2in, ijk, q);
+            hg_affine4_apply(v2in, ijk, q);
             lo_c = fmin(lo_c, q[d]);
             hi_c = fmax(hi_c, q[d]);
         }
@@ -165,8 +165,8 @@ volume *prep_resample(const volume *in, const int64_t size[3], const double voxe
     }
     if (empty) goto done; /* the output misses the input: all zeros */
     {
-        volume *sub = volume_new(i1[0] - i0[0] + 1, i1[1] - i0[1] + 1, i1[2] - i0[2] + 1);
-        if (!sub) { volume_free(out); return NULL; }
+        hg_volume *sub = hg_volume_new(i1[0] - i0[0] + 1, i1[1] - i0[1] + 1, i1[2] - i0[2] + 1);
+        if (!sub) { hg_volume_free(out); return NULL; }
         const double lo = window_lo, inv = 1.0 / (window_hi - window_lo);
         /* sub (nz', ny', nx'), windowed */
         #pragma omp parallel for collapse(2) schedule(static)
@@ -176,7 +176,7 @@ volume *prep_resample(const volume *in, const int64_t size[3], const double voxe
                     double x = (in->data[((k + i0[2]) * in->ny + (j + i0[1])) * in->nx + (i + i0[0])] - lo) * inv;
                     sub->data[(k * sub->ny + j) * sub->nx + i] = (float)(x > 0 ? (x < 1 ? x : 1) : 0); /* NaN -> 0 */
                 }
-        if (volume_gaussian_blur_voxels(sub, sigma_vox)) { volume_free(sub); volume_free(out); return NULL; }
+        if (hg_volume_gaussian_blur_voxels(sub, sigma_vox)) { hg_volume_free(sub); hg_volume_free(out); return NULL; }
         /* out (size[2], size[1], size[0]) */
         #pragma omp parallel for collapse(2) schedule(static) reduction(+ : n_inside)
         for (int64_t k = 0; k < size[2]; k++)
@@ -184,20 +184,20 @@ volume *prep_resample(const volume *in, const int64_t size[3], const double voxe
                 for (int64_t i = 0; i < size[0]; i++) {
                     double ijk[3] = {(double)i, (double)j, (double)k}, src[3];
                     int inside;
-                    affine4_apply(v2in, ijk, src);
+                    hg_affine4_apply(v2in, ijk, src);
                     for (int d = 0; d < 3; d++) src[d] -= (double)i0[d];
                     out->data[(k * size[1] + j) * size[0] + i] = (float)sample_trilinear(sub, src, &inside);
                     n_inside += inside;
                 }
-        volume_free(sub);
+        hg_volume_free(sub);
     }
 done:
     if (inside_fraction) *inside_fraction = (double)n_inside / (double)(size[0] * size[1] * size[2]);
     return out;
 }
 
-volume *prep_ct(const volume *in, const double lm[3][3], const prep_opts *o,
-                double voxel_to_scanner[4][4], double aligned_to_scanner[4][4]) {
+hg_volume *hg_prep_ct(const hg_volume *in, const double lm[3][3], const hg_prep_opts *o,
+                      double voxel_to_scanner[4][4], double aligned_to_scanner[4][4]) {
     if (!in || !in->data || in->nx <= 0 || in->ny <= 0 || in->nz <= 0) {
         hg_fail("prep_ct: empty input volume");
         return NULL;
@@ -212,9 +212,9 @@ volume *prep_ct(const volume *in, const double lm[3][3], const prep_opts *o,
         return NULL;
     }
     double s2a[4][4], a2s[4][4], in_inv[4][4];
-    if (prep_alignment(lm, o, s2a)) return NULL;
-    if (affine4_invert(s2a, a2s)) { hg_fail("prep_ct: singular landmark frame"); return NULL; }
-    if (affine4_invert(in->affine, in_inv)) { hg_fail("prep_ct: the input's affine is singular"); return NULL; }
+    if (hg_prep_alignment(lm, o, s2a)) return NULL;
+    if (hg_affine4_invert(s2a, a2s)) { hg_fail("prep_ct: singular landmark frame"); return NULL; }
+    if (hg_affine4_invert(in->affine, in_inv)) { hg_fail("prep_ct: the input's affine is singular"); return NULL; }
     /* the cube in the aligned frame, then in the scanner */
     double v2a[4][4] = {{0}}, v2s[4][4];
     for (int d = 0; d < 3; d++) {
@@ -222,9 +222,9 @@ volume *prep_ct(const volume *in, const double lm[3][3], const prep_opts *o,
         v2a[d][3] = o->cube_center[d] - o->spacing * (o->size - 1) / 2.0;
     }
     v2a[3][3] = 1;
-    affine4_mul(a2s, v2a, v2s);
+    hg_affine4_mul(a2s, v2a, v2s);
     const int64_t n[3] = {o->size, o->size, o->size};
-    volume *out = prep_resample(in, n, v2s, o->window_lo, o->window_hi, o->antialias, NULL);
+    hg_volume *out = hg_prep_resample(in, n, v2s, o->window_lo, o->window_hi, o->antialias, NULL);
     if (!out) return NULL;
     memcpy(out->affine, v2a, sizeof v2a);
     if (voxel_to_scanner) memcpy(voxel_to_scanner, v2s, sizeof v2s);

@@ -6,14 +6,14 @@
 #include "tensor/error.h"
 #include "tensor/geom3.h"
 
-static int check_volume(const volume *v, const char *who) {
+static int check_volume(const hg_volume *v, const char *who) {
     if (!v || !v->data || v->nx <= 0 || v->ny <= 0 || v->nz <= 0)
         return hg_fail("%s: empty volume", who);
     return 0;
 }
 
 /* ---- supersampling ------------------------------------------------------------------- */
-int render_supersample(volume *v, int ss, render_point_fn f, void *user) {
+int hg_render_supersample(hg_volume *v, int ss, hg_render_point_fn f, void *user) {
     if (check_volume(v, "render_supersample")) return -1;
     if (ss < 1 || ss > 16) return hg_fail("render_supersample: ss = %d, expected 1..16", ss);
     if (!f) return hg_fail("render_supersample: no point function");
@@ -30,7 +30,7 @@ int render_supersample(volume *v, int ss, render_point_fn f, void *user) {
                         for (int a = 0; a < ss; a++) {
                             double ijk[3] = {i + (a + 0.5) / ss - 0.5, j + (b + 0.5) / ss - 0.5,
                                              k + (c + 0.5) / ss - 0.5}, xyz[3];
-                            affine4_apply(v->affine, ijk, xyz);
+                            hg_affine4_apply(v->affine, ijk, xyz);
                             acc += f(xyz, user);
                         }
                 v->data[(k * ny + j) * nx + i] = (float)(acc * inv_n);
@@ -43,7 +43,7 @@ int render_supersample(volume *v, int ss, render_point_fn f, void *user) {
 static const int hex_corner[8][3] = {{0, 0, 0}, {1, 0, 0}, {1, 1, 0}, {0, 1, 0},
                                      {0, 0, 1}, {1, 0, 1}, {1, 1, 1}, {0, 1, 1}};
 
-void hex_shape(const double xi[3], double N[8]) {
+void hg_hex_shape(const double xi[3], double N[8]) {
     for (int a = 0; a < 8; a++) {
         double w = 1;
         for (int d = 0; d < 3; d++) w *= hex_corner[a][d] ? xi[d] : 1 - xi[d];
@@ -51,7 +51,7 @@ void hex_shape(const double xi[3], double N[8]) {
     }
 }
 
-/* Newton from the initial guess in xi (see hex_local_coords). */
+/* Newton from the initial guess in xi (see hg_hex_local_coords). */
 static int hex_local_coords_from(const double X[8][3], const double p[3], double xi[3]) {
     for (int it = 0; it < 30; it++) {
         /* residual r = x(xi) - p and Jacobian J[3 r + d] = dx_r / dxi_d */
@@ -94,12 +94,12 @@ static int hex_local_coords_from(const double X[8][3], const double p[3], double
     return 1;
 }
 
-int hex_local_coords(const double X[8][3], const double p[3], double xi[3]) {
+int hg_hex_local_coords(const double X[8][3], const double p[3], double xi[3]) {
     xi[0] = xi[1] = xi[2] = 0.5;
     return hex_local_coords_from(X, p, xi);
 }
 
-static void hex_gather(const mesh *m, int64_t e, double X[8][3]) {
+static void hex_gather(const hg_mesh *m, int64_t e, double X[8][3]) {
     const int64_t *en = m->elems + e * 8;
     for (int a = 0; a < 8; a++)
         for (int d = 0; d < 3; d++) X[a][d] = m->nodes[en[a] * 3 + d];
@@ -116,10 +116,10 @@ static void hex_bbox(const double X[8][3], double lo[3], double hi[3]) {
 }
 
 /* The elements to use: the ids of elset, or all. Validates indices. */
-static int select_elems(const mesh *m, const mesh_set *elset, const char *who, int64_t *n,
+static int select_elems(const hg_mesh *m, const hg_mesh_set *elset, const char *who, int64_t *n,
                         const int64_t **ids) {
     if (!m || !m->nodes || !m->elems) return hg_fail("%s: no mesh", who);
-    if (m->type != MESH_HEX8) return hg_fail("%s: mesh of %s, expected hex8", who, mesh_elem_type_name(m->type));
+    if (m->type != HG_MESH_HEX8) return hg_fail("%s: mesh of %s, expected hex8", who, hg_mesh_elem_type_name(m->type));
     if (elset) {
         for (int64_t t = 0; t < elset->n; t++)
             if (elset->ids[t] < 0 || elset->ids[t] >= m->n_elems)
@@ -140,8 +140,8 @@ static int select_elems(const mesh *m, const mesh_set *elset, const char *who, i
 }
 
 /* ---- locator: elements bucketed by bounding box in a uniform grid (CSR) --------------- */
-struct hex_locator {
-    const mesh *m;
+struct hg_hex_locator {
+    const hg_mesh *m;
     double lo[3], cell;       /* grid origin and cell size (mm) */
     int64_t g[3];             /* cells per axis */
     int64_t *start;           /* (g0*g1*g2 + 1) offsets into elems */
@@ -149,7 +149,7 @@ struct hex_locator {
     double (*bb)[6];          /* per listed element: lo, hi (indexed like m's elements) */
 };
 
-void hex_locator_free(hex_locator *L) {
+void hg_hex_locator_free(hg_hex_locator *L) {
     if (!L) return;
     free(L->start);
     free(L->elems);
@@ -157,7 +157,7 @@ void hex_locator_free(hex_locator *L) {
     free(L);
 }
 
-static void cell_range(const hex_locator *L, const double lo[3], const double hi[3], int64_t c0[3],
+static void cell_range(const hg_hex_locator *L, const double lo[3], const double hi[3], int64_t c0[3],
                        int64_t c1[3]) {
     for (int d = 0; d < 3; d++) {
         double a = floor((lo[d] - L->lo[d]) / L->cell), b = floor((hi[d] - L->lo[d]) / L->cell);
@@ -166,15 +166,15 @@ static void cell_range(const hex_locator *L, const double lo[3], const double hi
     }
 }
 
-hex_locator *hex_locator_new(const mesh *m, const mesh_set *elset) {
+hg_hex_locator *hg_hex_locator_new(const hg_mesh *m, const hg_mesh_set *elset) {
     int64_t n;
     const int64_t *ids;
     if (select_elems(m, elset, "hex_locator_new", &n, &ids)) return NULL;
-    hex_locator *L = calloc(1, sizeof *L);
+    hg_hex_locator *L = calloc(1, sizeof *L);
     if (!L) { hg_fail("hex_locator_new: out of memory"); return NULL; }
     L->m = m;
     L->bb = malloc(sizeof(double[6]) * (size_t)(m->n_elems > 0 ? m->n_elems : 1));
-    if (!L->bb) { hex_locator_free(L); hg_fail("hex_locator_new: out of memory"); return NULL; }
+    if (!L->bb) { hg_hex_locator_free(L); hg_fail("hex_locator_new: out of memory"); return NULL; }
     double glo[3] = {INFINITY, INFINITY, INFINITY}, ghi[3] = {-INFINITY, -INFINITY, -INFINITY};
     double mean_size = 0;
     for (int64_t t = 0; t < n; t++) {
@@ -209,7 +209,7 @@ hex_locator *hex_locator_new(const mesh *m, const mesh_set *elset) {
         ncell *= L->g[d];
     }
     L->start = calloc((size_t)ncell + 1, sizeof(int64_t));
-    if (!L->start) { hex_locator_free(L); hg_fail("hex_locator_new: out of memory"); return NULL; }
+    if (!L->start) { hg_hex_locator_free(L); hg_fail("hex_locator_new: out of memory"); return NULL; }
     /* two passes: count per cell, then fill (elements in ascending order within a cell) */
     for (int pass = 0; pass < 2; pass++) {
         int64_t *fill = NULL;
@@ -218,7 +218,7 @@ hex_locator *hex_locator_new(const mesh *m, const mesh_set *elset) {
             L->elems = malloc(sizeof(int64_t) * (size_t)(L->start[ncell] > 0 ? L->start[ncell] : 1));
             fill = malloc(sizeof(int64_t) * (size_t)ncell);
             if (!L->elems || !fill) {
-                free(fill); hex_locator_free(L); hg_fail("hex_locator_new: out of memory"); return NULL;
+                free(fill); hg_hex_locator_free(L); hg_fail("hex_locator_new: out of memory"); return NULL;
             }
             memcpy(fill, L->start, sizeof(int64_t) * (size_t)ncell);
         }
@@ -248,7 +248,7 @@ hex_locator *hex_locator_new(const mesh *m, const mesh_set *elset) {
     return L;
 }
 
-int64_t hex_locator_find(const hex_locator *L, const double p[3], double xi[3]) {
+int64_t hg_hex_locator_find(const hg_hex_locator *L, const double p[3], double xi[3]) {
     int64_t c[3];
     for (int d = 0; d < 3; d++) {
         double f = floor((p[d] - L->lo[d]) / L->cell);
@@ -265,7 +265,7 @@ int64_t hex_locator_find(const hex_locator *L, const double p[3], double xi[3]) 
             continue;
         double X[8][3], loc[3];
         hex_gather(L->m, e, X);
-        if (hex_local_coords(X, p, loc) == 1) {
+        if (hg_hex_local_coords(X, p, loc) == 1) {
             if (xi) memcpy(xi, loc, sizeof loc);
             return e;
         }
@@ -274,13 +274,13 @@ int64_t hex_locator_find(const hex_locator *L, const double p[3], double xi[3]) 
 }
 
 /* ---- rasterising hex meshes ---------------------------------------------------------- */
-int render_hex_labels(volume *v, const mesh *m, const mesh_set *elset, float value) {
+int hg_render_hex_labels(hg_volume *v, const hg_mesh *m, const hg_mesh_set *elset, float value) {
     if (check_volume(v, "render_hex_labels")) return -1;
     int64_t n;
     const int64_t *ids;
     if (select_elems(m, elset, "render_hex_labels", &n, &ids)) return -1;
     double inv[4][4];
-    if (affine4_invert(v->affine, inv)) return hg_fail("render_hex_labels: singular affine");
+    if (hg_affine4_invert(v->affine, inv)) return hg_fail("render_hex_labels: singular affine");
     /* Elements in parallel: two elements may claim a voxel on their common face; both write
      * the same value, with an atomic store so that it is no data race. */
     #pragma omp parallel for schedule(dynamic, 16)
@@ -290,7 +290,7 @@ int render_hex_labels(volume *v, const mesh *m, const mesh_set *elset, float val
         hex_gather(m, e, X);
         for (int a = 0; a < 8; a++) { /* voxel-space bounding box of the element */
             double q[3];
-            affine4_apply(inv, X[a], q);
+            hg_affine4_apply(inv, X[a], q);
             for (int d = 0; d < 3; d++) { lo[d] = fmin(lo[d], q[d]); hi[d] = fmax(hi[d], q[d]); }
         }
         int64_t nmax[3] = {v->nx - 1, v->ny - 1, v->nz - 1}, i0[3], i1[3];
@@ -331,7 +331,7 @@ int render_hex_labels(volume *v, const mesh *m, const mesh_set *elset, float val
             for (int64_t j = i0[1]; j <= i1[1]; j++)
                 for (int64_t i = i0[0]; i <= i1[0]; i++) {
                     double ijk[3] = {(double)i, (double)j, (double)k}, xyz[3];
-                    affine4_apply(v->affine, ijk, xyz);
+                    hg_affine4_apply(v->affine, ijk, xyz);
                     int outside = 0;
                     for (int f = 0; f < 6 && !outside; f++) {
                         double t = sn[f][0] * xyz[0] + sn[f][1] * xyz[1] + sn[f][2] * xyz[2];
@@ -353,21 +353,21 @@ int render_hex_labels(volume *v, const mesh *m, const mesh_set *elset, float val
 }
 
 static double inside_fn(const double xyz[3], void *user) {
-    return hex_locator_find(user, xyz, NULL) >= 0 ? 1.0 : 0.0;
+    return hg_hex_locator_find(user, xyz, NULL) >= 0 ? 1.0 : 0.0;
 }
 
-int render_hex_fraction(volume *v, const mesh *m, const mesh_set *elset, int ss) {
+int hg_render_hex_fraction(hg_volume *v, const hg_mesh *m, const hg_mesh_set *elset, int ss) {
     if (check_volume(v, "render_hex_fraction")) return -1;
-    hex_locator *L = hex_locator_new(m, elset);
+    hg_hex_locator *L = hg_hex_locator_new(m, elset);
     if (!L) return -1;
-    int rc = render_supersample(v, ss, inside_fn, L);
-    hex_locator_free(L);
+    int rc = hg_render_supersample(v, ss, inside_fn, L);
+    hg_hex_locator_free(L);
     return rc;
 }
 
 /* ---- blur, noise, sampling ---------------------------------------------------------- */
 /* One 1D pass along axis `axis` with kernel w[-r..r] (w points at the centre), replicate edges. */
-static void blur_axis(volume *v, int axis, const double *w, int r, float *tmp_all) {
+static void blur_axis(hg_volume *v, int axis, const double *w, int r, float *tmp_all) {
     const int64_t n[3] = {v->nx, v->ny, v->nz};
     const int64_t stride[3] = {1, v->nx, v->nx * v->ny};
     const int a1 = (axis + 1) % 3, a2 = (axis + 2) % 3;
@@ -390,7 +390,7 @@ static void blur_axis(volume *v, int axis, const double *w, int r, float *tmp_al
         }
 }
 
-int volume_gaussian_blur_voxels(volume *v, const double sigma_vox[3]) {
+int hg_volume_gaussian_blur_voxels(hg_volume *v, const double sigma_vox[3]) {
     if (check_volume(v, "volume_gaussian_blur")) return -1;
     for (int axis = 0; axis < 3; axis++)
         if (!(sigma_vox[axis] >= 0) || !isfinite(sigma_vox[axis]))
@@ -413,7 +413,7 @@ int volume_gaussian_blur_voxels(volume *v, const double sigma_vox[3]) {
     return 0;
 }
 
-int volume_gaussian_blur(volume *v, double sigma_mm) {
+int hg_volume_gaussian_blur(hg_volume *v, double sigma_mm) {
     if (check_volume(v, "volume_gaussian_blur")) return -1;
     if (!(sigma_mm >= 0) || !isfinite(sigma_mm))
         return hg_fail("volume_gaussian_blur: sigma %g mm, expected >= 0", sigma_mm);
@@ -424,15 +424,15 @@ int volume_gaussian_blur(volume *v, double sigma_mm) {
         if (!(spacing > 0)) return hg_fail("volume_gaussian_blur: zero voxel spacing on axis %d", axis);
         s[axis] = sigma_mm / spacing;
     }
-    return volume_gaussian_blur_voxels(v, s);
+    return hg_volume_gaussian_blur_voxels(v, s);
 }
 
-void volume_add_noise(volume *v, hg_rng *r, double sigma) {
+void hg_volume_add_noise(hg_volume *v, hg_rng *r, double sigma) {
     int64_t nvox = v->nx * v->ny * v->nz;
     for (int64_t t = 0; t < nvox; t++) v->data[t] += (float)(sigma * hg_rng_normal(r));
 }
 
-double volume_sample_voxel(const volume *v, const double ijk[3], double outside) {
+double hg_volume_sample_voxel(const hg_volume *v, const double ijk[3], double outside) {
     const int64_t n[3] = {v->nx, v->ny, v->nz};
     int64_t i0[3];
     double f[3];
@@ -459,14 +459,14 @@ double volume_sample_voxel(const volume *v, const double ijk[3], double outside)
     return acc;
 }
 
-double volume_sample_world(const volume *v, const double xyz[3], double outside) {
+double hg_volume_sample_world(const hg_volume *v, const double xyz[3], double outside) {
     double inv[4][4], ijk[3];
-    if (affine4_invert(v->affine, inv)) return outside;
-    affine4_apply(inv, xyz, ijk);
-    return volume_sample_voxel(v, ijk, outside);
+    if (hg_affine4_invert(v->affine, inv)) return outside;
+    hg_affine4_apply(inv, xyz, ijk);
+    return hg_volume_sample_voxel(v, ijk, outside);
 }
 
-double volume_integral(const volume *v) {
+double hg_volume_integral(const hg_volume *v) {
     const double (*A)[4] = v->affine;
     const double m[9] = {A[0][0], A[0][1], A[0][2], A[1][0], A[1][1], A[1][2], A[2][0], A[2][1], A[2][2]};
     double det = hg_det3(m);

@@ -6,12 +6,12 @@
 #include "tensor/error.h"
 #include "tensor/geom3.h"
 
-volume *volume_new(int64_t nx, int64_t ny, int64_t nz) {
+hg_volume *hg_volume_new(int64_t nx, int64_t ny, int64_t nz) {
     if (nx <= 0 || ny <= 0 || nz <= 0 || nx > (1 << 20) || ny > (1 << 20) || nz > (1 << 20)) {
         hg_fail("volume_new: bad size %lld x %lld x %lld", (long long)nx, (long long)ny, (long long)nz);
         return NULL;
     }
-    volume *v = calloc(1, sizeof *v);
+    hg_volume *v = calloc(1, sizeof *v);
     if (v) v->data = calloc((size_t)(nx * ny * nz), sizeof(float));
     if (!v || !v->data) {
         free(v);
@@ -24,28 +24,28 @@ volume *volume_new(int64_t nx, int64_t ny, int64_t nz) {
     return v;
 }
 
-void volume_free(volume *v) {
+void hg_volume_free(hg_volume *v) {
     if (!v) return;
     free(v->data);
     free(v);
 }
 
-volume *volume_clone(const volume *v) {
+hg_volume *hg_volume_clone(const hg_volume *v) {
     if (!v) return NULL;
-    volume *c = volume_new(v->nx, v->ny, v->nz);
+    hg_volume *c = hg_volume_new(v->nx, v->ny, v->nz);
     if (!c) return NULL;
     memcpy(c->data, v->data, (size_t)(v->nx * v->ny * v->nz) * sizeof(float));
     memcpy(c->affine, v->affine, sizeof c->affine);
     return c;
 }
 
-void volume_voxel_to_world(const volume *v, const double ijk[3], double xyz[3]) {
-    affine4_apply(v->affine, ijk, xyz);
+void hg_volume_voxel_to_world(const hg_volume *v, const double ijk[3], double xyz[3]) {
+    hg_affine4_apply(v->affine, ijk, xyz);
 }
 
 /* Solve A ijk = xyz - t with the 3x3 part A by Cramer's rule (the affine's last row is
  * (0 0 0 1) by construction): ijk = adj(A) (xyz - t) / det A. */
-int volume_world_to_voxel(const volume *v, const double xyz[3], double ijk[3]) {
+int hg_volume_world_to_voxel(const hg_volume *v, const double xyz[3], double ijk[3]) {
     const double (*a)[4] = v->affine;
     double b[3] = {xyz[0] - a[0][3], xyz[1] - a[1][3], xyz[2] - a[2][3]};
     const double m[9] = {a[0][0], a[0][1], a[0][2], a[1][0], a[1][1], a[1][2], a[2][0], a[2][1], a[2][2]};
@@ -62,7 +62,7 @@ int volume_world_to_voxel(const volume *v, const double xyz[3], double ijk[3]) {
 
 /* ---- 4x4 affines ---------------------------------------------------------------------- */
 
-void affine4_mul(const double A[4][4], const double B[4][4], double C[4][4]) {
+void hg_affine4_mul(const double A[4][4], const double B[4][4], double C[4][4]) {
     double T[4][4];
     for (int r = 0; r < 4; r++)
         for (int c = 0; c < 4; c++) {
@@ -73,13 +73,13 @@ void affine4_mul(const double A[4][4], const double B[4][4], double C[4][4]) {
     memcpy(C, T, sizeof T);
 }
 
-void affine4_apply(const double A[4][4], const double p[3], double q[3]) {
+void hg_affine4_apply(const double A[4][4], const double p[3], double q[3]) {
     double t[3];
     for (int r = 0; r < 3; r++) t[r] = A[r][0] * p[0] + A[r][1] * p[1] + A[r][2] * p[2] + A[r][3];
     memcpy(q, t, sizeof t);
 }
 
-int affine4_invert(const double A[4][4], double B[4][4]) {
+int hg_affine4_invert(const double A[4][4], double B[4][4]) {
     const double m[9] = {A[0][0], A[0][1], A[0][2], A[1][0], A[1][1], A[1][2], A[2][0], A[2][1], A[2][2]};
     double det = hg_det3(m);
     if (!(fabs(det) > 1e-300) || !isfinite(det)) return -1;

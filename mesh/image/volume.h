@@ -6,26 +6,26 @@
 #define HG_VOLUME_H
 #include <stdint.h>
 
-typedef struct volume {
+typedef struct hg_volume {
     int64_t nx, ny, nz;
     float *data;            /* nx*ny*nz, index (k*ny + j)*nx + i */
     double affine[4][4];    /* world = affine * (i, j, k, 1)^T */
-} volume;
+} hg_volume;
 
 /* Zero-filled, identity affine (1 mm voxels at the origin). NULL (hg_error) on failure. */
-volume *volume_new(int64_t nx, int64_t ny, int64_t nz);
-void volume_free(volume *v);
-static inline float *volume_at(volume *v, int64_t i, int64_t j, int64_t k) {
+hg_volume *hg_volume_new(int64_t nx, int64_t ny, int64_t nz);
+void hg_volume_free(hg_volume *v);
+static inline float *hg_volume_at(hg_volume *v, int64_t i, int64_t j, int64_t k) {
     return v->data + (k * v->ny + j) * v->nx + i;
 }
-void volume_voxel_to_world(const volume *v, const double ijk[3], double xyz[3]);
-int volume_world_to_voxel(const volume *v, const double xyz[3], double ijk[3]); /* -1: singular */
-volume *volume_clone(const volume *v);
+void hg_volume_voxel_to_world(const hg_volume *v, const double ijk[3], double xyz[3]);
+int hg_volume_world_to_voxel(const hg_volume *v, const double xyz[3], double ijk[3]); /* -1: singular */
+hg_volume *hg_volume_clone(const hg_volume *v);
 
 /* 4x4 affines as the volume's (row-major, last row 0 0 0 1); outputs may alias inputs. */
-void affine4_mul(const double A[4][4], const double B[4][4], double C[4][4]); /* C = A B */
-int affine4_invert(const double A[4][4], double B[4][4]);                  /* -1: singular */
-void affine4_apply(const double A[4][4], const double p[3], double q[3]);  /* q = A (p, 1) */
+void hg_affine4_mul(const double A[4][4], const double B[4][4], double C[4][4]); /* C = A B */
+int hg_affine4_invert(const double A[4][4], double B[4][4]);               /* -1: singular */
+void hg_affine4_apply(const double A[4][4], const double p[3], double q[3]); /* q = A (p, 1) */
 
 /* NIfTI-1 .nii / .nii.gz (single file, magic "n+1"), read through zlib, the header
  * interpreted by libniftiio. The affine is the sform when sform_code > 0, else the qform
@@ -37,12 +37,12 @@ void affine4_apply(const double A[4][4], const double p[3], double q[3]);  /* q 
  * 1 MiB past the data, a voxel that is not finite or does not fit float32 once scaled, an
  * infinite scl_slope / scl_inter, a non-finite or singular affine, or a voxel size outside
  * [1e-4, 1e4]. */
-volume *volume_read_nifti(const char *path);
+hg_volume *hg_volume_read_nifti(const char *path);
 /* Writes float32 with sform = v->affine and the qform nearest to it (exact unless the affine
  * has shear), codes 1 = scanner; gzipped when path ends in .nii.gz (libniftiio makes the
  * header, zlib the gzip stream in memory). Written through tensor/atomic_file.h ("<path>.tmp",
  * created exclusively, every write error seen, fsync, rename), so a failure or a full disk
  * leaves nothing partial. 0 or -1. */
-int volume_write_nifti(const volume *v, const char *path);
+int hg_volume_write_nifti(const hg_volume *v, const char *path);
 
 #endif

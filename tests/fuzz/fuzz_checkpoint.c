@@ -26,8 +26,8 @@ static fuzz_model *fuzz_model_get(int k) {
     if (!m->p) {
         m->p = hg_params_new(HG_F32, 1 << 10);
         if (!m->p) abort();
-        tensor *a = hg_param_new(m->p, "enc.conv.weight", 2, (int64_t[]){2, 3});
-        tensor *b = hg_param_new(m->p, "head.bias", 1, (int64_t[]){4});
+        hg_tensor *a = hg_param_new(m->p, "enc.conv.weight", 2, (int64_t[]){2, 3});
+        hg_tensor *b = hg_param_new(m->p, "head.bias", 1, (int64_t[]){4});
         if (!a || !b) abort();
         m->adam = hg_adam_new(m->p, 1e-3);
         if (!m->adam) abort();

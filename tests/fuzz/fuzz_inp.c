@@ -1,4 +1,4 @@
-/* libFuzzer harness: Abaqus .inp reader (mesh_read_inp). */
+/* libFuzzer harness: Abaqus .inp reader (hg_mesh_read_inp). */
 #include "tests/fuzz/fuzz_common.h"
 #include "mesh/io.h"
 
@@ -6,9 +6,9 @@ int fuzz_inp_input(const uint8_t *data, size_t size) {
     const char *path = fuzz_scratch(".inp");
     if (fuzz_write(path, data, size)) return 0;
     hg_clear_error();
-    mesh *m = mesh_read_inp(path);
+    hg_mesh *m = hg_mesh_read_inp(path);
     fuzz_check_message(!m);
-    mesh_free(m);
+    hg_mesh_free(m);
     unlink(path);
     return 0;
 }

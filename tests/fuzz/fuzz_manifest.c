@@ -20,11 +20,11 @@ static void make_case_dir(void) {
     mkdir(fuzz_dir, 0700);
     snprintf(p, sizeof p, "%s/c0", fuzz_dir);
     mkdir(p, 0700);
-    volume *v = volume_new(2, 2, 2);
+    hg_volume *v = hg_volume_new(2, 2, 2);
     if (!v) abort();
     snprintf(p, sizeof p, "%s/c0/image.nii.gz", fuzz_dir);
-    if (volume_write_nifti(v, p)) abort();
-    volume_free(v);
+    if (hg_volume_write_nifti(v, p)) abort();
+    hg_volume_free(v);
     const char *tri = "# vtk DataFile Version 3.0\ntri\nASCII\nDATASET POLYDATA\nPOINTS 3 double\n"
                       "0 0 0 1 0 0 0 1 0\nPOLYGONS 1 4\n3 0 1 2\n";
     const char *comp[] = {"wall", "leaflet1", "leaflet2", "leaflet3"};

@@ -1,4 +1,4 @@
-/* libFuzzer harness: NIfTI-1 reader (volume_read_nifti, through libniftiio), .nii files. */
+/* libFuzzer harness: NIfTI-1 reader (hg_volume_read_nifti, through libniftiio), .nii files. */
 #include "tests/fuzz/fuzz_common.h"
 #include "mesh/image/volume.h"
 
@@ -6,9 +6,9 @@ int fuzz_nifti_input(const uint8_t *data, size_t size) {
     const char *path = fuzz_scratch(".nii");
     if (fuzz_write(path, data, size)) return 0;
     hg_clear_error();
-    volume *v = volume_read_nifti(path);
+    hg_volume *v = hg_volume_read_nifti(path);
     fuzz_check_message(!v);
-    volume_free(v);
+    hg_volume_free(v);
     unlink(path);
     return 0;
 }

@@ -1,4 +1,4 @@
-/* libFuzzer harness: legacy VTK reader (mesh_read_vtk). */
+/* libFuzzer harness: legacy VTK reader (hg_mesh_read_vtk). */
 #include "tests/fuzz/fuzz_common.h"
 #include "mesh/io.h"
 
@@ -6,9 +6,9 @@ int fuzz_vtk_input(const uint8_t *data, size_t size) {
     const char *path = fuzz_scratch(".vtk");
     if (fuzz_write(path, data, size)) return 0;
     hg_clear_error();
-    mesh *m = mesh_read_vtk(path);
+    hg_mesh *m = hg_mesh_read_vtk(path);
     fuzz_check_message(!m);
-    mesh_free(m);
+    hg_mesh_free(m);
     unlink(path);
     return 0;
 }

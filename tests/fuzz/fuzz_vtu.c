@@ -1,4 +1,4 @@
-/* libFuzzer harness: XML VTK reader, .vtu and .vtp (mesh_read_vtu). */
+/* libFuzzer harness: XML VTK reader, .vtu and .vtp (hg_mesh_read_vtu). */
 #include "tests/fuzz/fuzz_common.h"
 #include "mesh/io.h"
 
@@ -6,9 +6,9 @@ int fuzz_vtu_input(const uint8_t *data, size_t size) {
     const char *path = fuzz_scratch(".vtu");
     if (fuzz_write(path, data, size)) return 0;
     hg_clear_error();
-    mesh *m = mesh_read_vtu(path);
+    hg_mesh *m = hg_mesh_read_vtu(path);
     fuzz_check_message(!m);
-    mesh_free(m);
+    hg_mesh_free(m);
     unlink(path);
     return 0;
 }
