@@ -113,17 +113,199 @@ static inline void resolve(const gs_args *a, double ix, double iy, double iz, tr
         isfinite(q_[0]) && isfinite(q_[1]) && isfinite(q_[2]);                                \
     })
 
+/* The AVX-512 forward and backward (float32, zeros padding, up to 4 channels), on by default
+ * where the CPU has it; hg_grid_sample_use_simd(false) forces the scalar path (tests compare
+ * the two). */
+static int simd_state = -1; /* -1: not decided yet */
+void hg_grid_sample_use_simd(bool on) {
+#if defined(__x86_64__) && defined(__GNUC__)
+    simd_state = on && __builtin_cpu_supports("avx512f");
+#else
+    (void)on;
+    simd_state = 0;
+#endif
+}
+
+/* Where the vector paths run: a displacement field's few channels (the scaling and
+ * squaring's); at many channels (sample_points of 224 features) 8-lane gathers are slower. */
+static bool simd_on(const hg_tensor *vol, const gs_args *a) {
+    if (simd_state < 0) hg_grid_sample_use_simd(true);
+    return simd_state == 1 && vol->dtype == HG_F32 && a->pad == HG_PAD_ZEROS && a->C <= 4 &&
+           a->D * a->H * a->W < ((int64_t)1 << 30);
+}
+
+#if defined(__x86_64__) && defined(__GNUC__)
+#include <immintrin.h>
+#define GS_SIMD 1
+/* pix of 8 float coordinates along an axis of `size` voxels (UNNORMALIZE in float), clamped
+ * to [-2, size + 1] as clamp_outside does. */
+__attribute__((target("avx512f"))) static inline __m512d pix8(__m256 c, int64_t size, bool align) {
+    const __m256 one = _mm256_set1_ps(1), two = _mm256_set1_ps(2);
+    const __m256 f = align ? _mm256_mul_ps(_mm256_div_ps(_mm256_add_ps(c, one), two), _mm256_set1_ps((float)(size - 1)))
+                           : _mm256_div_ps(_mm256_sub_ps(_mm256_mul_ps(_mm256_add_ps(c, one), _mm256_set1_ps((float)size)), one), two);
+    return _mm512_min_pd(_mm512_max_pd(_mm512_cvtps_pd(f), _mm512_set1_pd(-2.0)), _mm512_set1_pd((double)size + 1));
+}
+/* floor(v) as a double (floor_int's arithmetic: truncate, one less where that rounded up),
+ * and the two planes' "in [0, size)" masks. */
+__attribute__((target("avx512f"))) static inline __m512d floor8(__m512d v, int64_t size, __mmask8 in[2]) {
+    const __m512d t = _mm512_cvtepi32_pd(_mm512_cvttpd_epi32(v)), one = _mm512_set1_pd(1);
+    const __m512d f = _mm512_mask_sub_pd(t, _mm512_cmp_pd_mask(v, t, _CMP_LT_OQ), t, one);
+    const __m512d zero = _mm512_setzero_pd(), sz = _mm512_set1_pd((double)size), f1 = _mm512_add_pd(f, one);
+    in[0] = _mm512_cmp_pd_mask(f, zero, _CMP_GE_OQ) & _mm512_cmp_pd_mask(f, sz, _CMP_LT_OQ);
+    in[1] = _mm512_cmp_pd_mask(f1, zero, _CMP_GE_OQ) & _mm512_cmp_pd_mask(f1, sz, _CMP_LT_OQ);
+    return f;
+}
+/* resolve() for 8 points, zeros padding, lane by lane the scalar operations in their order
+ * (so the same bits); corner k's offsets as int32 in the low 8 lanes of off[k]. */
+typedef struct tri8 {
+    __m512d w[8], wx[2], wy[2], wz[2];
+    __m512i off[8];
+    __mmask8 inside[8];
+} tri8;
+
+/* Points q8[0..24) (x, y, z each) resolved into t; false if a coordinate is not finite
+ * (the caller runs the scalar path, which reports it). Needs D H W < 2^30. */
+__attribute__((target("avx512f"))) static bool resolve8(const gs_args *a, const float *q8, tri8 *t) {
+    const __m256i idx3 = _mm256_setr_epi32(0, 3, 6, 9, 12, 15, 18, 21);
+    const __m256 cx = _mm256_i32gather_ps(q8, idx3, 4), cy = _mm256_i32gather_ps(q8 + 1, idx3, 4),
+                 cz = _mm256_i32gather_ps(q8 + 2, idx3, 4);
+    /* c - c is 0 exactly when c is finite */
+    const __m256 fin = _mm256_and_ps(_mm256_and_ps(_mm256_cmp_ps(_mm256_sub_ps(cx, cx), _mm256_setzero_ps(), _CMP_EQ_OQ),
+                                                   _mm256_cmp_ps(_mm256_sub_ps(cy, cy), _mm256_setzero_ps(), _CMP_EQ_OQ)),
+                                     _mm256_cmp_ps(_mm256_sub_ps(cz, cz), _mm256_setzero_ps(), _CMP_EQ_OQ));
+    if (_mm256_movemask_ps(fin) != 0xff) return false;
+    const bool al = a->align_corners;
+    const __m512d ix = pix8(cx, a->W, al), iy = pix8(cy, a->H, al), iz = pix8(cz, a->D, al);
+    __mmask8 bx[2], by[2], bz[2];
+    const __m512d x0 = floor8(ix, a->W, bx), y0 = floor8(iy, a->H, by), z0 = floor8(iz, a->D, bz);
+    const __m512d one = _mm512_set1_pd(1);
+    const __m512d fx = _mm512_sub_pd(ix, x0), fy = _mm512_sub_pd(iy, y0), fz = _mm512_sub_pd(iz, z0);
+    t->wx[0] = _mm512_sub_pd(one, fx), t->wx[1] = fx;
+    t->wy[0] = _mm512_sub_pd(one, fy), t->wy[1] = fy;
+    t->wz[0] = _mm512_sub_pd(one, fz), t->wz[1] = fz;
+    const __m256i W = _mm256_set1_epi32((int)a->W), HW = _mm256_set1_epi32((int)(a->H * a->W));
+    const __m256i base = _mm256_add_epi32(
+        _mm256_mullo_epi32(_mm256_add_epi32(_mm256_mullo_epi32(_mm512_cvttpd_epi32(z0), _mm256_set1_epi32((int)a->H)),
+                                            _mm512_cvttpd_epi32(y0)), W),
+        _mm512_cvttpd_epi32(x0));
+    for (int k = 0; k < 8; k++) {
+        const int dx = k & 1, dy = k >> 1 & 1, dz = k >> 2;
+        t->w[k] = _mm512_mul_pd(_mm512_mul_pd(t->wz[dz], t->wy[dy]), t->wx[dx]);
+        __m256i o = base;
+        if (dz) o = _mm256_add_epi32(o, HW);
+        if (dy) o = _mm256_add_epi32(o, W);
+        if (dx) o = _mm256_add_epi32(o, _mm256_set1_epi32(1));
+        t->off[k] = _mm512_castsi256_si512(o);
+        t->inside[k] = bx[dx] & by[dy] & bz[dz];
+    }
+    return true;
+}
+
+/* v_k of 8 points in channel vc, as doubles (0 where corner k is outside; lanes 8-15 of the
+ * 16-lane gather masked off). */
+__attribute__((target("avx512f"))) static inline __m512d corner8(const tri8 *t, int k, const float *vc) {
+    const __m512 g = _mm512_mask_i32gather_ps(_mm512_setzero_ps(), t->inside[k], t->off[k], vc, 4);
+    return _mm512_cvtps_pd(_mm512_castps512_ps256(g));
+}
+
+/* sample_forward for points q8 (8 of batch item n, float32, zeros padding): per channel the
+ * sum over the inside corners k = 0..7 of w_k v_k, in k order. False as resolve8. */
+__attribute__((target("avx512f"))) static bool forward8_f32(const gs_args *a, const float *vn, const float *q8, float *on) {
+    tri8 t;
+    if (!resolve8(a, q8, &t)) return false;
+    const int64_t DHW = a->D * a->H * a->W;
+    for (int64_t ch = 0; ch < a->C; ch++) {
+        const float *vc = vn + ch * DHW;
+        __m512d acc = _mm512_setzero_pd();
+        for (int k = 0; k < 8; k++)
+            acc = _mm512_mask_add_pd(acc, t.inside[k], acc, _mm512_mul_pd(t.w[k], corner8(&t, k, vc)));
+        float r[8];
+        _mm256_storeu_ps(r, _mm512_cvtpd_ps(acc));
+        for (int l = 0; l < 8; l++) on[l * a->out_sP + ch * a->out_sC] = r[l];
+    }
+    return true;
+}
+
+/* sample_backward for points q8 (8 of batch item n, float32, zeros padding, C <= 4): the
+ * grid gradient (gq8, or NULL) summed per lane in the scalar order (channel, corner), and the
+ * scatter into gvn (or NULL) done point by point in the scalar order (point, channel, corner)
+ * from products computed 8 at a time. False as resolve8. */
+__attribute__((target("avx512f"))) static bool backward8_f32(const gs_args *a, const float *vn, const float *q8,
+                                                             const float *gon, float *gvn, float *gq8) {
+    tri8 t;
+    if (!resolve8(a, q8, &t)) return false;
+    const int64_t DHW = a->D * a->H * a->W;
+    __m512d dwx[8], dwy[8], dwz[8];
+    for (int k = 0; k < 8; k++) {
+        const int dx = k & 1, dy = k >> 1 & 1, dz = k >> 2;
+        dwx[k] = _mm512_mul_pd(_mm512_mul_pd(_mm512_set1_pd(dx ? 1 : -1), t.wy[dy]), t.wz[dz]);
+        dwy[k] = _mm512_mul_pd(_mm512_mul_pd(_mm512_set1_pd(dy ? 1 : -1), t.wx[dx]), t.wz[dz]);
+        dwz[k] = _mm512_mul_pd(_mm512_mul_pd(_mm512_set1_pd(dz ? 1 : -1), t.wx[dx]), t.wy[dy]);
+    }
+    __m512d gix = _mm512_setzero_pd(), giy = gix, giz = gix;
+    float prod[4][8][8]; /* (channel, corner, lane): (float)(w_k g) */
+    for (int64_t ch = 0; ch < a->C; ch++) {
+        float g8[8];
+        for (int l = 0; l < 8; l++) g8[l] = gon[l * a->out_sP + ch * a->out_sC];
+        const __m512d g = _mm512_cvtps_pd(_mm256_loadu_ps(g8));
+        const float *vc = vn + ch * DHW;
+        for (int k = 0; k < 8; k++) {
+            if (gvn) _mm256_storeu_ps(prod[ch][k], _mm512_cvtpd_ps(_mm512_mul_pd(t.w[k], g)));
+            if (gq8) {
+                const __m512d vg = _mm512_mul_pd(corner8(&t, k, vc), g);
+                const __mmask8 m = t.inside[k];
+                gix = _mm512_mask_add_pd(gix, m, gix, _mm512_mul_pd(vg, dwx[k]));
+                giy = _mm512_mask_add_pd(giy, m, giy, _mm512_mul_pd(vg, dwy[k]));
+                giz = _mm512_mask_add_pd(giz, m, giz, _mm512_mul_pd(vg, dwz[k]));
+            }
+        }
+    }
+    if (gvn) {
+        int32_t off[8][8];
+        for (int k = 0; k < 8; k++) _mm256_storeu_si256((__m256i *)off[k], _mm512_castsi512_si256(t.off[k]));
+        for (int l = 0; l < 8; l++)
+            for (int64_t ch = 0; ch < a->C; ch++) {
+                float *gvc = gvn + ch * DHW;
+                for (int k = 0; k < 8; k++)
+                    if (t.inside[k] >> l & 1) gvc[off[k][l]] += prod[ch][k][l];
+            }
+    }
+    if (gq8) {
+        float rx[8], ry[8], rz[8];
+        _mm256_storeu_ps(rx, _mm512_cvtpd_ps(_mm512_mul_pd(_mm512_set1_pd(a->mult_x), gix)));
+        _mm256_storeu_ps(ry, _mm512_cvtpd_ps(_mm512_mul_pd(_mm512_set1_pd(a->mult_y), giy)));
+        _mm256_storeu_ps(rz, _mm512_cvtpd_ps(_mm512_mul_pd(_mm512_set1_pd(a->mult_z), giz)));
+        for (int l = 0; l < 8; l++) {
+            gq8[l * 3 + 0] += rx[l];
+            gq8[l * 3 + 1] += ry[l];
+            gq8[l * 3 + 2] += rz[l];
+        }
+    }
+    return true;
+}
+#endif
+
 /* vol (N,C,D,H,W), pts (N,P,3) -> out at the strides of `a`. Returns false if a coordinate
- * is not finite. OpenMP over the N*P points: each writes only its own outputs. */
+ * is not finite. OpenMP over blocks of 8 of the N*P points: each writes only its own outputs;
+ * a block within one batch item goes to forward8_f32 where it applies. */
 static bool sample_forward(const gs_args *a, const hg_tensor *vol, const hg_tensor *pts, hg_tensor *out) {
     const int64_t NP = a->N * a->P, DHW = a->D * a->H * a->W, C = a->C;
+    const bool simd = simd_on(vol, a);
+    (void)simd; /* unused where there is no vector path */
     int bad = 0;
     HG_DISPATCH(vol->dtype, {
         const real *v = vol->data, *q = pts->data;
         real *o = out->data;
         _Pragma("omp parallel for schedule(static) reduction(|:bad)")
-        for (int64_t np = 0; np < NP; np++) {
+        for (int64_t blk = 0; blk < (NP + 7) / 8; blk++)
+        for (int64_t np = blk * 8; np < NP && np < blk * 8 + 8; np++) {
             const int64_t n = np / a->P, p = np % a->P;
+#ifdef GS_SIMD
+            if (simd && np == blk * 8 && np + 8 <= NP && (np + 7) / a->P == n &&
+                forward8_f32(a, (const float *)v + n * C * DHW, (const float *)q + np * 3,
+                             (float *)o + n * a->out_sN + p * a->out_sP))
+                break; /* the whole block done */
+#endif
             tri_point t;
             if (!RESOLVE_POINT(real, a, q, n, p, &t)) bad = 1;
             const real *vn = v + n * C * DHW;
@@ -167,6 +349,8 @@ static void sample_backward(hg_ctx *c, const gs_args *a, const hg_tensor *vol, c
     const int64_t NP = a->N * a->P, DHW = a->D * a->H * a->W, C = a->C;
     const int64_t vol_numel = a->N * C * DHW;
     int n_chunks = NP >= 4096 ? GS_CHUNKS : 1; /* a function of the sizes alone */
+    const bool simd = simd_on(vol, a);
+    (void)simd; /* unused where there is no vector path */
     size_t mark = hg_arena_mark(c->scratch);
     void *priv = NULL;
     if (gvol && n_chunks > 1) {
@@ -186,6 +370,16 @@ static void sample_backward(hg_ctx *c, const gs_args *a, const hg_tensor *vol, c
                 const int64_t np0 = NP * chunk / n_chunks, np1 = NP * (chunk + 1) / n_chunks;
                 for (int64_t np = np0; np < np1; np++) {
                     const int64_t n = np / a->P, p = np % a->P;
+#ifdef GS_SIMD
+                    if (simd && np + 8 <= np1 && (np + 7) / a->P == n &&
+                        backward8_f32(a, (const float *)v + n * C * DHW, (const float *)q + np * 3,
+                                      (const float *)go + n * a->out_sN + p * a->out_sP,
+                                      acc_v ? (float *)acc_v + n * C * DHW : NULL,
+                                      gq ? (float *)gq + np * 3 : NULL)) {
+                        np += 7; /* the 8 points done */
+                        continue;
+                    }
+#endif
                     tri_point t;
                     RESOLVE_POINT(real, a, q, n, p, &t);
                     const real *vn = v + n * C * DHW, *gon = go + n * a->out_sN + p * a->out_sP;
