@@ -98,25 +98,6 @@ typedef struct runlock {
     char dir[4096];
 } runlock;
 
-static int mkdirs(const char *dir) { /* mkdir -p; 0 or -1 (errno) */
-    char buf[4096];
-    size_t n = strlen(dir);
-    if (n == 0 || n >= sizeof buf) { errno = ENAMETOOLONG; return -1; }
-    memcpy(buf, dir, n + 1);
-    for (size_t k = 1; k <= n; k++) {
-        if (buf[k] == '/' || buf[k] == '\0') {
-            char c = buf[k];
-            buf[k] = '\0';
-            if (mkdir(buf, 0777) != 0 && errno != EEXIST) return -1;
-            buf[k] = c;
-        }
-    }
-    struct stat st;
-    if (stat(dir, &st) != 0) return -1;
-    if (!S_ISDIR(st.st_mode)) { errno = ENOTDIR; return -1; }
-    return 0;
-}
-
 /* Create dir if needed and take its lock (flock, released by the kernel however the process
  * ends); -1 + hg_error naming the holder when another process has it. */
 static int runlock_take(runlock *l, const char *dir) {
@@ -124,7 +105,7 @@ static int runlock_take(runlock *l, const char *dir) {
     snprintf(l->dir, sizeof l->dir, "%s", dir);
     struct stat st;
     l->created = stat(dir, &st) != 0;
-    if (mkdirs(dir)) return hg_fail("%s: cannot create the run folder: %s", dir, strerror(errno));
+    if (hg_mkdirs(dir)) return hg_fail("%s: cannot create the run folder: %s", dir, strerror(errno));
     char path[4200];
     snprintf(path, sizeof path, "%s/lock", dir);
     for (int attempt = 0; attempt < 10; attempt++) {

@@ -87,6 +87,25 @@ static void remove_tree_at(int dirfd, const char *name, int depth) {
 
 void hg_remove_tree(const char *path) { remove_tree_at(AT_FDCWD, path, 0); }
 
+int hg_mkdirs(const char *dir) {
+    char buf[4096];
+    size_t n = strlen(dir);
+    if (n == 0 || n >= sizeof buf) { errno = ENAMETOOLONG; return -1; }
+    memcpy(buf, dir, n + 1);
+    for (size_t k = 1; k <= n; k++) {
+        if (buf[k] == '/' || buf[k] == '\0') {
+            char c = buf[k];
+            buf[k] = '\0';
+            if (mkdir(buf, 0777) != 0 && errno != EEXIST) return -1;
+            buf[k] = c;
+        }
+    }
+    struct stat st;
+    if (stat(dir, &st) != 0) return -1;
+    if (!S_ISDIR(st.st_mode)) { errno = ENOTDIR; return -1; }
+    return 0;
+}
+
 static void remove_all_temporaries(void) {
     for (hg_tmp_entry *e = atomic_load(&registry); e; e = atomic_load(&e->next)) {
         int s = atomic_load(&e->state);

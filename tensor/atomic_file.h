@@ -66,6 +66,9 @@ void hg_tmpdir_abort(const char *tmpdir);
  * (after the temporaries in it). forget: it stays (the command ended). 0 or -1. */
 int hg_new_dir_register(const char *dir);
 void hg_new_dir_forget(const char *dir);
+/* mkdir -p: dir and its missing parents (mode 0777 before the umask). 0, or -1 with errno set
+ * (ENOTDIR when dir or a parent is something else). */
+int hg_mkdirs(const char *dir);
 /* Remove path and, if it is a folder, everything below it (links are removed, not followed). */
 void hg_remove_tree(const char *path);
 

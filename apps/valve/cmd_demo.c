@@ -60,7 +60,7 @@ int cmd_demo(int argc, char **argv) {
     cfg.max_steps = steps;
     if (!strcmp(cfg.model, "gcn") && !strcmp(cfg.reg, "bending")) strcpy(cfg.reg, "geo");
     if (valve_config_check(&cfg)) return cli_usage(cmd, "%s", hg_error());
-    if (cli_mkdirs(out)) return cli_fail(cmd, "%s: cannot create: %s", out, strerror(errno));
+    if (hg_mkdirs(out)) return cli_fail(cmd, "%s: cannot create: %s", out, strerror(errno));
     double t0 = valve_now();
     char data[4200], runp[4200], preds[4200], evald[4200], ckpt[4300], split[64], ncases[16], seed[32];
     snprintf(data, sizeof data, "%s/data", out);

@@ -142,7 +142,7 @@ int valve_fea_analyse(hg_mesh *m, const char *src, const char *out, const char *
                 (long long)chk.n_poor);
         hg_fea_print_worst(stderr, &chk);
     }
-    if (cli_mkdirs(out)) {
+    if (hg_mkdirs(out)) {
         rc = cli_fail(NAME, "%s: cannot create: %s", out, strerror(errno));
         goto done;
     }

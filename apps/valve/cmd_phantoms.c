@@ -153,7 +153,7 @@ int cmd_phantoms(int argc, char **argv) {
     char *slash = strrchr(parent, '/');
     if (slash && slash > parent) {
         *slash = 0;
-        if (cli_mkdirs(parent) != 0) return cli_fail(cmd, "%s: cannot create directory: %s", parent, strerror(errno));
+        if (hg_mkdirs(parent) != 0) return cli_fail(cmd, "%s: cannot create directory: %s", parent, strerror(errno));
     }
     struct stat st_out;
     if (stat(out, &st_out) == 0 && !S_ISDIR(st_out.st_mode)) return cli_fail(cmd, "%s: exists and is not a folder", out);

@@ -5,6 +5,7 @@
 #include "apps/valve/fe_ready.h"
 #include "apps/valve/template.h"
 #include "mesh/io.h"
+#include "tensor/atomic_file.h"
 #include <libgen.h>
 
 static const char *usage =
@@ -54,7 +55,7 @@ int cmd_untangle(int argc, char **argv) {
         char *name = basename(buf), *dot = strrchr(name, '.');
         if (dot && dot != name) *dot = 0;
         snprintf(base, sizeof base, "%s/%s", out, name);
-        if (rc >= 0 && !made_dir && cli_mkdirs(out)) {
+        if (rc >= 0 && !made_dir && hg_mkdirs(out)) {
             status = cli_fail(cmd, "%s: cannot create: %s", out, strerror(errno));
         } else if (rc < 0 || (made_dir = true, valve_write_prediction(m, NULL, base, false))) {
             status = cli_fail(cmd, "%s", hg_error());

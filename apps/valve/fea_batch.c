@@ -389,7 +389,7 @@ int valve_fea_batch(const char *const *paths, int n, const char *out, const char
     while (finished < n) {
         while (running < jobs && next < n) {
             fea_case *c = &cs[next++];
-            if (cli_mkdirs(c->dir)) {
+            if (hg_mkdirs(c->dir)) {
                 snprintf(c->o.message, sizeof c->o.message, "%.900s: cannot create: %s", c->dir, strerror(errno));
                 c->pid = -1;
                 finished++;

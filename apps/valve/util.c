@@ -66,7 +66,7 @@ int valve_outputs_begin(valve_outputs *o, const char *dir) {
                 if (stat(o->dir, &st) != 0) o->created = k;
                 o->dir[k] = c;
             }
-        if (cli_mkdirs(dir)) {
+        if (hg_mkdirs(dir)) {
             int e = errno;
             valve_outputs_end(o, false);
             return hg_fail("%s: cannot create: %s", dir, strerror(e));
