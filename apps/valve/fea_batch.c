@@ -120,6 +120,11 @@ static void run_child(fea_case *c, const char *job, const valve_fea_params *fp, 
         m = hg_mesh_read(c->path);
         memset(&c->o, 0, sizeof c->o);
     }
+    /* an earlier run's outcome goes first: if this one is killed before it writes its own, the
+     * parent must not report the old one as this run's */
+    char old_outcome[4600];
+    outcome_path(c, job, old_outcome, sizeof old_outcome);
+    unlink(old_outcome);
     char log[4500];
     snprintf(log, sizeof log, "%s/fea.log", c->dir);
     int fd = open(log, O_WRONLY | O_CREAT | O_TRUNC, 0644);
