@@ -138,6 +138,7 @@ typedef struct hg_untangle_opts {
     double theta;           /* the validity energy's volume weight (default 0.5) */
     double fit_weight;      /* weight of the surface term, per node and (mean rest edge)^2 (1000) */
     double tangent_weight;  /* fraction of it on motion along the raw surface (0.01: sliding) */
+    double rest_margin;     /* hexes below min_quality + this aim at `rest` (0.1), see below */
     int rings;              /* first free region: nodes within this many rings of a bad hex (1) */
     int max_rounds;         /* region growths (each + 1 ring, bad hexes weighted x 4) (8) */
     int max_eps_steps;      /* eps updates per round (40) */
@@ -155,7 +156,7 @@ typedef struct hg_untangle_stats {
     double mean_shift, max_shift;             /* |x - raw| over all nodes (units of x) */
     double mean_shift_moved;                  /* the mean over the nodes that moved */
     int64_t moved, free_nodes;                /* nodes that moved / were free to at the end */
-    int rounds, iterations, evaluations;
+    int attempts, rounds, iterations, evaluations;  /* summed over the attempts */
     double seconds;
 } hg_untangle_stats;
 
@@ -164,9 +165,11 @@ typedef struct hg_untangle_stats {
  *   sum_t w_t f_eps(F_t) + fit / h^2 sum_i ((n_i . d_i)^2 + tangent |d_i - (n_i . d_i) n_i|^2)
  * over the nodes near hexes below it: f the validity energy on the 14 tets per hex
  * (hg_hex_validity_tets), relative to `rest` (V, 3) (a valid mesh of the same topology, e.g.
- * the template the mesh came from) for the hexes below the threshold in the input and to
- * their own input shape for the others (so those start at their minimum and only resist
- * being distorted); d_i = x_i - raw_i for the nodes of the surface quads
+ * the template the mesh came from) for the hexes below min_quality + rest_margin in the input
+ * and to their own input shape for the others (so those start at their minimum and only
+ * resist being distorted; a hex just above the threshold that kept its own poor shape as its
+ * target would be pushed below it by the repair of its neighbour, and the repair would chase
+ * the threshold round a leaflet); d_i = x_i - raw_i for the nodes of the surface quads
  * (n_quads, 4) (may be 0), n_i their raw surface normal, h the mean rest edge length.
  * L-BFGS over the free nodes, with eps lowered between runs by the schedule of Garanzha et
  * al. 2021 (eps = 2 sqrt(mu (mu - min det)), mu = (1 - sigma) chi(min det, eps)). Nodes of

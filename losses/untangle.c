@@ -25,7 +25,7 @@
 
 hg_untangle_opts hg_untangle_defaults(void) {
     return (hg_untangle_opts){.min_quality = 0.2, .theta = 0.5, .fit_weight = 1000, .tangent_weight = 0.01,
-                              .rings = 1, .max_rounds = 8, .max_eps_steps = 40, .max_iters = 100,
+                              .rest_margin = 0.1, .rings = 1, .max_rounds = 8, .max_eps_steps = 40, .max_iters = 100,
                               .time_limit = 60, .quality = NULL, .user = NULL};
 }
 
@@ -281,6 +281,8 @@ static int check_args(const double *rest, const double *x, int64_t V, const int6
     if (!(o->theta >= 0 && o->theta <= 1)) return hg_fail("hg_untangle_hex: theta must be in [0, 1], got %g", o->theta);
     if (!(o->fit_weight >= 0) || !isfinite(o->fit_weight) || !(o->tangent_weight >= 0 && o->tangent_weight <= 1))
         return hg_fail("hg_untangle_hex: fit_weight must be >= 0 and tangent_weight in [0, 1]");
+    if (!(o->rest_margin >= 0) || !isfinite(o->rest_margin))
+        return hg_fail("hg_untangle_hex: rest_margin must be finite and >= 0, got %g", o->rest_margin);
     if (o->rings < 0 || o->max_rounds < 1 || o->max_eps_steps < 1 || o->max_iters < 1)
         return hg_fail("hg_untangle_hex: rings >= 0, max_rounds, max_eps_steps, max_iters >= 1");
     if (V < 8 || H < 1) return hg_fail("hg_untangle_hex: need >= 8 nodes and >= 1 hex");
@@ -299,11 +301,12 @@ static int check_args(const double *rest, const double *x, int64_t V, const int6
     return 0;
 }
 
-int hg_untangle_hex(const double *rest, double *x, int64_t V, const int64_t *hexes, int64_t H,
-                    const int64_t *quads, int64_t n_quads, const hg_untangle_opts *o,
-                    hg_untangle_stats *st, unsigned char *remaining) {
-    double t0 = now_s();
-    if (check_args(rest, x, V, hexes, H, quads, n_quads, o)) return -1;
+/* One attempt from x as given, the hexes below min_quality + margin aiming at `rest`; the
+ * deadline is t0 + o->time_limit. Returns as hg_untangle_hex. */
+static int untangle_attempt(const double *rest, double *x, int64_t V, const int64_t *hexes, int64_t H,
+                            const int64_t *quads, int64_t n_quads, const hg_untangle_opts *o, double margin,
+                            double t0, hg_untangle_stats *st, unsigned char *remaining) {
+    const double margin_quality = o->min_quality + margin;
     hg_untangle_stats stats = {0};
     untangler u = {.o = o, .V = V, .H = H, .T = HG_VALIDITY_TETS_PER_HEX * H, .hexes = hexes};
     hg_arena *mem = hg_arena_new("untangle", 256 * (size_t)u.T + 16 * (size_t)V + (1 << 16)); /* the rest shape */
@@ -341,11 +344,12 @@ int hg_untangle_hex(const double *rest, double *x, int64_t V, const int64_t *hex
         hg_fail("hg_untangle_hex: the rest shape: %s", hg_error());
         goto done;
     }
-    /* The rest shape of a hex that already reaches the threshold is its raw shape (so it starts
-       at its minimum and only resists being distorted); the hexes below it aim at `rest`. */
+    /* The rest shape of a hex well above the threshold is its raw shape (so it starts at its
+       minimum and only resists being distorted); the hexes below it or near it aim at `rest`. */
     unsigned char *good_tet = malloc((size_t)u.T);
     if (!good_tet) { hg_fail("hg_untangle_hex: out of memory"); goto done; }
-    for (int64_t t = 0; t < u.T; t++) good_tet[t] = hex_ok(&u, t / HG_VALIDITY_TETS_PER_HEX);
+    for (int64_t t = 0; t < u.T; t++)
+        good_tet[t] = u.q[t / HG_VALIDITY_TETS_PER_HEX] >= margin_quality;
     hg_tet_rest_update(u.rest, raw, good_tet);
     free(good_tet);
     /* node -> hexes */
@@ -462,10 +466,62 @@ int hg_untangle_hex(const double *rest, double *x, int64_t V, const int64_t *hex
     stats.evaluations = u.evaluations;
     rc = stats.bad_after > 0;
 done:
-    stats.seconds = now_s() - t0;
     if (st) *st = stats;
     hg_arena_free(mem);
     free(tets); free(raw); free(best); free(u.q); free(u.w); free(u.hex_start); free(u.hex_of); free(u.normal);
     free(u.var_of); free(u.free_nodes); free(u.active_hex); free(u.gfull); free(flag);
+    return rc;
+}
+
+/* Which hexes aim at `rest` decides what the repair can reach: with only those below the
+ * threshold, a neighbour just above it that keeps its own poor shape as its target is pushed
+ * below by the repair and the threshold is chased round a leaflet; with the margin, a hex
+ * whose target changed may end up elsewhere. So the attempts, each from the input mesh:
+ * margin rest_margin, then 0, then 2 rest_margin; the first that reaches the threshold is
+ * kept, else the best (fewest hexes below it, then the best worst). */
+int hg_untangle_hex(const double *rest, double *x, int64_t V, const int64_t *hexes, int64_t H,
+                    const int64_t *quads, int64_t n_quads, const hg_untangle_opts *o,
+                    hg_untangle_stats *st, unsigned char *remaining) {
+    double t0 = now_s();
+    if (check_args(rest, x, V, hexes, H, quads, n_quads, o)) return -1;
+    const double margins[3] = {o->rest_margin, 0, 2 * o->rest_margin};
+    const int n_attempts = o->rest_margin > 0 ? 3 : 1;
+    const size_t bytes = sizeof(double) * 3 * (size_t)V;
+    double *input = malloc(bytes), *best = malloc(bytes);
+    unsigned char *rem = remaining ? malloc((size_t)H) : NULL;
+    if (!input || !best || (remaining && !rem)) {
+        free(input), free(best), free(rem);
+        return hg_fail("hg_untangle_hex: out of memory");
+    }
+    memcpy(input, x, bytes);
+    hg_untangle_stats total = {0}, s;
+    int rc = -1;
+    for (int a = 0; a < n_attempts; a++) {
+        if (a) {
+            if (o->time_limit > 0 && now_s() >= t0 + o->time_limit) break;
+            memcpy(x, input, bytes);
+        }
+        int r = untangle_attempt(rest, x, V, hexes, H, quads, n_quads, o, margins[a], t0, &s, rem);
+        if (r < 0) {            /* out of memory: a later attempt's failure keeps the best so far */
+            if (a == 0) rc = -1;
+            break;
+        }
+        int rounds = total.rounds + s.rounds, iterations = total.iterations + s.iterations;
+        int evaluations = total.evaluations + s.evaluations;
+        if (a == 0 || s.bad_after < total.bad_after ||
+            (s.bad_after == total.bad_after && s.worst_after > total.worst_after)) {
+            total = s;
+            rc = r;
+            memcpy(best, x, bytes);
+            if (remaining) memcpy(remaining, rem, (size_t)H);
+        }
+        total.rounds = rounds, total.iterations = iterations, total.evaluations = evaluations;
+        total.attempts = a + 1;
+        if (r == 0) break;
+    }
+    if (rc >= 0) memcpy(x, best, bytes);
+    total.seconds = now_s() - t0;
+    if (st) *st = total;
+    free(input), free(best), free(rem);
     return rc;
 }

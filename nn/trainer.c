@@ -201,14 +201,7 @@ static int train_fail(const trainer *t, const char *fmt, ...) {
     const char *name = t->o->name ? t->o->name : "train";
     if (t->nproc > 1) fprintf(stderr, "%s (rank %d of %d): ", name, t->rank, t->nproc);
     else fprintf(stderr, "%s: ", name);
-    for (const char *s = msg; *s; s++) {
-        unsigned char ch = (unsigned char)*s;
-        if (ch == '\n') fputs("\\n", stderr);
-        else if (ch == '\t') fputs("\\t", stderr);
-        else if (ch == '\r') fputs("\\r", stderr);
-        else if (ch < 0x20 || ch == 0x7f) fprintf(stderr, "\\x%02x", ch);
-        else fputc(ch, stderr);
-    }
+    hg_fput_escaped(stderr, msg);
     fputc('\n', stderr);
     return -1;
 }
@@ -244,10 +237,7 @@ static void one_abort(int code, void *ctx) { exit(code); }
 
 /* FNV-1a over the parameters: equal on all ranks while they are in lockstep. */
 static int64_t params_hash(const hg_params *p) {
-    const unsigned char *b = p->data;
-    uint64_t h = 1469598103934665603ull;
-    for (size_t i = 0, n = (size_t)p->numel * hg_dtype_size(p->dtype); i < n; i++) h = (h ^ b[i]) * 1099511628211ull;
-    return (int64_t)(h >> 1);
+    return (int64_t)(hg_fnv1a64(p->data, (size_t)p->numel * hg_dtype_size(p->dtype)) >> 1);
 }
 
 static int save_checkpoint(const trainer *t, const char *path, bool with_adam) {

@@ -19,3 +19,14 @@ int hg_fail(const char *fmt, ...) {
 
 const char *hg_error(void) { return message; }
 void hg_clear_error(void) { message[0] = 0; }
+
+void hg_fput_escaped(FILE *f, const char *s) {
+    for (; *s; s++) {
+        unsigned char c = (unsigned char)*s;
+        if (c == '\n') fputs("\\n", f);
+        else if (c == '\t') fputs("\\t", f);
+        else if (c == '\r') fputs("\\r", f);
+        else if (c < 0x20 || c == 0x7f) fprintf(f, "\\x%02x", c);
+        else fputc(c, f);
+    }
+}

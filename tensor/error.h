@@ -3,6 +3,7 @@
  * touching the message, so a chain of ops can be checked once at its end. */
 #ifndef HG_ERROR_H
 #define HG_ERROR_H
+#include <stdio.h>
 
 #if defined(__GNUC__)
 #define HG_PRINTF(a, b) __attribute__((format(printf, a, b)))
@@ -15,5 +16,8 @@ int hg_fail(const char *fmt, ...) HG_PRINTF(1, 2);
 /* The last message, or "" when none. */
 const char *hg_error(void);
 void hg_clear_error(void);
+/* s on f as one line of a message: control characters (a newline or escape in a file name)
+ * shown escaped (\n, \t, \r, \xHH), so a message stays one line whatever the paths. */
+void hg_fput_escaped(FILE *f, const char *s);
 
 #endif

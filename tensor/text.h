@@ -25,6 +25,9 @@ int64_t hg_line_of(const char *s, const char *at);
 /* hg_read_file + hg_check_text. */
 char *hg_read_text(const char *path, size_t max_bytes, size_t *size);
 
+/* FNV-1a (64-bit) of n bytes: a content fingerprint (not a cryptographic hash). */
+uint64_t hg_fnv1a64(const void *bytes, size_t n);
+
 /* Parse n bytes of JSON: the whole text must be one value (blanks around it allowed), no
  * binary bytes, no object naming a key twice at any depth (readers disagree on which one
  * counts: cJSON the first, Python the last). NULL + "<what>:<line>: ..." on failure. */

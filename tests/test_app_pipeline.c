@@ -12,6 +12,7 @@
 #include "apps/valve/util.h"
 #include "mesh/io.h"
 #include "nn/checkpoint.h"
+#include "tensor/text.h"
 #include "nn/conv_internal.h" /* hg_conv_set_threads */
 #include "test_app_tiny.h"
 
@@ -108,6 +109,35 @@ static void test_resume_is_bit_exact(void **state) {
     /* resuming with other settings is refused */
     const char *bad[] = {"train", "--data", data, "--out", part, "--resume", "--base-filters", "4", "--quiet"};
     assert_int_equal(test_call(cmd_train, 9, bad), CLI_USAGE);
+
+    /* a run resumes on its own data set only: one byte more in manifest.json is another one */
+    char other[400], fp[500];
+    snprintf(other, sizeof other, "%s/data_changed", root);
+    test_sh_ok("cp -r '%s' '%s' && echo >> '%s/manifest.json'", data, other, other);
+    const char *elsewhere[] = {"train", "--data", other, "--out", part, "--resume", "--max-steps", "5", "--quiet"};
+    assert_int_equal(test_call(cmd_train, 9, elsewhere), CLI_FAIL);
+    /* a checkpoint from before the fix of the hash's offset basis (1469598103934665603, a digit
+     * short) recorded the manifest's hash with it: that run still resumes on its data */
+    snprintf(fp, sizeof fp, "%s/manifest.json", data);
+    size_t n;
+    char *manifest = OK_PTR(test_slurp(fp, &n)), now[40], then[40];
+    uint64_t h = 1469598103934665603ull;
+    for (size_t i = 0; i < n; i++) h = (h ^ (unsigned char)manifest[i]) * 1099511628211ull;
+    snprintf(now, sizeof now, "fnv1a64:%016llx", (unsigned long long)hg_fnv1a64(manifest, n));
+    snprintf(then, sizeof then, "fnv1a64:%016llx", (unsigned long long)h);
+    free(manifest);
+    size_t len;
+    char *ckpt = OK_PTR(test_slurp(fb, &len)), *at = memmem(ckpt, len, now, strlen(now));
+    if (!at) fail_msg("%s does not record the manifest's hash %s", fb, now);
+    memcpy(at, then, strlen(then)); /* same length: the header's size is unchanged */
+    FILE *f = fopen(fb, "wb");
+    assert_non_null(f);
+    assert_int_equal(fwrite(ckpt, 1, len, f), len);
+    assert_int_equal(fclose(f), 0);
+    free(ckpt);
+    assert_int_equal(test_call(cmd_train, 9, elsewhere), CLI_FAIL); /* still not the other data */
+    const char *own[] = {"train", "--data", data, "--out", part, "--resume", "--max-steps", "5", "--quiet"};
+    assert_int_equal(test_call(cmd_train, 9, own), CLI_OK);
 }
 
 /* lr_drop_step: the steps from it on are Adam steps of lr * lr_drop_factor. A run resumed at

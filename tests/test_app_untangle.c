@@ -8,6 +8,8 @@
 #include "apps/valve/cli.h"
 #include "apps/valve/fe_ready.h"
 #include "apps/valve/template.h"
+#include "apps/valve/dataset.h"
+#include "losses/losses.h"
 #include "mesh/fea/fea.h"
 #include "mesh/io.h"
 #include "mesh/quality.h"
@@ -189,6 +191,77 @@ static void test_valid_mesh_untouched(void **state) {
     hg_mesh_free(tpl);
 }
 
+/* The base-surface quads of m as valve_untangle gives them to the untangler. */
+static int64_t base_quads(const hg_mesh *m, int64_t *quads) {
+    int64_t n = 0;
+    for (int k = 0; k < VALVE_N_COMP; k++) {
+        char name[64];
+        snprintf(name, sizeof name, "%s_base", valve_components[k]);
+        const hg_mesh_surface *s = OK_PTR(hg_mesh_find_surface(m, name));
+        for (int64_t i = 0; i < s->n; i++)
+            if (hg_mesh_face_nodes(m, s->elem[i], s->face[i], quads ? quads + 4 * n : (int64_t[4]){0}) == 4) n++;
+    }
+    return n;
+}
+
+static double sj_quality(const double p[8][3], void *user) { return hg_mesh_hex_scaled_jacobian(p); }
+
+/* A network's mesh is rarely a template with one fold: most of its leaflet hexes are poor
+ * (hundreds below 0.3) and a fold sits among them. The closed template with one leaflet
+ * replaced by a network's (tests/fixtures/untangle_leaflet.py: case 0070 of the preset U-Net
+ * + wARAP model; 49 hexes below 0.2, worst 0.107): with only the hexes below the threshold
+ * aiming at the template, the repair pushes their poor neighbours below it round the leaflet
+ * and does not reach 0.2 (7 left, worst 0.163); the default (the hexes near it too, then the
+ * other targets) does. */
+static void test_untangle_fold_among_poor_hexes(void **state) {
+    hg_mesh *tpl = OK_PTR(closed_template()), *m = OK_PTR(hg_mesh_clone(tpl));
+    hg_arena *a = hg_arena_new("fixture", 1 << 20);
+    hg_tensor *rows = OK_PTR(load_npy(a, "tests/fixtures/untangle_leaflet2_case0070.npy", HG_F64));
+    assert_int_equal(rows->ndim, 2);
+    assert_int_equal(rows->shape[1], 4);
+    const double *r = rows->data;
+    for (int64_t i = 0; i < rows->shape[0]; i++) {
+        int64_t v = (int64_t)r[4 * i];
+        assert_true(v >= 0 && v < m->n_nodes);
+        memcpy(m->nodes + 3 * v, r + 4 * i + 1, 3 * sizeof(double));
+    }
+    double sj0;
+    int64_t inv0;
+    quality_of(m, &sj0, &inv0);
+    assert_true(sj0 < 0.2);
+    int64_t nq = base_quads(m, NULL), *quads = malloc(sizeof(int64_t) * 4 * (size_t)nq);
+    base_quads(m, quads);
+    for (int variant = 0; variant < 2; variant++) {
+        hg_mesh *x = OK_PTR(hg_mesh_clone(m));
+        hg_untangle_opts o = hg_untangle_defaults();
+        o.quality = sj_quality;
+        if (variant == 0) o.rest_margin = 0;   /* one attempt, only the hexes below aim at rest */
+        hg_untangle_stats st;
+        int rc = hg_untangle_hex(tpl->nodes, x->nodes, x->n_nodes, x->elems, x->n_elems, quads, nq, &o, &st, NULL);
+        print_message("rest_margin %.1f: %lld -> %lld hexes below 0.2, worst %.3f -> %.3f, %d attempt(s), %.2f s\n",
+                      o.rest_margin, (long long)st.bad_before, (long long)st.bad_after, st.worst_before, st.worst_after,
+                      st.attempts, st.seconds);
+        double sj1;
+        int64_t inv1;
+        quality_of(x, &sj1, &inv1);
+        assert_near(st.worst_after, sj1, 1e-12);
+        assert_int_equal(inv1, 0);
+        if (variant == 0) {      /* the fixture is the hard case it claims to be */
+            assert_int_equal(rc, 1);
+            assert_int_equal(st.attempts, 1);
+            assert_true(sj1 < 0.2);
+        } else {
+            assert_int_equal(rc, 0);
+            assert_true(sj1 >= 0.2);
+        }
+        hg_mesh_free(x);
+    }
+    free(quads);
+    hg_arena_free(a);
+    hg_mesh_free(m);
+    hg_mesh_free(tpl);
+}
+
 static void test_untangle_bad_input(void **state) {
     hg_mesh *tpl = OK_PTR(closed_template()), *m = OK_PTR(hg_mesh_clone(tpl));
     m->nodes[3 * 17 + 1] = NAN;
@@ -229,6 +302,7 @@ int main(void) {
         cmocka_unit_test(test_untangle_folded_wall),
         cmocka_unit_test(test_valid_mesh_untouched),
         cmocka_unit_test(test_untangle_bad_input),
+        cmocka_unit_test(test_untangle_fold_among_poor_hexes),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

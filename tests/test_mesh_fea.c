@@ -197,6 +197,34 @@ static void test_read_dat_errors(void **state) {
     OK_INT(hg_fea_read_dat_stress(path, m, s1, NULL, NULL, NULL, NULL));
     assert_true(isnan(s1[0]));
     assert_near(s1[1], 2.0e-3, 1e-15);   /* pure shear of 2e-3 at point 1, the larger */
+    /* a block header without its time, for both readers */
+    double u[3 * 16];
+    assert_true(m->n_nodes <= 16);
+    write_text(path, " stresses (elem, integ.pnt.,sxx,syy,szz,sxy,sxz,syz) for set X\n");
+    assert_int_equal(hg_fea_read_dat_stress(path, m, s1, NULL, NULL, NULL, NULL), -1);
+    assert_non_null(strstr(hg_error(), ":1: stress block without a time"));
+    write_text(path, "\n displacements (vx,vy,vz) for set NALL\n");
+    assert_int_equal(hg_fea_read_dat_displacements(path, m, u, NULL), -1);
+    assert_non_null(strstr(hg_error(), ":2: displacement block without a time"));
+    /* another block's header ends ours: its rows are not read as ours (and vice versa) */
+    write_text(path, " stresses (elem, integ.pnt.,sxx,syy,szz,sxy,sxz,syz) for set X and time  0.1E+01\n"
+                     "       205   1  0 0 0 0 0 -2.0E-03\n"
+                     " displacements (vx,vy,vz) for set NALL and time  0.1E+01\n"
+                     "         1  5.0E-01 0 0\n"
+                     " forces (fx,fy,fz) for set NALL and time  0.1E+01\n"
+                     "         2  7.0E+00 0 0\n");
+    OK_INT(hg_fea_read_dat_stress(path, m, s1, NULL, NULL, NULL, NULL));
+    assert_near(s1[1], 2.0e-3, 1e-15);
+    OK_INT(hg_fea_read_dat_displacements(path, m, u, NULL));
+    assert_near(u[0], 0.5, 1e-15);
+    assert_near(u[3], 0, 0);  /* the force row of node 2 is not a displacement */
+    /* a displacement row cut short, and a node the mesh does not have */
+    write_text(path, " displacements (vx,vy,vz) for set NALL and time  0.1E+01\n         1  5.0E-01 0\n");
+    assert_int_equal(hg_fea_read_dat_displacements(path, m, u, NULL), -1);
+    assert_non_null(strstr(hg_error(), ":2: expected 'node ux uy uz'"));
+    write_text(path, " displacements (vx,vy,vz) for set NALL and time  0.1E+01\n       999  5.0E-01 0 0\n");
+    assert_int_equal(hg_fea_read_dat_displacements(path, m, u, NULL), -1);
+    assert_non_null(strstr(hg_error(), "node 999 is not in the mesh"));
     remove(path);
     hg_mesh_free(m);
 }

@@ -4,6 +4,7 @@
  * meshio / VTK (done once: see the note at the end of this file). */
 #include "testutil.h"
 #include "test_mesh_util.h"
+#include "test_sys.h"
 #include "mesh/io.h"
 #include "mesh/quality.h"
 #include "mesh/topology.h"
@@ -240,14 +241,11 @@ static void test_writers_leave_nothing_partial(void **state) {
     hg_mesh_free(m);
 }
 
-static char *read_all(const char *p) {
-    FILE *f = fopen(p, "rb");
-    assert_non_null(f);
-    static char buf[1 << 20];
-    size_t n = fread(buf, 1, sizeof buf - 1, f);
-    fclose(f);
-    buf[n] = 0;
-    return buf;
+/* The file's text, valid until the next call. */
+static const char *read_all(const char *p) {
+    static char *last;
+    free(last);
+    return last = OK_PTR(test_slurp(p, NULL));
 }
 
 /* The "component" cell array and its "component:NAME" legend: in the file (as VTK and meshio

@@ -27,18 +27,7 @@ static bool exists(const char *p) {
     return stat(p, &st) == 0;
 }
 
-static unsigned char *slurp(const char *p, size_t *n) {
-    *n = 0;
-    FILE *f = fopen(p, "rb");
-    if (!f) return NULL;
-    fseek(f, 0, SEEK_END);
-    *n = (size_t)ftell(f);
-    rewind(f);
-    unsigned char *b = malloc(*n + 1);
-    if (fread(b, 1, *n, f) != *n) { free(b); b = NULL; }
-    fclose(f);
-    return b;
-}
+static unsigned char *slurp(const char *p, size_t *n) { return (unsigned char *)OK_PTR(test_slurp(p, n)); }
 
 static void spit(const char *p, const void *b, size_t n) {
     FILE *f = fopen(p, "wb");

@@ -3,6 +3,7 @@
  * files that are not regular refused, size limits. */
 #include "testutil.h"
 #include "tensor/text.h"
+#include "tensor/error.h"
 #include <cjson/cJSON.h>
 #include <unistd.h>
 
@@ -75,11 +76,26 @@ static void test_files(void **state) {
     remove(path);
 }
 
+/* The published FNV-1a 64 test vectors (offset basis for "", then "a" and "foobar"), and the
+ * one-line escaping of messages (tensor/error.h) that names such files. */
+static void test_fingerprint_and_escaping(void **state) {
+    assert_true(hg_fnv1a64("", 0) == 0xcbf29ce484222325ull);
+    assert_true(hg_fnv1a64("a", 1) == 0xaf63dc4c8601ec8cull);
+    assert_true(hg_fnv1a64("foobar", 6) == 0x85944171f73967e8ull);
+    char buf[128] = {0};
+    FILE *f = fmemopen(buf, sizeof buf - 1, "w");
+    assert_non_null(f);
+    hg_fput_escaped(f, "a\nb\tc\rd\x01" "e\x7f\xc3\xa9");
+    fclose(f);
+    assert_string_equal(buf, "a\\nb\\tc\\rd\\x01e\\x7f\xc3\xa9");
+}
+
 int main(void) {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_binary_bytes),
         cmocka_unit_test(test_json),
         cmocka_unit_test(test_files),
+        cmocka_unit_test(test_fingerprint_and_escaping),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

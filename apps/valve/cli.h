@@ -38,22 +38,10 @@ enum { CLI_OK = 0, CLI_FAIL = 1, CLI_USAGE = 2 };
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
+#include "tensor/error.h"
 
 static inline bool cli_is_help(const char *arg) {
     return !strcmp(arg, "--help") || !strcmp(arg, "-h");
-}
-
-/* Text for one line of a message: control characters (a newline or escape in a file name)
- * are shown escaped (\n, \t, \xHH), so a message is always one line whatever the paths. */
-static inline void cli_put_escaped(FILE *f, const char *s) {
-    for (; *s; s++) {
-        unsigned char c = (unsigned char)*s;
-        if (c == '\n') fputs("\\n", f);
-        else if (c == '\t') fputs("\\t", f);
-        else if (c == '\r') fputs("\\r", f);
-        else if (c < 0x20 || c == 0x7f) fprintf(f, "\\x%02x", c);
-        else fputc(c, f);
-    }
 }
 
 /* "PREFIX" + the formatted message (escaped) + "TAIL" + newline on stderr. */
@@ -68,7 +56,7 @@ static inline void cli_vline(const char *prefix, const char *tail, const char *f
     else if (n >= (int)sizeof small) msg = small; /* out of memory: the message cut short */
     va_end(ap2);
     fputs(prefix, stderr);
-    cli_put_escaped(stderr, n < 0 ? fmt : msg);
+    hg_fput_escaped(stderr, n < 0 ? fmt : msg);
     fputs(tail, stderr);
     fputc('\n', stderr);
     if (msg != small) free(msg);

@@ -102,7 +102,7 @@ typedef struct valve_run_ctx {
     const valve_dataset *train, *val;
     double voxel_mm;
     const char *data, *out;           /* as given */
-    char dir[4096], manifest[32];     /* the data set as checkpoints record it (rank 0) */
+    char dir[4096], manifest[32], manifest_legacy[32]; /* the data set as checkpoints record it (rank 0) */
 } valve_run_ctx;
 
 /* log.csv's columns after the loss (their order is the file's) */
@@ -187,7 +187,7 @@ static int stored_schedule(void *user, const char *json, const char *what, hg_lr
 static int same_data(void *user, const hg_st_file *last) {
     const valve_run_ctx *v = user;
     const char *m = hg_st_meta_get(last, "data_manifest");
-    if (m && strcmp(m, v->manifest))
+    if (m && strcmp(m, v->manifest) && strcmp(m, v->manifest_legacy))
         return hg_fail("%s/manifest.json is %s, %s was trained on %s (%s): --resume continues a run on its own data "
                        "set", v->data, v->manifest, last->path,
                        hg_st_meta_get(last, "data") ? hg_st_meta_get(last, "data") : "another data set", m);
@@ -238,7 +238,7 @@ int valve_train_keep(const valve_config *cfg_in, const char *data, const char *o
         hg_rng_seed(&init_rng, hg_train_seed(cfg.seed, HG_STREAM_INIT, 0));
         if (valve_model_init(&model, &cfg, &tpl, &init_rng)) bad = train_fail("model: %s", hg_error());
     }
-    if (!bad && root && valve_manifest_hash(data, v.manifest)) bad = train_fail("%s", hg_error());
+    if (!bad && root && valve_manifest_hash(data, v.manifest, v.manifest_legacy)) bad = train_fail("%s", hg_error());
     else if (!bad && root && !realpath(data, v.dir)) bad = train_fail("%s: %s", data, strerror(errno));
     if (!bad && !(config_json = valve_config_to_json(&cfg))) bad = train_fail("out of memory");
     if (agree(bad)) goto done;

@@ -87,7 +87,7 @@ int main(int argc, char **argv) {
     for (int i = 0; i < n_commands; i++)
         if (!strcmp(argv[1], commands[i].name)) return commands[i].run(argc - 1, argv + 1);
     fputs("valve: unknown command '", stderr);
-    cli_put_escaped(stderr, argv[1]);
+    hg_fput_escaped(stderr, argv[1]);
     fputs("' (see valve --help)\n", stderr);
     return CLI_USAGE;
 }

@@ -1,5 +1,6 @@
 #include "apps/valve/rundir.h"
 #include "apps/valve/util.h"
+#include "tensor/text.h"
 #include "nn/trainer.h"
 #include "tensor/error.h"
 #include <stdlib.h>
@@ -14,12 +15,16 @@ int valve_config_diff(const valve_config *a, const valve_config *b, char *key, s
     return rc;
 }
 
-int valve_manifest_hash(const char *dir, char out[32]) {
+int valve_manifest_hash(const char *dir, char out[32], char legacy[32]) {
     char path[4200];
     snprintf(path, sizeof path, "%s/manifest.json", dir);
     char *txt = valve_read_text(path);
     if (!txt) return -1;
-    snprintf(out, 32, "fnv1a64:%016llx", (unsigned long long)valve_fnv1a64(txt, strlen(txt)));
+    size_t n = strlen(txt);
+    snprintf(out, 32, "fnv1a64:%016llx", (unsigned long long)hg_fnv1a64(txt, n));
+    uint64_t h = 1469598103934665603ull;
+    for (size_t i = 0; i < n; i++) h = (h ^ (unsigned char)txt[i]) * 1099511628211ull;
+    snprintf(legacy, 32, "fnv1a64:%016llx", (unsigned long long)h);
     free(txt);
     return 0;
 }

@@ -11,7 +11,9 @@
  * 0 when they are the same, -1 when out of memory. */
 int valve_config_diff(const valve_config *a, const valve_config *b, char *key, size_t nk, char *va, char *vb,
                       size_t nv);
-/* "fnv1a64:<16 hex digits>" of DIR/manifest.json's bytes. 0 or -1 (hg_error names the file). */
-int valve_manifest_hash(const char *dir, char out[32]);
+/* "fnv1a64:<16 hex digits>" of DIR/manifest.json's bytes, and in legacy the value that runs
+ * made before the fix of its offset basis (a digit short: 1469598103934665603) recorded, so
+ * that they still resume. 0 or -1 (hg_error names the file). */
+int valve_manifest_hash(const char *dir, char out[32], char legacy[32]);
 
 #endif

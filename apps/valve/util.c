@@ -44,13 +44,6 @@ void valve_csv_field(FILE *f, const char *s) {
     fputc('"', f);
 }
 
-uint64_t valve_fnv1a64(const void *bytes, size_t n) {
-    const unsigned char *b = bytes;
-    uint64_t h = 1469598103934665603ull;
-    for (size_t i = 0; i < n; i++) h = (h ^ b[i]) * 1099511628211ull;
-    return h;
-}
-
 int valve_outputs_begin(valve_outputs *o, const char *dir) {
     memset(o, 0, sizeof *o);
     if (dir) {

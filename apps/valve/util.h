@@ -25,8 +25,6 @@ typedef struct valve_outputs { char dir[4096]; size_t created; bool open; } valv
 int valve_outputs_begin(valve_outputs *o, const char *dir);
 int valve_outputs_end(valve_outputs *o, bool ok);
 
-/* FNV-1a, 64 bits, over n bytes (a fingerprint, not a cryptographic hash). */
-uint64_t valve_fnv1a64(const void *bytes, size_t n);
 /* One CSV field (RFC 4180): as it is, or in double quotes (quotes doubled) when it holds a
  * comma, a quote, a line break or begins or ends with a space. */
 void valve_csv_field(FILE *f, const char *s);

@@ -34,12 +34,6 @@ int hg_fea_read_sta(const char *path, hg_fea_sta *out) {
     return 0;
 }
 
-/* Lowercased copy check: does the line start (after blanks) with `word`? */
-static bool starts_with_word(const char *line, const char *word) {
-    while (*line == ' ' || *line == '\t') line++;
-    return !strncmp(line, word, strlen(word));
-}
-
 /* " ... and time  0.1000000E+01" -> the time, or NAN. */
 static double block_time(const char *line) {
     const char *t = strstr(line, "and time");
@@ -47,6 +41,28 @@ static double block_time(const char *line) {
     char *end;
     double v = strtod(t + 8, &end);
     return end == t + 8 ? NAN : v;
+}
+
+/* A .dat file is a sequence of blocks, each a header line ("stresses (elem, integ.pnt.,
+ * sxx,...) for set E and time  0.1E+01") and rows of numbers; blank lines are ignored. */
+typedef enum { DAT_OTHER, DAT_HEADER, DAT_ROW, DAT_HEADER_WITHOUT_TIME } dat_line;
+
+/* One line for a reader of the blocks headed by `word`: their header (its time in *t), a row
+ * of one (its text, blanks skipped, in *row), or any other line (another block's header ends
+ * ours). *in_block carries the state from line to line. */
+static dat_line dat_scan(const char *line, const char *word, bool *in_block, double *t, const char **row) {
+    const char *p = line;
+    while (*p == ' ' || *p == '\t') p++;
+    if (!strncmp(p, word, strlen(word))) {
+        *t = block_time(p);
+        *in_block = isfinite(*t);
+        return *in_block ? DAT_HEADER : DAT_HEADER_WITHOUT_TIME;
+    }
+    if (*p == '\n' || *p == '\r' || *p == '\0') return DAT_OTHER;
+    if (isalpha((unsigned char)*p)) *in_block = false;
+    if (!*in_block) return DAT_OTHER;
+    *row = p;
+    return DAT_ROW;
 }
 
 /* file id -> 0-based element / node index (ids NULL: id - 1), via a dense table. */
@@ -118,20 +134,14 @@ int hg_fea_read_dat_stress(const char *path, const hg_mesh *m, double *max_princ
     int rc = 0;
     while (fgets(line, sizeof line, f)) {
         lineno++;
-        if (starts_with_word(line, "stresses")) {
-            t = block_time(line);
-            if (!isfinite(t)) { rc = hg_fail("%s:%ld: stress block without a time", path, lineno); break; }
+        const char *p;
+        dat_line kind = dat_scan(line, "stresses", &in_block, &t, &p);
+        if (kind == DAT_HEADER_WITHOUT_TIME) { rc = hg_fail("%s:%ld: stress block without a time", path, lineno); break; }
+        if (kind == DAT_HEADER) {
             if (t > t_last) { t_last = t; points_last = 0; }
-            in_block = true;
             n_blocks++;
-            continue;
         }
-        /* any other header ends a stress block */
-        const char *p = line;
-        while (*p == ' ' || *p == '\t') p++;
-        if (*p == '\n' || *p == '\r' || *p == '\0') continue;
-        if (isalpha((unsigned char)*p)) { in_block = false; continue; }
-        if (!in_block) continue;
+        if (kind != DAT_ROW) continue;
         long long id;
         int ip;
         double s[6];
@@ -189,22 +199,17 @@ int hg_fea_read_dat_displacements(const char *path, const hg_mesh *m, double *u,
     long lineno = 0;
     bool in_block = false;
     int n_blocks = 0, rc = 0;
-    double t_last = -INFINITY;
+    double t = NAN, t_last = -INFINITY;
     while (fgets(line, sizeof line, f)) {
         lineno++;
-        if (starts_with_word(line, "displacements")) {
-            double t = block_time(line);
-            if (!isfinite(t)) { rc = hg_fail("%s:%ld: displacement block without a time", path, lineno); break; }
+        const char *p;
+        dat_line kind = dat_scan(line, "displacements", &in_block, &t, &p);
+        if (kind == DAT_HEADER_WITHOUT_TIME) { rc = hg_fail("%s:%ld: displacement block without a time", path, lineno); break; }
+        if (kind == DAT_HEADER) {
             t_last = t;   /* blocks come in time order: the last one wins */
-            in_block = true;
             n_blocks++;
-            continue;
         }
-        const char *p = line;
-        while (*p == ' ' || *p == '\t') p++;
-        if (*p == '\n' || *p == '\r' || *p == '\0') continue;
-        if (isalpha((unsigned char)*p)) { in_block = false; continue; }
-        if (!in_block) continue;
+        if (kind != DAT_ROW) continue;
         long long id;
         double d[3];
         if (sscanf(p, "%lld %lf %lf %lf", &id, &d[0], &d[1], &d[2]) != 4) {

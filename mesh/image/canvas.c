@@ -1,6 +1,7 @@
 /* RGB canvas, 5x7 font, PNG output (canvas.h). */
 #include "mesh/image/canvas.h"
 #include <math.h>
+#include <stdbool.h>
 #include <png.h>
 #include <stdlib.h>
 #include <string.h>
@@ -105,6 +106,19 @@ void hg_canvas_line(hg_canvas *c, double x0, double y0, double x1, double y1, in
 
 static const unsigned char *glyph(unsigned char ch) { return font5x7[ch >= 32 && ch <= 126 ? ch - 32 : '?' - 32]; }
 
+/* One 5x7 glyph (columns of 8 bits, bit 0 on top) in cells of scale x scale pixels: upright with
+ * its top-left corner at (x, y), or turned a quarter left (reading bottom up) with its
+ * bottom-left corner at (x, y). */
+static void draw_glyph(hg_canvas *c, unsigned char ch, int x, int y, int scale, bool up, const unsigned char rgb[3]) {
+    const unsigned char *g = glyph(ch);
+    for (int col = 0; col < 5; col++)
+        for (int row = 0; row < 8; row++)
+            if (g[col] >> row & 1) {
+                if (up) hg_canvas_rect(c, x + row * scale, y - (col + 1) * scale, scale, scale, rgb);
+                else hg_canvas_rect(c, x + col * scale, y + row * scale, scale, scale, rgb);
+            }
+}
+
 int hg_canvas_text_width(const char *s, int scale) {
     int best = 0, n = 0;
     for (; *s; s++) {
@@ -121,10 +135,7 @@ int hg_canvas_text(hg_canvas *c, int x, int y, const char *s, int scale, const u
     int width = hg_canvas_text_width(s, scale), cx = x;
     for (; *s; s++) {
         if (*s == '\n') { cx = x; y += 8 * scale; continue; }
-        const unsigned char *g = glyph((unsigned char)*s);
-        for (int col = 0; col < 5; col++)
-            for (int row = 0; row < 8; row++)
-                if (g[col] >> row & 1) hg_canvas_rect(c, cx + col * scale, y + row * scale, scale, scale, rgb);
+        draw_glyph(c, (unsigned char)*s, cx, y, scale, false, rgb);
         cx += 6 * scale;
     }
     return width;
@@ -134,14 +145,8 @@ void hg_canvas_text_up(hg_canvas *c, int x, int y, const char *s, int scale, con
     if (scale < 1) scale = 1;
     if (scale > 8) scale = 8;
     int len = (int)strlen(s);
-    /* glyph k's column col lands on row y + (len - k) 6 scale - col scale - 1 (bottom up) */
-    for (int k = 0; k < len; k++) {
-        const unsigned char *g = glyph((unsigned char)s[k]);
-        int base = y + (len - k) * 6 * scale;
-        for (int col = 0; col < 5; col++)
-            for (int row = 0; row < 8; row++)
-                if (g[col] >> row & 1) hg_canvas_rect(c, x + row * scale, base - (col + 1) * scale, scale, scale, rgb);
-    }
+    /* glyph k (of len) sits 6 scale above glyph k + 1; the last one's bottom is y + 6 scale */
+    for (int k = 0; k < len; k++) draw_glyph(c, (unsigned char)s[k], x, y + (len - k) * 6 * scale, scale, true, rgb);
 }
 
 int hg_canvas_write_png(const hg_canvas *c, const char *path) {
