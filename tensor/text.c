@@ -133,9 +133,10 @@ cJSON *hg_json_read(const char *path, size_t max_bytes) {
     return j;
 }
 
-uint64_t hg_fnv1a64(const void *bytes, size_t n) {
+uint64_t hg_fnv1a64_from(uint64_t h, const void *bytes, size_t n) {
     const unsigned char *b = bytes;
-    uint64_t h = 14695981039346656037ull; /* the offset basis */
     for (size_t i = 0; i < n; i++) h = (h ^ b[i]) * 1099511628211ull;
     return h;
 }
+
+uint64_t hg_fnv1a64(const void *bytes, size_t n) { return hg_fnv1a64_from(14695981039346656037ull, bytes, n); }

@@ -27,6 +27,9 @@ char *hg_read_text(const char *path, size_t max_bytes, size_t *size);
 
 /* FNV-1a (64-bit) of n bytes: a content fingerprint (not a cryptographic hash). */
 uint64_t hg_fnv1a64(const void *bytes, size_t n);
+/* The same continued from state h (hg_fnv1a64 starts from the offset basis
+ * 14695981039346656037): hash data in pieces, or from another starting value. */
+uint64_t hg_fnv1a64_from(uint64_t h, const void *bytes, size_t n);
 
 /* Parse n bytes of JSON: the whole text must be one value (blanks around it allowed), no
  * binary bytes, no object naming a key twice at any depth (readers disagree on which one

@@ -121,10 +121,9 @@ static void test_resume_is_bit_exact(void **state) {
     snprintf(fp, sizeof fp, "%s/manifest.json", data);
     size_t n;
     char *manifest = OK_PTR(test_slurp(fp, &n)), now[40], then[40];
-    uint64_t h = 1469598103934665603ull;
-    for (size_t i = 0; i < n; i++) h = (h ^ (unsigned char)manifest[i]) * 1099511628211ull;
     snprintf(now, sizeof now, "fnv1a64:%016llx", (unsigned long long)hg_fnv1a64(manifest, n));
-    snprintf(then, sizeof then, "fnv1a64:%016llx", (unsigned long long)h);
+    snprintf(then, sizeof then, "fnv1a64:%016llx",
+             (unsigned long long)hg_fnv1a64_from(1469598103934665603ull, manifest, n));
     free(manifest);
     size_t len;
     char *ckpt = OK_PTR(test_slurp(fb, &len)), *at = memmem(ckpt, len, now, strlen(now));

@@ -8,8 +8,6 @@
 #include "apps/valve/cli.h"
 #include "apps/valve/fe_ready.h"
 #include "apps/valve/template.h"
-#include "apps/valve/dataset.h"
-#include "losses/losses.h"
 #include "mesh/fea/fea.h"
 #include "mesh/io.h"
 #include "mesh/quality.h"
@@ -191,21 +189,6 @@ static void test_valid_mesh_untouched(void **state) {
     hg_mesh_free(tpl);
 }
 
-/* The base-surface quads of m as valve_untangle gives them to the untangler. */
-static int64_t base_quads(const hg_mesh *m, int64_t *quads) {
-    int64_t n = 0;
-    for (int k = 0; k < VALVE_N_COMP; k++) {
-        char name[64];
-        snprintf(name, sizeof name, "%s_base", valve_components[k]);
-        const hg_mesh_surface *s = OK_PTR(hg_mesh_find_surface(m, name));
-        for (int64_t i = 0; i < s->n; i++)
-            if (hg_mesh_face_nodes(m, s->elem[i], s->face[i], quads ? quads + 4 * n : (int64_t[4]){0}) == 4) n++;
-    }
-    return n;
-}
-
-static double sj_quality(const double p[8][3], void *user) { return hg_mesh_hex_scaled_jacobian(p); }
-
 /* A network's mesh is rarely a template with one fold: most of its leaflet hexes are poor
  * (hundreds below 0.3) and a fold sits among them. The closed template with one leaflet
  * replaced by a network's (tests/fixtures/untangle_leaflet.py: case 0070 of the preset U-Net
@@ -229,15 +212,12 @@ static void test_untangle_fold_among_poor_hexes(void **state) {
     int64_t inv0;
     quality_of(m, &sj0, &inv0);
     assert_true(sj0 < 0.2);
-    int64_t nq = base_quads(m, NULL), *quads = malloc(sizeof(int64_t) * 4 * (size_t)nq);
-    base_quads(m, quads);
     for (int variant = 0; variant < 2; variant++) {
         hg_mesh *x = OK_PTR(hg_mesh_clone(m));
         hg_untangle_opts o = hg_untangle_defaults();
-        o.quality = sj_quality;
         if (variant == 0) o.rest_margin = 0;   /* one attempt, only the hexes below aim at rest */
         hg_untangle_stats st;
-        int rc = hg_untangle_hex(tpl->nodes, x->nodes, x->n_nodes, x->elems, x->n_elems, quads, nq, &o, &st, NULL);
+        int rc = valve_untangle_with(x, tpl, &o, &st, NULL);
         print_message("rest_margin %.1f: %lld -> %lld hexes below 0.2, worst %.3f -> %.3f, %d attempt(s), %.2f s\n",
                       o.rest_margin, (long long)st.bad_before, (long long)st.bad_after, st.worst_before, st.worst_after,
                       st.attempts, st.seconds);
@@ -256,7 +236,6 @@ static void test_untangle_fold_among_poor_hexes(void **state) {
         }
         hg_mesh_free(x);
     }
-    free(quads);
     hg_arena_free(a);
     hg_mesh_free(m);
     hg_mesh_free(tpl);

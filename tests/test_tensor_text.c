@@ -82,6 +82,7 @@ static void test_fingerprint_and_escaping(void **state) {
     assert_true(hg_fnv1a64("", 0) == 0xcbf29ce484222325ull);
     assert_true(hg_fnv1a64("a", 1) == 0xaf63dc4c8601ec8cull);
     assert_true(hg_fnv1a64("foobar", 6) == 0x85944171f73967e8ull);
+    assert_true(hg_fnv1a64_from(hg_fnv1a64("foo", 3), "bar", 3) == 0x85944171f73967e8ull); /* in pieces */
     char buf[128] = {0};
     FILE *f = fmemopen(buf, sizeof buf - 1, "w");
     assert_non_null(f);

@@ -34,6 +34,13 @@ bool valve_parse_min_quality(const char *s, double *q) {
 }
 
 int valve_untangle(hg_mesh *m, const hg_mesh *tpl, double min_quality, hg_untangle_stats *st, unsigned char *remaining) {
+    hg_untangle_opts o = hg_untangle_defaults();
+    o.min_quality = min_quality;
+    return valve_untangle_with(m, tpl, &o, st, remaining);
+}
+
+int valve_untangle_with(hg_mesh *m, const hg_mesh *tpl, const hg_untangle_opts *opts, hg_untangle_stats *st,
+                        unsigned char *remaining) {
     if (valve_check_topology(m, tpl, "mesh")) return -1;
     for (int64_t i = 0; i < 3 * m->n_nodes; i++)
         if (!isfinite(m->nodes[i]))
@@ -56,9 +63,8 @@ int valve_untangle(hg_mesh *m, const hg_mesh *tpl, double min_quality, hg_untang
         for (int64_t i = 0; s && i < s->n; i++)
             if (hg_mesh_face_nodes(m, s->elem[i], s->face[i], quads + 4 * n_quads) == 4) n_quads++;
     }
-    hg_untangle_opts o = hg_untangle_defaults();
-    o.min_quality = min_quality;
-    o.quality = scaled_jacobian;
+    hg_untangle_opts o = *opts;
+    if (!o.quality) o.quality = scaled_jacobian;
     int rc = hg_untangle_hex(tpl->nodes, m->nodes, m->n_nodes, m->elems, m->n_elems, quads, n_quads, &o, st, remaining);
     free(quads);
     return rc;

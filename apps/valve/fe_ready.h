@@ -21,6 +21,9 @@ int valve_check_topology(const hg_mesh *m, const hg_mesh *tpl, const char *name)
  * (bad input: non-finite coordinates, topology, min_quality outside (0, 1); hg_error). */
 int valve_untangle(hg_mesh *m, const hg_mesh *tpl, double min_quality, hg_untangle_stats *st,
                    unsigned char *remaining);
+/* The same with the untangler's options o (o->quality NULL: the scaled Jacobian). */
+int valve_untangle_with(hg_mesh *m, const hg_mesh *tpl, const hg_untangle_opts *o, hg_untangle_stats *st,
+                        unsigned char *remaining);
 
 /* One line: "NAME: worst scaled Jacobian raw R -> written W, inverted elements A -> B, node
  * shift mean M / max X mm (N nodes moved), T s". */

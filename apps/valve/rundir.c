@@ -22,9 +22,7 @@ int valve_manifest_hash(const char *dir, char out[32], char legacy[32]) {
     if (!txt) return -1;
     size_t n = strlen(txt);
     snprintf(out, 32, "fnv1a64:%016llx", (unsigned long long)hg_fnv1a64(txt, n));
-    uint64_t h = 1469598103934665603ull;
-    for (size_t i = 0; i < n; i++) h = (h ^ (unsigned char)txt[i]) * 1099511628211ull;
-    snprintf(legacy, 32, "fnv1a64:%016llx", (unsigned long long)h);
+    snprintf(legacy, 32, "fnv1a64:%016llx", (unsigned long long)hg_fnv1a64_from(1469598103934665603ull, txt, n));
     free(txt);
     return 0;
 }
