@@ -195,6 +195,74 @@ static void test_coarse_valve_closure(void **state) {
     hg_mesh_free(m);
 }
 
+/* The coarse open template: leaflets bulging towards the aorta, so the aortic pressure loads
+ * their convex side. The static step alone stalls at the snap-through (about 19 % of the load:
+ * increments cut back below the minimum); with the damped dynamic pre-step the same loads
+ * carry the leaflets through it, and the static step then converges at the full load from
+ * there, with the leaflets in tension and alike. */
+static void run_open(const char *d, bool prestep, hg_mesh *m, hg_fea_run_result *r, hg_fea_sta *sta) {
+    valve_fea_params fp;
+    valve_fea_defaults(&fp);
+    fp.prestep.on = prestep;
+    fp.step.min_inc = 2e-3;   /* the stall shows within seconds, not minutes */
+    valve_fea_model vm;
+    OK_INT(valve_fea_prepare(m, &fp, &vm));
+    char path[512];
+    snprintf(path, sizeof path, "%s/valve.inp", d);
+    OK_INT(hg_fea_write_deck(m, &vm.model, path));
+    (void)hg_fea_run_ccx(d, "valve", 300, r);
+    snprintf(path, sizeof path, "%s/valve.sta", d);
+    OK_INT(hg_fea_read_sta(path, sta));
+}
+
+static void test_open_valve_needs_damped_prestep(void **state) {
+    if (!hg_fea_find_ccx()) {
+        print_message("ccx (calculix-ccx) not installed: open valve closure skipped\n");
+        skip();
+    }
+    valve_template_params tp = coarse_params();
+    hg_mesh *m = OK_PTR(valve_template_build(&tp, 1.0));
+    char *d = make_dir();
+    hg_fea_run_result r;
+    hg_fea_sta sta;
+    run_open(d, false, m, &r, &sta);
+    assert_int_not_equal(r.exit_status, 0);
+    assert_int_equal(sta.last_step, 1);
+    assert_true(sta.step_time > 0.05 && sta.step_time < 0.5);   /* stalled part-way */
+
+    hg_mesh_free(m);
+    m = OK_PTR(valve_template_build(&tp, 1.0));
+    run_open(d, true, m, &r, &sta);
+    if (r.exit_status) fail_msg("ccx failed with the damped pre-step: %s", r.log_tail);
+    assert_int_equal(sta.last_step, 2);
+    assert_true(sta.n_increments > sta.n_increments_last);   /* the pre-step's increments */
+    assert_near(sta.step_time, 1.0, 1e-9);
+    assert_near(sta.total_time, 1.1, 1e-9);                  /* pre-step 0.1 s + static 1 */
+    int64_t ne = m->n_elems;
+    double *s1 = malloc((size_t)ne * sizeof *s1);
+    char path[512];
+    snprintf(path, sizeof path, "%s/valve.dat", d);
+    double t;
+    int64_t np;
+    OK_INT(hg_fea_read_dat_stress(path, m, s1, NULL, NULL, &t, &np));
+    assert_near(t, 1.1, 1e-9);   /* only the static step prints */
+    assert_int_equal(np, 8 * ne);
+    double lmean[3];
+    for (int k = 0; k < 3; k++) {
+        const hg_mesh_set *s = OK_PTR(hg_mesh_find_elset(m, valve_fea_components[1 + k]));
+        double sum = 0;
+        for (int64_t i = 0; i < s->n; i++) sum += s1[s->ids[i]];
+        lmean[k] = sum / (double)s->n;
+        assert_true(lmean[k] > 0.05 && lmean[k] < 2.0);   /* in tension, MPa */
+    }
+    assert_near(lmean[1], lmean[0], 0.02 * lmean[0]);
+    assert_near(lmean[2], lmean[0], 0.02 * lmean[0]);
+    free(s1);
+    assert_int_equal(test_rm_rf(d), 0);
+    free(d);
+    hg_mesh_free(m);
+}
+
 static void test_cmd_usage_and_deck(void **state) {
     assert_int_equal(run_cmd(2, (const char *[]){"fea", "--help"}), CLI_OK);
     assert_int_equal(run_cmd(1, (const char *[]){"fea"}), CLI_USAGE);
@@ -230,6 +298,26 @@ static void test_cmd_usage_and_deck(void **state) {
     assert_int_equal(found, 0);
     assert_int_equal(run_cmd(6, (const char *[]){"fea", "--coarse", "--out", "/tmp/x", "--friction", "-1"}), CLI_USAGE);
     assert_int_equal(run_cmd(6, (const char *[]){"fea", "--coarse", "--out", "/tmp/x", "--stick-slope", "0"}), CLI_USAGE);
+    /* --damped-prestep: densities, damping before the first step, the dynamic step with the
+       loads, then the static one */
+    assert_int_equal(run_cmd(6, (const char *[]){"fea", "--coarse", "--out", d, "--no-run", "--damped-prestep"}), CLI_OK);
+    assert_non_null(f = fopen(path, "r"));
+    int n_step = 0, n_density = 0, order = 0;
+    while (fgets(line, sizeof line, f)) {
+        if (!strncmp(line, "*DENSITY", 8)) n_density++;
+        if (!strncmp(line, "*DAMPING, ALPHA=20000, BETA=0", 29) && n_step == 0) order |= 1;
+        if (!strncmp(line, "*STEP", 5)) n_step++;
+        if (!strncmp(line, "*DYNAMIC, ALPHA=-0.3", 20) && n_step == 1) order |= 2;
+        if (!strncmp(line, "fea_wall_aortic, P, 0.016", 25)) order |= n_step == 1 ? 4 : 8;
+        if (!strncmp(line, "*STATIC", 7) && n_step == 2) order |= 16;
+    }
+    fclose(f);
+    assert_int_equal(n_step, 2);
+    assert_int_equal(n_density, 4);
+    assert_int_equal(order, 31);
+    assert_int_equal(run_cmd(5, (const char *[]){"fea", "--coarse", "--out", "/tmp/x", "--state"}), CLI_USAGE);
+    assert_int_equal(run_cmd(6, (const char *[]){"fea", "--coarse", "--out", "/tmp/x", "--state", "ajar"}), CLI_USAGE);
+    assert_int_equal(run_cmd(6, (const char *[]){"fea", "m.inp", "--out", "/tmp/x", "--state", "open"}), CLI_USAGE);
     /* no run: no results */
     snprintf(path, sizeof path, "%s/valve_closure.dat", d);
     assert_int_equal(access(path, F_OK), -1);
@@ -280,6 +368,7 @@ int main(void) {
         cmocka_unit_test(test_contact_rim_surfaces),
         cmocka_unit_test(test_missing_sets_refused),
         cmocka_unit_test(test_coarse_valve_closure),
+        cmocka_unit_test(test_open_valve_needs_damped_prestep),
         cmocka_unit_test(test_cmd_usage_and_deck),
         cmocka_unit_test(test_cmd_refuses_inverted_mesh),
         cmocka_unit_test(test_cmd_reports_failed_run),

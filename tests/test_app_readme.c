@@ -56,6 +56,7 @@ static const struct { const char *prefix, *extra; } smaller[] = {
     {"bin/valve eval ", " --points 500"},
     {"bin/valve demo ", " --cases 4 --steps 2 --base-filters 2"},
     {"bin/valve fea --template ", " --no-run"},
+    {"bin/valve fea --coarse --state open ", " --no-run"},   /* run by test_app_fea */
     {"bin/valve fea pred/", " --no-run"},
     {"bin/valve fea pred ", " --no-run"},   /* a folder of full-size predictions: minutes each */
 };

@@ -133,6 +133,26 @@ static void test_read_sta(void **state) {
     assert_int_equal(s.n_attempts_max, 2);
     assert_int_equal(s.n_iterations, 23);
     assert_near(s.step_time, 0.15625, 1e-12);
+    assert_int_equal(s.last_step, 1);
+    /* two steps (a damped pre-step, then the static one): the last step's count and times */
+    assert_non_null(f = fopen(path, "w"));
+    fputs("SUMMARY OF JOB INFORMATION\n  STEP      INC     ATT  ITRS     TOT TIME     STEP TIME      INC TIME\n"
+          "     1          1     1     3  0.200000E-01  0.200000E-01  0.200000E-01\n"
+          "     1          2     1     2  0.100000E+00  0.100000E+00  0.800000E-01\n"
+          "     2          1     1     2  0.600000E+00  0.500000E+00  0.500000E+00\n"
+          "     2          2     1U    2  0.110000E+01  0.100000E+01  0.500000E+00\n"
+          "     2          2     2     2  0.850000E+00  0.750000E+00  0.250000E+00\n"
+          "     0          1     1     2  0.900000E+00  0.800000E+00  0.500000E-01\n", f);  /* no step 0 */
+    fclose(f);
+    OK_INT(hg_fea_read_sta(path, &s));
+    remove(path);
+    assert_int_equal(s.n_increments, 4);
+    assert_int_equal(s.n_cutbacks, 1);
+    assert_int_equal(s.last_step, 2);
+    assert_int_equal(s.n_increments_last, 2);
+    assert_int_equal(s.n_iterations, 9);
+    assert_near(s.step_time, 0.75, 1e-12);
+    assert_near(s.total_time, 0.85, 1e-12);
     assert_int_equal(hg_fea_read_sta(FIX "missing.sta", &s), -1);
     assert_non_null(strstr(hg_error(), "missing.sta"));
 }
@@ -390,6 +410,24 @@ static void test_deck_refuses_bad_models(void **state) {
     md.step.min_inc = 0;
     assert_int_equal(hg_fea_write_deck(m, &md, path), -1);
     assert_non_null(strstr(hg_error(), "step"));
+    md.step = hg_fea_step_default();
+    /* a damped pre-step needs a density on every material, and a sane ramp */
+    md.prestep = (hg_fea_prestep){.on = true, .period = 0.1, .damping = 5000, .initial = 0.002, .max_inc = 0.01,
+                                  .max_increments = 100};
+    assert_int_equal(hg_fea_write_deck(m, &md, path), -1);
+    assert_non_null(strstr(hg_error(), "density"));
+    mats[0].density = mats[1].density = 1e-9;
+    md.prestep.initial = 0.2;   /* beyond the period */
+    assert_int_equal(hg_fea_write_deck(m, &md, path), -1);
+    assert_non_null(strstr(hg_error(), "pre-step"));
+    md.prestep.initial = 0.002;
+    md.prestep.damping = NAN;
+    assert_int_equal(hg_fea_write_deck(m, &md, path), -1);
+    assert_non_null(strstr(hg_error(), "pre-step"));
+    md.prestep.on = false;
+    mats[0].density = -1;
+    assert_int_equal(hg_fea_write_deck(m, &md, path), -1);
+    assert_non_null(strstr(hg_error(), "density"));
     /* nothing was left behind */
     assert_int_equal(access(path, F_OK), -1);
     hg_mesh_free(m);

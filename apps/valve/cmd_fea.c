@@ -48,6 +48,7 @@ static void help(FILE *f) {
             "  --out DIR          output directory (created if missing)\n"
             "  --template         analyse the closed template (default resolution) instead of MESH\n"
             "  --coarse           analyse a coarse closed template (~600 elements; runs in seconds)\n"
+            "  --state S          closed (default) or open: which template --template / --coarse build\n"
             "  --param NAME=VALUE template parameter for --template / --coarse (valve template --help)\n"
             "  --elem TYPE        C3D8I (default: accurate in bending), C3D8, C3D8R\n"
             "  --time-limit S     kill ccx after S seconds (default 1800)\n"
@@ -60,6 +61,11 @@ static void help(FILE *f) {
             "  --friction MU      leaflet-leaflet Coulomb friction (default 0.1; 0: frictionless)\n"
             "  --stick-slope K    tangential penalty slope while sticking, MPa/mm (default 5)\n"
             "  --contact-rim      contact surfaces include the leaflets' free edges and tips\n"
+            "  --damped-prestep   before the static step, a damped dynamic one that ramps the same\n"
+            "                     loads (0.1 s, mass-proportional damping 20000/s): it carries open\n"
+            "                     leaflets, loaded on their convex side, past the snap-through at which\n"
+            "                     the static step alone stalls; the stresses are still the static\n"
+            "                     step's equilibrium at the full load (docs/fea.md, \"Open valves\")\n"
             "  --help             this text\n\n"
             "ccx is $CCX or `ccx` on PATH (Debian/Ubuntu package calculix-ccx).\n");
 }
@@ -91,8 +97,14 @@ static void print_report(FILE *f, const char *src, const hg_mesh *m, const valve
         fprintf(f, "contact: penalty %g MPa/mm, frictionless\n", fp->contact_stiffness);
     fprintf(f, "quality: min scaled Jacobian %.4f, %lld elements below 0.2\n", chk->min_scaled_jacobian,
             (long long)chk->n_poor);
-    fprintf(f, "ccx: converged: %d increments (%d cut-backs, %d iterations), load fraction %.4f, %.1f s\n",
-            sta->n_increments, sta->n_cutbacks, sta->n_iterations, sta->step_time / period, run->seconds);
+    if (fp->prestep.on)
+        fprintf(f, "ccx: converged: %d increments (%d in the damped pre-step, %d static; %d cut-backs, %d "
+                   "iterations), load fraction %.4f, %.1f s\n",
+                sta->n_increments, sta->n_increments - sta->n_increments_last, sta->n_increments_last,
+                sta->n_cutbacks, sta->n_iterations, sta->step_time / period, run->seconds);
+    else
+        fprintf(f, "ccx: converged: %d increments (%d cut-backs, %d iterations), load fraction %.4f, %.1f s\n",
+                sta->n_increments, sta->n_cutbacks, sta->n_iterations, sta->step_time / period, run->seconds);
     fprintf(f, "max principal stress (kPa), per element the largest over its integration points:\n");
     fprintf(f, "%-10s %9s %10s %10s %10s\n", "component", "elements", "max", "p99", "mean");
     for (int i = 0; i < n_rows; i++)
@@ -170,19 +182,28 @@ int valve_fea_analyse(hg_mesh *m, const char *src, const char *out, const char *
     snprintf(file, sizeof file, "%s/%s.sta", out, job);
     bool have_sta = hg_fea_read_sta(file, &sta) == 0;
     double period = fp.step.period;
-    bool reached = have_sta && sta.step_time >= period * (1 - 1e-9);
+    /* with the pre-step the static step is step 2, at the full load throughout */
+    int static_step = fp.prestep.on ? 2 : 1;
+    bool in_static = have_sta && sta.last_step == static_step;
+    bool reached = in_static && sta.step_time >= period * (1 - 1e-9);
     o->ran = true;
     o->n_increments = sta.n_increments;
     o->n_cutbacks = sta.n_cutbacks;
-    o->load_fraction = have_sta ? sta.step_time / period : 0;
+    o->load_fraction = !have_sta || sta.last_step < 1 ? 0
+                       : in_static ? (fp.prestep.on ? 1.0 : sta.step_time / period)
+                                   : sta.step_time / fp.prestep.period;
     o->seconds = run.seconds;
     if (run_rc || !reached) {
         snprintf(o->message, sizeof o->message, "%s", run_msg);
         hg_fail("%s", run_msg);   /* for callers: the run's failure, not a later read's */
         fprintf(stderr, "valve %s: the analysis failed: %s\n", NAME, run_msg);
         if (have_sta)
-            fprintf(stderr, "valve %s: %d increments done (%d cut-backs), load fraction reached %.4f (%s)\n", NAME,
-                    sta.n_increments, sta.n_cutbacks, sta.step_time / period, file);
+            fprintf(stderr, "valve %s: %d increments done (%d cut-backs), load fraction reached %.4f%s (%s)\n", NAME,
+                    sta.n_increments, sta.n_cutbacks, o->load_fraction,
+                    !fp.prestep.on ? ""
+                    : in_static ? ", stalled in the static step after the damped pre-step"
+                                : ", in the damped pre-step",
+                    file);
         fprintf(stderr, "valve %s: exit status %d%s after %.1f s; last lines of %s/%s.log:\n%s\n", NAME,
                 run.exit_status, run.timed_out ? " (killed at the time limit)" : "", run.seconds, out, job,
                 run.log_tail);
@@ -208,9 +229,9 @@ int valve_fea_analyse(hg_mesh *m, const char *src, const char *out, const char *
         rc = cli_fail(NAME, "%s", hg_error());
         goto done;
     }
-    if (fabs(t_dat - sta.step_time) > 1e-6 * period)
+    if (fabs(t_dat - sta.total_time) > 1e-6 * period)
         fprintf(stderr, "valve %s: warning: stresses in %s are at time %g, the last increment at %g\n", NAME,
-                file, t_dat, sta.step_time);
+                file, t_dat, sta.total_time);
     for (int64_t e = 0; e < ne; e++) { s1[e] *= 1000.0; vm[e] *= 1000.0; }   /* MPa -> kPa */
     valve_fea_stress rows[5];
     for (int c = 0; c < 4; c++) {
@@ -286,7 +307,7 @@ static int batch_folder(const char *dir, const char *out, const char *job, const
 
 int cmd_fea(int argc, char **argv) {
     const char *path = NULL, *out = NULL, *job = "valve_closure";
-    bool use_template = false, coarse = false, no_run = false, resume = false;
+    bool use_template = false, coarse = false, no_run = false, resume = false, open_state = false, state_given = false;
     double time_limit = 1800;
     valve_fea_params fp;
     valve_fea_defaults(&fp);
@@ -304,6 +325,13 @@ int cmd_fea(int argc, char **argv) {
         else if (!strcmp(a, "--no-run")) no_run = true;
         else if (!strcmp(a, "--resume")) resume = true;
         else if (!strcmp(a, "--contact-rim")) fp.contact_rim = true;
+        else if (!strcmp(a, "--damped-prestep")) fp.prestep.on = true;
+        else if (!strcmp(a, "--state")) {
+            if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
+            if (strcmp(v, "open") && strcmp(v, "closed")) return cli_usage(NAME, "--state: '%s' is not open or closed", v);
+            open_state = !strcmp(v, "open");
+            state_given = true;
+        }
         else if (!strcmp(a, "--param")) {
             if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
             if (n_user >= 64) return cli_usage(NAME, "too many --param options");
@@ -357,6 +385,7 @@ int cmd_fea(int argc, char **argv) {
     if ((use_template || coarse) && path) return cli_usage(NAME, "MESH given together with --%s", coarse ? "coarse" : "template");
     if (!use_template && !coarse && !path) return cli_usage(NAME, "MESH missing (or --template / --coarse)");
     if (n_user && !use_template && !coarse) return cli_usage(NAME, "--param needs --template or --coarse");
+    if (state_given && !use_template && !coarse) return cli_usage(NAME, "--state needs --template or --coarse");
     if (coarse)
         for (size_t k = 0; k < sizeof COARSE_PARAMS / sizeof *COARSE_PARAMS; k++) valve_template_set(&tp, COARSE_PARAMS[k]);
     for (int k = 0; k < n_user; k++)
@@ -366,9 +395,9 @@ int cmd_fea(int argc, char **argv) {
     hg_mesh *m = NULL;
     if (use_template || coarse) {
         if (valve_template_check(&tp)) return cli_usage(NAME, "--param: %s", hg_error());
-        m = valve_template_build(&tp, 0.0);
+        m = valve_template_build(&tp, open_state ? 1.0 : 0.0);
         if (!m) return cli_fail(NAME, "template: %s", hg_error());
-        snprintf(src, sizeof src, "%s closed template%s", coarse ? "coarse" : "default",
+        snprintf(src, sizeof src, "%s %s template%s", coarse ? "coarse" : "default", open_state ? "open" : "closed",
                  n_user ? " with --param changes" : "");
     } else {
         m = hg_mesh_read(path);

@@ -26,6 +26,13 @@ void valve_fea_defaults(valve_fea_params *p) {
         .contact_stiffness = 50.0,
         .friction = 0.1, .stick_slope = 5.0,   /* why: docs/fea.md, "Convergence" */
         .tie_tolerance = 1.0,
+        .density = 1.1e-9,
+        /* damping 20000/s: overdamped well beyond the leaflets' lowest bending modes; 5000/s
+           carried the coarse open template through its snap-through but stalled on the
+           full-size one where 20000/s went on (docs/fea.md, "Open valves"). ccx caps the
+           increments near 0.004 s once contact is active: the ramp is some 30 increments. */
+        .prestep = {.on = false, .period = 0.1, .damping = 20000, .initial = 0.002, .max_inc = 0.004,
+                    .max_increments = 1000},
         .step = hg_fea_step_default(),
     };
 }
@@ -217,6 +224,7 @@ int valve_fea_prepare(hg_mesh *m, const valve_fea_params *p, valve_fea_model *ou
         a->name = material_name[c];
         a->elset = valve_fea_components[c];
         a->kind = HG_FEA_NEO_HOOKE;
+        a->density = p->density;
         if (c == 0) valve_fea_neo_hooke(p->wall_young, p->wall_poisson, &a->c10, &a->d1);
         else valve_fea_neo_hooke(p->leaflet_young, p->leaflet_poisson, &a->c10, &a->d1);
         out->print_elsets[c] = valve_fea_components[c];
@@ -250,6 +258,7 @@ int valve_fea_prepare(hg_mesh *m, const valve_fea_params *p, valve_fea_model *ou
         .contact_stiffness = p->contact_stiffness,
         .friction = p->friction, .stick_slope = p->stick_slope,
         .n_ties = 3, .ties = out->ties,
+        .prestep = p->prestep,
         .step = p->step,
         .n_print_elsets = 4, .print_elsets = out->print_elsets,
         .print_displacements = true,

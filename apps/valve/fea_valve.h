@@ -32,6 +32,8 @@ typedef struct valve_fea_params {
     double tie_tolerance;         /* mm */
     bool contact_rim;             /* contact surfaces: ventricular faces + free edge and tips
                                      ("fea_leaflet<k>_contact") instead of ventricular only */
+    double density;               /* t/mm^3 of wall and leaflets: 1.1e-9 (soft tissue) */
+    hg_fea_prestep prestep;       /* damped dynamic pre-step (docs/fea.md, "Open valves") */
     hg_fea_step step;
 } valve_fea_params;
 

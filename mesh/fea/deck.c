@@ -64,6 +64,10 @@ static int check_model(const hg_mesh *m, const hg_fea_model *md) {
         } else {
             return hg_fail("FEA deck: material %s: unknown kind %d", a->name, (int)a->kind);
         }
+        if (!(a->density >= 0) || !isfinite(a->density))
+            return hg_fail("FEA deck: material %s: density %g must be >= 0", a->name, a->density);
+        if (md->prestep.on && !(a->density > 0))
+            return hg_fail("FEA deck: material %s: a damped pre-step needs a density > 0", a->name);
     }
     for (int i = 0; i < md->n_fixes; i++) {
         const hg_fea_fix *b = &md->fixes[i];
@@ -107,7 +111,20 @@ static int check_model(const hg_mesh *m, const hg_fea_model *md) {
         !(s->max_inc >= s->min_inc) || s->initial > s->period || s->min_inc > s->initial)
         return hg_fail("FEA deck: bad step (increments %d, initial %g, period %g, min %g, max %g)",
                        s->max_increments, s->initial, s->period, s->min_inc, s->max_inc);
+    const hg_fea_prestep *d = &md->prestep;
+    if (d->on && (!(d->period > 0) || !isfinite(d->period) || !(d->damping >= 0) || !isfinite(d->damping) ||
+                  !(d->initial > 0) || d->initial > d->period || !(d->max_inc >= d->initial) ||
+                  d->max_inc > d->period || d->max_increments < 1))
+        return hg_fail("FEA deck: bad damped pre-step (period %g, damping %g, initial %g, max %g, increments %d)",
+                       d->period, d->damping, d->initial, d->max_inc, d->max_increments);
     return 0;
+}
+
+static void write_loads(FILE *f, const hg_fea_model *md) {
+    if (!md->n_pressures) return;
+    fprintf(f, "*DSLOAD\n");
+    for (int i = 0; i < md->n_pressures; i++)
+        fprintf(f, "%s, P, %.9g\n", md->pressures[i].surface, md->pressures[i].value);
 }
 
 /* Everything after the mesh: node surfaces, materials, sections, constraints, the step. */
@@ -127,6 +144,7 @@ static void write_model(FILE *f, const hg_mesh *m, const hg_fea_model *md) {
                        "*HYPERELASTIC, NEO HOOKE\n%.9g, %.9g\n", 2 * a->c10, 2 / a->d1, a->c10, a->d1);
         else
             fprintf(f, "*ELASTIC\n%.9g, %.9g\n", a->young, a->poisson);
+        if (a->density > 0) fprintf(f, "*DENSITY\n%.9g\n", a->density);
         fprintf(f, "*SOLID SECTION, ELSET=%s, MATERIAL=%s\n", a->elset, a->name);
     }
     if (md->n_fixes) {
@@ -154,13 +172,21 @@ static void write_model(FILE *f, const hg_mesh *m, const hg_fea_model *md) {
                     md->contacts[i].slave, md->contacts[i].master);
     }
     const hg_fea_step *s = &md->step;
-    fprintf(f, "** ---- step ----\n*STEP%s, INC=%d\n*STATIC\n%.9g, %.9g, %.9g, %.9g\n",
-            s->nlgeom ? ", NLGEOM" : "", s->max_increments, s->initial, s->period, s->min_inc, s->max_inc);
-    if (md->n_pressures) {
-        fprintf(f, "*DSLOAD\n");
-        for (int i = 0; i < md->n_pressures; i++)
-            fprintf(f, "%s, P, %.9g\n", md->pressures[i].surface, md->pressures[i].value);
+    const hg_fea_prestep *d = &md->prestep;
+    if (d->on) {
+        /* ccx takes *DAMPING only before the first step; a static step ignores it */
+        fprintf(f, "** ---- damped dynamic pre-step: the loads ramped, overdamped, past limit points ----\n"
+                   "*DAMPING, ALPHA=%.9g, BETA=0\n"
+                   "*STEP%s, INC=%d, AMPLITUDE=RAMP\n*DYNAMIC, ALPHA=-0.3\n%.9g, %.9g, %.9g, %.9g\n",
+                d->damping, s->nlgeom ? ", NLGEOM" : "", d->max_increments, d->initial, d->period,
+                d->period * 1e-6, d->max_inc);
+        write_loads(f, md);
+        fprintf(f, "*END STEP\n");
     }
+    fprintf(f, "** ---- step%s ----\n*STEP%s, INC=%d\n*STATIC\n%.9g, %.9g, %.9g, %.9g\n",
+            d->on ? ": static equilibrium at the full load, from the pre-step's end" : "",
+            s->nlgeom ? ", NLGEOM" : "", s->max_increments, s->initial, s->period, s->min_inc, s->max_inc);
+    write_loads(f, md);
     char freq[32] = "";
     if (md->print_frequency > 1) snprintf(freq, sizeof freq, ", FREQUENCY=%d", md->print_frequency);
     int n_print = md->n_print_elsets ? md->n_print_elsets : md->n_materials;

@@ -8,9 +8,9 @@
  *
  * Deck layout (hg_fea_write_deck): the mesh as hg_mesh_write_inp writes it (nodes, elements, every
  * set and surface, at most 16 entries per data line), then node surfaces for ties,
- * materials + *SOLID SECTION per element set, *BOUNDARY, *TIE, contact, and one *STEP
- * (*STATIC, optionally NLGEOM) with *DSLOAD pressures and *EL PRINT (stress S per element
- * set, to JOB.dat) / *NODE PRINT (U, to JOB.dat) / optional *NODE FILE, *EL FILE (JOB.frd).
+ * materials + *SOLID SECTION per element set, *BOUNDARY, *TIE, contact, an optional damped
+ * *DYNAMIC pre-step (hg_fea_prestep), and the *STEP (*STATIC, optionally NLGEOM) with *DSLOAD
+ * pressures and *EL PRINT (stress S per element set, to JOB.dat) / *NODE PRINT (U, to JOB.dat) / optional *NODE FILE, *EL FILE (JOB.frd).
  * Face ids of pressure surfaces are Abaqus' (C3D8: 1 = 1-2-3-4, 2 = 5-8-7-6, 3 = 1-5-6-2,
  * 4 = 2-6-7-3, 5 = 3-7-8-4, 6 = 4-8-5-1); a positive pressure pushes against the face's
  * outward normal, i.e. into the element. */
@@ -30,6 +30,7 @@ typedef struct hg_fea_material {
     double c10, d1;           /* neo-Hooke W = C10 (I1bar - 3) + (J - 1)^2 / D1:
                                  shear modulus mu = 2 C10, bulk modulus K = 2 / D1; D1 > 0 */
     double young, poisson;    /* linear elastic */
+    double density;           /* mass per volume (*DENSITY; 0: none); a damped pre-step needs it */
 } hg_fea_material;
 
 typedef struct hg_fea_fix {   /* zero displacement of dofs first..last (1..3) of a node set */
@@ -59,6 +60,23 @@ typedef struct hg_fea_step {
     double initial, period, min_inc, max_inc;  /* *STATIC data line */
 } hg_fea_step;
 
+/* A damped dynamic pre-step before the static step: *DYNAMIC (implicit, Hilber-Hughes-Taylor
+ * alpha -0.3) with the static step's loads ramped from zero over `period`, and Rayleigh damping
+ * proportional to the mass, C = damping * M. With damping well above twice the structure's
+ * lowest angular frequencies the motion is overdamped and follows the quasi-static path, and
+ * the mass and damping terms keep the Newton matrix positive definite where the static one is
+ * singular: it passes the limit points (a thin shell loaded on its convex side snapping
+ * through) at which load-controlled static increments stall. The static step then finds the
+ * equilibrium at the full load from where the pre-step ended; the results printed are the
+ * static step's, so they are a static equilibrium all the same. */
+typedef struct hg_fea_prestep {
+    bool on;
+    double period;            /* ramp time (the time unit of density and damping) */
+    double damping;           /* 1/time: Rayleigh mass-proportional coefficient (*DAMPING ALPHA) */
+    double initial, max_inc;  /* first and largest increment */
+    int max_increments;
+} hg_fea_prestep;
+
 typedef struct hg_fea_model {
     const char *heading;          /* NULL: "hexgrad FEA" */
     const char *elem_name;        /* Abaqus type of the hexes: C3D8I (NULL), C3D8, C3D8R */
@@ -75,6 +93,7 @@ typedef struct hg_fea_model {
     double stick_slope;           /* tangential penalty slope while sticking (> 0 with friction) */
     int n_ties;
     const hg_fea_tie *ties;
+    hg_fea_prestep prestep;       /* .on: the damped dynamic step before `step` (materials need density) */
     hg_fea_step step;
     /* element sets whose stresses go to JOB.dat (*EL PRINT, S); NULL: every material's set */
     int n_print_elsets;
@@ -137,14 +156,18 @@ typedef struct hg_fea_run_result {
 int hg_fea_run_ccx(const char *dir, const char *job, double time_limit, hg_fea_run_result *res);
 
 /* ---- reading results ------------------------------------------------------------------ */
-/* The increments in JOB.sta: count, and the step time of the last one over `period` (the
- * fraction of the load reached). 0, or -1 (unreadable; an empty table gives 0 increments). */
+/* The increments in JOB.sta (every step): counts, and the step and times of the last one (its
+ * step time over the step's period: the fraction of that step done). 0, or -1 (unreadable; an
+ * empty table gives 0 increments, last_step 0). */
 typedef struct hg_fea_sta {
     int n_increments;         /* converged increments listed */
     int n_attempts_max;       /* largest attempt number of an increment (cutbacks + 1) */
     int n_iterations;         /* total equilibrium iterations of the converged increments */
     int n_cutbacks;           /* attempts that did not converge (ATT column "1U", "2U", ...) */
+    int last_step;            /* step (1-based) of the last converged increment; 0: none */
+    int n_increments_last;    /* converged increments of that step */
     double step_time;         /* step time of the last increment */
+    double total_time;        /* total time of the last increment (the time .dat blocks carry) */
 } hg_fea_sta;
 int hg_fea_read_sta(const char *path, hg_fea_sta *out);
 

@@ -23,11 +23,16 @@ int hg_fea_read_sta(const char *path, hg_fea_sta *out) {
         char u[2];
         if (sscanf(line, " %ld %ld %ld%1[U] %ld %lf %lf %lf", &step, &inc, &att, u, &itrs, &tot, &st, &dt) == 8) {
             out->n_cutbacks++;
-        } else if (sscanf(line, " %ld %ld %ld %ld %lf %lf %lf", &step, &inc, &att, &itrs, &tot, &st, &dt) == 7) {
+        } else if (sscanf(line, " %ld %ld %ld %ld %lf %lf %lf", &step, &inc, &att, &itrs, &tot, &st, &dt) == 7 &&
+                   step >= 1 && step <= 1000000 && att >= 1 && att <= 1000000 && itrs >= 0 && itrs <= 1000000) {
             out->n_increments++;
             if (att > out->n_attempts_max) out->n_attempts_max = (int)att;
             out->n_iterations += (int)itrs;
+            if (step != out->last_step) out->n_increments_last = 0;
+            out->last_step = (int)step;
+            out->n_increments_last++;
             out->step_time = st;
+            out->total_time = tot;
         }
     }
     fclose(f);
