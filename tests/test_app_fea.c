@@ -305,7 +305,9 @@ static void test_cmd_usage_and_deck(void **state) {
     int n_step = 0, n_density = 0, order = 0;
     while (fgets(line, sizeof line, f)) {
         if (!strncmp(line, "*DENSITY", 8)) n_density++;
-        if (!strncmp(line, "*DAMPING, ALPHA=20000, BETA=0", 29) && n_step == 0) order |= 1;
+        if (!strncmp(line, "*DAMPING, ALPHA=", 16) && n_step == 0) order |= 1;
+        if (!strncmp(line, "*AMPLITUDE, NAME=FEA_PRESTEP", 28) && n_step == 0) order |= 32;
+        if (!strncmp(line, "*DSLOAD, AMPLITUDE=FEA_PRESTEP", 30) && n_step == 1) order |= 64;
         if (!strncmp(line, "*STEP", 5)) n_step++;
         if (!strncmp(line, "*DYNAMIC, ALPHA=-0.3", 20) && n_step == 1) order |= 2;
         if (!strncmp(line, "fea_wall_aortic, P, 0.016", 25)) order |= n_step == 1 ? 4 : 8;
@@ -314,8 +316,23 @@ static void test_cmd_usage_and_deck(void **state) {
     fclose(f);
     assert_int_equal(n_step, 2);
     assert_int_equal(n_density, 4);
-    assert_int_equal(order, 31);
+    assert_int_equal(order, 127);
     assert_int_equal(run_cmd(5, (const char *[]){"fea", "--coarse", "--out", "/tmp/x", "--state"}), CLI_USAGE);
+    assert_int_equal(run_cmd(6, (const char *[]){"fea", "--coarse", "--out", "/tmp/x", "--prestep-damping", "0"}), CLI_USAGE);
+    assert_int_equal(run_cmd(6, (const char *[]){"fea", "--coarse", "--out", "/tmp/x", "--prestep-hold", "-1"}), CLI_USAGE);
+    assert_int_equal(run_cmd(6, (const char *[]){"fea", "--coarse", "--out", "/tmp/x", "--prestep-hold", "nan"}), CLI_USAGE);
+    /* a hold: the amplitude's third point, and the dynamic step's period covers it */
+    assert_int_equal(run_cmd(9, (const char *[]){"fea", "--coarse", "--out", d, "--no-run", "--prestep-hold", "0.3",
+                                                 "--prestep-damping", "1e5"}), CLI_OK);
+    assert_non_null(f = fopen(path, "r"));
+    order = 0;
+    while (fgets(line, sizeof line, f)) {
+        if (!strcmp(line, "0., 0., 0.1, 1., 0.4, 1.\n")) order |= 1;
+        if (!strcmp(line, "*DAMPING, ALPHA=100000, BETA=0\n")) order |= 2;
+        if (!strncmp(line, "0.002, 0.4, ", 12)) order |= 4;
+    }
+    fclose(f);
+    assert_int_equal(order, 7);
     assert_int_equal(run_cmd(6, (const char *[]){"fea", "--coarse", "--out", "/tmp/x", "--state", "ajar"}), CLI_USAGE);
     assert_int_equal(run_cmd(6, (const char *[]){"fea", "m.inp", "--out", "/tmp/x", "--state", "open"}), CLI_USAGE);
     /* no run: no results */

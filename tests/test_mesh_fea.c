@@ -421,6 +421,10 @@ static void test_deck_refuses_bad_models(void **state) {
     assert_int_equal(hg_fea_write_deck(m, &md, path), -1);
     assert_non_null(strstr(hg_error(), "pre-step"));
     md.prestep.initial = 0.002;
+    md.prestep.hold = -0.1;
+    assert_int_equal(hg_fea_write_deck(m, &md, path), -1);
+    assert_non_null(strstr(hg_error(), "pre-step"));
+    md.prestep.hold = 0;
     md.prestep.damping = NAN;
     assert_int_equal(hg_fea_write_deck(m, &md, path), -1);
     assert_non_null(strstr(hg_error(), "pre-step"));

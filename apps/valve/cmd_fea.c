@@ -66,6 +66,9 @@ static void help(FILE *f) {
             "                     leaflets, loaded on their convex side, past the snap-through at which\n"
             "                     the static step alone stalls; the stresses are still the static\n"
             "                     step's equilibrium at the full load (docs/fea.md, \"Open valves\")\n"
+            "  --prestep-damping D  its damping, 1/s (default 20000; implies --damped-prestep)\n"
+            "  --prestep-hold S   then hold the full load S seconds so that the damped motion settles\n"
+            "                     before the static step (default 0; implies --damped-prestep)\n"
             "  --help             this text\n\n"
             "ccx is $CCX or `ccx` on PATH (Debian/Ubuntu package calculix-ccx).\n");
 }
@@ -191,7 +194,7 @@ int valve_fea_analyse(hg_mesh *m, const char *src, const char *out, const char *
     o->n_cutbacks = sta.n_cutbacks;
     o->load_fraction = !have_sta || sta.last_step < 1 ? 0
                        : in_static ? (fp.prestep.on ? 1.0 : sta.step_time / period)
-                                   : sta.step_time / fp.prestep.period;
+                                   : fmin(1.0, sta.step_time / fp.prestep.period);
     o->seconds = run.seconds;
     if (run_rc || !reached) {
         snprintf(o->message, sizeof o->message, "%s", run_msg);
@@ -326,6 +329,17 @@ int cmd_fea(int argc, char **argv) {
         else if (!strcmp(a, "--resume")) resume = true;
         else if (!strcmp(a, "--contact-rim")) fp.contact_rim = true;
         else if (!strcmp(a, "--damped-prestep")) fp.prestep.on = true;
+        else if (!strcmp(a, "--prestep-damping")) {
+            if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
+            if (!cli_parse_double(v, &fp.prestep.damping) || !(fp.prestep.damping > 0))
+                return cli_usage(NAME, "--prestep-damping: '%s' is not a positive number (1/s)", v);
+            fp.prestep.on = true;
+        } else if (!strcmp(a, "--prestep-hold")) {
+            if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
+            if (!cli_parse_double(v, &fp.prestep.hold) || !(fp.prestep.hold >= 0) || fp.prestep.hold > 100)
+                return cli_usage(NAME, "--prestep-hold: '%s' is not a number of seconds from 0 to 100", v);
+            fp.prestep.on = true;
+        }
         else if (!strcmp(a, "--state")) {
             if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
             if (strcmp(v, "open") && strcmp(v, "closed")) return cli_usage(NAME, "--state: '%s' is not open or closed", v);

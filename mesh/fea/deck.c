@@ -112,17 +112,18 @@ static int check_model(const hg_mesh *m, const hg_fea_model *md) {
         return hg_fail("FEA deck: bad step (increments %d, initial %g, period %g, min %g, max %g)",
                        s->max_increments, s->initial, s->period, s->min_inc, s->max_inc);
     const hg_fea_prestep *d = &md->prestep;
-    if (d->on && (!(d->period > 0) || !isfinite(d->period) || !(d->damping >= 0) || !isfinite(d->damping) ||
-                  !(d->initial > 0) || d->initial > d->period || !(d->max_inc >= d->initial) ||
-                  d->max_inc > d->period || d->max_increments < 1))
-        return hg_fail("FEA deck: bad damped pre-step (period %g, damping %g, initial %g, max %g, increments %d)",
-                       d->period, d->damping, d->initial, d->max_inc, d->max_increments);
+    if (d->on && (!(d->period > 0) || !isfinite(d->period) || !(d->hold >= 0) || !isfinite(d->hold) ||
+                  !(d->damping >= 0) || !isfinite(d->damping) || !(d->initial > 0) || d->initial > d->period ||
+                  !(d->max_inc >= d->initial) || d->max_inc > d->period + d->hold || d->max_increments < 1))
+        return hg_fail("FEA deck: bad damped pre-step (period %g, hold %g, damping %g, initial %g, max %g, "
+                       "increments %d)", d->period, d->hold, d->damping, d->initial, d->max_inc, d->max_increments);
     return 0;
 }
 
-static void write_loads(FILE *f, const hg_fea_model *md) {
+static void write_loads(FILE *f, const hg_fea_model *md, const char *amplitude) {
     if (!md->n_pressures) return;
-    fprintf(f, "*DSLOAD\n");
+    if (amplitude) fprintf(f, "*DSLOAD, AMPLITUDE=%s\n", amplitude);
+    else fprintf(f, "*DSLOAD\n");
     for (int i = 0; i < md->n_pressures; i++)
         fprintf(f, "%s, P, %.9g\n", md->pressures[i].surface, md->pressures[i].value);
 }
@@ -174,19 +175,23 @@ static void write_model(FILE *f, const hg_mesh *m, const hg_fea_model *md) {
     const hg_fea_step *s = &md->step;
     const hg_fea_prestep *d = &md->prestep;
     if (d->on) {
-        /* ccx takes *DAMPING only before the first step; a static step ignores it */
-        fprintf(f, "** ---- damped dynamic pre-step: the loads ramped, overdamped, past limit points ----\n"
-                   "*DAMPING, ALPHA=%.9g, BETA=0\n"
-                   "*STEP%s, INC=%d, AMPLITUDE=RAMP\n*DYNAMIC, ALPHA=-0.3\n%.9g, %.9g, %.9g, %.9g\n",
-                d->damping, s->nlgeom ? ", NLGEOM" : "", d->max_increments, d->initial, d->period,
-                d->period * 1e-6, d->max_inc);
-        write_loads(f, md);
+        /* ccx takes *AMPLITUDE and *DAMPING only before the first step; a static step ignores
+           the damping. The amplitude's time is the step time: ramp, then hold. */
+        double total = d->period + d->hold;
+        fprintf(f, "** ---- damped dynamic pre-step: the loads ramped and held, overdamped, past limit points ----\n"
+                   "*AMPLITUDE, NAME=FEA_PRESTEP\n0., 0., %.9g, 1.",
+                d->period);
+        if (d->hold > 0) fprintf(f, ", %.9g, 1.", total);
+        fprintf(f, "\n*DAMPING, ALPHA=%.9g, BETA=0\n*STEP%s, INC=%d\n*DYNAMIC, ALPHA=-0.3\n%.9g, %.9g, %.9g, %.9g\n",
+                d->damping, s->nlgeom ? ", NLGEOM" : "", d->max_increments, d->initial, total, total * 1e-6,
+                d->max_inc);
+        write_loads(f, md, "FEA_PRESTEP");
         fprintf(f, "*END STEP\n");
     }
     fprintf(f, "** ---- step%s ----\n*STEP%s, INC=%d\n*STATIC\n%.9g, %.9g, %.9g, %.9g\n",
             d->on ? ": static equilibrium at the full load, from the pre-step's end" : "",
             s->nlgeom ? ", NLGEOM" : "", s->max_increments, s->initial, s->period, s->min_inc, s->max_inc);
-    write_loads(f, md);
+    write_loads(f, md, NULL);
     char freq[32] = "";
     if (md->print_frequency > 1) snprintf(freq, sizeof freq, ", FREQUENCY=%d", md->print_frequency);
     int n_print = md->n_print_elsets ? md->n_print_elsets : md->n_materials;

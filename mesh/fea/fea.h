@@ -61,17 +61,20 @@ typedef struct hg_fea_step {
 } hg_fea_step;
 
 /* A damped dynamic pre-step before the static step: *DYNAMIC (implicit, Hilber-Hughes-Taylor
- * alpha -0.3) with the static step's loads ramped from zero over `period`, and Rayleigh damping
- * proportional to the mass, C = damping * M. With damping well above twice the structure's
+ * alpha -0.3) with the static step's loads ramped from zero over `period` and then held for
+ * `hold` (an *AMPLITUDE), and Rayleigh damping proportional to the mass, C = damping * M. With damping well above twice the structure's
  * lowest angular frequencies the motion is overdamped and follows the quasi-static path, and
  * the mass and damping terms keep the Newton matrix positive definite where the static one is
  * singular: it passes the limit points (a thin shell loaded on its convex side snapping
  * through) at which load-controlled static increments stall. The static step then finds the
- * equilibrium at the full load from where the pre-step ended; the results printed are the
+ * equilibrium at the full load from where the pre-step ended (it must end near it: Newton's
+ * basin at the full load is narrow); the results printed are the
  * static step's, so they are a static equilibrium all the same. */
 typedef struct hg_fea_prestep {
     bool on;
     double period;            /* ramp time (the time unit of density and damping) */
+    double hold;              /* then at the full load for this long (>= 0): the damped motion
+                                 settles near the equilibrium the static step starts from */
     double damping;           /* 1/time: Rayleigh mass-proportional coefficient (*DAMPING ALPHA) */
     double initial, max_inc;  /* first and largest increment */
     int max_increments;
