@@ -10,7 +10,8 @@
  * set and surface, at most 16 entries per data line), then node surfaces for ties,
  * materials + *SOLID SECTION per element set, *BOUNDARY, *TIE, contact, an optional damped
  * *DYNAMIC pre-step (hg_fea_prestep), and the *STEP (*STATIC, optionally NLGEOM) with *DSLOAD
- * pressures and *EL PRINT (stress S per element set, to JOB.dat) / *NODE PRINT (U, to JOB.dat) / optional *NODE FILE, *EL FILE (JOB.frd).
+ * pressures and *EL PRINT (stress S per element set, to JOB.dat) / *NODE PRINT (U, to
+ * JOB.dat) / optional *NODE FILE, *EL FILE (JOB.frd).
  * Face ids of pressure surfaces are Abaqus' (C3D8: 1 = 1-2-3-4, 2 = 5-8-7-6, 3 = 1-5-6-2,
  * 4 = 2-6-7-3, 5 = 3-7-8-4, 6 = 4-8-5-1); a positive pressure pushes against the face's
  * outward normal, i.e. into the element. */
@@ -62,14 +63,14 @@ typedef struct hg_fea_step {
 
 /* A damped dynamic pre-step before the static step: *DYNAMIC (implicit, Hilber-Hughes-Taylor
  * alpha -0.3) with the static step's loads ramped from zero over `period` and then held for
- * `hold` (an *AMPLITUDE), and Rayleigh damping proportional to the mass, C = damping * M. With damping well above twice the structure's
- * lowest angular frequencies the motion is overdamped and follows the quasi-static path, and
- * the mass and damping terms keep the Newton matrix positive definite where the static one is
- * singular: it passes the limit points (a thin shell loaded on its convex side snapping
- * through) at which load-controlled static increments stall. The static step then finds the
- * equilibrium at the full load from where the pre-step ended (it must end near it: Newton's
- * basin at the full load is narrow); the results printed are the
- * static step's, so they are a static equilibrium all the same. */
+ * `hold` (an *AMPLITUDE), and Rayleigh damping proportional to the mass, C = damping * M.
+ * With damping well above twice the structure's lowest angular frequencies the motion is
+ * overdamped and follows the quasi-static path, and the mass and damping terms keep the
+ * Newton matrix positive definite where the static one is singular: it passes the limit
+ * points (a thin shell loaded on its convex side snapping through) at which load-controlled
+ * static increments stall. The static step then finds the equilibrium at the full load from
+ * where the pre-step ended (it must end near it: Newton's basin at the full load is narrow);
+ * the results printed are the static step's, a static equilibrium all the same. */
 typedef struct hg_fea_prestep {
     bool on;
     double period;            /* ramp time (the time unit of density and damping) */
