@@ -14,9 +14,12 @@
  *
  * Kernels, by case (run_gather / run_weight_grad / run_input_grad):
  *   depthwise (cin = cout = groups, e.g. the B-spline field)   direct loops (conv_kernels.h)
- *   3x3x3 stride 1, >= 8 channels in and out per group,        Winograd F(2,3) (conv_winograd.h;
- *   when switched on (HG_CONV_WINOGRAD=1; off by default)       the input gradient of a stride-1
- *                                                               conv is such a correlation too)
+ *   float32 3x3x3 stride 1 padding 1, one group, output even    fused Winograd F(2,3)
+ *   and a multiple of 16 wide, cout a multiple of 8, AVX-512F   (conv_avx512.c; the input
+ *   (the weight gradient: cin 16-128, cout a multiple of 16)    gradient of a stride-1 conv is
+ *                                                               such a correlation too)
+ *   3x3x3 stride 1, >= 8 channels in and out per group,        slab Winograd F(2,3)
+ *   when forced (HG_CONV_WINOGRAD=1)                            (conv_winograd.h)
  *   float32, kernel > 1x1x1, CPU with AVX-512F                  direct kernels (conv_avx512.c)
  *   otherwise (float64, 1x1x1, no AVX-512)                      im2col tiles + OpenBLAS GEMM
  *                                                               (1x1x1 stride 1: GEMM on x)
@@ -97,30 +100,42 @@ static inline bool conv_is_depthwise(const hg_conv_geom *g) {
 }
 
 /* Winograd F(2,3) (conv_winograd.h) for the stride-1 3x3x3 correlations with >= 8 channels
- * in and out per group. Off unless HG_CONV_WINOGRAD=1 or hg_conv_use_winograd(true): on this
- * machine (AVX-512 direct kernels at 130-160 GFLOP/s on one thread) it measured 0.2x-1.0x of
- * their speed on the U-Net's layers (fwd + bwd, one thread's CPU time, 2026-12-16: 16 -> 16
- * channels at 64^3 0.45x, 32 -> 32 at 64^3 0.8x, 64 -> 64 at 32^3 1.0x, 128 -> 128 at 16^3
- * 0.9x, 256 -> 256 at 8^3 0.4x, at 4^3 0.2x): its
- * products run at the direct kernels' rate on 1/3.4 of the multiplies, but its transforms
- * (memory-bound, O(64) per tile and channel, the weight's once per call) cost more than the
- * multiplies saved. With the transforms' passes vectorised (2026-12-16, later) 32 -> 32 at
- * 64^3 went to 1.0x forward, 0.9x backward (one thread, interleaved): still no gain, so still
- * off; its input transform (writing V, 8x the input) is now the largest part.
+ * in and out per group: 8 multiplies per output instead of 27, the transforms' additions on
+ * top. Two routes:
+ * - fused (float32, AVX-512; hg_conv_avx512_wino_fused and _wgrad): blocks of tiles through
+ *   the input transform, the products and the output transform while they stay in cache. The
+ *   default for the layers it takes (padding 1, even output extents, Wo a multiple of 16: the
+ *   U-Net's 64^3, 32^3 and 16^3 layers), forward, input and weight gradients: 1.3-2.1x the
+ *   direct kernels on one thread (README, "Speed").
+ * - slab (any dtype; wino_gather, wino_weight_grad): thousands of tiles per stage, V and M
+ *   through memory. On 2026-12-16 it measured 0.2x-1.0x of the direct kernels' speed on the
+ *   U-Net's layers (one thread): the transforms' memory traffic (V is 8x the input) cost more
+ *   than the multiplies saved. So it runs only when forced (hg_conv_use_winograd(true),
+ *   HG_CONV_WINOGRAD=1), for the layers the fused route does not take.
+ * HG_CONV_WINOGRAD=0 or hg_conv_use_winograd(false): direct kernels only.
  * Exact to float32 rounding (tests/test_nn_conv.c). */
+enum { WINO_OFF, WINO_FORCED, WINO_AUTO };
 static int winograd_state = -1; /* -1: not decided yet */
 static int64_t n_winograd;
-void hg_conv_use_winograd(bool on) { winograd_state = on; }
+void hg_conv_use_winograd(bool on) { winograd_state = on ? WINO_FORCED : WINO_OFF; }
+void hg_conv_winograd_auto(void) { winograd_state = WINO_AUTO; }
 int64_t hg_conv_winograd_calls(void) { return n_winograd; }
 static void conv_winograd_count(void) { n_winograd++; }
-static bool conv_winograd_applies(const hg_conv_geom *g) {
+static int winograd_mode(void) {
     if (winograd_state < 0) {
         const char *e = getenv("HG_CONV_WINOGRAD");
-        winograd_state = e && strcmp(e, "1") == 0;
+        winograd_state = !e || !*e ? WINO_AUTO : strcmp(e, "1") == 0 ? WINO_FORCED : strcmp(e, "0") == 0 ? WINO_OFF : WINO_AUTO;
     }
-    return winograd_state && g->kd == 3 && g->kh == 3 && g->kw == 3 && g->sd == 1 && g->sh == 1 &&
-           g->sw == 1 && g->cin / g->groups >= 8 && g->cout / g->groups >= 8 && g->Do >= 2 &&
+    return winograd_state;
+}
+/* the slab route, forced only */
+static bool conv_winograd_applies(const hg_conv_geom *g) {
+    return winograd_mode() == WINO_FORCED && g->kd == 3 && g->kh == 3 && g->kw == 3 && g->sd == 1 &&
+           g->sh == 1 && g->sw == 1 && g->cin / g->groups >= 8 && g->cout / g->groups >= 8 && g->Do >= 2 &&
            g->Ho >= 2 && g->Wo >= 2;
+}
+static bool conv_winograd_fused(const hg_conv_geom *g, hg_dtype dt) {
+    return dt == HG_F32 && winograd_mode() != WINO_OFF && hg_conv_avx512_wino_fused_usable(g);
 }
 
 #define real float
@@ -156,6 +171,7 @@ static int run_gather(const hg_conv_geom *g, hg_dtype dt, const void *x, const v
         else dw_gather_f64(g, x, w, y, beta);
         return 0;
     }
+    if (conv_winograd_fused(g, dt)) return wino_fused_f32(g, x, w, y, (float)beta, s);
     if (conv_winograd_applies(g))
         return dt == HG_F32 ? wino_gather_f32(g, x, w, y, (float)beta, s) : wino_gather_f64(g, x, w, y, beta, s);
     if (dt == HG_F32 && hg_conv_avx512_usable(g, false))
@@ -169,6 +185,7 @@ static int run_weight_grad(const hg_conv_geom *g, hg_dtype dt, const void *x, co
         else dw_weight_grad_f64(g, x, gy, gw);
         return 0;
     }
+    if (conv_winograd_fused(g, dt) && hg_conv_avx512_wino_fused_wgrad_usable(g)) return wino_fused_wgrad_f32(g, x, gy, gw, s);
     if (conv_winograd_applies(g))
         return dt == HG_F32 ? wino_weight_grad_f32(g, x, gy, gw, s) : wino_weight_grad_f64(g, x, gy, gw, s);
     if (dt == HG_F32 && hg_conv_avx512_usable(g, true)) return hg_conv_weight_grad_avx512(g, x, gy, gw, s);

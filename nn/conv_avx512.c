@@ -762,6 +762,330 @@ void hg_conv_avx512_wino_products_t(const float *Gy, const float *V, float *dU, 
         }
 }
 
+/* ---- fused Winograd F(2,3): blocks of tiles through all three stages in cache ----------------
+ * The stride-1 3x3x3 correlations with padding 1 whose output is even in every extent and a
+ * multiple of 16 wide (the U-Net's 64^3, 32^3 and 16^3 layers; nTw = Wo / 2 tiles a row, a
+ * multiple of 8, so that a vector holds 16 tiles of one tile row or 8 of each of two). Tiles
+ * run in blocks of R whole tile rows (td, th), NT = R nTw tiles, and each block goes through
+ *   input transform  V (64, cin, NT) = B^T d B of each tile's 4x4x4 patch of xp,
+ *   products         M (64, 8, NT)   = U[xi] (8 channels, cin) @ V[xi], 8 channels at a time,
+ *   output transform y (8 channels, 2x2x2 per tile) = beta y + A^T M A,
+ * while V (about 256 KiB) and M (8 channels' share, 64-128 KiB) stay in L2. The slab version
+ * (conv_winograd.h) wrote V and M for thousands of tiles and read them back from memory: 8x
+ * the input and the output each way, which cost more than the multiplies it saved.
+ * xp is the input zero-padded by 1 (pad_input); tile (td, th, tw) reads xp at
+ * (2 td + dd, 2 th + hh, 2 tw + k), dd, hh, k in [0, 4), and writes y at (2 td + i, 2 th + j,
+ * 2 tw + k), i, j, k in [0, 2). Transform point xi = (a 4 + b) 4 + c: a along d, b along h,
+ * c along w, as wino_weight's U. */
+bool hg_conv_avx512_wino_fused_usable(const hg_conv_geom *g) {
+    return simd_on() && g->groups == 1 && g->kd == 3 && g->kh == 3 && g->kw == 3 && g->sd == 1 &&
+           g->sh == 1 && g->sw == 1 && g->pd == 1 && g->ph == 1 && g->pw == 1 && g->Do % 2 == 0 &&
+           g->Ho % 2 == 0 && g->Wo % 16 == 0 && g->Do / 2 * (g->Ho / 2) * (g->Wo / 2) % 16 == 0 &&
+           g->cout % 8 == 0 && g->cin >= 8 && g->cin <= 4096 && padded_layout(g).size < INT32_MAX;
+}
+
+/* The offset of tile t's origin (tiles in order (td, th, tw), nTw a row) in a volume of
+ * plane stride P and row stride R: (2 td, 2 th, 2 tw) */
+static inline int64_t tile_origin(int64_t t, int64_t nTh, int64_t nTw, int64_t P, int64_t R) {
+    const int64_t r = t / nTw, td = r / nTh, th = r % nTh, tw = t % nTw;
+    return 2 * td * P + 2 * th * R + 2 * tw;
+}
+
+/* V[xi ... stride vs] (16 tiles) <- B^T d B of the 16 patches: 8 tiles of a tile row at xa
+ * (xp at the first one's origin; plane stride P, row stride Wq) and 8 at xb (xa + 16 when
+ * the row goes on, another row's origin when rows are 8 tiles long). Along w: the patch rows'
+ * four columns, d_k for the 16 tiles, are the even and odd floats of (xa[0, 16), xb[0, 16))
+ * and (xa[2, 18), xb[2, 18)). */
+static inline __attribute__((always_inline, target("avx512f"))) void
+wino_input16(const float *xa, const float *xb, int64_t P, int64_t Wq, float *v, int64_t vs) {
+    const __m512i ev = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+    const __m512i od = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
+    __m512 t[4][4][4]; /* [dd][b][c] */
+    for (int dd = 0; dd < 4; dd++) {
+        __m512 e[4][4]; /* [hh][c] */
+        for (int hh = 0; hh < 4; hh++) {
+            const float *pa = xa + dd * P + hh * Wq, *pb = xb + dd * P + hh * Wq;
+            const __m512 lo = _mm512_loadu_ps(pa), hi = _mm512_loadu_ps(pb);
+            const __m512 lo2 = _mm512_loadu_ps(pa + 2), hi2 = _mm512_loadu_ps(pb + 2);
+            const __m512 d0 = _mm512_permutex2var_ps(lo, ev, hi), d1 = _mm512_permutex2var_ps(lo, od, hi);
+            const __m512 d2 = _mm512_permutex2var_ps(lo2, ev, hi2), d3 = _mm512_permutex2var_ps(lo2, od, hi2);
+            e[hh][0] = _mm512_sub_ps(d0, d2), e[hh][1] = _mm512_add_ps(d1, d2);
+            e[hh][2] = _mm512_sub_ps(d2, d1), e[hh][3] = _mm512_sub_ps(d1, d3);
+        }
+        for (int c = 0; c < 4; c++) { /* along h */
+            t[dd][0][c] = _mm512_sub_ps(e[0][c], e[2][c]), t[dd][1][c] = _mm512_add_ps(e[1][c], e[2][c]);
+            t[dd][2][c] = _mm512_sub_ps(e[2][c], e[1][c]), t[dd][3][c] = _mm512_sub_ps(e[1][c], e[3][c]);
+        }
+    }
+    for (int b = 0; b < 4; b++)
+        for (int c = 0; c < 4; c++) { /* along d */
+            float *o = v + (b * 4 + c) * vs;
+            _mm512_storeu_ps(o, _mm512_sub_ps(t[0][b][c], t[2][b][c]));
+            _mm512_storeu_ps(o + 16 * vs, _mm512_add_ps(t[1][b][c], t[2][b][c]));
+            _mm512_storeu_ps(o + 32 * vs, _mm512_sub_ps(t[2][b][c], t[1][b][c]));
+            _mm512_storeu_ps(o + 48 * vs, _mm512_sub_ps(t[1][b][c], t[3][b][c]));
+        }
+}
+
+/* The 16 tiles' 2x2x2 outputs (8 at ya, 8 at yb: see wino_input16; plane stride S, row
+ * stride Wo) = beta y + A^T M A, M the 16 tiles' 64 points at m (stride ms). Along w each
+ * tile's two outputs are interleaved into the row: 16 consecutive floats per 8 tiles. */
+static inline __attribute__((always_inline, target("avx512f"))) void
+wino_output16(const float *m, int64_t ms, float *ya, float *yb, int64_t S, int64_t Wo, float beta) {
+    const __m512i il0 = _mm512_setr_epi32(0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23);
+    const __m512i il1 = _mm512_setr_epi32(8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31);
+    __m512 s[2][4][4]; /* [i][b][c] */
+    for (int b = 0; b < 4; b++)
+        for (int c = 0; c < 4; c++) { /* along d */
+            const float *q = m + (b * 4 + c) * ms;
+            const __m512 m0 = _mm512_loadu_ps(q), m1 = _mm512_loadu_ps(q + 16 * ms);
+            const __m512 m2 = _mm512_loadu_ps(q + 32 * ms), m3 = _mm512_loadu_ps(q + 48 * ms);
+            s[0][b][c] = _mm512_add_ps(_mm512_add_ps(m0, m1), m2);
+            s[1][b][c] = _mm512_sub_ps(_mm512_sub_ps(m1, m2), m3);
+        }
+    for (int i = 0; i < 2; i++)
+        for (int j = 0; j < 2; j++) {
+            __m512 u[4];
+            for (int c = 0; c < 4; c++) /* along h */
+                u[c] = j == 0 ? _mm512_add_ps(_mm512_add_ps(s[i][0][c], s[i][1][c]), s[i][2][c])
+                              : _mm512_sub_ps(_mm512_sub_ps(s[i][1][c], s[i][2][c]), s[i][3][c]);
+            const __m512 o0 = _mm512_add_ps(_mm512_add_ps(u[0], u[1]), u[2]); /* along w */
+            const __m512 o1 = _mm512_sub_ps(_mm512_sub_ps(u[1], u[2]), u[3]);
+            __m512 lo = _mm512_permutex2var_ps(o0, il0, o1), hi = _mm512_permutex2var_ps(o0, il1, o1);
+            float *da = ya + i * S + j * Wo, *db = yb + i * S + j * Wo;
+            if (beta != 0) {
+                const __m512 bv = _mm512_set1_ps(beta);
+                lo = _mm512_fmadd_ps(bv, _mm512_loadu_ps(da), lo);
+                hi = _mm512_fmadd_ps(bv, _mm512_loadu_ps(db), hi);
+            }
+            _mm512_storeu_ps(da, lo);
+            _mm512_storeu_ps(db, hi);
+        }
+}
+
+/* y (N, cout, Do, Ho, Wo) = beta y + conv(x, w) for hg_conv_avx512_wino_fused_usable(g), the
+ * weight given transformed and packed (U8: (64, cout / 8, cin, 8), hg_conv_avx512_wino_pack). */
+__attribute__((target("avx512f"))) int hg_conv_avx512_wino_fused(const hg_conv_geom *g, const float *x,
+                                                                 const float *U8, float *y, float beta,
+                                                                 hg_arena *scratch) {
+    const int64_t cin = g->cin, cout = g->cout, S_in = g->D * g->H * g->W, S_out = g->Do * g->Ho * g->Wo;
+    const int64_t nTh = g->Ho / 2, nTw = g->Wo / 2, rows = g->Do / 2 * nTh;
+    /* R tile rows a block: V (64, cin, NT) within about 256 KiB, half the L2 (measured on the
+     * U-Net's layers, one thread: 512 KiB was up to 15 % slower, 128 KiB about the same) */
+    int64_t R = 1024 / (cin * nTw);
+    if (R < 1) R = 1;
+    if (R > rows) R = rows;
+    if (nTw % 16) R = (R + 1) / 2 * 2; /* 8-tile rows in pairs: NT a multiple of 16 */
+    const int64_t NT = R * nTw, n_blocks = (rows + R - 1) / R;
+    /* Strides of V (64, cin, NT) and M (64, 8, NT): a channel row NT + 16 floats, a transform
+     * point 64 bytes past a multiple of 4 KiB, so that the 64 points of a tile (one store or
+     * load each in the transforms) fall in 64 different L1 sets, not all in one. */
+    const int64_t NTp = NT + 16, vs = (cin * NTp + 1023) / 1024 * 1024 + 16, ms = (8 * NTp + 1023) / 1024 * 1024 + 16;
+    const padded p = padded_layout(g);
+    const int nt = hg_conv_threads(2.0 * 8 * cin * cout * (double)S_out);
+    size_t mark = hg_arena_mark(scratch);
+    float *xp = hg_arena_alloc(scratch, sizeof(float) * (size_t)p.size);
+    const size_t per_thread = 64 * (size_t)(vs + ms); /* V, M */
+    float *bufs = hg_arena_alloc(scratch, sizeof(float) * per_thread * (size_t)nt);
+    int32_t *off = hg_arena_alloc(scratch, sizeof(int32_t) * (size_t)cin);
+    if (!xp || !bufs || !off) return -1;
+    n_calls++;
+    for (int64_t r = 0; r < cin; r++) off[r] = (int32_t)(r * NTp); /* channel r of V[xi] */
+    for (int64_t n = 0; n < g->N; n++) {
+        pad_input(g, &p, x + n * cin * S_in, xp, nt);
+        float *yn = y + n * cout * S_out;
+#pragma omp parallel for num_threads(nt) schedule(dynamic, 1)
+        for (int64_t blk = 0; blk < n_blocks; blk++) {
+            float *V = bufs + per_thread * (size_t)omp_get_thread_num(), *M = V + 64 * vs;
+            const int64_t r0 = blk * R, nr = r0 + R <= rows ? R : rows - r0, T = nr * nTw;
+            for (int64_t t0 = 0; t0 < T; t0 += 16) {
+                const int64_t xa = tile_origin(t0 + r0 * nTw, nTh, nTw, p.P, p.Wq);
+                const int64_t xb = tile_origin(t0 + 8 + r0 * nTw, nTh, nTw, p.P, p.Wq);
+                for (int64_t ci = 0; ci < cin; ci++)
+                    wino_input16(xp + ci * p.CS + xa, xp + ci * p.CS + xb, p.P, p.Wq, V + ci * NTp + t0, vs);
+            }
+            for (int64_t cb = 0; cb < cout / 8; cb++) {
+                for (int xi = 0; xi < 64; xi++)
+                    for (int64_t q0 = 0; q0 < T; q0 += 48)
+                        gather_tile_at(V + xi * vs + q0, off, cin, U8 + (xi * cout + cb * 8) * cin,
+                                       M + xi * ms + q0, NTp, T - q0);
+                for (int64_t t0 = 0; t0 < T; t0 += 16) {
+                    const int64_t ya = tile_origin(t0 + r0 * nTw, nTh, nTw, g->Ho * g->Wo, g->Wo);
+                    const int64_t yb = tile_origin(t0 + 8 + r0 * nTw, nTh, nTw, g->Ho * g->Wo, g->Wo);
+                    for (int64_t j = 0; j < 8; j++) {
+                        float *yc = yn + (cb * 8 + j) * S_out;
+                        wino_output16(M + j * NTp + t0, ms, yc + ya, yc + yb, g->Ho * g->Wo, g->Wo, beta);
+                    }
+                }
+            }
+        }
+    }
+    hg_arena_release(scratch, mark);
+    return 0;
+}
+
+/* ---- fused Winograd F(2,3) weight gradient ---------------------------------------------------
+ * dU[xi] (cout, cin) += sum over tiles Gy[xi] (cout, t) V[xi] (cin, t), the adjoint of the
+ * products (conv_winograd.h turns dU into gw), in blocks of 16 tiles (one vector of a tile
+ * row): V from the input transform, 16 channels at a time, transposed to VT (64, 16 tiles,
+ * cin) so that a vector holds 16 input channels and the sum over tiles needs no horizontal
+ * adds; Gy = A gy A per output channel. Register tile: CO output channels x cin / 16 vectors
+ * (16 accumulators), a broadcast of Gy and cin / 16 loads of VT per tile, added into dU once
+ * per block. The blocks alternate between two partial sums of dU, each one thread's, added in
+ * a fixed order at the end: the same bits on one thread and on two. */
+bool hg_conv_avx512_wino_fused_wgrad_usable(const hg_conv_geom *g) {
+    return hg_conv_avx512_wino_fused_usable(g) && g->cin % 16 == 0 && g->cin <= 128 && g->cout % 16 == 0;
+}
+
+/* dst[j ds + i] = src[i ss + j], i, j < 16 */
+static inline __attribute__((always_inline, target("avx512f"))) void
+transpose16(const float *src, int64_t ss, float *dst, int64_t ds) {
+    __m512 r[16], t[16];
+    for (int i = 0; i < 16; i++) r[i] = _mm512_loadu_ps(src + i * ss);
+    for (int i = 0; i < 8; i++) {
+        t[2 * i] = _mm512_unpacklo_ps(r[2 * i], r[2 * i + 1]);
+        t[2 * i + 1] = _mm512_unpackhi_ps(r[2 * i], r[2 * i + 1]);
+    }
+    for (int i = 0; i < 4; i++) {
+        r[4 * i] = _mm512_shuffle_ps(t[4 * i], t[4 * i + 2], 0x44);
+        r[4 * i + 1] = _mm512_shuffle_ps(t[4 * i], t[4 * i + 2], 0xEE);
+        r[4 * i + 2] = _mm512_shuffle_ps(t[4 * i + 1], t[4 * i + 3], 0x44);
+        r[4 * i + 3] = _mm512_shuffle_ps(t[4 * i + 1], t[4 * i + 3], 0xEE);
+    }
+    for (int h = 0; h < 2; h++)
+        for (int i = 0; i < 4; i++) {
+            t[8 * h + i] = _mm512_shuffle_f32x4(r[8 * h + i], r[8 * h + i + 4], 0x88);
+            t[8 * h + i + 4] = _mm512_shuffle_f32x4(r[8 * h + i], r[8 * h + i + 4], 0xDD);
+        }
+    for (int i = 0; i < 8; i++) {
+        r[i] = _mm512_shuffle_f32x4(t[i], t[i + 8], 0x88);
+        r[i + 8] = _mm512_shuffle_f32x4(t[i], t[i + 8], 0xDD);
+    }
+    for (int i = 0; i < 16; i++) _mm512_storeu_ps(dst + i * ds, r[i]);
+}
+
+/* G[xi gs] (16 tiles) <- A gy A, the tiles' gy at ga (8 tiles) and gb (8; see wino_input16;
+ * plane stride S, row stride Wo); per axis (e0, e1) -> (e0, e0 + e1, e0 - e1, -e1); along w
+ * the tiles' two outputs are the even and odd floats of (ga[0, 16), gb[0, 16)). */
+static inline __attribute__((always_inline, target("avx512f"))) void
+wino_grad_output16(const float *ga, const float *gb, int64_t S, int64_t Wo, float *G, int64_t gs) {
+    const __m512i ev = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+    const __m512i od = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
+    const __m512 zero = _mm512_setzero_ps();
+    __m512 w[2][2][4], h[2][4][4]; /* [i][j][c], [i][b][c] */
+    for (int i = 0; i < 2; i++)
+        for (int j = 0; j < 2; j++) { /* along w */
+            const __m512 lo = _mm512_loadu_ps(ga + i * S + j * Wo), hi = _mm512_loadu_ps(gb + i * S + j * Wo);
+            const __m512 e0 = _mm512_permutex2var_ps(lo, ev, hi), e1 = _mm512_permutex2var_ps(lo, od, hi);
+            w[i][j][0] = e0, w[i][j][1] = _mm512_add_ps(e0, e1);
+            w[i][j][2] = _mm512_sub_ps(e0, e1), w[i][j][3] = _mm512_sub_ps(zero, e1);
+        }
+    for (int i = 0; i < 2; i++)
+        for (int c = 0; c < 4; c++) { /* along h */
+            const __m512 e0 = w[i][0][c], e1 = w[i][1][c];
+            h[i][0][c] = e0, h[i][1][c] = _mm512_add_ps(e0, e1);
+            h[i][2][c] = _mm512_sub_ps(e0, e1), h[i][3][c] = _mm512_sub_ps(zero, e1);
+        }
+    for (int b = 0; b < 4; b++)
+        for (int c = 0; c < 4; c++) { /* along d */
+            const __m512 e0 = h[0][b][c], e1 = h[1][b][c];
+            float *o = G + (b * 4 + c) * gs;
+            _mm512_storeu_ps(o, e0);
+            _mm512_storeu_ps(o + 16 * gs, _mm512_add_ps(e0, e1));
+            _mm512_storeu_ps(o + 32 * gs, _mm512_sub_ps(e0, e1));
+            _mm512_storeu_ps(o + 48 * gs, _mm512_sub_ps(zero, e1));
+        }
+}
+
+/* du (cout, cin) += G (cout x 16 tiles, row stride 16) VT (16 tiles x cin): CO channels x NCV
+ * vectors of input channels at a time */
+static inline __attribute__((always_inline, target("avx512f"))) void
+wino_wgrad_product(int NCV, const float *G, const float *VT, float *du, int64_t cout) {
+    const int CO = 16 / NCV, cin = 16 * NCV;
+    for (int64_t co0 = 0; co0 < cout; co0 += CO) {
+        __m512 acc[16];
+        for (int k = 0; k < CO * NCV; k++) acc[k] = _mm512_setzero_ps();
+        for (int t = 0; t < 16; t++) {
+            __m512 vt[8];
+            for (int v = 0; v < NCV; v++) vt[v] = _mm512_loadu_ps(VT + t * cin + 16 * v);
+            for (int j = 0; j < CO; j++) {
+                const __m512 gv = _mm512_set1_ps(G[(co0 + j) * 16 + t]);
+                for (int v = 0; v < NCV; v++) acc[j * NCV + v] = _mm512_fmadd_ps(gv, vt[v], acc[j * NCV + v]);
+            }
+        }
+        for (int j = 0; j < CO; j++)
+            for (int v = 0; v < NCV; v++) {
+                float *d = du + (co0 + j) * cin + 16 * v;
+                _mm512_storeu_ps(d, _mm512_add_ps(_mm512_loadu_ps(d), acc[j * NCV + v]));
+            }
+    }
+}
+#define WINO_WGRAD_PRODUCT(NCV)                                                                  \
+    __attribute__((target("avx512f"))) static void wino_wgrad_product##NCV(                      \
+        const float *G, const float *VT, float *du, int64_t cout) {                              \
+        wino_wgrad_product(NCV, G, VT, du, cout);                                                \
+    }
+WINO_WGRAD_PRODUCT(1)
+WINO_WGRAD_PRODUCT(2)
+WINO_WGRAD_PRODUCT(4)
+WINO_WGRAD_PRODUCT(8)
+#undef WINO_WGRAD_PRODUCT
+
+/* dU (64, cout, cin) += the weight gradient's products for hg_conv_avx512_wino_fused_wgrad_usable(g) */
+__attribute__((target("avx512f"))) int hg_conv_avx512_wino_fused_wgrad(const hg_conv_geom *g, const float *x,
+                                                                       const float *gy, float *dU,
+                                                                       hg_arena *scratch) {
+    enum { PARTS = 2 };
+    const int64_t cin = g->cin, cout = g->cout, S_in = g->D * g->H * g->W, S_out = g->Do * g->Ho * g->Wo;
+    const int64_t nTh = g->Ho / 2, nTw = g->Wo / 2, n_vec = g->Do / 2 * nTh * nTw / 16;
+    /* V16 (64, 16 channels, 16 tiles), VT (64, 16 tiles, cin), G (64, cout, 16 tiles); the
+     * strides put a tile's 64 points in different L1 sets (see hg_conv_avx512_wino_fused) */
+    const int64_t v16s = 16 * 16 + 16, vts = 16 * cin + 16, gs = 16 * cout + 16, du_n = 64 * cout * cin;
+    const padded p = padded_layout(g);
+    const int nt = hg_conv_threads(2.0 * 8 * cin * cout * (double)S_out) > 1 ? PARTS : 1;
+    size_t mark = hg_arena_mark(scratch);
+    float *xp = hg_arena_alloc(scratch, sizeof(float) * (size_t)p.size);
+    const size_t per_part = 64 * (size_t)(v16s + vts + gs) + (size_t)du_n;
+    float *bufs = hg_arena_alloc(scratch, sizeof(float) * per_part * PARTS);
+    if (!xp || !bufs) return -1;
+    n_calls++;
+    for (int k = 0; k < PARTS; k++) memset(bufs + per_part * k + 64 * (v16s + vts + gs), 0, sizeof(float) * (size_t)du_n);
+    for (int64_t n = 0; n < g->N; n++) {
+        pad_input(g, &p, x + n * cin * S_in, xp, nt);
+        const float *gyn = gy + n * cout * S_out;
+#pragma omp parallel for num_threads(nt) schedule(static, 1)
+        for (int part = 0; part < PARTS; part++) {
+            float *V16 = bufs + per_part * part, *VT = V16 + 64 * v16s, *G = VT + 64 * vts, *du = G + 64 * gs;
+            for (int64_t vec = part; vec < n_vec; vec += PARTS) {
+                const int64_t xa = tile_origin(16 * vec, nTh, nTw, p.P, p.Wq);
+                const int64_t xb = tile_origin(16 * vec + 8, nTh, nTw, p.P, p.Wq);
+                const int64_t ga = tile_origin(16 * vec, nTh, nTw, g->Ho * g->Wo, g->Wo);
+                const int64_t gb = tile_origin(16 * vec + 8, nTh, nTw, g->Ho * g->Wo, g->Wo);
+                for (int64_t cg = 0; cg < cin; cg += 16) {
+                    for (int64_t c = 0; c < 16; c++)
+                        wino_input16(xp + (cg + c) * p.CS + xa, xp + (cg + c) * p.CS + xb, p.P, p.Wq, V16 + c * 16,
+                                     v16s);
+                    for (int xi = 0; xi < 64; xi++) transpose16(V16 + xi * v16s, 16, VT + xi * vts + cg, cin);
+                }
+                for (int64_t co = 0; co < cout; co++)
+                    wino_grad_output16(gyn + co * S_out + ga, gyn + co * S_out + gb, g->Ho * g->Wo, g->Wo, G + co * 16, gs);
+                for (int xi = 0; xi < 64; xi++) {
+                    const float *Gx = G + xi * gs, *VTx = VT + xi * vts;
+                    float *dux = du + xi * cout * cin;
+                    if (cin == 16) wino_wgrad_product1(Gx, VTx, dux, cout);
+                    else if (cin == 32) wino_wgrad_product2(Gx, VTx, dux, cout);
+                    else if (cin == 64) wino_wgrad_product4(Gx, VTx, dux, cout);
+                    else wino_wgrad_product8(Gx, VTx, dux, cout);
+                }
+            }
+        }
+    }
+    const float *du0 = bufs + 64 * (v16s + vts + gs), *du1 = du0 + per_part;
+    for (int64_t i = 0; i < du_n; i++) dU[i] += du0[i] + du1[i];
+    hg_arena_release(scratch, mark);
+    return 0;
+}
+
 #else /* no AVX-512 in this build: never chosen (hg_conv_avx512_usable is false) */
 
 int hg_conv_gather_avx512(const hg_conv_geom *g, const float *x, const float *w, float *y, float beta,
@@ -780,6 +1104,24 @@ int hg_conv_input_grad_avx512(const hg_conv_geom *g, const float *gy, const floa
     return hg_fail("conv3d: AVX-512 kernels not built");
 }
 
+bool hg_conv_avx512_wino_fused_usable(const hg_conv_geom *g) {
+    (void)g;
+    return false;
+}
+int hg_conv_avx512_wino_fused(const hg_conv_geom *g, const float *x, const float *U8, float *y, float beta,
+                              hg_arena *scratch) {
+    (void)g, (void)x, (void)U8, (void)y, (void)beta, (void)scratch;
+    return hg_fail("conv3d: AVX-512 kernels not built");
+}
+bool hg_conv_avx512_wino_fused_wgrad_usable(const hg_conv_geom *g) {
+    (void)g;
+    return false;
+}
+int hg_conv_avx512_wino_fused_wgrad(const hg_conv_geom *g, const float *x, const float *gy, float *dU,
+                                    hg_arena *scratch) {
+    (void)g, (void)x, (void)gy, (void)dU, (void)scratch;
+    return hg_fail("conv3d: AVX-512 kernels not built");
+}
 bool hg_conv_avx512_wino_usable(int64_t cin, int64_t cout) {
     (void)cin, (void)cout;
     return false;

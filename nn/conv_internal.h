@@ -41,6 +41,19 @@ void hg_conv_avx512_wino_products(const float *U8, const float *V, float *M, int
                                   int64_t Tp, int nt);
 void hg_conv_avx512_wino_products_t(const float *Gy, const float *V, float *dU, int64_t cout, int64_t cin,
                                     int64_t Tp, int nt);
+/* Fused Winograd F(2,3), float32 (conv_avx512.c): y = beta y + conv(x, w) in blocks of tiles
+ * that go through the input transform, the products and the output transform in cache; for
+ * the stride-1, padding-1 3x3x3 correlations with even output extents, Wo a multiple of 16,
+ * cout a multiple of 8, one group (usable() says). U8 is the transformed weight, packed by
+ * hg_conv_avx512_wino_pack. */
+bool hg_conv_avx512_wino_fused_usable(const hg_conv_geom *g);
+int hg_conv_avx512_wino_fused(const hg_conv_geom *g, const float *x, const float *U8, float *y, float beta,
+                              hg_arena *scratch);
+/* Its weight gradient's products: dU (64, cout, cin) += sum over tiles Gy[xi] V[xi]^T, for
+ * the geometries above with cin 16, 32, 64 or 128 and cout a multiple of 16 (usable() says). */
+bool hg_conv_avx512_wino_fused_wgrad_usable(const hg_conv_geom *g);
+int hg_conv_avx512_wino_fused_wgrad(const hg_conv_geom *g, const float *x, const float *gy, float *dU,
+                                    hg_arena *scratch);
 
 /* Threads for a kernel of `flops` work (OpenMP, outputs split between threads): OpenMP's
  * count (omp_get_max_threads) by default, HG_CONV_THREADS=n or hg_conv_set_threads(n) for
@@ -51,11 +64,13 @@ void hg_conv_set_threads(int n);
 /* Switch the AVX-512 kernels off (false) or back on where supported (true); for tests and
  * benchmarks comparing both paths. The environment variable HG_CONV_SIMD=0 does the same. */
 void hg_conv_use_simd(bool on);
-/* Switch Winograd F(2,3) for the stride-1 3x3x3 correlations on (true) or off (false, the
- * default: slower than the direct kernels here, see conv.c; HG_CONV_WINOGRAD=1 switches it
- * on); for tests and benchmarks comparing it with the direct kernels.
- * hg_conv_winograd_calls(): its runs so far. */
+/* Winograd F(2,3) for the stride-1 3x3x3 correlations (see conv.c). By default ("auto") the
+ * fused float32 route runs where it applies (faster than the direct kernels there);
+ * hg_conv_use_winograd(true) (HG_CONV_WINOGRAD=1) adds the slab route wherever F(2,3)
+ * applies, and false (HG_CONV_WINOGRAD=0) switches both off; hg_conv_winograd_auto() goes back to the default. For tests and
+ * benchmarks comparing it with the direct kernels. hg_conv_winograd_calls(): its runs so far. */
 void hg_conv_use_winograd(bool on);
+void hg_conv_winograd_auto(void);
 int64_t hg_conv_winograd_calls(void);
 /* How many AVX-512 kernel runs so far (tests check that the fast path really ran). */
 int64_t hg_conv_avx512_calls(void);

@@ -249,6 +249,24 @@ static int CONV_FN(wino_gather)(const hg_conv_geom *g, const real *x, const real
     return 0;
 }
 
+#if WINO_FAST
+/* The fused route (conv.c): U once per call, packed, then hg_conv_avx512_wino_fused. */
+static int CONV_FN(wino_fused)(const hg_conv_geom *g, const real *x, const real *w, real *y, real beta,
+                               hg_arena *scratch) {
+    const int64_t cin = g->cin, cout = g->cout;
+    size_t mark = hg_arena_mark(scratch);
+    real *U = hg_arena_alloc(scratch, sizeof(real) * 64 * (size_t)(cout * cin) * 2);
+    real *tmp = hg_arena_alloc(scratch, sizeof(real) * 64 * (size_t)cin);
+    if (!U || !tmp) return -1;
+    conv_winograd_count();
+    CONV_FN(wino_weight)(g, w, U, tmp);
+    hg_conv_avx512_wino_pack(U, cout, cin, U + 64 * cout * cin);
+    int rc = hg_conv_avx512_wino_fused(g, x, U + 64 * cout * cin, y, beta, scratch);
+    hg_arena_release(scratch, mark);
+    return rc;
+}
+#endif
+
 /* Gy[xi] (cout_g, Tp) = A gy A for the slab's tiles (zeros beyond the output and in the pad
  * lanes): per axis (e0, e1) -> (e0, e0 + e1, e0 - e1, -e1). gy_g (cout_g, Do, Ho, Wo).
  * Per (co, tile row): w (de-interleaving gy's rows), then h, then d, vectorised over the
@@ -297,6 +315,56 @@ CONV_CLONES static void CONV_FN(wino_grad_output)(const hg_conv_geom *g, const r
     }
 }
 
+/* gw_g (cout_g, cin_g, 3, 3, 3) += G^T dU[xi] G along each axis, per axis
+ * dg = (u0 + (u1 + u2) / 2, (u1 - u2) / 2, (u1 + u2) / 2 + u3); dU (64, cout_g, cin_g);
+ * tmp: 64 cin_g. */
+static void CONV_FN(wino_weight_adjoint)(const hg_conv_geom *g, const real *dU, real *gwg, real *tmp) {
+    const int64_t cin_g = g->cin / g->groups, cout_g = g->cout / g->groups;
+    for (int64_t co = 0; co < cout_g; co++) {
+        real *rows_co = tmp; /* (64, cin_g): dU's rows of co, read row by row */
+        for (int xi = 0; xi < 64; xi++)
+            memcpy(rows_co + (int64_t)xi * cin_g, dU + ((int64_t)xi * cout_g + co) * cin_g, sizeof(real) * (size_t)cin_g);
+        for (int64_t ci = 0; ci < cin_g; ci++) {
+            real t1[3][16], t2[3][3][4];
+            for (int bc = 0; bc < 16; bc++) { /* along d */
+                real u[4];
+                for (int a = 0; a < 4; a++) u[a] = rows_co[(int64_t)(a * 16 + bc) * cin_g + ci];
+                t1[0][bc] = u[0] + (u[1] + u[2]) / 2, t1[1][bc] = (u[1] - u[2]) / 2, t1[2][bc] = (u[1] + u[2]) / 2 + u[3];
+            }
+            for (int kd = 0; kd < 3; kd++)
+                for (int c = 0; c < 4; c++) { /* along h */
+                    const real u0 = t1[kd][c], u1 = t1[kd][4 + c], u2 = t1[kd][8 + c], u3 = t1[kd][12 + c];
+                    t2[kd][0][c] = u0 + (u1 + u2) / 2, t2[kd][1][c] = (u1 - u2) / 2, t2[kd][2][c] = (u1 + u2) / 2 + u3;
+                }
+            real *k = gwg + (co * cin_g + ci) * 27;
+            for (int kd = 0; kd < 3; kd++)
+                for (int kh = 0; kh < 3; kh++) { /* along w */
+                    const real *u = t2[kd][kh];
+                    k[(kd * 3 + kh) * 3 + 0] += u[0] + (u[1] + u[2]) / 2;
+                    k[(kd * 3 + kh) * 3 + 1] += (u[1] - u[2]) / 2;
+                    k[(kd * 3 + kh) * 3 + 2] += (u[1] + u[2]) / 2 + u[3];
+                }
+        }
+    }
+}
+
+#if WINO_FAST
+/* The fused route's weight gradient (conv.c): dU from hg_conv_avx512_wino_fused_wgrad, then
+ * gw += G^T dU G. */
+static int CONV_FN(wino_fused_wgrad)(const hg_conv_geom *g, const real *x, const real *gy, real *gw,
+                                     hg_arena *scratch) {
+    size_t mark = hg_arena_mark(scratch);
+    real *dU = hg_arena_calloc(scratch, sizeof(real) * 64 * (size_t)(g->cout * g->cin));
+    real *tmp = hg_arena_alloc(scratch, sizeof(real) * 64 * (size_t)g->cin);
+    if (!dU || !tmp) return -1;
+    conv_winograd_count();
+    int rc = hg_conv_avx512_wino_fused_wgrad(g, x, gy, dU, scratch);
+    if (!rc) CONV_FN(wino_weight_adjoint)(g, dU, gw, tmp);
+    hg_arena_release(scratch, mark);
+    return rc;
+}
+#endif
+
 /* gw (cout, cin_g, 3, 3, 3) += d/dw of sum(gy * conv(x, w)) for a stride-1 3x3x3 g. */
 static int CONV_FN(wino_weight_grad)(const hg_conv_geom *g, const real *x, const real *gy, real *gw,
                                      hg_arena *scratch) {
@@ -339,33 +407,7 @@ static int CONV_FN(wino_weight_grad)(const hg_conv_geom *g, const real *x, const
             }
         }
         /* gw += G^T dU G along each axis */
-        real *gwg = gw + grp * cout_g * cin_g * 27;
-        for (int64_t co = 0; co < cout_g; co++) {
-            real *rows_co = Gy; /* (64, cin_g): dU's rows of co, read row by row */
-            for (int xi = 0; xi < 64; xi++)
-                memcpy(rows_co + (int64_t)xi * cin_g, dU + ((int64_t)xi * cout_g + co) * cin_g, sizeof(real) * (size_t)cin_g);
-            for (int64_t ci = 0; ci < cin_g; ci++) {
-                real t1[3][16], t2[3][3][4];
-                for (int bc = 0; bc < 16; bc++) { /* along d */
-                    real u[4];
-                    for (int a = 0; a < 4; a++) u[a] = rows_co[(int64_t)(a * 16 + bc) * cin_g + ci];
-                    t1[0][bc] = u[0] + (u[1] + u[2]) / 2, t1[1][bc] = (u[1] - u[2]) / 2, t1[2][bc] = (u[1] + u[2]) / 2 + u[3];
-                }
-                for (int kd = 0; kd < 3; kd++)
-                    for (int c = 0; c < 4; c++) { /* along h */
-                        const real u0 = t1[kd][c], u1 = t1[kd][4 + c], u2 = t1[kd][8 + c], u3 = t1[kd][12 + c];
-                        t2[kd][0][c] = u0 + (u1 + u2) / 2, t2[kd][1][c] = (u1 - u2) / 2, t2[kd][2][c] = (u1 + u2) / 2 + u3;
-                    }
-                real *k = gwg + (co * cin_g + ci) * 27;
-                for (int kd = 0; kd < 3; kd++)
-                    for (int kh = 0; kh < 3; kh++) { /* along w */
-                        const real *u = t2[kd][kh];
-                        k[(kd * 3 + kh) * 3 + 0] += u[0] + (u[1] + u[2]) / 2;
-                        k[(kd * 3 + kh) * 3 + 1] += (u[1] - u[2]) / 2;
-                        k[(kd * 3 + kh) * 3 + 2] += (u[1] + u[2]) / 2 + u[3];
-                    }
-            }
-        }
+        CONV_FN(wino_weight_adjoint)(g, dU, gw + grp * cout_g * cin_g * 27, Gy);
     }
     hg_arena_release(scratch, mark);
     return 0;

@@ -110,7 +110,8 @@ static void remove_all_temporaries(void) {
     for (hg_tmp_entry *e = atomic_load(&registry); e; e = atomic_load(&e->next)) {
         int s = atomic_load(&e->state);
         if (s == T_WRITING || s == T_PENDING) unlink(e->tmp);
-        else if (s == T_DIR) remove_tree_at(AT_FDCWD, e->tmp, 0);
+        else if (s == T_DIR) /* again while other threads, still running, add files to it */
+            for (int k = 0; k < 1000 && (remove_tree_at(AT_FDCWD, e->tmp, 0), access(e->tmp, F_OK) == 0); k++) {}
         else if (s == T_NEW_DIR) rmdir(e->tmp); /* (after the files in it: newer entries come first) */
     }
 }

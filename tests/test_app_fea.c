@@ -128,6 +128,25 @@ static void test_missing_sets_refused(void **state) {
     hg_mesh_free(m);
 }
 
+/* Prepare m's closure deck in folder d (the pre-step on or off; min_inc > 0 replaces the
+ * static step's minimum increment), run ccx on it and read its .sta; the run's return value. */
+static int run_closure(const char *d, hg_mesh *m, bool prestep, double min_inc, hg_fea_run_result *r,
+                       hg_fea_sta *sta) {
+    valve_fea_params fp;
+    valve_fea_defaults(&fp);
+    fp.prestep.on = prestep;
+    if (min_inc > 0) fp.step.min_inc = min_inc;
+    valve_fea_model vm;
+    OK_INT(valve_fea_prepare(m, &fp, &vm));
+    char path[512];
+    snprintf(path, sizeof path, "%s/valve.inp", d);
+    OK_INT(hg_fea_write_deck(m, &vm.model, path));
+    int rc = hg_fea_run_ccx(d, "valve", 300, r);
+    snprintf(path, sizeof path, "%s/valve.sta", d);
+    if (hg_fea_read_sta(path, sta)) fail_msg("%s (ccx's log ends: %s)", hg_error(), r->log_tail);
+    return rc;
+}
+
 /* The CI-sized case: ccx must converge to the full load in seconds. */
 static void test_coarse_valve_closure(void **state) {
     if (!hg_fea_find_ccx()) {
@@ -136,19 +155,11 @@ static void test_coarse_valve_closure(void **state) {
     }
     valve_template_params tp = coarse_params();
     hg_mesh *m = OK_PTR(valve_template_build(&tp, 0.0));
-    valve_fea_params fp;
-    valve_fea_defaults(&fp);
-    valve_fea_model vm;
-    OK_INT(valve_fea_prepare(m, &fp, &vm));
     char *d = make_dir();
-    char path[512];
-    snprintf(path, sizeof path, "%s/valve.inp", d);
-    OK_INT(hg_fea_write_deck(m, &vm.model, path));
     hg_fea_run_result r;
-    if (hg_fea_run_ccx(d, "valve", 300, &r)) fail_msg("ccx failed: %s\n%s", hg_error(), r.log_tail);
-    snprintf(path, sizeof path, "%s/valve.sta", d);
     hg_fea_sta sta;
-    OK_INT(hg_fea_read_sta(path, &sta));
+    if (run_closure(d, m, false, 0, &r, &sta)) fail_msg("ccx failed: %s\n%s", hg_error(), r.log_tail);
+    char path[512];
     assert_near(sta.step_time, 1.0, 1e-9);
     assert_true(sta.n_increments >= 4);
     int64_t ne = m->n_elems;
@@ -197,24 +208,10 @@ static void test_coarse_valve_closure(void **state) {
 
 /* The coarse open template: leaflets bulging towards the aorta, so the aortic pressure loads
  * their convex side. The static step alone stalls at the snap-through (about 19 % of the load:
- * increments cut back below the minimum); with the damped dynamic pre-step the same loads
- * carry the leaflets through it, and the static step then converges at the full load from
- * there, with the leaflets in tension and alike. */
-static void run_open(const char *d, bool prestep, hg_mesh *m, hg_fea_run_result *r, hg_fea_sta *sta) {
-    valve_fea_params fp;
-    valve_fea_defaults(&fp);
-    fp.prestep.on = prestep;
-    fp.step.min_inc = 2e-3;   /* the stall shows within seconds, not minutes */
-    valve_fea_model vm;
-    OK_INT(valve_fea_prepare(m, &fp, &vm));
-    char path[512];
-    snprintf(path, sizeof path, "%s/valve.inp", d);
-    OK_INT(hg_fea_write_deck(m, &vm.model, path));
-    (void)hg_fea_run_ccx(d, "valve", 300, r);
-    snprintf(path, sizeof path, "%s/valve.sta", d);
-    OK_INT(hg_fea_read_sta(path, sta));
-}
-
+ * increments cut back below the minimum, 2e-3 here so that the stall shows within seconds);
+ * with the damped dynamic pre-step the same loads carry the leaflets through it, and the
+ * static step then converges at the full load from there, with the leaflets in tension and
+ * alike. */
 static void test_open_valve_needs_damped_prestep(void **state) {
     if (!hg_fea_find_ccx()) {
         print_message("ccx (calculix-ccx) not installed: open valve closure skipped\n");
@@ -225,14 +222,14 @@ static void test_open_valve_needs_damped_prestep(void **state) {
     char *d = make_dir();
     hg_fea_run_result r;
     hg_fea_sta sta;
-    run_open(d, false, m, &r, &sta);
+    (void)run_closure(d, m, false, 2e-3, &r, &sta);
     assert_int_not_equal(r.exit_status, 0);
     assert_int_equal(sta.last_step, 1);
     assert_true(sta.step_time > 0.05 && sta.step_time < 0.5);   /* stalled part-way */
 
     hg_mesh_free(m);
     m = OK_PTR(valve_template_build(&tp, 1.0));
-    run_open(d, true, m, &r, &sta);
+    (void)run_closure(d, m, true, 2e-3, &r, &sta);
     if (r.exit_status) fail_msg("ccx failed with the damped pre-step: %s", r.log_tail);
     assert_int_equal(sta.last_step, 2);
     assert_true(sta.n_increments > sta.n_increments_last);   /* the pre-step's increments */

@@ -415,6 +415,14 @@ static const conv_case wino_cases[] = {
     {false, 1, 256, 128, 8, 8, 8, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false}, /* l0u */
     {false, 1, 256, 256, 8, 8, 8, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false}, /* l1c */
     {false, 1, 256, 256, 4, 4, 4, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false}, /* n5 */
+    /* the fused route (Wo a multiple of 16: 16, 32 and 64 wide, half, one and two vectors of tiles a row) */
+    {false, 1, 16, 16, 4, 6, 64, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false}, /* c1_2, lc1 */
+    {false, 2, 32, 16, 6, 4, 64, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), true},  /* l3u */
+    {false, 1, 64, 32, 4, 8, 32, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false}, /* l2u */
+    {false, 1, 64, 64, 6, 6, 32, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false}, /* n3, l3c */
+    {false, 1, 128, 64, 6, 6, 16, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false}, /* l1u: 8-tile rows */
+    {false, 1, 64, 64, 4, 2, 16, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false}, /* n3: one tile row a layer */
+    {false, 1, 8, 8, 4, 4, 64, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false},    /* base 8's c1_2 */
     {false, 2, 8, 12, 7, 6, 9, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), true},  /* odd sizes */
     {false, 1, 9, 8, 7, 8, 5, {3, 3, 3}, ARGS(1, 1, 1, 0, 0, 0, 0, 0, 0, 1), false},  /* pad 0 */
     {false, 1, 8, 10, 5, 6, 7, {3, 3, 3}, ARGS(1, 1, 1, 2, 2, 2, 0, 0, 0, 1), false}, /* pad 2 */
@@ -451,7 +459,40 @@ static void test_winograd_matches_direct(void **state) {
         if (b) assert_close_scaled("gb", wino.gb, direct.gb, 1e-6);
         hg_arena_reset(ar);
     }
-    hg_conv_use_winograd(false);
+    hg_conv_winograd_auto();
+    hg_ctx_free(c);
+    hg_arena_free(ar);
+}
+
+/* By default the fused route takes the layers it applies to (and nothing else): 4 runs for
+ * forward_backward's two forwards, input and weight gradients, none for a 12^3 layer; its
+ * results within 1e-4 of the direct kernels'. */
+static void test_winograd_default_route(void **state) {
+    if (!__builtin_cpu_supports("avx512f")) skip();
+    hg_ctx *c = OK_PTR(hg_ctx_new(1 << 26, 1 << 26));
+    hg_arena *ar = OK_PTR(hg_arena_new("t", 1 << 26));
+    hg_rng r;
+    hg_rng_seed(&r, 26);
+    static const conv_case cases[] = {
+        {false, 1, 16, 16, 4, 6, 64, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), true},
+        {false, 1, 16, 16, 12, 12, 12, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false},
+    };
+    for (int i = 0; i < 2; i++) {
+        hg_tensor *x, *w, *b;
+        make_inputs(ar, &r, &cases[i], HG_F32, &x, &w, &b);
+        int64_t ysh[5] = {1, 16, out_size(&cases[i], 0), out_size(&cases[i], 1), out_size(&cases[i], 2)};
+        hg_tensor *seed = rand_tensor(ar, &r, HG_F32, 5, ysh, -1, 1);
+        hg_conv_use_winograd(false);
+        conv_result direct = forward_backward(c, ar, &cases[i], x, w, b, seed);
+        hg_conv_winograd_auto();
+        int64_t calls0 = hg_conv_winograd_calls();
+        conv_result fused = forward_backward(c, ar, &cases[i], x, w, b, seed);
+        assert_int_equal(hg_conv_winograd_calls() - calls0, i == 0 ? 4 : 0);
+        assert_close_scaled("y", fused.y, direct.y, 1e-4);
+        assert_close_scaled("gx", fused.gx, direct.gx, 1e-4);
+        assert_close_scaled("gw", fused.gw, direct.gw, 1e-4);
+        hg_arena_reset(ar);
+    }
     hg_ctx_free(c);
     hg_arena_free(ar);
 }
@@ -480,7 +521,7 @@ static void test_winograd_gradcheck(void **state) {
         hg_ctx_free(c);
         hg_arena_free(ar);
     }
-    hg_conv_use_winograd(false);
+    hg_conv_winograd_auto();
 }
 
 /* Every kernel (AVX-512, Winograd and portable) gives the same bits on 1 and 2
@@ -492,6 +533,7 @@ static const conv_case thread_cases[] = {
     {false, 1, 32, 32, 2, 2, 2, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false},
     {false, 1, 4, 3, 32, 32, 32, {1, 1, 1}, ARGS(1, 1, 1, 0, 0, 0, 0, 0, 0, 1), false},
     {true, 1, 3, 3, 6, 6, 6, {29, 29, 29}, ARGS(8, 8, 8, 14, 14, 14, 0, 0, 0, 3), false},
+    {false, 1, 16, 16, 6, 8, 32, {3, 3, 3}, ARGS(1, 1, 1, 1, 1, 1, 0, 0, 0, 1), false}, /* fused Winograd */
 };
 static void test_threads_give_the_same_bits(void **state) {
     hg_ctx *c = OK_PTR(hg_ctx_new(1 << 28, 1 << 28));
@@ -521,7 +563,7 @@ static void test_threads_give_the_same_bits(void **state) {
             hg_arena_reset(ar);
         }
     hg_conv_use_simd(true);
-    hg_conv_use_winograd(false);
+    hg_conv_winograd_auto();
     hg_conv_set_threads(0);
     hg_ctx_free(c);
     hg_arena_free(ar);
@@ -651,6 +693,7 @@ int main(void) {
         cmocka_unit_test(test_simd_matches_portable),
         cmocka_unit_test(test_threads_give_the_same_bits),
         cmocka_unit_test(test_winograd_matches_direct),
+        cmocka_unit_test(test_winograd_default_route),
         cmocka_unit_test(test_winograd_gradcheck),
         cmocka_unit_test(test_recording),
         cmocka_unit_test(test_errors),

@@ -100,14 +100,12 @@ static void print_report(FILE *f, const char *src, const hg_mesh *m, const valve
         fprintf(f, "contact: penalty %g MPa/mm, frictionless\n", fp->contact_stiffness);
     fprintf(f, "quality: min scaled Jacobian %.4f, %lld elements below 0.2\n", chk->min_scaled_jacobian,
             (long long)chk->n_poor);
+    char split[96] = ""; /* with the pre-step: how its increments and the static step's add up */
     if (fp->prestep.on)
-        fprintf(f, "ccx: converged: %d increments (%d in the damped pre-step, %d static; %d cut-backs, %d "
-                   "iterations), load fraction %.4f, %.1f s\n",
-                sta->n_increments, sta->n_increments - sta->n_increments_last, sta->n_increments_last,
-                sta->n_cutbacks, sta->n_iterations, sta->step_time / period, run->seconds);
-    else
-        fprintf(f, "ccx: converged: %d increments (%d cut-backs, %d iterations), load fraction %.4f, %.1f s\n",
-                sta->n_increments, sta->n_cutbacks, sta->n_iterations, sta->step_time / period, run->seconds);
+        snprintf(split, sizeof split, "%d in the damped pre-step, %d static; ", sta->n_increments - sta->n_increments_last,
+                 sta->n_increments_last);
+    fprintf(f, "ccx: converged: %d increments (%s%d cut-backs, %d iterations), load fraction %.4f, %.1f s\n",
+            sta->n_increments, split, sta->n_cutbacks, sta->n_iterations, sta->step_time / period, run->seconds);
     fprintf(f, "max principal stress (kPa), per element the largest over its integration points:\n");
     fprintf(f, "%-10s %9s %10s %10s %10s\n", "component", "elements", "max", "p99", "mean");
     for (int i = 0; i < n_rows; i++)
