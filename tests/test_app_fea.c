@@ -318,6 +318,10 @@ static void test_cmd_usage_and_deck(void **state) {
     assert_int_equal(run_cmd(6, (const char *[]){"fea", "--coarse", "--out", "/tmp/x", "--prestep-damping", "0"}), CLI_USAGE);
     assert_int_equal(run_cmd(6, (const char *[]){"fea", "--coarse", "--out", "/tmp/x", "--prestep-hold", "-1"}), CLI_USAGE);
     assert_int_equal(run_cmd(6, (const char *[]){"fea", "--coarse", "--out", "/tmp/x", "--prestep-hold", "nan"}), CLI_USAGE);
+    const char *bad_tol[] = {"0", "1", "-0.02", "nan", "0.02x"};
+    for (int k = 0; k < 5; k++)
+        assert_int_equal(run_cmd(6, (const char *[]){"fea", "--coarse", "--out", "/tmp/x", "--correction-tol", bad_tol[k]}),
+                         CLI_USAGE);
     /* a hold: the amplitude's third point, and the dynamic step's period covers it */
     assert_int_equal(run_cmd(9, (const char *[]){"fea", "--coarse", "--out", d, "--no-run", "--prestep-hold", "0.3",
                                                  "--prestep-damping", "1e5"}), CLI_OK);
@@ -330,6 +334,20 @@ static void test_cmd_usage_and_deck(void **state) {
     }
     fclose(f);
     assert_int_equal(order, 7);
+    /* the looser correction criterion: in the static step only (the pre-step keeps ccx's) */
+    assert_int_equal(run_cmd(8, (const char *[]){"fea", "--coarse", "--out", d, "--no-run", "--correction-tol", "0.02",
+                                                 "--damped-prestep"}), CLI_OK);
+    assert_non_null(f = fopen(path, "r"));
+    n_step = 0, order = 0;
+    char prev[sizeof line] = "";
+    while (fgets(line, sizeof line, f)) {
+        if (!strncmp(line, "*STEP", 5)) n_step++;
+        if (!strcmp(line, "*CONTROLS, PARAMETERS=FIELD, FIELD=DISPLACEMENT\n")) order |= n_step == 2 ? 1 : 2;
+        if (!strcmp(line, "0.005, 0.02\n") && !strncmp(prev, "*CONTROLS", 9)) order |= 4;
+        snprintf(prev, sizeof prev, "%s", line);
+    }
+    fclose(f);
+    assert_int_equal(order, 5);
     assert_int_equal(run_cmd(6, (const char *[]){"fea", "--coarse", "--out", "/tmp/x", "--state", "ajar"}), CLI_USAGE);
     assert_int_equal(run_cmd(6, (const char *[]){"fea", "m.inp", "--out", "/tmp/x", "--state", "open"}), CLI_USAGE);
     /* no run: no results */

@@ -485,14 +485,17 @@ static void test_run_folder(void **state) {
     pid_t holder = test_spawn(argv, err);
     char want[64];
     snprintf(want, sizeof want, "pid %d", (int)holder);
-    bool held = false;
-    for (int t = 0; t < 200 && !held; t++) {
+    /* until it holds the lock, for as long as it runs (a loaded machine and a sanitizer build
+     * can take many seconds to get there), at most 3 min */
+    bool held = false, alive = true;
+    for (int t = 0; t < 3600 && !held && alive; t++) {
         sleep_ms(50);
         char *s = test_slurp_text(lock);
         held = strstr(s, want) != NULL;
         free(s);
+        alive = waitpid(holder, NULL, WNOHANG) == 0;
     }
-    if (!held) fail_msg("the running train did not take %s", lock);
+    if (!held) fail_msg("the running train did not take %s (%s)", lock, alive ? "still running" : "it ended");
     int rc = VALVE("train", "--out", run, "--resume", "--max-steps", "2", "--quiet");
     kill(holder, SIGKILL);
     test_wait(holder);

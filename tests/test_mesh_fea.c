@@ -354,7 +354,16 @@ static void test_deck_keywords_and_line_rule(void **state) {
     }
     assert_int_equal(longest, 16);   /* the long sets did fill lines */
     assert_null(strstr(s, "*FRICTION"));   /* frictionless unless asked */
+    assert_null(strstr(s, "*CONTROLS"));   /* ccx's convergence criteria unless asked */
     free(s);
+    /* a looser displacement-correction criterion: the static step's *CONTROLS, R_n kept */
+    md.step.correction_tol = 0.02;
+    OK_INT(hg_fea_write_deck(m, &md, path));
+    s = OK_PTR(test_slurp(path, NULL));
+    if (!strstr(s, "*STATIC\n0.1, 1, 1e-05, 0.25\n*CONTROLS, PARAMETERS=FIELD, FIELD=DISPLACEMENT\n0.005, 0.02\n*DSLOAD"))
+        fail_msg("deck lacks the step's *CONTROLS after *STATIC");
+    free(s);
+    md.step.correction_tol = 0;
     /* the deck reads back as the same mesh (other keywords are skipped) */
     hg_mesh *back = OK_PTR(hg_mesh_read_inp(path));
     assert_int_equal(back->n_nodes, m->n_nodes);
@@ -410,6 +419,13 @@ static void test_deck_refuses_bad_models(void **state) {
     md.step.min_inc = 0;
     assert_int_equal(hg_fea_write_deck(m, &md, path), -1);
     assert_non_null(strstr(hg_error(), "step"));
+    md.step = hg_fea_step_default();
+    const double bad_tol[] = {-0.01, 1, NAN};
+    for (int k = 0; k < 3; k++) {
+        md.step.correction_tol = bad_tol[k];
+        assert_int_equal(hg_fea_write_deck(m, &md, path), -1);
+        assert_non_null(strstr(hg_error(), "correction tolerance"));
+    }
     md.step = hg_fea_step_default();
     /* a damped pre-step needs a density on every material, and a sane ramp */
     md.prestep = (hg_fea_prestep){.on = true, .period = 0.1, .damping = 5000, .initial = 0.002, .max_inc = 0.01,

@@ -69,6 +69,10 @@ static void help(FILE *f) {
             "  --prestep-damping D  its damping, 1/s (default 20000; implies --damped-prestep)\n"
             "  --prestep-hold S   then hold the full load S seconds so that the damped motion settles\n"
             "                     before the static step (default 0; implies --damped-prestep)\n"
+            "  --correction-tol C the static step's convergence: largest Newton correction at most C\n"
+            "                     times the increment's largest displacement (ccx's C_n; default\n"
+            "                     0.01, ccx's); a looser one ends increments at which contact elements\n"
+            "                     switch on and off while the residual is met (docs/fea.md)\n"
             "  --help             this text\n\n"
             "ccx is $CCX or `ccx` on PATH (Debian/Ubuntu package calculix-ccx).\n");
 }
@@ -100,6 +104,9 @@ static void print_report(FILE *f, const char *src, const hg_mesh *m, const valve
         fprintf(f, "contact: penalty %g MPa/mm, frictionless\n", fp->contact_stiffness);
     fprintf(f, "quality: min scaled Jacobian %.4f, %lld elements below 0.2\n", chk->min_scaled_jacobian,
             (long long)chk->n_poor);
+    if (fp->step.correction_tol > 0)
+        fprintf(f, "convergence: Newton corrections at most %g of the increment's largest displacement (ccx's C_n)\n",
+                fp->step.correction_tol);
     char split[96] = ""; /* with the pre-step: how its increments and the static step's add up */
     if (fp->prestep.on)
         snprintf(split, sizeof split, "%d in the damped pre-step, %d static; ", sta->n_increments - sta->n_increments_last,
@@ -332,6 +339,11 @@ int cmd_fea(int argc, char **argv) {
             if (!cli_parse_double(v, &fp.prestep.damping) || !(fp.prestep.damping > 0))
                 return cli_usage(NAME, "--prestep-damping: '%s' is not a positive number (1/s)", v);
             fp.prestep.on = true;
+        } else if (!strcmp(a, "--correction-tol")) {
+            if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
+            if (!cli_parse_double(v, &fp.step.correction_tol) || !(fp.step.correction_tol > 0) ||
+                !(fp.step.correction_tol < 1))
+                return cli_usage(NAME, "--correction-tol: '%s' is not a number in (0, 1)", v);
         } else if (!strcmp(a, "--prestep-hold")) {
             if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
             if (!cli_parse_double(v, &fp.prestep.hold) || !(fp.prestep.hold >= 0) || fp.prestep.hold > 100)

@@ -108,9 +108,11 @@ static int check_model(const hg_mesh *m, const hg_fea_model *md) {
             return hg_fail("FEA deck: output element set '%s' not in the mesh", md->print_elsets[i]);
     const hg_fea_step *s = &md->step;
     if (s->max_increments < 1 || !(s->initial > 0) || !(s->period > 0) || !(s->min_inc > 0) ||
-        !(s->max_inc >= s->min_inc) || s->initial > s->period || s->min_inc > s->initial)
-        return hg_fail("FEA deck: bad step (increments %d, initial %g, period %g, min %g, max %g)",
-                       s->max_increments, s->initial, s->period, s->min_inc, s->max_inc);
+        !(s->max_inc >= s->min_inc) || s->initial > s->period || s->min_inc > s->initial ||
+        !(s->correction_tol >= 0 && s->correction_tol < 1))
+        return hg_fail("FEA deck: bad step (increments %d, initial %g, period %g, min %g, max %g, correction "
+                       "tolerance %g)", s->max_increments, s->initial, s->period, s->min_inc, s->max_inc,
+                       s->correction_tol);
     const hg_fea_prestep *d = &md->prestep;
     if (d->on && (!(d->period > 0) || !isfinite(d->period) || !(d->hold >= 0) || !isfinite(d->hold) ||
                   !(d->damping >= 0) || !isfinite(d->damping) || !(d->initial > 0) || d->initial > d->period ||
@@ -191,6 +193,8 @@ static void write_model(FILE *f, const hg_mesh *m, const hg_fea_model *md) {
     fprintf(f, "** ---- step%s ----\n*STEP%s, INC=%d\n*STATIC\n%.9g, %.9g, %.9g, %.9g\n",
             d->on ? ": static equilibrium at the full load, from the pre-step's end" : "",
             s->nlgeom ? ", NLGEOM" : "", s->max_increments, s->initial, s->period, s->min_inc, s->max_inc);
+    if (s->correction_tol > 0) /* R_n, ccx's default, then C_n */
+        fprintf(f, "*CONTROLS, PARAMETERS=FIELD, FIELD=DISPLACEMENT\n0.005, %.9g\n", s->correction_tol);
     write_loads(f, md, NULL);
     char freq[32] = "";
     if (md->print_frequency > 1) snprintf(freq, sizeof freq, ", FREQUENCY=%d", md->print_frequency);

@@ -59,6 +59,12 @@ typedef struct hg_fea_step {
     bool nlgeom;
     int max_increments;       /* INC= */
     double initial, period, min_inc, max_inc;  /* *STATIC data line */
+    /* ccx's C_n (*CONTROLS, PARAMETERS=FIELD, FIELD=DISPLACEMENT): an iteration converges only
+     * if the largest Newton correction is at most this times the increment's largest
+     * displacement (besides the residual criterion, R_n 0.005, kept). 0: ccx's default, 0.01.
+     * Where contact elements switch on and off between iterations the correction stays at the
+     * switch's size while the residual is long met; a looser C_n lets such an increment end. */
+    double correction_tol;
 } hg_fea_step;
 
 /* A damped dynamic pre-step before the static step: *DYNAMIC (implicit, Hilber-Hughes-Taylor
