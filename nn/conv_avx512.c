@@ -791,6 +791,15 @@ static inline int64_t tile_origin(int64_t t, int64_t nTh, int64_t nTw, int64_t P
     return 2 * td * P + 2 * th * R + 2 * tw;
 }
 
+/* The even and odd floats of (lo, hi): the 16 tiles' first and second columns along w. */
+static inline __attribute__((always_inline, target("avx512f"))) void
+even_odd(__m512 lo, __m512 hi, __m512 *even, __m512 *odd) {
+    const __m512i ev = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+    const __m512i od = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
+    *even = _mm512_permutex2var_ps(lo, ev, hi);
+    *odd = _mm512_permutex2var_ps(lo, od, hi);
+}
+
 /* V[xi ... stride vs] (16 tiles) <- B^T d B of the 16 patches: 8 tiles of a tile row at xa
  * (xp at the first one's origin; plane stride P, row stride Wq) and 8 at xb (xa + 16 when
  * the row goes on, another row's origin when rows are 8 tiles long). Along w: the patch rows'
@@ -798,17 +807,14 @@ static inline int64_t tile_origin(int64_t t, int64_t nTh, int64_t nTw, int64_t P
  * and (xa[2, 18), xb[2, 18)). */
 static inline __attribute__((always_inline, target("avx512f"))) void
 wino_input16(const float *xa, const float *xb, int64_t P, int64_t Wq, float *v, int64_t vs) {
-    const __m512i ev = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
-    const __m512i od = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
     __m512 t[4][4][4]; /* [dd][b][c] */
     for (int dd = 0; dd < 4; dd++) {
         __m512 e[4][4]; /* [hh][c] */
         for (int hh = 0; hh < 4; hh++) {
             const float *pa = xa + dd * P + hh * Wq, *pb = xb + dd * P + hh * Wq;
-            const __m512 lo = _mm512_loadu_ps(pa), hi = _mm512_loadu_ps(pb);
-            const __m512 lo2 = _mm512_loadu_ps(pa + 2), hi2 = _mm512_loadu_ps(pb + 2);
-            const __m512 d0 = _mm512_permutex2var_ps(lo, ev, hi), d1 = _mm512_permutex2var_ps(lo, od, hi);
-            const __m512 d2 = _mm512_permutex2var_ps(lo2, ev, hi2), d3 = _mm512_permutex2var_ps(lo2, od, hi2);
+            __m512 d0, d1, d2, d3;
+            even_odd(_mm512_loadu_ps(pa), _mm512_loadu_ps(pb), &d0, &d1);
+            even_odd(_mm512_loadu_ps(pa + 2), _mm512_loadu_ps(pb + 2), &d2, &d3);
             e[hh][0] = _mm512_sub_ps(d0, d2), e[hh][1] = _mm512_add_ps(d1, d2);
             e[hh][2] = _mm512_sub_ps(d2, d1), e[hh][3] = _mm512_sub_ps(d1, d3);
         }
@@ -969,14 +975,12 @@ transpose16(const float *src, int64_t ss, float *dst, int64_t ds) {
  * the tiles' two outputs are the even and odd floats of (ga[0, 16), gb[0, 16)). */
 static inline __attribute__((always_inline, target("avx512f"))) void
 wino_grad_output16(const float *ga, const float *gb, int64_t S, int64_t Wo, float *G, int64_t gs) {
-    const __m512i ev = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
-    const __m512i od = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
     const __m512 zero = _mm512_setzero_ps();
     __m512 w[2][2][4], h[2][4][4]; /* [i][j][c], [i][b][c] */
     for (int i = 0; i < 2; i++)
         for (int j = 0; j < 2; j++) { /* along w */
-            const __m512 lo = _mm512_loadu_ps(ga + i * S + j * Wo), hi = _mm512_loadu_ps(gb + i * S + j * Wo);
-            const __m512 e0 = _mm512_permutex2var_ps(lo, ev, hi), e1 = _mm512_permutex2var_ps(lo, od, hi);
+            __m512 e0, e1;
+            even_odd(_mm512_loadu_ps(ga + i * S + j * Wo), _mm512_loadu_ps(gb + i * S + j * Wo), &e0, &e1);
             w[i][j][0] = e0, w[i][j][1] = _mm512_add_ps(e0, e1);
             w[i][j][2] = _mm512_sub_ps(e0, e1), w[i][j][3] = _mm512_sub_ps(zero, e1);
         }
