@@ -106,14 +106,23 @@ int hg_mkdirs(const char *dir) {
     return 0;
 }
 
-static void remove_all_temporaries(void) {
+/* One pass over the registry; whether a temporary (file or folder) is still there. */
+static bool remove_temporaries_once(void) {
+    bool left = false;
     for (hg_tmp_entry *e = atomic_load(&registry); e; e = atomic_load(&e->next)) {
         int s = atomic_load(&e->state);
         if (s == T_WRITING || s == T_PENDING) unlink(e->tmp);
-        else if (s == T_DIR) /* again while other threads, still running, add files to it */
-            for (int k = 0; k < 1000 && (remove_tree_at(AT_FDCWD, e->tmp, 0), access(e->tmp, F_OK) == 0); k++) {}
+        else if (s == T_DIR) remove_tree_at(AT_FDCWD, e->tmp, 0);
         else if (s == T_NEW_DIR) rmdir(e->tmp); /* (after the files in it: newer entries come first) */
+        if ((s == T_WRITING || s == T_PENDING || s == T_DIR) && access(e->tmp, F_OK) == 0) left = true;
     }
+    return left;
+}
+
+/* Other threads run on while the handler does this: they may create a registered file, or
+ * add one to a temporary folder, after the pass went by. So pass again while any is left. */
+static void remove_all_temporaries(void) {
+    for (int k = 0; k < 1000 && remove_temporaries_once(); k++) {}
 }
 
 /* ---- child processes the cleanup ends ----------------------------------------------------
