@@ -51,7 +51,7 @@ static void help(FILE *f) {
             "  --state S          closed (default) or open: which template --template / --coarse build\n"
             "  --param NAME=VALUE template parameter for --template / --coarse (valve template --help)\n"
             "  --elem TYPE        C3D8I (default: accurate in bending), C3D8, C3D8R\n"
-            "  --time-limit S     kill ccx after S seconds (default 1800)\n"
+            "  --time-limit S     kill ccx after S seconds (default 3600)\n"
             "  --no-run           write the deck(s) only, run nothing\n"
             "  --jobs N           several meshes: analyses at a time (default 2)\n"
             "  --resume           several meshes: keep each case whose earlier run in DIR converged\n"
@@ -61,14 +61,17 @@ static void help(FILE *f) {
             "  --friction MU      leaflet-leaflet Coulomb friction (default 0.1; 0: frictionless)\n"
             "  --stick-slope K    tangential penalty slope while sticking, MPa/mm (default 5)\n"
             "  --contact-rim      contact surfaces include the leaflets' free edges and tips\n"
-            "  --damped-prestep   before the static step, a damped dynamic one that ramps the same\n"
-            "                     loads (0.1 s, mass-proportional damping 20000/s): it carries open\n"
-            "                     leaflets, loaded on their convex side, past the snap-through at which\n"
-            "                     the static step alone stalls; the stresses are still the static\n"
-            "                     step's equilibrium at the full load (docs/fea.md, \"Open valves\")\n"
-            "  --prestep-damping D  its damping, 1/s (default 20000; implies --damped-prestep)\n"
+            "  --static-only      no damped pre-step: the static step alone ramps the loads. By\n"
+            "                     default a damped dynamic step (0.1 s, mass-proportional damping\n"
+            "                     20000/s) ramps them first and the static step then finds the\n"
+            "                     equilibrium at the full load from its end (the stresses are that\n"
+            "                     step's): it carries leaflets loaded on a convex side (open ones,\n"
+            "                     or a predicted leaflet's bumps) past the snap-through at which the\n"
+            "                     static step alone stalls (docs/fea.md, \"Wavy leaflets\")\n"
+            "  --damped-prestep   the pre-step (the default; for older command lines)\n"
+            "  --prestep-damping D  the pre-step's damping, 1/s (default 20000)\n"
             "  --prestep-hold S   then hold the full load S seconds so that the damped motion settles\n"
-            "                     before the static step (default 0; implies --damped-prestep)\n"
+            "                     before the static step (default 0)\n"
             "  --correction-tol C the static step's convergence: largest Newton correction at most C\n"
             "                     times the increment's largest displacement (ccx's C_n; default\n"
             "                     0.01, ccx's); a looser one can end increments at which contact\n"
@@ -316,7 +319,8 @@ static int batch_folder(const char *dir, const char *out, const char *job, const
 int cmd_fea(int argc, char **argv) {
     const char *path = NULL, *out = NULL, *job = "valve_closure";
     bool use_template = false, coarse = false, no_run = false, resume = false, open_state = false, state_given = false;
-    double time_limit = 1800;
+    bool static_only = false, prestep_asked = false;
+    double time_limit = 3600;
     valve_fea_params fp;
     valve_fea_defaults(&fp);
     valve_template_params tp;
@@ -333,12 +337,13 @@ int cmd_fea(int argc, char **argv) {
         else if (!strcmp(a, "--no-run")) no_run = true;
         else if (!strcmp(a, "--resume")) resume = true;
         else if (!strcmp(a, "--contact-rim")) fp.contact_rim = true;
-        else if (!strcmp(a, "--damped-prestep")) fp.prestep.on = true;
+        else if (!strcmp(a, "--damped-prestep")) prestep_asked = true;
+        else if (!strcmp(a, "--static-only")) static_only = true;
         else if (!strcmp(a, "--prestep-damping")) {
             if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
             if (!cli_parse_double(v, &fp.prestep.damping) || !(fp.prestep.damping > 0))
                 return cli_usage(NAME, "--prestep-damping: '%s' is not a positive number (1/s)", v);
-            fp.prestep.on = true;
+            prestep_asked = true;
         } else if (!strcmp(a, "--correction-tol")) {
             if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
             if (!cli_parse_double(v, &fp.step.correction_tol) || !(fp.step.correction_tol > 0) ||
@@ -348,7 +353,7 @@ int cmd_fea(int argc, char **argv) {
             if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
             if (!cli_parse_double(v, &fp.prestep.hold) || !(fp.prestep.hold >= 0) || fp.prestep.hold > 100)
                 return cli_usage(NAME, "--prestep-hold: '%s' is not a number of seconds from 0 to 100", v);
-            fp.prestep.on = true;
+            prestep_asked = true;
         }
         else if (!strcmp(a, "--state")) {
             if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
@@ -395,6 +400,9 @@ int cmd_fea(int argc, char **argv) {
             path = a;
         }
     }
+    if (static_only && prestep_asked)
+        return cli_usage(NAME, "--static-only: no pre-step, so no --damped-prestep, --prestep-damping or --prestep-hold");
+    fp.prestep.on = !static_only;
     struct stat st;
     bool folder = n_paths == 1 && !stat(paths[0], &st) && S_ISDIR(st.st_mode);
     if (folder || n_paths > 1) { /* a test set: the same options as one mesh, but no template */

@@ -27,12 +27,15 @@ void valve_fea_defaults(valve_fea_params *p) {
         .friction = 0.1, .stick_slope = 5.0,   /* why: docs/fea.md, "Convergence" */
         .tie_tolerance = 1.0,
         .density = 1.1e-9,
-        /* damping 20000/s: overdamped well beyond the leaflets' lowest bending modes. It and
-           5000/s carry the coarse open template through its snap-through to the same
-           equilibrium; on the full-size one 5000/s stalled in the snap and 20000/s went on
-           slowly (docs/fea.md, "Open valves": no setting is through there yet). ccx caps the
-           increments near 0.004 s once contact is active: the ramp is some 30 increments. */
-        .prestep = {.on = false, .period = 0.1, .damping = 20000, .initial = 0.002, .max_inc = 0.004,
+        /* The pre-step is on by default: predicted leaflets are wavy, and where a bump faces
+           the aorta the pressure must invert it, a local snap-through at which the static
+           step alone stalls (docs/fea.md, "Wavy leaflets"). Damping 20000/s: overdamped well
+           beyond the leaflets' lowest bending modes. It and 5000/s carry the coarse open
+           template through its snap-through to the same equilibrium; on the full-size one
+           5000/s stalled in the snap and 20000/s went on slowly (docs/fea.md, "Open valves").
+           ccx caps the increments near 0.004 s once contact is active: the ramp is some 30
+           increments. */
+        .prestep = {.on = true, .period = 0.1, .damping = 20000, .initial = 0.002, .max_inc = 0.004,
                     .max_increments = 1000},
         .step = hg_fea_step_default(),
     };
