@@ -74,8 +74,8 @@ static void help(FILE *f) {
             "                     before the static step (default 0)\n"
             "  --correction-tol C the static step's convergence: largest Newton correction at most C\n"
             "                     times the increment's largest displacement (ccx's C_n; default\n"
-            "                     0.01, ccx's); a looser one can end increments at which contact\n"
-            "                     elements switch on and off while the residual is met (docs/fea.md)\n"
+            "                     0.01, ccx's); a looser one ends increments whose correction shrinks\n"
+            "                     slowly while the residual is met (docs/fea.md, \"Wavy leaflets\")\n"
             "  --help             this text\n\n"
             "ccx is $CCX or `ccx` on PATH (Debian/Ubuntu package calculix-ccx).\n");
 }
