@@ -309,41 +309,44 @@ static void test_cmd_usage_and_deck(void **state) {
     assert_int_equal(n_step, 1);
     assert_int_equal(n_dynamic, 0);
     assert_int_equal(order, 1);
-    /* the default, and --damped-prestep (the same deck): densities, damping before the first
-       step, the dynamic step with the loads, then the static one */
-    char *deck_default = NULL;
-    for (int with_flag = 0; with_flag < 2; with_flag++) {
-        if (with_flag)
-            assert_int_equal(run_cmd(6, (const char *[]){"fea", "--coarse", "--out", d, "--no-run", "--damped-prestep"}),
-                             CLI_OK);
-        else
-            assert_int_equal(run_cmd(5, (const char *[]){"fea", "--coarse", "--out", d, "--no-run"}), CLI_OK);
-        assert_non_null(f = fopen(path, "r"));
-        int n_density = 0;
-        n_step = order = 0;
-        while (fgets(line, sizeof line, f)) {
-            if (!strncmp(line, "*DENSITY", 8)) n_density++;
-            if (!strncmp(line, "*DAMPING, ALPHA=", 16) && n_step == 0) order |= 1;
-            if (!strncmp(line, "*AMPLITUDE, NAME=FEA_PRESTEP", 28) && n_step == 0) order |= 32;
-            if (!strncmp(line, "*DSLOAD, AMPLITUDE=FEA_PRESTEP", 30) && n_step == 1) order |= 64;
-            if (!strncmp(line, "*STEP", 5)) n_step++;
-            if (!strncmp(line, "*DYNAMIC, ALPHA=-0.3", 20) && n_step == 1) order |= 2;
-            if (!strncmp(line, "fea_wall_aortic, P, 0.016", 25)) order |= n_step == 1 ? 4 : 8;
-            if (!strncmp(line, "*STATIC", 7) && n_step == 2) order |= 16;
-        }
-        fclose(f);
-        assert_int_equal(n_step, 2);
-        assert_int_equal(n_density, 4);
-        assert_int_equal(order, 127);
-        char *deck = OK_PTR(test_slurp_text(path));
-        if (!with_flag) {
-            deck_default = deck;
-        } else {
-            assert_string_equal(deck, deck_default);
-            free(deck);
-            free(deck_default);
-        }
+    /* the default: densities, damping before the first step, the dynamic step with the loads,
+       then the static one; --damped-prestep and a --retry-hold (used only at a run's failed
+       hand-over) write the same deck */
+    assert_int_equal(run_cmd(5, (const char *[]){"fea", "--coarse", "--out", d, "--no-run"}), CLI_OK);
+    assert_non_null(f = fopen(path, "r"));
+    int n_density = 0;
+    n_step = order = 0;
+    while (fgets(line, sizeof line, f)) {
+        if (!strncmp(line, "*DENSITY", 8)) n_density++;
+        if (!strncmp(line, "*DAMPING, ALPHA=", 16) && n_step == 0) order |= 1;
+        if (!strncmp(line, "*AMPLITUDE, NAME=FEA_PRESTEP", 28) && n_step == 0) order |= 32;
+        if (!strncmp(line, "*DSLOAD, AMPLITUDE=FEA_PRESTEP", 30) && n_step == 1) order |= 64;
+        if (!strncmp(line, "*STEP", 5)) n_step++;
+        if (!strncmp(line, "*DYNAMIC, ALPHA=-0.3", 20) && n_step == 1) order |= 2;
+        if (!strncmp(line, "fea_wall_aortic, P, 0.016", 25)) order |= n_step == 1 ? 4 : 8;
+        if (!strncmp(line, "*STATIC", 7) && n_step == 2) order |= 16;
     }
+    fclose(f);
+    assert_int_equal(n_step, 2);
+    assert_int_equal(n_density, 4);
+    assert_int_equal(order, 127);
+    char *deck_default = OK_PTR(test_slurp_text(path));
+    const char *same_deck[2][2] = {{"--damped-prestep", NULL}, {"--retry-hold", "0.3"}};
+    for (int k = 0; k < 2; k++) {
+        assert_int_equal(run_cmd(same_deck[k][1] ? 7 : 6, (const char *[]){"fea", "--coarse", "--out", d, "--no-run",
+                                                                           same_deck[k][0], same_deck[k][1]}),
+                         CLI_OK);
+        char *deck = OK_PTR(test_slurp_text(path));
+        assert_string_equal(deck, deck_default);
+        free(deck);
+    }
+    free(deck_default);
+    assert_int_equal(run_cmd(7, (const char *[]){"fea", "--coarse", "--out", "/tmp/x", "--retry-hold", "0.1",
+                                                 "--static-only"}), CLI_USAGE);
+    const char *bad_hold[] = {"-0.1", "nan", "101", "0.1s"};
+    for (int k = 0; k < 4; k++)
+        assert_int_equal(run_cmd(6, (const char *[]){"fea", "--coarse", "--out", "/tmp/x", "--retry-hold", bad_hold[k]}),
+                         CLI_USAGE);
     assert_int_equal(run_cmd(6, (const char *[]){"fea", "--coarse", "--out", "/tmp/x", "--static-only", "--damped-prestep"}),
                      CLI_USAGE);
     assert_int_equal(run_cmd(7, (const char *[]){"fea", "--coarse", "--out", "/tmp/x", "--prestep-hold", "0.2",

@@ -2,8 +2,9 @@
  * a copy with inverted elements, from a folder, two at a time with ccx on one thread each; the
  * summary (CSV, markdown) has both converged cases' stresses (equal: the same mesh) and the
  * refused case's reason, the figure is written, the exit status says not every case
- * converged; --resume keeps what converged on the same deck and runs the rest; bad command
- * lines. */
+ * converged; a case whose static step fails at its hand-over from the pre-step is run again
+ * with the load held; --resume keeps what converged on the same deck (both decks of a rerun)
+ * and runs the rest; bad command lines. */
 #include "testutil.h"
 #include "test_sys.h"
 #include <sys/stat.h>
@@ -66,6 +67,26 @@ static void test_batch_on_the_coarse_template(void **state) {
     assert_int_equal(access(path, F_OK), -1);
     assert_int_equal(run_cmd(5, (const char *[]){"fea", in, "--out", decks, "--template"}), CLI_USAGE);
 
+    /* case_a's hand-over from the pre-step fails: a stand-in for ccx writes, for its deck
+     * without a hold, the .sta of a static step whose first increment was cut back, and then
+     * sleeps as if ccx went on cutting; every other run is the real ccx's. valve fea must stop
+     * it there and run case_a again with the load held, to the same equilibrium as case_b. */
+    char real_ccx[4096], wrapper[200], script[8600];
+    snprintf(real_ccx, sizeof real_ccx, "%s", hg_fea_find_ccx());
+    snprintf(wrapper, sizeof wrapper, "%s/ccx_failing_hand_over.sh", root);
+    snprintf(script, sizeof script,
+             "#!/bin/sh\n"
+             "case \"$PWD\" in */case_a) if grep -q '^0\\., 0\\., 0\\.1, 1\\.$' \"$2.inp\"; then\n"
+             "  printf '     1   1   1   3  0.1E+00  0.1E+00  0.1E+00\\n     2   1   1U  60  0.1E+00  0.0E+00  0.1E+00\\n' > \"$2.sta\"\n"
+             "  echo stand-in: hand-over cut back; sleep 120; exit 0; fi;; esac\n"
+             "exec '%s' \"$@\"\n", real_ccx);
+    f = fopen(wrapper, "w");
+    fputs(script, f);
+    fclose(f);
+    assert_int_equal(chmod(wrapper, 0755), 0);
+    const char *old_ccx = getenv("CCX");
+    char *saved_ccx = old_ccx ? strdup(old_ccx) : NULL;
+    setenv("CCX", wrapper, 1);
     assert_int_equal(run_cmd(6, (const char *[]){"fea", in, "--out", out, "--jobs", "2"}), CLI_FAIL);
     snprintf(path, sizeof path, "%s/summary.csv", out);
     char *csv = OK_PTR(valve_read_text(path));
@@ -86,7 +107,19 @@ static void test_batch_on_the_coarse_template(void **state) {
         assert_true(s[k][5] > 50 && s[k][5] < 1000 && s[k][4] <= s[k][3]);
         assert_true(s[k][5] > s[k][2]);
     }
-    for (int j = 0; j < 6; j++) assert_near(s[0][j], s[1][j], 1e-6 * fabs(s[0][j]) + 0.051);   /* the same mesh */
+    /* the same mesh, the same equilibrium, whether or not the pre-step was held */
+    for (int j = 0; j < 6; j++) assert_near(s[0][j], s[1][j], 0.01 * fabs(s[0][j]) + 0.051);
+    assert_non_null(strstr(csv, ",0.1,\""));   /* case_a's hold, in the row's last number */
+    char *row_b = strstr(csv, "\ncase_b,1,");
+    assert_non_null(strstr(row_b, ",0,\""));
+    snprintf(path, sizeof path, "%s/case_a/valve_closure_first.sta", out);
+    assert_true(hg_fea_sta_cut_back(path, 2, 1));
+    snprintf(path, sizeof path, "%s/case_a/valve_closure_report.txt", out);
+    char *rep = OK_PTR(valve_read_text(path));
+    assert_non_null(strstr(rep, "held 0.1 s (a rerun"));
+    free(rep);
+    snprintf(path, sizeof path, "%s/case_b/valve_closure_first.sta", out);
+    assert_int_equal(access(path, F_OK), -1);
     char *c = strstr(csv, "\ncase_c,0,");
     if (!c) fail_msg("summary.csv lacks the refused case_c:\n%s", csv);
     assert_non_null(strstr(c, "inverted"));
@@ -95,7 +128,9 @@ static void test_batch_on_the_coarse_template(void **state) {
     snprintf(path, sizeof path, "%s/summary.md", out);
     char *md = OK_PTR(valve_read_text(path));
     assert_non_null(strstr(md, "2 of 3 cases converged"));
-    assert_non_null(strstr(md, "| case_a | yes |"));
+    assert_non_null(strstr(md, "| case_a | yes (rerun held) |"));
+    assert_non_null(strstr(md, "| case_b | yes |"));
+    assert_non_null(strstr(md, "(rerun held): the static step's first increment"));
     assert_non_null(strstr(md, "| case_c | **no** |"));
     free(md);
     /* ccx ran on one thread */
@@ -147,6 +182,8 @@ static void test_batch_on_the_coarse_template(void **state) {
     assert_non_null(strstr(csv_after, "time limit"));
     free(csv_after);
     free(csv_before);
+    if (saved_ccx) { setenv("CCX", saved_ccx, 1); free(saved_ccx); }
+    else unsetenv("CCX");
     hg_mesh_free(m);
     test_sh_ok("rm -rf '%s'", root);
 }

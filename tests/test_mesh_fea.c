@@ -145,7 +145,12 @@ static void test_read_sta(void **state) {
           "     0          1     1     2  0.900000E+00  0.800000E+00  0.500000E-01\n", f);  /* no step 0 */
     fclose(f);
     OK_INT(hg_fea_read_sta(path, &s));
+    /* which increment was cut back: step 2's second, not its first nor step 1's */
+    assert_true(hg_fea_sta_cut_back(path, 2, 2));
+    assert_false(hg_fea_sta_cut_back(path, 2, 1));
+    assert_false(hg_fea_sta_cut_back(path, 1, 2));
     remove(path);
+    assert_false(hg_fea_sta_cut_back(path, 2, 2));   /* gone: nothing to see */
     assert_int_equal(s.n_increments, 4);
     assert_int_equal(s.n_cutbacks, 1);
     assert_int_equal(s.last_step, 2);
@@ -610,6 +615,47 @@ static void test_run_time_limit_and_missing(void **state) {
     free(d);
 }
 
+/* The watch stops a run at the first cut-back of the watched increment (a stand-in ccx that
+ * writes its .sta like ccx, one line per attempt, then sleeps), and lets a run whose cut-back is
+ * in another increment go on to its end. */
+static void test_run_stops_at_watched_cutback(void **state) {
+    char *d = make_dir();
+    char fake[300], deck[300];
+    snprintf(fake, sizeof fake, "%s/fake_ccx.sh", d);
+    write_text(fake, "#!/bin/sh\n"
+                     "printf ' STEP INC ATT ITRS TOT TIME STEP TIME INC TIME\\n' > \"$2.sta\"\n"
+                     "printf '     1   1   1    3  0.1E+00  0.1E+00  0.1E+00\\n' >> \"$2.sta\"\n"
+                     "sleep 1\n"
+                     "printf '     2   %s   1U  60  0.1E+00  0.0E+00  0.1E+00\\n' \"$WATCH_TEST_INC\" >> \"$2.sta\"\n"
+                     "sleep 4\necho fake ccx done\n");
+    assert_int_equal(chmod(fake, 0755), 0);
+    snprintf(deck, sizeof deck, "%s/job.inp", d);
+    write_text(deck, "*HEADING\n");
+    const char *old = getenv("CCX");
+    char *saved = old ? strdup(old) : NULL;
+    setenv("CCX", fake, 1);
+    hg_fea_run_result r;
+    setenv("WATCH_TEST_INC", "1", 1);
+    assert_int_equal(hg_fea_run_ccx_watch(d, "job", 60, 2, 1, &r), -1);
+    assert_true(r.stopped_at_cutback);
+    assert_false(r.timed_out);
+    assert_true(r.seconds >= 1 && r.seconds < 4);   /* within about a second of the line, not at the end */
+    assert_non_null(strstr(hg_error(), "increment 1 of step 2 was cut back"));
+    assert_null(strstr(r.log_tail, "fake ccx done"));
+    setenv("WATCH_TEST_INC", "2", 1);   /* another increment's cut-back: the run goes on */
+    OK_INT(hg_fea_run_ccx_watch(d, "job", 60, 2, 1, &r));
+    assert_false(r.stopped_at_cutback);
+    assert_non_null(strstr(r.log_tail, "fake ccx done"));
+    setenv("WATCH_TEST_INC", "1", 1);   /* no watch: the same cut-back does not stop it */
+    OK_INT(hg_fea_run_ccx(d, "job", 60, &r));
+    assert_false(r.stopped_at_cutback);
+    unsetenv("WATCH_TEST_INC");
+    if (saved) { setenv("CCX", saved, 1); free(saved); }
+    else unsetenv("CCX");
+    assert_int_equal(test_rm_rf(d), 0);
+    free(d);
+}
+
 static void test_result_vtu(void **state) {
     hg_mesh *m = block(2, 1, 1);
     double a[2] = {1.5, NAN}, u[36] = {0};
@@ -643,6 +689,7 @@ int main(void) {
         cmocka_unit_test(test_run_bar),
         cmocka_unit_test(test_run_failure_reported),
         cmocka_unit_test(test_run_time_limit_and_missing),
+        cmocka_unit_test(test_run_stops_at_watched_cutback),
         cmocka_unit_test(test_result_vtu),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);

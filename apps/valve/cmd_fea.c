@@ -6,6 +6,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 #include "apps/valve/cli.h"
 #include "apps/valve/fea_batch.h"
 #include "apps/valve/fea_valve.h"
@@ -72,6 +73,10 @@ static void help(FILE *f) {
             "  --prestep-damping D  the pre-step's damping, 1/s (default 20000)\n"
             "  --prestep-hold S   then hold the full load S seconds so that the damped motion settles\n"
             "                     before the static step (default 0)\n"
+            "  --retry-hold S     without a hold: when the static step's first increment is cut back\n"
+            "                     (the ramp ended with the leaflets still moving), stop, and run again\n"
+            "                     with a hold of S seconds (default 0.1; 0: no retry). The first run's\n"
+            "                     files stay as JOB_first.*; the time limit covers both runs\n"
             "  --correction-tol C the static step's convergence: largest Newton correction at most C\n"
             "                     times the increment's largest displacement (ccx's C_n; default\n"
             "                     0.01, ccx's); a looser one ends increments whose correction shrinks\n"
@@ -97,7 +102,7 @@ valve_fea_stress valve_fea_stress_of(const char *name, const double *s1, const i
 
 static void print_report(FILE *f, const char *src, const hg_mesh *m, const valve_fea_params *fp,
                          const hg_fea_mesh_check *chk, const hg_fea_sta *sta, double period,
-                         const hg_fea_run_result *run, const valve_fea_stress *rows, int n_rows) {
+                         const hg_fea_run_result *run, bool retried, const valve_fea_stress *rows, int n_rows) {
     fprintf(f, "mesh: %s: %lld nodes, %lld elements (%s)\n", src, (long long)m->n_nodes,
             (long long)m->n_elems, fp->elem_name);
     if (fp->friction > 0)
@@ -110,6 +115,10 @@ static void print_report(FILE *f, const char *src, const hg_mesh *m, const valve
     if (fp->step.correction_tol > 0)
         fprintf(f, "convergence: Newton corrections at most %g of the increment's largest displacement (ccx's C_n)\n",
                 fp->step.correction_tol);
+    if (fp->prestep.on)
+        fprintf(f, "pre-step: damped %g/s, loads ramped over %g s, held %g s%s\n", fp->prestep.damping,
+                fp->prestep.period, fp->prestep.hold,
+                retried ? " (a rerun: the first run's static step was cut back in its first increment)" : "");
     char split[96] = ""; /* with the pre-step: how its increments and the static step's add up */
     if (fp->prestep.on)
         snprintf(split, sizeof split, "%d in the damped pre-step, %d static; ", sta->n_increments - sta->n_increments_last,
@@ -174,6 +183,11 @@ int valve_fea_analyse(hg_mesh *m, const char *src, const char *out, const char *
         rc = cli_fail(NAME, "%s: %s", src, hg_error());
         goto done;
     }
+    const char *first_ext[4] = {"inp", "sta", "cvg", "log"};   /* an earlier retry's first run: not this one's */
+    for (int k = 0; k < 4; k++) {
+        snprintf(file, sizeof file, "%s/%s_first.%s", out, job, first_ext[k]);
+        unlink(file);
+    }
     printf("wrote %s (%lld nodes, %lld %s elements; wall lumen faces: %lld aortic, %lld ventricular)\n",
            deck, (long long)m->n_nodes, (long long)m->n_elems, fp.elem_name, (long long)vm_model.n_wall_aortic,
            (long long)vm_model.n_wall_ventricular);
@@ -185,8 +199,40 @@ int valve_fea_analyse(hg_mesh *m, const char *src, const char *out, const char *
     }
     printf("running ccx on %s (time limit %g s) ...\n", deck, time_limit);
     fflush(stdout);
+    /* The hand-over: the static step starts from where the pre-step's ramp ended. If its first
+       increment, already at the full load, is cut back, that start lay outside Newton's basin
+       (the leaflets were still moving) and ccx's smaller increments cannot fix it: stop there
+       and run again with the load held so that the motion settles. The first run's deck, .sta,
+       .cvg and .log stay as JOB_first.* for the record. */
+    bool may_retry = fp.prestep.on && fp.prestep.hold == 0 && fp.retry_hold > 0;
     hg_fea_run_result run;
-    int run_rc = hg_fea_run_ccx(out, job, time_limit, &run);
+    int run_rc = hg_fea_run_ccx_watch(out, job, time_limit, may_retry ? 2 : 0, 1, &run);
+    if (run.stopped_at_cutback) {
+        double first_seconds = run.seconds;
+        for (int k = 0; k < 4; k++) {
+            char from[4300], to[4400];
+            snprintf(from, sizeof from, "%s/%s.%s", out, job, first_ext[k]);
+            snprintf(to, sizeof to, "%s/%s_first.%s", out, job, first_ext[k]);
+            if (rename(from, to) && errno != ENOENT) {
+                rc = cli_fail(NAME, "%s: cannot rename to %s: %s", from, to, strerror(errno));
+                goto done;
+            }
+        }
+        fp.prestep.hold = fp.retry_hold;
+        if (write_deck(m, &fp, deck, &chk, &vm_model)) {
+            rc = cli_fail(NAME, "%s: %s", src, hg_error());
+            goto done;
+        }
+        o->retried = true;
+        printf("the static step's first increment after the pre-step was cut back (%s/%s_first.sta, %.0f s): "
+               "again with the full load held %g s before it\nrunning ccx on %s ...\n",
+               out, job, first_seconds, fp.prestep.hold, deck);
+        fflush(stdout);
+        double left = time_limit - first_seconds;
+        run_rc = hg_fea_run_ccx(out, job, left > 1 ? left : 1, &run);
+        run.seconds += first_seconds;
+    }
+    o->prestep_hold = fp.prestep.on ? fp.prestep.hold : 0;
     char run_msg[1024];
     snprintf(run_msg, sizeof run_msg, "%s", run_rc ? hg_error() : "ccx stopped before the full load");
     hg_fea_sta sta = {0};
@@ -260,11 +306,11 @@ int valve_fea_analyse(hg_mesh *m, const char *src, const char *out, const char *
     }
     o->leaflets = valve_fea_stress_of("leaflets", s1, leaf, n_leaf);
     free(leaf);
-    print_report(stdout, src, m, &fp, &chk, &sta, period, &run, rows, 5);
+    print_report(stdout, src, m, &fp, &chk, &sta, period, &run, o->retried, rows, 5);
     snprintf(file, sizeof file, "%s/%s_report.txt", out, job);
     hg_afile rep;   /* atomically, like every output */
     if (!hg_afile_open(&rep, file, "w")) { rc = cli_fail(NAME, "%s", hg_error()); goto done; }
-    print_report(rep.f, src, m, &fp, &chk, &sta, period, &run, rows, 5);
+    print_report(rep.f, src, m, &fp, &chk, &sta, period, &run, o->retried, rows, 5);
     if (hg_afile_commit(&rep)) { rc = cli_fail(NAME, "%s", hg_error()); goto done; }
     snprintf(file, sizeof file, "%s/%s_stress.vtu", out, job);
     const char *names[2] = {"max_principal_kPa", "von_mises_kPa"};
@@ -349,6 +395,11 @@ int cmd_fea(int argc, char **argv) {
             if (!cli_parse_double(v, &fp.step.correction_tol) || !(fp.step.correction_tol > 0) ||
                 !(fp.step.correction_tol < 1))
                 return cli_usage(NAME, "--correction-tol: '%s' is not a number in (0, 1)", v);
+        } else if (!strcmp(a, "--retry-hold")) {
+            if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
+            if (!cli_parse_double(v, &fp.retry_hold) || !(fp.retry_hold >= 0) || fp.retry_hold > 100)
+                return cli_usage(NAME, "--retry-hold: '%s' is not a number of seconds from 0 to 100", v);
+            prestep_asked = true;
         } else if (!strcmp(a, "--prestep-hold")) {
             if (!(v = cli_value(NAME, argc, argv, &i))) return CLI_USAGE;
             if (!cli_parse_double(v, &fp.prestep.hold) || !(fp.prestep.hold >= 0) || fp.prestep.hold > 100)
@@ -401,7 +452,7 @@ int cmd_fea(int argc, char **argv) {
         }
     }
     if (static_only && prestep_asked)
-        return cli_usage(NAME, "--static-only: no pre-step, so no --damped-prestep, --prestep-damping or --prestep-hold");
+        return cli_usage(NAME, "--static-only: no pre-step, so no --damped-prestep, --prestep-damping, --prestep-hold or --retry-hold");
     fp.prestep.on = !static_only;
     struct stat st;
     bool folder = n_paths == 1 && !stat(paths[0], &st) && S_ISDIR(st.st_mode);

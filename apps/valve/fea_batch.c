@@ -39,9 +39,11 @@ static int write_outcome(const fea_case *c, const char *job) {
     for (char *p = msg; *p; p++) if (*p == '\n') *p = ' ';   /* one line */
     const valve_fea_stress *w = &c->o.wall, *l = &c->o.leaflets;
     fprintf(f.f, "ran %d\nconverged %d\nincrements %d\ncutbacks %d\nload_fraction %.6f\nseconds %.3f\n"
-                 "wall %lld %.17g %.17g %.17g\nleaflets %lld %.17g %.17g %.17g\nreused %d\nmessage %s\n",
+                 "wall %lld %.17g %.17g %.17g\nleaflets %lld %.17g %.17g %.17g\nreused %d\nretried %d\n"
+                 "prestep_hold %.17g\nmessage %s\n",
             c->o.ran, c->o.converged, c->o.n_increments, c->o.n_cutbacks, c->o.load_fraction, c->o.seconds,
-            (long long)w->count, w->max, w->p99, w->mean, (long long)l->count, l->max, l->p99, l->mean, c->o.reused, msg);
+            (long long)w->count, w->max, w->p99, w->mean, (long long)l->count, l->max, l->p99, l->mean, c->o.reused,
+            c->o.retried, c->o.prestep_hold, msg);
     return hg_afile_commit(&f);
 }
 
@@ -50,11 +52,13 @@ static int read_outcome(fea_case *c, const char *job) {
     outcome_path(c, job, path, sizeof path);
     FILE *f = fopen(path, "r");
     if (!f) return -1;
-    int ran = 0, conv = 0, reused = 0;
+    int ran = 0, conv = 0, reused = 0, retried = 0;
     while (fgets(line, sizeof line, f)) {
         if (sscanf(line, "ran %d", &ran) == 1) c->o.ran = ran;
         else if (sscanf(line, "converged %d", &conv) == 1) c->o.converged = conv;
         else if (sscanf(line, "reused %d", &reused) == 1) c->o.reused = reused;
+        else if (sscanf(line, "retried %d", &retried) == 1) c->o.retried = retried;
+        else if (sscanf(line, "prestep_hold %lf", &c->o.prestep_hold) == 1) {}
         else if (sscanf(line, "increments %d", &c->o.n_increments) == 1) {}
         else if (sscanf(line, "cutbacks %d", &c->o.n_cutbacks) == 1) {}
         else if (sscanf(line, "load_fraction %lf", &c->o.load_fraction) == 1) {}
@@ -89,14 +93,21 @@ static bool same_file(const char *a, const char *b) {
 
 /* --resume: did an earlier run in c->dir converge on the very deck m gives now? Then c->o is
  * its outcome. The deck is the analysis's whole input, so it is what is compared; the check
- * deck is written beside the old one and removed. */
+ * deck is written beside the old one and removed. An earlier run that was retried with the
+ * pre-step held (valve_fea_analyse) holds when both its decks are the ones m gives now. */
 static bool earlier_run_holds(fea_case *c, const char *job, hg_mesh *m, const valve_fea_params *fp) {
-    char deck[4600], check[4700], dat[4600];
+    char deck[4600], first[4600], check[4700], dat[4600];
     snprintf(deck, sizeof deck, "%s/%s.inp", c->dir, job);
+    snprintf(first, sizeof first, "%s/%s_first.inp", c->dir, job);
     snprintf(check, sizeof check, "%s/%s.resume-check.inp", c->dir, job);
     snprintf(dat, sizeof dat, "%s/%s.dat", c->dir, job);
     if (read_outcome(c, job) || !c->o.ran || !c->o.converged || access(dat, R_OK) || access(deck, R_OK)) return false;
-    bool same = valve_fea_deck(m, fp, check) == 0 && same_file(deck, check);
+    bool may_retry = fp->prestep.on && fp->prestep.hold == 0 && fp->retry_hold > 0;
+    if (c->o.retried && !may_retry) return false;
+    valve_fea_params held = *fp;
+    if (c->o.retried) held.prestep.hold = fp->retry_hold;
+    bool same = valve_fea_deck(m, &held, check) == 0 && same_file(deck, check);
+    if (same && c->o.retried) same = valve_fea_deck(m, fp, check) == 0 && same_file(first, check);
     unlink(check);
     return same;
 }
@@ -324,19 +335,19 @@ static int write_summary(const char *out, fea_case *cs, int n) {
     hg_afile f;
     if (!hg_afile_open(&f, path, "w")) return -1;
     fprintf(f.f, "case,converged,increments,cutbacks,load_fraction,seconds,wall_max_kPa,wall_p99_kPa,wall_mean_kPa,"
-                 "leaflet_max_kPa,leaflet_p99_kPa,leaflet_mean_kPa,message\n");
+                 "leaflet_max_kPa,leaflet_p99_kPa,leaflet_mean_kPa,prestep_hold_s,message\n");
     for (int i = 0; i < n; i++) {
         const fea_case *c = &cs[i];
         char msg[sizeof c->o.message];
         snprintf(msg, sizeof msg, "%s", c->o.message);
         for (char *p = msg; *p; p++) if (*p == '"') *p = '\'';
         if (c->o.converged)
-            fprintf(f.f, "%s,%d,%d,%d,%.4f,%.1f,%.1f,%.1f,%.1f,%.1f,%.1f,%.1f,\"%s\"\n", c->name, c->o.converged,
+            fprintf(f.f, "%s,%d,%d,%d,%.4f,%.1f,%.1f,%.1f,%.1f,%.1f,%.1f,%.1f,%g,\"%s\"\n", c->name, c->o.converged,
                     c->o.n_increments, c->o.n_cutbacks, c->o.load_fraction, c->o.seconds, c->o.wall.max, c->o.wall.p99,
-                    c->o.wall.mean, c->o.leaflets.max, c->o.leaflets.p99, c->o.leaflets.mean, msg);
+                    c->o.wall.mean, c->o.leaflets.max, c->o.leaflets.p99, c->o.leaflets.mean, c->o.prestep_hold, msg);
         else
-            fprintf(f.f, "%s,%d,%d,%d,%.4f,%.1f,,,,,,,\"%s\"\n", c->name, c->o.converged, c->o.n_increments,
-                    c->o.n_cutbacks, c->o.load_fraction, c->o.seconds, msg);
+            fprintf(f.f, "%s,%d,%d,%d,%.4f,%.1f,,,,,,,%g,\"%s\"\n", c->name, c->o.converged, c->o.n_increments,
+                    c->o.n_cutbacks, c->o.load_fraction, c->o.seconds, c->o.prestep_hold, msg);
     }
     if (hg_afile_commit(&f)) return -1;
     snprintf(path, sizeof path, "%s/summary.md", out);
@@ -350,7 +361,8 @@ static int write_summary(const char *out, fea_case *cs, int n) {
             conv, n);
     for (int i = 0; i < n; i++) {
         const fea_case *c = &cs[i];
-        fprintf(f.f, "| %s | %s | %d (%d) | %.3f | %.0f |", c->name, c->o.converged ? "yes" : "**no**",
+        fprintf(f.f, "| %s | %s%s | %d (%d) | %.3f | %.0f |", c->name, c->o.converged ? "yes" : "**no**",
+                c->o.retried ? " (rerun held)" : "",
                 c->o.n_increments, c->o.n_cutbacks, c->o.load_fraction, c->o.seconds);
         if (c->o.converged)
             fprintf(f.f, " %.0f | %.0f | %.0f | %.0f | %.0f | %.0f |\n", c->o.wall.max, c->o.wall.p99, c->o.wall.mean,
@@ -358,6 +370,13 @@ static int write_summary(const char *out, fea_case *cs, int n) {
         else
             fprintf(f.f, " - | - | - | - | - | - |\n");
     }
+    for (int i = 0; i < n; i++)
+        if (cs[i].o.retried) {
+            fprintf(f.f, "\n(rerun held): the static step's first increment after the damped pre-step was cut back, so "
+                         "the analysis ran again with the full load held %g s before it; the first run's files are "
+                         "NAME/*_first.*.\n", cs[i].o.prestep_hold);
+            break;
+        }
     for (int i = 0; i < n; i++)
         if (!cs[i].o.converged) fprintf(f.f, "\n%s: %s\n", cs[i].name, cs[i].o.message[0] ? cs[i].o.message : "failed");
     return hg_afile_commit(&f);
@@ -436,9 +455,10 @@ int valve_fea_batch(const char *const *paths, int n, const char *out, const char
                          WIFSIGNALED(st) ? "signal" : "exit status", WIFSIGNALED(st) ? WTERMSIG(st) : WEXITSTATUS(st),
                          c->dir);
             if (c->o.converged)
-                printf("%s: converged%s, %d increments (%d cut-backs), %.0f s; max principal stress (kPa) wall max %.0f "
+                printf("%s: converged%s%s, %d increments (%d cut-backs), %.0f s; max principal stress (kPa) wall max %.0f "
                        "p99 %.0f mean %.0f, leaflets max %.0f p99 %.0f mean %.0f\n",
-                       c->name, c->o.reused ? " (an earlier run of the same deck, kept: --resume)" : "",
+                       c->name, c->o.retried ? " (rerun with the pre-step held: its hand-over had failed)" : "",
+                       c->o.reused ? " (an earlier run of the same deck, kept: --resume)" : "",
                        c->o.n_increments, c->o.n_cutbacks, c->o.seconds, c->o.wall.max, c->o.wall.p99,
                        c->o.wall.mean, c->o.leaflets.max, c->o.leaflets.p99, c->o.leaflets.mean);
             else

@@ -24,6 +24,9 @@ typedef struct valve_fea_outcome {
     double load_fraction, seconds;
     valve_fea_stress wall, leaflets;   /* converged: the wall's and all three leaflets' */
     bool reused;              /* --resume: an earlier run of the same deck, kept */
+    bool retried;             /* the first run's hand-over from the pre-step failed: these
+                                 results are the run again with the pre-step held */
+    double prestep_hold;      /* s: the hold of the run these results are from */
     char message[1100];       /* why not, when it did not converge or was refused */
 } valve_fea_outcome;
 

@@ -37,6 +37,11 @@ void valve_fea_defaults(valve_fea_params *p) {
            increments. */
         .prestep = {.on = true, .period = 0.1, .damping = 20000, .initial = 0.002, .max_inc = 0.004,
                     .max_increments = 1000},
+        /* Where the ramp ends with the leaflets still moving, the static step may start outside
+           Newton's basin at the full load: its first increment is cut back, and smaller
+           increments of a load that is already full do not help. Held 0.1 s the motion settles
+           (case 0058, docs/fea.md, "The hand-over"). */
+        .retry_hold = 0.1,
         .step = hg_fea_step_default(),
     };
 }

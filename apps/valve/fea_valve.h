@@ -34,6 +34,9 @@ typedef struct valve_fea_params {
                                      ("fea_leaflet<k>_contact") instead of ventricular only */
     double density;               /* t/mm^3 of wall and leaflets: 1.1e-9 (soft tissue) */
     hg_fea_prestep prestep;       /* damped dynamic pre-step (docs/fea.md, "Open valves") */
+    double retry_hold;            /* s: when the static step's first increment after a pre-step
+                                     without hold is cut back, run again with this hold (0: no
+                                     retry; docs/fea.md, "The hand-over") */
     hg_fea_step step;
 } valve_fea_params;
 

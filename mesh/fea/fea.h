@@ -62,8 +62,8 @@ typedef struct hg_fea_step {
     /* ccx's C_n (*CONTROLS, PARAMETERS=FIELD, FIELD=DISPLACEMENT): an iteration converges only
      * if the largest Newton correction is at most this times the increment's largest
      * displacement (besides the residual criterion, R_n 0.005, kept). 0: ccx's default, 0.01.
-     * Where contact elements switch on and off between iterations the correction stays at the
-     * switch's size while the residual is long met; a looser C_n lets such an increment end. */
+     * Where the correction shrinks only slowly while the residual is long met (near a limit
+     * point, the tangent nearly singular) a looser C_n lets such an increment end. */
     double correction_tol;
 } hg_fea_step;
 
@@ -155,6 +155,7 @@ typedef struct hg_fea_run_result {
     int exit_status;          /* ccx's exit status; -1 when killed or not started */
     int signal;               /* the signal that ended it (0 none) */
     bool timed_out;           /* killed at the time limit */
+    bool stopped_at_cutback;  /* killed at the watched increment's first cut-back */
     double seconds;           /* wall-clock run time */
     char log_tail[2048];      /* last lines of JOB.log (ccx's stdout + stderr) */
 } hg_fea_run_result;
@@ -164,6 +165,15 @@ typedef struct hg_fea_run_result {
  * Returns 0 when ccx ran and exited 0, -1 otherwise (hg_error says why: not found, exit
  * status, signal, time limit, each with the log's last lines in res->log_tail). */
 int hg_fea_run_ccx(const char *dir, const char *job, double time_limit, hg_fea_run_result *res);
+
+/* The same, watching dir/job.sta while ccx runs (about once a second): at the first failed
+ * attempt (cut-back) of increment `increment` of step `step` (1-based) ccx is killed, and
+ * res->stopped_at_cutback says so (the return is -1, hg_error naming the increment). For a
+ * caller with a better next move than ccx's smaller increments: an increment that starts a
+ * step from another step's end state and fails there will not be rescued by cutting it.
+ * step 0: no watch (hg_fea_run_ccx). */
+int hg_fea_run_ccx_watch(const char *dir, const char *job, double time_limit, int step, int increment,
+                         hg_fea_run_result *res);
 
 /* ---- reading results ------------------------------------------------------------------ */
 /* The increments in JOB.sta (every step): counts, and the step and times of the last one (its
@@ -180,6 +190,9 @@ typedef struct hg_fea_sta {
     double total_time;        /* total time of the last increment (the time .dat blocks carry) */
 } hg_fea_sta;
 int hg_fea_read_sta(const char *path, hg_fea_sta *out);
+/* Does the .sta at path list a failed attempt of increment `increment` of step `step`? false
+ * also when it cannot be read (not written yet). */
+bool hg_fea_sta_cut_back(const char *path, int step, int increment);
 
 /* Stresses at integration points from the *EL PRINT blocks of JOB.dat ("stresses (elem,
  * integ.pnt.,sxx,syy,szz,sxy,sxz,syz) for set X and time T"). For every element of `m`

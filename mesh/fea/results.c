@@ -39,6 +39,18 @@ int hg_fea_read_sta(const char *path, hg_fea_sta *out) {
     return 0;
 }
 
+bool hg_fea_sta_cut_back(const char *path, int step, int increment) {
+    FILE *f = path ? fopen(path, "r") : NULL;
+    if (!f) return false;
+    char line[512], u[2];
+    long st, inc, att, itrs;
+    bool found = false;
+    while (!found && fgets(line, sizeof line, f))
+        found = sscanf(line, " %ld %ld %ld%1[U] %ld", &st, &inc, &att, u, &itrs) == 5 && st == step && inc == increment;
+    fclose(f);
+    return found;
+}
+
 /* " ... and time  0.1000000E+01" -> the time, or NAN. */
 static double block_time(const char *line) {
     const char *t = strstr(line, "and time");

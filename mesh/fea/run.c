@@ -68,6 +68,11 @@ static void file_tail(const char *path, int max_lines, char *out, size_t out_siz
 }
 
 int hg_fea_run_ccx(const char *dir, const char *job, double time_limit, hg_fea_run_result *res) {
+    return hg_fea_run_ccx_watch(dir, job, time_limit, 0, 0, res);
+}
+
+int hg_fea_run_ccx_watch(const char *dir, const char *job, double time_limit, int step, int increment,
+                         hg_fea_run_result *res) {
     if (!dir || !job || !res) return hg_fail("ccx: NULL argument");
     memset(res, 0, sizeof *res);
     res->exit_status = -1;
@@ -78,8 +83,9 @@ int hg_fea_run_ccx(const char *dir, const char *job, double time_limit, hg_fea_r
     char log[4096];
     if (snprintf(log, sizeof log, "%s/%s.log", dir, job) >= (int)sizeof log)
         return hg_fail("ccx: path too long: %s", dir);
-    char deck[4096];
+    char deck[4096], sta[4096];
     snprintf(deck, sizeof deck, "%s/%s.inp", dir, job);
+    snprintf(sta, sizeof sta, "%s/%s.sta", dir, job);
     if (access(deck, R_OK) != 0) return hg_fail("ccx: %s: %s", deck, strerror(errno));
     fflush(NULL);
     double t0 = now_seconds();
@@ -105,6 +111,7 @@ int hg_fea_run_ccx(const char *dir, const char *job, double time_limit, hg_fea_r
     if (hg_signal_child_add(-pid, SIGKILL))
         fprintf(stderr, "warning: %s: ccx (pid %d) would outlive a kill of this process\n", hg_error(), (int)pid);
     int status = 0;
+    double next_look = t0 + 1.0;
     for (;;) {
         pid_t w = waitpid(pid, &status, WNOHANG);
         if (w == pid) break;
@@ -120,6 +127,16 @@ int hg_fea_run_ccx(const char *dir, const char *job, double time_limit, hg_fea_r
             res->timed_out = true;
             break;
         }
+        if (step > 0 && now_seconds() >= next_look) {   /* ccx writes a .sta line per attempt */
+            next_look = now_seconds() + 1.0;
+            if (hg_fea_sta_cut_back(sta, step, increment)) {
+                kill(-pid, SIGKILL);
+                kill(pid, SIGKILL);
+                while (waitpid(pid, &status, 0) < 0 && errno == EINTR) {}
+                res->stopped_at_cutback = true;
+                break;
+            }
+        }
         struct timespec nap = {0, 20 * 1000 * 1000};
         nanosleep(&nap, NULL);
     }
@@ -130,6 +147,8 @@ int hg_fea_run_ccx(const char *dir, const char *job, double time_limit, hg_fea_r
     if (WIFSIGNALED(status)) res->signal = WTERMSIG(status);
     if (res->timed_out)
         return hg_fail("ccx: killed at the time limit of %g s (%s/%s.log)", time_limit, dir, job);
+    if (res->stopped_at_cutback)
+        return hg_fail("ccx: stopped: increment %d of step %d was cut back (%s)", increment, step, sta);
     if (res->signal) return hg_fail("ccx: killed by signal %d (%s/%s.log)", res->signal, dir, job);
     if (res->exit_status == 127) return hg_fail("ccx: could not execute %s", ccx);
     if (res->exit_status == 126) return hg_fail("ccx: cannot enter %s or write %s", dir, log);
