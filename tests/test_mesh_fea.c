@@ -623,6 +623,7 @@ static void test_run_stops_at_watched_cutback(void **state) {
     char fake[300], deck[300];
     snprintf(fake, sizeof fake, "%s/fake_ccx.sh", d);
     write_text(fake, "#!/bin/sh\n"
+                     "if [ \"$WATCH_TEST_INC\" = none ]; then sleep 2; echo fake ccx done; exit 0; fi\n"
                      "printf ' STEP INC ATT ITRS TOT TIME STEP TIME INC TIME\\n' > \"$2.sta\"\n"
                      "printf '     1   1   1    3  0.1E+00  0.1E+00  0.1E+00\\n' >> \"$2.sta\"\n"
                      "sleep 1\n"
@@ -649,6 +650,15 @@ static void test_run_stops_at_watched_cutback(void **state) {
     setenv("WATCH_TEST_INC", "1", 1);   /* no watch: the same cut-back does not stop it */
     OK_INT(hg_fea_run_ccx(d, "job", 60, &r));
     assert_false(r.stopped_at_cutback);
+    /* that run's .sta, with the cut-back, is still there; a run that writes none (yet) must
+     * not be stopped by it, nor leave it to be read as its own */
+    char sta[320];
+    snprintf(sta, sizeof sta, "%s/job.sta", d);
+    assert_true(hg_fea_sta_cut_back(sta, 2, 1));
+    setenv("WATCH_TEST_INC", "none", 1);
+    OK_INT(hg_fea_run_ccx_watch(d, "job", 60, 2, 1, &r));
+    assert_false(r.stopped_at_cutback);
+    assert_int_equal(access(sta, F_OK), -1);
     unsetenv("WATCH_TEST_INC");
     if (saved) { setenv("CCX", saved, 1); free(saved); }
     else unsetenv("CCX");

@@ -161,7 +161,8 @@ typedef struct hg_fea_run_result {
 } hg_fea_run_result;
 
 /* Runs `ccx -i job` in `dir` (job = deck name without .inp), stdout and stderr to
- * dir/job.log, killing it (its whole process group) after time_limit seconds (<= 0: no limit).
+ * dir/job.log, killing it (its whole process group) after time_limit seconds (<= 0: no
+ * limit). An earlier dir/job.sta is removed first: the one read after the run is this run's.
  * Returns 0 when ccx ran and exited 0, -1 otherwise (hg_error says why: not found, exit
  * status, signal, time limit, each with the log's last lines in res->log_tail). */
 int hg_fea_run_ccx(const char *dir, const char *job, double time_limit, hg_fea_run_result *res);

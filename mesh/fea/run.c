@@ -87,6 +87,8 @@ int hg_fea_run_ccx_watch(const char *dir, const char *job, double time_limit, in
     snprintf(deck, sizeof deck, "%s/%s.inp", dir, job);
     snprintf(sta, sizeof sta, "%s/%s.sta", dir, job);
     if (access(deck, R_OK) != 0) return hg_fail("ccx: %s: %s", deck, strerror(errno));
+    /* an earlier run's .sta is not this run's: neither the watch nor the caller may read it */
+    if (unlink(sta) && errno != ENOENT) return hg_fail("ccx: cannot remove the old %s: %s", sta, strerror(errno));
     fflush(NULL);
     double t0 = now_seconds();
     pid_t pid = fork();
