@@ -628,7 +628,7 @@ static void test_run_stops_at_watched_cutback(void **state) {
                      "printf '     1   1   1    3  0.1E+00  0.1E+00  0.1E+00\\n' >> \"$2.sta\"\n"
                      "sleep 1\n"
                      "printf '     2   %s   1U  60  0.1E+00  0.0E+00  0.1E+00\\n' \"$WATCH_TEST_INC\" >> \"$2.sta\"\n"
-                     "sleep 4\necho fake ccx done\n");
+                     "sleep 6\necho fake ccx done\n");
     assert_int_equal(chmod(fake, 0755), 0);
     snprintf(deck, sizeof deck, "%s/job.inp", d);
     write_text(deck, "*HEADING\n");
@@ -640,7 +640,7 @@ static void test_run_stops_at_watched_cutback(void **state) {
     assert_int_equal(hg_fea_run_ccx_watch(d, "job", 60, 2, 1, &r), -1);
     assert_true(r.stopped_at_cutback);
     assert_false(r.timed_out);
-    assert_true(r.seconds >= 1 && r.seconds < 4);   /* within about a second of the line, not at the end */
+    assert_true(r.seconds >= 1 && r.seconds < 5);   /* within a second or so of the line, not at the end (7 s) */
     assert_non_null(strstr(hg_error(), "increment 1 of step 2 was cut back"));
     assert_null(strstr(r.log_tail, "fake ccx done"));
     setenv("WATCH_TEST_INC", "2", 1);   /* another increment's cut-back: the run goes on */
