@@ -52,7 +52,7 @@ static void help(FILE *f) {
             "  --state S          closed (default) or open: which template --template / --coarse build\n"
             "  --param NAME=VALUE template parameter for --template / --coarse (valve template --help)\n"
             "  --elem TYPE        C3D8I (default: accurate in bending), C3D8, C3D8R\n"
-            "  --time-limit S     kill ccx after S seconds (default 3600)\n"
+            "  --time-limit S     kill ccx after S seconds (default 3600; a retry, below, as long again)\n"
             "  --no-run           write the deck(s) only, run nothing\n"
             "  --jobs N           several meshes: analyses at a time (default 2)\n"
             "  --resume           several meshes: keep each case whose earlier run in DIR converged\n"
@@ -76,7 +76,7 @@ static void help(FILE *f) {
             "  --retry-hold S     without a hold: when the static step's first increment is cut back\n"
             "                     (the ramp ended with the leaflets still moving), stop, and run again\n"
             "                     with a hold of S seconds (default 0.1; 0: no retry). The first run's\n"
-            "                     files stay as JOB_first.*; the time limit covers both runs\n"
+            "                     files stay as JOB_first.*; each run has the --time-limit\n"
             "  --correction-tol C the static step's convergence: largest Newton correction at most C\n"
             "                     times the increment's largest displacement (ccx's C_n; default\n"
             "                     0.01, ccx's); a looser one ends increments whose correction shrinks\n"
@@ -228,8 +228,7 @@ int valve_fea_analyse(hg_mesh *m, const char *src, const char *out, const char *
                "again with the full load held %g s before it\nrunning ccx on %s ...\n",
                out, job, first_seconds, fp.prestep.hold, deck);
         fflush(stdout);
-        double left = time_limit - first_seconds;
-        run_rc = hg_fea_run_ccx(out, job, left > 1 ? left : 1, &run);
+        run_rc = hg_fea_run_ccx(out, job, time_limit, &run);   /* a run as long as the first may take */
         run.seconds += first_seconds;
     }
     o->prestep_hold = fp.prestep.on ? fp.prestep.hold : 0;
