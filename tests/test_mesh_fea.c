@@ -587,18 +587,30 @@ static void test_run_failure_reported(void **state) {
     hg_mesh_free(m);
 }
 
-/* The time limit kills a run (a stand-in ccx that sleeps), and a missing ccx is named. */
-static void test_run_time_limit_and_missing(void **state) {
-    char *d = make_dir();
+/* A stand-in for ccx in d: the shell script `script` as $CCX, and a deck d/job.inp. Returns
+ * the CCX it replaces (for restore_ccx). */
+static char *use_fake_ccx(const char *d, const char *script) {
     char fake[300], deck[300];
     snprintf(fake, sizeof fake, "%s/fake_ccx.sh", d);
-    write_text(fake, "#!/bin/sh\necho fake ccx starting\nsleep 30\n");
+    write_text(fake, script);
     assert_int_equal(chmod(fake, 0755), 0);
     snprintf(deck, sizeof deck, "%s/job.inp", d);
     write_text(deck, "*HEADING\n");
     const char *old = getenv("CCX");
     char *saved = old ? strdup(old) : NULL;
     setenv("CCX", fake, 1);
+    return saved;
+}
+
+static void restore_ccx(char *saved) {
+    if (saved) { setenv("CCX", saved, 1); free(saved); }
+    else unsetenv("CCX");
+}
+
+/* The time limit kills a run (a stand-in ccx that sleeps), and a missing ccx is named. */
+static void test_run_time_limit_and_missing(void **state) {
+    char *d = make_dir();
+    char *saved = use_fake_ccx(d, "#!/bin/sh\necho fake ccx starting\nsleep 30\n");
     hg_fea_run_result r;
     assert_int_equal(hg_fea_run_ccx(d, "job", 0.5, &r), -1);
     assert_true(r.timed_out);
@@ -609,8 +621,7 @@ static void test_run_time_limit_and_missing(void **state) {
     assert_null(hg_fea_find_ccx());
     assert_int_equal(hg_fea_run_ccx(d, "job", 5, &r), -1);
     assert_non_null(strstr(hg_error(), "not found"));
-    if (saved) { setenv("CCX", saved, 1); free(saved); }
-    else unsetenv("CCX");
+    restore_ccx(saved);
     assert_int_equal(test_rm_rf(d), 0);
     free(d);
 }
@@ -620,21 +631,13 @@ static void test_run_time_limit_and_missing(void **state) {
  * in another increment go on to its end. */
 static void test_run_stops_at_watched_cutback(void **state) {
     char *d = make_dir();
-    char fake[300], deck[300];
-    snprintf(fake, sizeof fake, "%s/fake_ccx.sh", d);
-    write_text(fake, "#!/bin/sh\n"
-                     "if [ \"$WATCH_TEST_INC\" = none ]; then sleep 2; echo fake ccx done; exit 0; fi\n"
-                     "printf ' STEP INC ATT ITRS TOT TIME STEP TIME INC TIME\\n' > \"$2.sta\"\n"
-                     "printf '     1   1   1    3  0.1E+00  0.1E+00  0.1E+00\\n' >> \"$2.sta\"\n"
-                     "sleep 1\n"
-                     "printf '     2   %s   1U  60  0.1E+00  0.0E+00  0.1E+00\\n' \"$WATCH_TEST_INC\" >> \"$2.sta\"\n"
-                     "sleep 6\necho fake ccx done\n");
-    assert_int_equal(chmod(fake, 0755), 0);
-    snprintf(deck, sizeof deck, "%s/job.inp", d);
-    write_text(deck, "*HEADING\n");
-    const char *old = getenv("CCX");
-    char *saved = old ? strdup(old) : NULL;
-    setenv("CCX", fake, 1);
+    char *saved = use_fake_ccx(d, "#!/bin/sh\n"
+                                  "if [ \"$WATCH_TEST_INC\" = none ]; then sleep 2; echo fake ccx done; exit 0; fi\n"
+                                  "printf ' STEP INC ATT ITRS TOT TIME STEP TIME INC TIME\\n' > \"$2.sta\"\n"
+                                  "printf '     1   1   1    3  0.1E+00  0.1E+00  0.1E+00\\n' >> \"$2.sta\"\n"
+                                  "sleep 1\n"
+                                  "printf '     2   %s   1U  60  0.1E+00  0.0E+00  0.1E+00\\n' \"$WATCH_TEST_INC\" >> \"$2.sta\"\n"
+                                  "sleep 6\necho fake ccx done\n");
     hg_fea_run_result r;
     setenv("WATCH_TEST_INC", "1", 1);
     assert_int_equal(hg_fea_run_ccx_watch(d, "job", 60, 2, 1, &r), -1);
@@ -660,8 +663,7 @@ static void test_run_stops_at_watched_cutback(void **state) {
     assert_false(r.stopped_at_cutback);
     assert_int_equal(access(sta, F_OK), -1);
     unsetenv("WATCH_TEST_INC");
-    if (saved) { setenv("CCX", saved, 1); free(saved); }
-    else unsetenv("CCX");
+    restore_ccx(saved);
     assert_int_equal(test_rm_rf(d), 0);
     free(d);
 }
