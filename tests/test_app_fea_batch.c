@@ -109,9 +109,15 @@ static void test_batch_on_the_coarse_template(void **state) {
     }
     /* the same mesh, the same equilibrium, whether or not the pre-step was held */
     for (int j = 0; j < 6; j++) assert_near(s[0][j], s[1][j], 0.01 * fabs(s[0][j]) + 0.051);
-    assert_non_null(strstr(csv, ",0.1,\""));   /* case_a's hold, in the row's last number */
-    char *row_b = strstr(csv, "\ncase_b,1,");
-    assert_non_null(strstr(row_b, ",0,\""));
+    for (int k = 0; k < 2; k++) {   /* the hold of the run the results are from, before the message */
+        char key[32], *row, *end;
+        snprintf(key, sizeof key, "\ncase_%c,1,", 'a' + k);
+        assert_non_null(row = strstr(csv, key));
+        assert_non_null(end = strchr(row + 1, '\n'));
+        *end = 0;
+        assert_non_null(strstr(row, k == 0 ? ",0.1,\"" : ",0,\""));
+        *end = '\n';
+    }
     snprintf(path, sizeof path, "%s/case_a/valve_closure_first.sta", out);
     assert_true(hg_fea_sta_cut_back(path, 2, 1));
     snprintf(path, sizeof path, "%s/case_a/valve_closure_report.txt", out);
