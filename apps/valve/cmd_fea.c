@@ -204,9 +204,8 @@ int valve_fea_analyse(hg_mesh *m, const char *src, const char *out, const char *
        (the leaflets were still moving) and ccx's smaller increments cannot fix it: stop there
        and run again with the load held so that the motion settles. The first run's deck, .sta,
        .cvg and .log stay as JOB_first.* for the record. */
-    bool may_retry = fp.prestep.on && fp.prestep.hold == 0 && fp.retry_hold > 0;
     hg_fea_run_result run;
-    int run_rc = hg_fea_run_ccx_watch(out, job, time_limit, may_retry ? 2 : 0, 1, &run);
+    int run_rc = hg_fea_run_ccx_watch(out, job, time_limit, valve_fea_may_retry(&fp) ? 2 : 0, 1, &run);
     if (run.stopped_at_cutback) {
         double first_seconds = run.seconds;
         for (int k = 0; k < 4; k++) {

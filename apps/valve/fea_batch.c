@@ -102,8 +102,7 @@ static bool earlier_run_holds(fea_case *c, const char *job, hg_mesh *m, const va
     snprintf(check, sizeof check, "%s/%s.resume-check.inp", c->dir, job);
     snprintf(dat, sizeof dat, "%s/%s.dat", c->dir, job);
     if (read_outcome(c, job) || !c->o.ran || !c->o.converged || access(dat, R_OK) || access(deck, R_OK)) return false;
-    bool may_retry = fp->prestep.on && fp->prestep.hold == 0 && fp->retry_hold > 0;
-    if (c->o.retried && !may_retry) return false;
+    if (c->o.retried && !valve_fea_may_retry(fp)) return false;
     valve_fea_params held = *fp;
     if (c->o.retried) held.prestep.hold = fp->retry_hold;
     bool same = valve_fea_deck(m, &held, check) == 0 && same_file(deck, check);

@@ -46,6 +46,10 @@ void valve_fea_defaults(valve_fea_params *p) {
     };
 }
 
+bool valve_fea_may_retry(const valve_fea_params *p) {
+    return p->prestep.on && p->prestep.hold == 0 && p->retry_hold > 0;
+}
+
 void valve_fea_neo_hooke(double young, double poisson, double *c10, double *d1) {
     double mu = young / (2 * (1 + poisson));
     double bulk = young / (3 * (1 - 2 * poisson));

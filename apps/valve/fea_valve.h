@@ -42,6 +42,10 @@ typedef struct valve_fea_params {
 
 void valve_fea_defaults(valve_fea_params *p);
 
+/* Does a run with p stop at a failed hand-over from the pre-step and run again held
+ * (pre-step on, no hold of its own, retry_hold > 0)? */
+bool valve_fea_may_retry(const valve_fea_params *p);
+
 /* Neo-Hooke C10, D1 matching a small-strain E, nu: mu = E / (2 (1 + nu)) = 2 C10,
  * K = E / (3 (1 - 2 nu)) = 2 / D1. */
 void valve_fea_neo_hooke(double young, double poisson, double *c10, double *d1);
