@@ -324,6 +324,16 @@ static int resume_from_last(trainer *t) {
     if (!bad && o->config_json) {
         if (!(stored = hg_read_text(t->config_path, 1 << 20, NULL))) bad = train_fail(t, "%s", hg_error());
         else if (!ck_config) bad = train_fail(t, "%s: no config in the checkpoint", t->last_path);
+        if (!bad && o->complete_config) { /* an older run's: the settings added since, at their old values */
+            char *full_stored = o->complete_config(o->user, stored, t->config_path);
+            char *full_ck = full_stored ? o->complete_config(o->user, ck_config, t->last_path) : NULL;
+            if (!full_ck) bad = train_fail(t, "%s", hg_error());
+            free(stored);
+            free(ck_config);
+            stored = full_stored;
+            ck_config = full_ck;
+            if (!full_ck) { free(stored); stored = NULL; }
+        }
         char key[64], va[256], vb[256];
         int d = bad ? 0 : hg_train_config_diff(stored, ck_config, o->may_change, key, sizeof key, va, vb, sizeof va);
         if (d < 0) bad = train_fail(t, "%s or %s: %s", t->config_path, t->last_path, hg_error());

@@ -132,6 +132,10 @@ typedef struct hg_train_opts {
     const char *config_json;
     const char *const *may_change;
     int (*schedule_of)(void *user, const char *config_json, const char *what, hg_lr_schedule *out);
+    /* optional: a stored config (the checkpoint's, config.json) completed with the settings
+     * added since it was written, at the values that reproduce the older behaviour (malloc'd
+     * JSON, or NULL + hg_error), so that older runs still resume; NULL: compared as stored */
+    char *(*complete_config)(void *user, const char *config_json, const char *what);
     /* checkpoints: extra metadata, names of older writers, and the caller's checks of the
      * checkpoint a resume continues (0, or -1 + hg_error) */
     const hg_st_meta *meta;

@@ -68,7 +68,7 @@ static void test_curves(void **state) {
         fprintf(f, "%d,%d,case_%04d,%g,%g,%g,1,1,1,1,1,0.5\n", s, (s - 1) / 4 + 1, s, 20.0 / s + 0.01 * s, 20.0 / s, 0.002 * s);
     fprintf(f, "13,4,case_0013,1e9,1e9,1e");
     fclose(f);
-    OK_INT(valve_write_curves(run, "warap")); /* no val.csv yet: an empty right panel */
+    OK_INT(valve_write_curves(run, "warap", NULL)); /* no val.csv yet: an empty right panel */
     image a = read_png(png);
     assert_int_equal(a.w, 1400);
     assert_int_equal(a.h, 560);
@@ -79,7 +79,7 @@ static void test_curves(void **state) {
     assert_true(count(&a, 100, 40, 700, 500, loss_rgb) > 50);
     assert_int_equal(count(&a, 700, 0, 1400, 560, val_rgb), 0);
     write_file(val, "step,epoch,val_chamfer,best\n4,1,9.5,1\n8,2,7.25,1\n12,3,8,0\n");
-    OK_INT(valve_write_curves(run, "warap"));
+    OK_INT(valve_write_curves(run, "warap", NULL));
     image b = read_png(png);
     assert_true(count(&b, 780, 40, 1400, 500, val_rgb) > 100); /* the validation curve, right */
     assert_int_equal(count(&b, 0, 40, 700, 500, val_rgb), 0);
@@ -95,11 +95,11 @@ static void test_curves(void **state) {
     /* a log.csv without the loss columns, or none: one message naming the file */
     write_file(log, "step,epoch\n1,1\n");
     hg_clear_error();
-    assert_int_equal(valve_write_curves(run, NULL), -1);
+    assert_int_equal(valve_write_curves(run, NULL, NULL), -1);
     assert_non_null(strstr(hg_error(), "log.csv"));
     assert_non_null(strstr(hg_error(), "loss"));
     remove(log);
-    assert_int_equal(valve_write_curves(run, NULL), -1);
+    assert_int_equal(valve_write_curves(run, NULL, NULL), -1);
     assert_non_null(strstr(hg_error(), "log.csv"));
     char tmp[500];
     snprintf(tmp, sizeof tmp, "%s.tmp", png);

@@ -2,13 +2,15 @@
  * prints their settings (checked against a table written here from their params.json files,
  * not from config.c's), flags after a preset override it and flags before it do not, a bad
  * name is one line and exit 2, a run with a preset resumes; the open template is the one
- * deformed and ARAP's rest shape; every preset trains. */
+ * deformed and ARAP's rest shape; every preset trains; the fixed ground-truth points and the
+ * choice of the best model by the validation loss. */
 #include "testutil.h"
 #include "test_sys.h"
 #include "test_app_tiny.h"
 #include <cjson/cJSON.h>
 #include <fcntl.h>
 #include <unistd.h>
+#include "apps/valve/augment.h"
 #include "apps/valve/cli.h"
 #include "apps/valve/model.h"
 #include "apps/valve/train.h"
@@ -133,6 +135,8 @@ static void test_presets_print_the_authors_settings(void **state) {
         assert_true(boolean(o, "ds3_bias") == unet); /* model/unet3d_mtm.py: bias=True */
         assert_string_equal(str(o, "last_init"), unet ? "authors" : "small");
         assert_string_equal(str(o, "gcn_frame"), unet ? "grid" : "voxels"); /* gcn_displace_regression.py */
+        assert_string_equal(str(o, "gt_points"), "fixed"); /* CT_just_load_gt_pcl_Dataset: loaded once */
+        assert_string_equal(str(o, "best_by"), "loss");    /* main.py: is_best on val_metrics['loss'] */
         cJSON_Delete(o);
     }
     /* without a preset: today's defaults (the closed template, our forms) */
@@ -144,6 +148,8 @@ static void test_presets_print_the_authors_settings(void **state) {
     assert_string_equal(str(o, "aug_dist"), "normal");
     assert_false(boolean(o, "ds3_bias"));
     assert_string_equal(str(o, "gcn_frame"), "grid");
+    assert_string_equal(str(o, "gt_points"), "resample");
+    assert_string_equal(str(o, "best_by"), "chamfer");
     cJSON_Delete(o);
 }
 
@@ -247,6 +253,122 @@ static void test_every_preset_trains(void **state) {
     }
 }
 
+/* The chamfer column of log.csv per step, and the step's case (0 or 1 of the two). */
+static int log_chamfer(const char *run, double *chamfer, int *case_of, int max_rows) {
+    char p[500];
+    snprintf(p, sizeof p, "%s/log.csv", run);
+    char *t = OK_PTR(valve_read_text(p)), *line = strchr(t, '\n') + 1;
+    int n = 0;
+    for (; *line && n < max_rows; line = strchr(line, '\n') + 1, n++) { /* step,epoch,case,loss,chamfer */
+        char *f = strchr(strchr(line, ',') + 1, ',') + 1;
+        case_of[n] = !strncmp(f, "case_0001", 9);
+        chamfer[n] = strtod(strchr(strchr(f, ',') + 1, ',') + 1, NULL);
+    }
+    free(t);
+    return n;
+}
+
+/* gt_points fixed (the authors' point clouds, loaded once per case): a training case's points
+ * are the same every time they are drawn, another case's or another seed's are not, and they
+ * are valve_gt_points' draw from the case's stream, in world mm (back in the voxel frame to
+ * float precision); the augmentation moves them exactly as it moves the surfaces. */
+static void test_fixed_ground_truth_points(void **state) {
+    valve_dataset d;
+    OK_INT(valve_dataset_load(&d, data, "train", 0));
+    assert_int_equal(d.n, 2);
+    valve_templates tpl;
+    OK_INT(valve_templates_builtin(&tpl, 32, d.cases[0].image->affine, 500));
+    valve_config cfg;
+    tiny_config(&cfg, "unet", "arap");
+    const int64_t n = cfg.points_wall + 3 * (int64_t)cfg.points_leaflet;
+    hg_ctx *c = OK_PTR(hg_ctx_new((size_t)1 << 26, (size_t)1 << 26));
+    double *p[4];
+    for (int k = 0; k < 4; k++) p[k] = OK_PTR(malloc(sizeof(double) * 3 * (size_t)n));
+    OK_INT(valve_gt_points_fixed(c, &d.cases[0], &cfg, 0, &tpl, p[0]));
+    OK_INT(valve_gt_points_fixed(c, &d.cases[0], &cfg, 0, &tpl, p[1]));
+    assert_memory_equal(p[0], p[1], sizeof(double) * 3 * (size_t)n);
+    OK_INT(valve_gt_points_fixed(c, &d.cases[1], &cfg, 1, &tpl, p[2]));
+    cfg.seed = 6;
+    OK_INT(valve_gt_points_fixed(c, &d.cases[0], &cfg, 0, &tpl, p[3]));
+    cfg.seed = 5;
+    double other_case = 0, other_seed = 0;
+    for (int64_t i = 0; i < 3 * n; i++) {
+        other_case = fmax(other_case, fabs(p[2][i] - p[0][i]));
+        other_seed = fmax(other_seed, fabs(p[3][i] - p[0][i]));
+    }
+    assert_true(other_case > 0.5 && other_seed > 0.5); /* mm */
+    hg_tensor *fixed[VALVE_N_COMP], *drawn[VALVE_N_COMP];
+    OK_INT(valve_points_tensors(c, &cfg, p[0], tpl.world_to_voxel, fixed));
+    hg_rng r;
+    hg_rng_seed(&r, hg_train_seed(cfg.seed, VALVE_STREAM_GT_POINTS, 0));
+    OK_INT(valve_gt_points(c, &d.cases[0], &cfg, &r, tpl.world_to_voxel, drawn));
+    for (int k = 0; k < VALVE_N_COMP; k++) {
+        assert_int_equal(fixed[k]->shape[0], k ? cfg.points_leaflet : cfg.points_wall);
+        for (int64_t i = 0; i < fixed[k]->numel; i++)
+            if (!(fabs(hg_tensor_get(fixed[k], i) - hg_tensor_get(drawn[k], i)) < 1e-4))
+                fail_msg("component %d, value %lld: %g against %g drawn", k, (long long)i, hg_tensor_get(fixed[k], i),
+                         hg_tensor_get(drawn[k], i));
+    }
+    for (int k = 0; k < 4; k++) free(p[k]);
+    hg_ctx_free(c);
+    valve_templates_free(&tpl);
+    valve_dataset_free(&d);
+
+    OK_INT(valve_dataset_load(&d, data, "train", 0));
+    const valve_case *cs = &d.cases[0];
+    for (int k = 0; k < VALVE_N_COMP; k++) {
+        int64_t n = cs->gt[k]->n_nodes;
+        double *pts = OK_PTR(malloc(sizeof(double) * 3 * (size_t)n));
+        memcpy(pts, cs->gt[k]->nodes, sizeof(double) * 3 * (size_t)n);
+        hg_rng r;
+        hg_rng_seed(&r, 7 + (uint64_t)k);
+        valve_case aug;
+        OK_INT(valve_augment(cs, &r, 24, 12.6, true, &aug, n, pts));
+        double off = 0, moved = 0;
+        for (int64_t i = 0; i < 3 * n; i++) {
+            off = fmax(off, fabs(pts[i] - aug.gt[k]->nodes[i]));
+            moved = fmax(moved, fabs(pts[i] - cs->gt[k]->nodes[i]));
+        }
+        if (!(off == 0 && moved > 0.1)) fail_msg("component %d: points %g mm off the moved surface, moved %g mm", k, off, moved);
+        valve_case_free(&aug);
+        free(pts);
+    }
+    valve_dataset_free(&d);
+}
+
+/* best_by loss (the authors' criterion) changes what best.safetensors is chosen by, not the
+ * training: the same log.csv; val.csv holds the validation loss, the Chamfer term plus
+ * lambda x ARAP (far from 0 with the authors' last-conv init). */
+static void test_best_by_loss(void **state) {
+    char run[2][400], p[900];
+    char *val[2];
+    for (int by_loss = 0; by_loss < 2; by_loss++) {
+        snprintf(run[by_loss], sizeof run[by_loss], "%s/best_by_%d", root, by_loss);
+        const char *argv[] = {"train", "--data", data, "--out", run[by_loss], "--preset", "unet-arap", TINY,
+                              "--best-by", by_loss ? "loss" : "chamfer", "--max-steps", "4"};
+        assert_int_equal(test_call(cmd_train, (int)(sizeof argv / sizeof *argv), argv), CLI_OK);
+        snprintf(p, sizeof p, "%s/val.csv", run[by_loss]);
+        val[by_loss] = OK_PTR(valve_read_text(p));
+        snprintf(p, sizeof p, "%s/curves.png", run[by_loss]);
+        assert_int_equal(access(p, F_OK), 0);
+    }
+    double la[4], lb[4];
+    int ca[4], cb[4];
+    assert_int_equal(log_chamfer(run[0], la, ca, 4), 4);
+    assert_int_equal(log_chamfer(run[1], lb, cb, 4), 4);
+    assert_memory_equal(la, lb, sizeof la);
+    assert_true(!strncmp(val[0], "step,epoch,val_chamfer,best\n", 28));
+    assert_true(!strncmp(val[1], "step,epoch,val_loss,best\n", 25));
+    const char *ra = strchr(val[0], '\n') + 1, *rb = strchr(val[1], '\n') + 1;
+    for (int row = 0; row < 2; row++, ra = strchr(ra, '\n') + 1, rb = strchr(rb, '\n') + 1) {
+        double vc = strtod(strchr(strchr(ra, ',') + 1, ',') + 1, NULL);
+        double vl = strtod(strchr(strchr(rb, ',') + 1, ',') + 1, NULL);
+        if (!(isfinite(vc) && vl > vc * 1.01)) fail_msg("validation %d: loss %g, chamfer %g", row + 1, vl, vc);
+    }
+    free(val[0]);
+    free(val[1]);
+}
+
 /* With template open the model deforms the open template: a fresh U-Net (field ~0) or GCN
  * (displacements ~0) puts the nodes on the open template, and plain ARAP (rest = open) is ~0
  * there; with template closed, on the closed one. */
@@ -314,6 +436,8 @@ int main(void) {
         cmocka_unit_test(test_bad_preset_name),
         cmocka_unit_test(test_resume_with_a_preset),
         cmocka_unit_test(test_every_preset_trains),
+        cmocka_unit_test(test_fixed_ground_truth_points),
+        cmocka_unit_test(test_best_by_loss),
         cmocka_unit_test(test_the_open_template_is_deformed),
     };
     return cmocka_run_group_tests_name("app_preset", tests, setup, teardown);

@@ -290,6 +290,47 @@ static void test_resume_is_bit_exact(void **state) {
     hg_params_free(b.p);
 }
 
+/* The test's complete_config: a setting added after older runs were made, "ring", whose old
+ * behaviour is ring 1. */
+static char *add_ring(void *user, const char *json, const char *what) {
+    cJSON *o = hg_json_parse(what, json, strlen(json));
+    if (!o) return NULL;
+    if (!cJSON_GetObjectItem(o, "ring")) cJSON_AddNumberToObject(o, "ring", 1);
+    char *s = cJSON_PrintUnformatted(o);
+    cJSON_Delete(o);
+    return s;
+}
+
+/* A run made before a setting existed resumes when the caller completes the stored settings
+ * with its old value; without the hook, or with another value given, it is refused. */
+static void test_older_run_resumes_with_completed_settings(void **state) {
+    char dir[300], json[256], newer[300];
+    run_path(dir, sizeof dir, "older");
+    mlp m;
+    mlp_init(&m, 3);
+    hg_train_opts o = opts_for(&m, dir, 5, 4, 0, json, sizeof json);
+    OK_INT(hg_train(&o, NULL));
+    hg_params_free(m.p);
+    for (int ring = 2; ring >= 1; ring--) {
+        mlp_init(&m, 3);
+        o = opts_for(&m, dir, 5, 6, 0, json, sizeof json);
+        snprintf(newer, sizeof newer, "%.*s, \"ring\": %d}", (int)strlen(json) - 1, json, ring);
+        o.config_json = newer;
+        o.resume = true;
+        assert_refused(&o, "ring is absent in");
+        o.complete_config = add_ring;
+        if (ring == 2) {
+            assert_refused(&o, "ring is 1 in");
+        } else {
+            hg_train_result res;
+            OK_INT(hg_train(&o, &res));
+            assert_int_equal(res.first_step, 4);
+            assert_int_equal(res.steps, 6);
+        }
+        hg_params_free(m.p);
+    }
+}
+
 /* The test's allreduce hook: a job of one that keeps what it was handed. */
 typedef struct hook_log {
     int grad_calls, other_calls;
@@ -468,6 +509,7 @@ int main(void) {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_loss_falls_and_columns_are_named),
         cmocka_unit_test(test_resume_is_bit_exact),
+        cmocka_unit_test(test_older_run_resumes_with_completed_settings),
         cmocka_unit_test(test_global_batch_is_one_big_batch),
         cmocka_unit_test(test_refusals),
         cmocka_unit_test(test_nonfinite_loss_stops),

@@ -5,7 +5,7 @@
 #include <string.h>
 
 int valve_augment(const valve_case *src, hg_rng *r, double spacing_mm, double amplitude_mm, bool uniform,
-                  valve_case *dst) {
+                  valve_case *dst, int64_t n_points, double *points) {
     memset(dst, 0, sizeof *dst);
     const hg_volume *v = src->image;
     /* the field covers the image's world bounding box */
@@ -41,6 +41,7 @@ int valve_augment(const valve_case *src, hg_rng *r, double spacing_mm, double am
     if (src->has_landmarks &&
         hg_bspline_field_invert_points(f, VALVE_N_LANDMARKS, &src->landmarks[0][0], &dst->landmarks[0][0], 1e-6, 100))
         goto done;
+    if (n_points > 0 && hg_bspline_field_invert_points(f, n_points, points, points, 1e-6, 100)) goto done;
     rc = 0;
 done:
     hg_bspline_field_free(f);

@@ -12,9 +12,9 @@
  * Files in the run folder (the trainer's, with these columns):
  *   config.json         the configuration (also stored in every checkpoint)
  *   last.safetensors    parameters + Adam state + step, every checkpoint_every steps
- *   best.safetensors    parameters of the best validation Chamfer so far
+ *   best.safetensors    parameters of the best validation Chamfer (or loss: best_by) so far
  *   log.csv             one row per step: loss terms (batch means), case(s), seconds
- *   val.csv             one row per validation: epoch, step, mean Chamfer
+ *   val.csv             one row per validation: epoch, step, mean Chamfer (or loss: best_by)
  *   curves.png          the two as a figure, redrawn after every epoch (curves.h) */
 #include "apps/valve/augment.h"
 #include "apps/valve/cli.h"
@@ -109,16 +109,24 @@ typedef struct valve_run_ctx {
 enum { C_CHAMFER, C_REG, C_COMP, C_ALPHA = C_COMP + VALVE_N_COMP, C_MIXED, C_VALIDITY, C_N };
 
 /* One training sample: augmentation (its chance and field from the sample's stream), the
- * model with dropout, points on the ground truth, the loss. */
+ * model with dropout, points on the ground truth (new ones from the sample's stream, or the
+ * case's fixed ones moved with the augmentation), the loss. */
 static hg_tensor *sample_loss(void *user, hg_ctx *c, const hg_train_sample *s, double *cols) {
     const valve_run_ctx *v = user;
     const valve_config *cfg = v->cfg;
     const valve_case *cs = &v->train->cases[s->index];
+    const bool fixed = !strcmp(cfg->gt_points, "fixed");
+    const int64_t n_fixed = fixed ? cfg->points_wall + 3 * (int64_t)cfg->points_leaflet : 0;
+    double *pts = fixed ? hg_arena_alloc(c->step, (size_t)n_fixed * 3 * sizeof(double)) : NULL;
+    if (fixed && (!pts || valve_gt_points_fixed(c, cs, cfg, s->index, v->model->tpl, pts))) {
+        if (!pts) hg_fail("out of memory");
+        return NULL;
+    }
     valve_case aug = {0};
     bool augmented = cfg->aug_prob > 0 && cfg->aug_mm > 0 && hg_rng_uniform(s->rng) < cfg->aug_prob;
     if (augmented) {
         if (valve_augment(cs, s->rng, cfg->aug_sigma * v->voxel_mm, cfg->aug_mm, !strcmp(cfg->aug_dist, "uniform"),
-                          &aug)) {
+                          &aug, n_fixed, pts)) {
             hg_fail("augmentation: %s", hg_error());
             return NULL;
         }
@@ -130,7 +138,8 @@ static hg_tensor *sample_loss(void *user, hg_ctx *c, const hg_train_sample *s, d
     valve_forward f;
     valve_loss_terms terms = {0};
     if (image && !valve_model_forward(c, v->model, image, s->rng, &f) &&
-        !valve_gt_points(c, cs, cfg, s->rng, v->model->tpl->world_to_voxel, gt))
+        !(fixed ? valve_points_tensors(c, cfg, pts, v->model->tpl->world_to_voxel, gt)
+                : valve_gt_points(c, cs, cfg, s->rng, v->model->tpl->world_to_voxel, gt)))
         loss = valve_loss(c, v->model, &f, gt, s->rng, &terms);
     else if (!image)
         hg_fail("out of memory");
@@ -147,8 +156,10 @@ static hg_tensor *sample_loss(void *user, hg_ctx *c, const hg_train_sample *s, d
 
 static const char *case_name(void *user, int64_t i) { return ((const valve_run_ctx *)user)->train->cases[i].name; }
 
-/* Validation: the Chamfer term of val case i, with fixed point samples (the item's stream). */
-static int val_chamfer(void *user, hg_ctx *c, int64_t i, hg_rng *r, double *value) {
+/* Validation: the Chamfer term (best_by "chamfer") or the whole loss ("loss": Chamfer + lambda
+ * x regularizer, as the authors' evaluate.py) of val case i, with fixed point samples (the
+ * item's stream), without augmentation or dropout. */
+static int val_value(void *user, hg_ctx *c, int64_t i, hg_rng *r, double *value) {
     const valve_run_ctx *v = user;
     const valve_case *cs = &v->val->cases[i];
     valve_forward f;
@@ -158,7 +169,7 @@ static int val_chamfer(void *user, hg_ctx *c, int64_t i, hg_rng *r, double *valu
         valve_gt_points(c, cs, v->cfg, r, v->model->tpl->world_to_voxel, gt) ||
         !valve_loss(c, v->model, &f, gt, r, &terms))
         return hg_fail("validation (%s): %s", cs->name, hg_error());
-    *value = terms.acc;
+    *value = strcmp(v->cfg->best_by, "loss") ? terms.acc : terms.total;
     return 0;
 }
 
@@ -171,7 +182,7 @@ static void print_start(void *user, int64_t total) {
 /* the figure of log.csv and val.csv so far; a failure to draw it stops nothing */
 static void draw_curves(void *user) {
     const valve_run_ctx *v = user;
-    if (valve_write_curves(v->out, v->cfg->reg))
+    if (valve_write_curves(v->out, v->cfg->reg, v->cfg->best_by))
         fprintf(stderr, "valve train: warning: curves.png not updated: %s\n", hg_error());
 }
 
@@ -181,6 +192,18 @@ static int stored_schedule(void *user, const char *json, const char *what, hg_lr
     if (valve_config_from_json(&c, json, what)) return -1;
     *out = valve_config_schedule(&c);
     return 0;
+}
+
+/* A stored config completed with the settings added since (their defaults: the behaviour
+ * before them), so that an older run resumes. */
+static char *complete_config(void *user, const char *json, const char *what) {
+    (void)user;
+    valve_config c;
+    valve_config_defaults(&c);
+    if (valve_config_from_json(&c, json, what)) return NULL;
+    char *full = valve_config_to_json(&c);
+    if (!full) hg_fail("out of memory");
+    return full;
 }
 
 /* A resumed run continues on the data set it was trained on (its manifest's hash). */
@@ -256,14 +279,17 @@ int valve_train_keep(const valve_config *cfg_in, const char *data, const char *o
         [C_COMP + 3] = {"chamfer_leaflet3"}, [C_ALPHA] = {"alpha_closed", 6}, [C_MIXED] = {"alpha_mixed", 0, true},
         [C_VALIDITY] = {"validity", 0, false, cfg.validity_weight > 0 ? "validity" : NULL},
     };
+    const bool by_loss = !strcmp(cfg.best_by, "loss");
     hg_train_opts o = {
         .name = "valve train", .run_dir = out, .resume = resume, .quiet = quiet, .params = model.params,
         .n_samples = train.n, .global_batch = cfg.global_batch, .epochs = cfg.epochs, .max_steps = cfg.max_steps,
         .checkpoint_every = cfg.checkpoint_every, .seed = cfg.seed, .schedule = valve_config_schedule(&cfg),
         .loss = sample_loss, .columns = columns, .n_columns = C_N, .sample_name = case_name, .name_column = "case",
-        .n_val = val.n, .validate = val_chamfer, .val_column = "val_chamfer", .val_label = "val chamfer",
+        .n_val = val.n, .validate = val_value, .val_column = by_loss ? "val_loss" : "val_chamfer",
+        .val_label = by_loss ? "val loss" : "val chamfer",
         .fallback_column = C_CHAMFER, .on_start = print_start, .on_epoch = draw_curves,
         .config_json = config_json, .may_change = may_change, .schedule_of = stored_schedule,
+        .complete_config = complete_config,
         .meta = meta, .n_meta = 4, .legacy_name = hg_unet_legacy_name, .check_resume = same_data,
         .comm = valve_dist_comm(), .user = &v,
     };

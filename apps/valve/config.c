@@ -40,6 +40,8 @@ static const field fields[] = {
     F(last_init, F_STR, 0, 0, "init of the last convs l4, ds2, ds3: small (U(+-1e-3)) or authors (0, 0, torch default)"),
     F(points_wall, F_INT, 10, 1000000, "points sampled on the wall per step"),
     F(points_leaflet, F_INT, 10, 1000000, "points sampled on each leaflet per step"),
+    F(gt_points, F_STR, 0, 0, "training's ground-truth points: resample (every step) or fixed (once per case, moved with the augmentation: the authors')"),
+    F(best_by, F_STR, 0, 0, "best.safetensors by the lowest validation chamfer or loss (chamfer + lambda x reg: the authors')"),
     F(softmax_base, F_DOUBLE, 1.0001, 1e6, "base of the wARAP softmax"),
     F(alpha_grad, F_BOOL, 0, 1, "wARAP weights carry gradient (true/false)"),
     F(lr, F_DOUBLE, 1e-12, 10, "Adam learning rate"),
@@ -69,6 +71,8 @@ void valve_config_defaults(valve_config *c) {
     strcpy(c->gcn_frame, "grid");
     strcpy(c->last_init, "small");
     strcpy(c->aug_dist, "normal");
+    strcpy(c->gt_points, "resample");
+    strcpy(c->best_by, "chamfer");
     c->lambda = 5;              /* paper, section 3.2 */
     c->w_edge = 10;             /* the authors' geo baseline weights (edge, Laplacian, normal) */
     c->w_laplacian = 1;
@@ -166,7 +170,9 @@ int valve_config_check(const valve_config *c) {
         check_word("geo_form", c->geo_form, "union", "authors") ||
         check_word("gcn_frame", c->gcn_frame, "grid", "voxels") ||
         check_word("last_init", c->last_init, "small", "authors") ||
-        check_word("aug_dist", c->aug_dist, "normal", "uniform"))
+        check_word("aug_dist", c->aug_dist, "normal", "uniform") ||
+        check_word("gt_points", c->gt_points, "resample", "fixed") ||
+        check_word("best_by", c->best_by, "chamfer", "loss"))
         return -1;
     bool unet = !strcmp(c->model, "unet"), gcn = !strcmp(c->model, "gcn");
     if (!unet && !gcn) return hg_fail("config: model '%s' (unet or gcn)", c->model);
@@ -226,6 +232,8 @@ int valve_config_preset(valve_config *c, const char *name) {
     c->aug_sigma = 12;                     /* bspline_deform_sigma */
     set_word(c->aug_dist, "uniform");    /* data_transforms.py: cp uniform(+-max_cp_shift) */
     c->aug_mm = 12.6;                      /* max_cp_shift 0.4 grid units = 0.4 * 31.5 voxels at 64^3 */
+    set_word(c->gt_points, "fixed");     /* CT_just_load_gt_pcl_Dataset: each case's points loaded once */
+    set_word(c->best_by, "loss");        /* main.py train_and_val: is_best = val_metrics['loss'] <= best */
     if (!strcmp(p->model, "gcn")) set_word(c->gcn_frame, "voxels"); /* model/gcn_displace_regression.py */
     if (!strcmp(p->model, "unet")) {       /* model/unet3d_mtm.py (the GCN head does not use the field) */
         c->ds3_bias = true;

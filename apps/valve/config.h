@@ -28,6 +28,11 @@ typedef struct valve_config {
     bool ds3_bias;           /* the U-Net's ds3 1x1 conv has a bias (as the authors' unet3d_mtm.py) */
     char last_init[16];      /* l4, ds2, ds3 init: "small" (all U(+-1e-3)) | "authors" (l4, ds2 0; ds3 torch default) */
     int points_wall, points_leaflet; /* points sampled per component for Chamfer */
+    char gt_points[16];      /* training's ground-truth points: "resample" (drawn anew every step) |
+                              * "fixed" (drawn once per case, moved with the augmentation: the
+                              * authors' precomputed point clouds) */
+    char best_by[16];        /* best.safetensors: lowest validation "chamfer" (the Chamfer term) |
+                              * "loss" (the training loss, Chamfer + lambda x regularizer: the authors') */
     double softmax_base;     /* wARAP weights: softmax with this base (e = 2.718...) */
     bool alpha_grad;         /* wARAP weights carry gradient (as the authors' code) */
     double lr;

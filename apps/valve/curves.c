@@ -91,14 +91,15 @@ static void lighter(const unsigned char in[3], unsigned char out[3]) {
     for (int q = 0; q < 3; q++) out[q] = (unsigned char)(in[q] + (255 - in[q]) * 0.65);
 }
 
-int valve_write_curves(const char *run_dir, const char *reg) {
+int valve_write_curves(const char *run_dir, const char *reg, const char *best_by) {
+    const bool by_loss = best_by && !strcmp(best_by, "loss");
     char log_path[4200], val_path[4200], png_path[4200], reg_label[64];
     snprintf(log_path, sizeof log_path, "%s/log.csv", run_dir);
     snprintf(val_path, sizeof val_path, "%s/val.csv", run_dir);
     snprintf(png_path, sizeof png_path, "%s/curves.png", run_dir);
     snprintf(reg_label, sizeof reg_label, "%s (unweighted)", reg ? reg : "reg");
     static const char *const log_cols[] = {"step", "epoch", "loss", "chamfer", "reg"};
-    static const char *const val_cols[] = {"step", "val_chamfer"};
+    const char *const val_cols[] = {"step", by_loss ? "val_loss" : "val_chamfer"};
     table lt, vt = {0};
     if (read_columns(log_path, log_cols, 5, &lt)) return -1;
     if (access(val_path, F_OK) == 0 && read_columns(val_path, val_cols, 2, &vt)) {
@@ -123,15 +124,18 @@ int valve_write_curves(const char *run_dir, const char *reg) {
         left[3 + k] = (hg_plot_series){label[k], mx + k * n, my + k * n, ne, {colour[k][0], colour[k][1], colour[k][2]}, 3, ne < 30};
     }
     hg_plot_series right[2] = {
-        {"validation chamfer", vt.col[0], vt.col[1], vt.n, {colour[3][0], colour[3][1], colour[3][2]}, 3, true},
-        {"training chamfer (epoch mean)", mx + n, my + n, ne, {colour[1][0], colour[1][1], colour[1][2]}, 2, false},
+        {by_loss ? "validation loss" : "validation chamfer", vt.col[0], vt.col[1], vt.n,
+         {colour[3][0], colour[3][1], colour[3][2]}, 3, true},
+        {by_loss ? "training loss (epoch mean)" : "training chamfer (epoch mean)", mx + (by_loss ? 0 : n),
+         my + (by_loss ? 0 : n), ne, {colour[by_loss ? 0 : 1][0], colour[by_loss ? 0 : 1][1], colour[by_loss ? 0 : 1][2]}, 2, false},
     };
     const int W = 1400, H = 560, sc = 2;
     if (!(c = hg_canvas_new(W, H, NULL))) goto done;
     hg_plot_axes la = {.title = "loss per step (light) and epoch mean (bold)", .xlabel = "step",
                     .ylabel = "loss terms (log scale)", .log_y = true, .text_scale = sc};
-    hg_plot_axes ra = {.title = "validation chamfer (after each epoch)", .xlabel = "step",
-                    .ylabel = "chamfer, mm^2 (log scale)", .log_y = true, .text_scale = sc};
+    hg_plot_axes ra = {.title = by_loss ? "validation loss (after each epoch)" : "validation chamfer (after each epoch)",
+                    .xlabel = "step", .ylabel = by_loss ? "loss (log scale)" : "chamfer, mm^2 (log scale)",
+                    .log_y = true, .text_scale = sc};
     if (hg_plot_draw(c, 0, 0, W / 2, H, &la, left, 6) || hg_plot_draw(c, W / 2, 0, W / 2, H, &ra, right, 2)) goto done;
     rc = hg_canvas_write_png(c, png_path);
 done:

@@ -377,3 +377,29 @@ int valve_gt_points(hg_ctx *c, const valve_case *cs, const valve_config *cfg, hg
     }
     return 0;
 }
+
+int valve_gt_points_fixed(hg_ctx *c, const valve_case *cs, const valve_config *cfg, int64_t index,
+                          const valve_templates *tpl, double *pts) {
+    hg_rng r;
+    hg_rng_seed(&r, hg_train_seed(cfg->seed, VALVE_STREAM_GT_POINTS, (uint64_t)index));
+    hg_tensor *g[VALVE_N_COMP];
+    if (valve_gt_points(c, cs, cfg, &r, tpl->world_to_voxel, g)) return -1;
+    for (int k = 0; k < VALVE_N_COMP; k++) {
+        const float *q = g[k]->data;
+        for (int64_t p = 0; p < g[k]->shape[0]; p++, pts += 3) {
+            const double x[3] = {q[3 * p], q[3 * p + 1], q[3 * p + 2]};
+            hg_affine4_apply(tpl->voxel_to_world, x, pts);
+        }
+    }
+    return 0;
+}
+
+int valve_points_tensors(hg_ctx *c, const valve_config *cfg, const double *pts, const double world_to_voxel[4][4],
+                         hg_tensor *out[VALVE_N_COMP]) {
+    for (int k = 0; k < VALVE_N_COMP; k++) {
+        int64_t n = k == 0 ? cfg->points_wall : cfg->points_leaflet;
+        if (!(out[k] = nodes_tensor(c->step, pts, n, world_to_voxel))) return hg_fail("out of memory");
+        pts += 3 * n;
+    }
+    return 0;
+}

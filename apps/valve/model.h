@@ -109,4 +109,16 @@ hg_tensor *valve_image_tensor(hg_ctx *c, const hg_volume *v);
 int valve_gt_points(hg_ctx *c, const valve_case *cs, const valve_config *cfg, hg_rng *rng,
                     const double world_to_voxel[4][4], hg_tensor *out[VALVE_N_COMP]);
 
+/* gt_points "fixed" (the authors load each case's point cloud once): training case `index`'s
+ * points, drawn as valve_gt_points does from the stream (cfg->seed, VALVE_STREAM_GT_POINTS,
+ * index) on cs's surfaces, so the same points every time; world mm into pts ((points_wall +
+ * 3 points_leaflet) x 3: wall, then leaflets 1-3), for the augmentation to move with the
+ * surfaces (valve_augment). 0 or -1. */
+enum { VALVE_STREAM_GT_POINTS = 16 }; /* the trainer's streams are 1-4 (nn/trainer.h) */
+int valve_gt_points_fixed(hg_ctx *c, const valve_case *cs, const valve_config *cfg, int64_t index,
+                          const valve_templates *tpl, double *pts);
+/* Such points (world mm) as the loss's ground truth, in the voxel frame (constants in c->step). */
+int valve_points_tensors(hg_ctx *c, const valve_config *cfg, const double *pts, const double world_to_voxel[4][4],
+                         hg_tensor *out[VALVE_N_COMP]);
+
 #endif
