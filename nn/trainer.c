@@ -327,12 +327,11 @@ static int resume_from_last(trainer *t) {
         if (!bad && o->complete_config) { /* an older run's: the settings added since, at their old values */
             char *full_stored = o->complete_config(o->user, stored, t->config_path);
             char *full_ck = full_stored ? o->complete_config(o->user, ck_config, t->last_path) : NULL;
-            if (!full_ck) bad = train_fail(t, "%s", hg_error());
             free(stored);
             free(ck_config);
             stored = full_stored;
             ck_config = full_ck;
-            if (!full_ck) { free(stored); stored = NULL; }
+            if (!full_ck) bad = train_fail(t, "%s", hg_error());
         }
         char key[64], va[256], vb[256];
         int d = bad ? 0 : hg_train_config_diff(stored, ck_config, o->may_change, key, sizeof key, va, vb, sizeof va);

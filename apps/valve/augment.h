@@ -9,12 +9,12 @@
 #include "tensor/rng.h"
 
 /* dst: a deformed copy of src (image and ground truth; landmarks too), owned by the caller
- * (valve_case_free); points (n_points x 3, world mm, may be NULL with 0) are moved in place with
- * the ground truth (the training's fixed ground-truth points). spacing_mm: control-point spacing; amplitude_mm: the coefficients' std
- * (normal) or, with uniform, their half-width (as the authors' U(-max_cp_shift, max_cp_shift)
- * per coefficient); the field is then scaled to a Lipschitz constant of at most 0.4 (it
- * must stay invertible: the authors' is a diffeomorphism by squaring instead).
- * 0 or -1 (dst cleared). */
+ * (valve_case_free); points (n_points x 3, world mm; NULL with 0) are moved in place with the
+ * ground truth (training's fixed ground-truth points). spacing_mm: control-point spacing;
+ * amplitude_mm: the coefficients' std (normal) or, with uniform, their half-width (as the
+ * authors' U(-max_cp_shift, max_cp_shift) per coefficient); the field is then scaled to a
+ * Lipschitz constant of at most 0.4 (it must stay invertible: the authors' is a
+ * diffeomorphism by squaring instead). 0 or -1 (dst cleared). */
 int valve_augment(const valve_case *src, hg_rng *r, double spacing_mm, double amplitude_mm, bool uniform,
                   valve_case *dst, int64_t n_points, double *points);
 
