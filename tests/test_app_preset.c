@@ -15,6 +15,7 @@
 #include "apps/valve/model.h"
 #include "apps/valve/train.h"
 #include "apps/valve/util.h"
+#include "mesh/image/render.h"
 
 static char root[256], data[300];
 
@@ -122,6 +123,7 @@ static void test_presets_print_the_authors_settings(void **state) {
         assert_true(num(o, "aug_prob") == 0.9);
         assert_int_equal((int)num(o, "aug_sigma"), 12);
         assert_string_equal(str(o, "aug_dist"), "uniform");
+        assert_string_equal(str(o, "aug_map"), "diffeomorphic"); /* BsplineTransformation(diffeomorphic=True) */
         assert_true(fabs(num(o, "aug_mm") - 0.4 * 31.5) < 1e-12);
         assert_int_equal((int)num(o, "squarings"), 10);
         assert_true(num(o, "w_edge") == 10 && num(o, "w_laplacian") == 1 && num(o, "w_normal") == 10);
@@ -146,6 +148,7 @@ static void test_presets_print_the_authors_settings(void **state) {
     assert_string_equal(str(o, "bending_form"), "central");
     assert_string_equal(str(o, "geo_form"), "union");
     assert_string_equal(str(o, "aug_dist"), "normal");
+    assert_string_equal(str(o, "aug_map"), "displacement");
     assert_false(boolean(o, "ds3_bias"));
     assert_string_equal(str(o, "gcn_frame"), "grid");
     assert_string_equal(str(o, "gt_points"), "resample");
@@ -336,6 +339,76 @@ static void test_fixed_ground_truth_points(void **state) {
     valve_dataset_free(&d);
 }
 
+/* The authors' augmentation (aug_map diffeomorphic): the image resampled through phi = exp(v)
+ * and the points moved by exp(-v) agree. Images that hold their own world coordinates (ramps,
+ * exact under trilinear interpolation) become phi itself; read at a moved point p' they give
+ * back the point p it came from, to a fraction of a voxel, for displacements of several
+ * voxels; amplitude 0 is the identity, bit for bit; the mesh's nodes move as the points. */
+static void test_diffeomorphic_augmentation(void **state) {
+    valve_dataset d;
+    OK_INT(valve_dataset_load(&d, data, "train", 0));
+    const valve_case *cs = &d.cases[0];
+    const hg_volume *v = cs->image;
+    hg_ctx *c = OK_PTR(hg_ctx_new((size_t)1 << 27, (size_t)1 << 26));
+    valve_case ramp = *cs; /* the case with image = world coordinate a */
+    hg_volume *coord[3];
+    for (int a = 0; a < 3; a++) {
+        coord[a] = OK_PTR(hg_volume_clone(v));
+        for (int64_t k = 0; k < v->nz; k++)
+            for (int64_t j = 0; j < v->ny; j++)
+                for (int64_t i = 0; i < v->nx; i++) {
+                    double ijk[3] = {(double)i, (double)j, (double)k}, x[3];
+                    hg_volume_voxel_to_world(v, ijk, x);
+                    *hg_volume_at(coord[a], i, j, k) = (float)x[a];
+                }
+    }
+    /* the wall's nodes away from the border (phi takes them inside) */
+    const hg_mesh *wall = cs->gt[0];
+    int64_t n = wall->n_nodes;
+    double *moved = OK_PTR(malloc(sizeof(double) * 3 * (size_t)n));
+    for (int amplitude = 0; amplitude < 2; amplitude++) {
+        double worst = 0, largest = 0;
+        for (int a = 0; a < 3; a++) {
+            memcpy(moved, wall->nodes, sizeof(double) * 3 * (size_t)n);
+            ramp.image = coord[a];
+            hg_rng r;
+            hg_rng_seed(&r, 9); /* the same field for the three images */
+            valve_case aug;
+            OK_INT(valve_augment_diffeomorphic(c, &ramp, &r, 12, amplitude ? 12.6 : 0, true, 10, &aug, n, moved));
+            for (int64_t i = 0; i < n; i++) {
+                double ijk[3];
+                hg_affine4_apply(cs->world_to_voxel, wall->nodes + 3 * i, ijk);
+                bool inside = true; /* phi near p' stays in the image: p 2 voxels from its faces */
+                for (int q = 0; q < 3; q++) inside &= ijk[q] >= 2 && ijk[q] <= (q ? q == 1 ? v->ny : v->nz : v->nx) - 3;
+                double back = hg_volume_sample_world(aug.image, moved + 3 * i, NAN);
+                if (!inside || isnan(back)) continue;
+                worst = fmax(worst, fabs(back - wall->nodes[3 * i + a]));
+                largest = fmax(largest, fabs(moved[3 * i + a] - wall->nodes[3 * i + a]));
+                /* the mesh's nodes moved as the extra points */
+                assert_true(aug.gt[0]->nodes[3 * i + a] == moved[3 * i + a]);
+            }
+            if (!amplitude) {
+                assert_memory_equal(aug.image->data, coord[a]->data, sizeof(float) * (size_t)(v->nx * v->ny * v->nz));
+                assert_memory_equal(moved, wall->nodes, sizeof(double) * 3 * (size_t)n);
+            }
+            valve_case_free(&aug);
+            hg_ctx_reset(c);
+        }
+        double voxel = sqrt(v->affine[0][0] * v->affine[0][0] + v->affine[1][0] * v->affine[1][0] +
+                            v->affine[2][0] * v->affine[2][0]);
+        /* exp(v) and exp(-v) by 10 discrete squarings are inverses up to the trilinear steps:
+         * 0.18 mm here at 6.6 mm of motion (the tiny image's field is twice the authors' in grid
+         * units); a swapped axis or sign is off by the motion itself */
+        if (amplitude && !(largest > 3 * voxel && worst < 0.35 * voxel))
+            fail_msg("points moved up to %g mm; the warped coordinates give them back to %g mm (voxel %g mm)", largest,
+                     worst, voxel);
+    }
+    free(moved);
+    for (int a = 0; a < 3; a++) hg_volume_free(coord[a]);
+    hg_ctx_free(c);
+    valve_dataset_free(&d);
+}
+
 /* best_by loss (the authors' criterion) changes what best.safetensors is chosen by, not the
  * training: the same log.csv; val.csv holds the validation loss, the Chamfer term plus
  * lambda x ARAP (far from 0 with the authors' last-conv init). */
@@ -437,6 +510,7 @@ int main(void) {
         cmocka_unit_test(test_resume_with_a_preset),
         cmocka_unit_test(test_every_preset_trains),
         cmocka_unit_test(test_fixed_ground_truth_points),
+        cmocka_unit_test(test_diffeomorphic_augmentation),
         cmocka_unit_test(test_best_by_loss),
         cmocka_unit_test(test_the_open_template_is_deformed),
     };

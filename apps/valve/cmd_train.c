@@ -125,8 +125,11 @@ static hg_tensor *sample_loss(void *user, hg_ctx *c, const hg_train_sample *s, d
     valve_case aug = {0};
     bool augmented = cfg->aug_prob > 0 && cfg->aug_mm > 0 && hg_rng_uniform(s->rng) < cfg->aug_prob;
     if (augmented) {
-        if (valve_augment(cs, s->rng, cfg->aug_sigma * v->voxel_mm, cfg->aug_mm, !strcmp(cfg->aug_dist, "uniform"),
-                          &aug, n_fixed, pts)) {
+        const bool uniform = !strcmp(cfg->aug_dist, "uniform");
+        if (strcmp(cfg->aug_map, "diffeomorphic")
+                ? valve_augment(cs, s->rng, cfg->aug_sigma * v->voxel_mm, cfg->aug_mm, uniform, &aug, n_fixed, pts)
+                : valve_augment_diffeomorphic(c, cs, s->rng, cfg->aug_sigma, cfg->aug_mm, uniform, cfg->squarings,
+                                              &aug, n_fixed, pts)) {
             hg_fail("augmentation: %s", hg_error());
             return NULL;
         }

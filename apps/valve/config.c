@@ -52,6 +52,7 @@ static const field fields[] = {
     F(aug_prob, F_DOUBLE, 0, 1, "probability of a random B-spline augmentation"),
     F(aug_mm, F_DOUBLE, 0, 20, "augmentation displacement scale (mm)"),
     F(aug_dist, F_STR, 0, 0, "augmentation coefficients: normal (std aug_mm) or uniform (+-aug_mm, the authors')"),
+    F(aug_map, F_STR, 0, 0, "augmentation map: displacement (x + u, u capped at Lipschitz 0.4) or diffeomorphic (exp(u) by squarings: the authors')"),
     F(aug_sigma, F_INT, 2, 64, "augmentation control-point spacing (voxels)"),
     F(checkpoint_every, F_INT, 0, 100000000, "steps between checkpoints (0: every epoch)"),
     F(seed, F_U64, 0, 0, "random seed (data order, augmentation, dropout, init)"),
@@ -71,6 +72,7 @@ void valve_config_defaults(valve_config *c) {
     strcpy(c->gcn_frame, "grid");
     strcpy(c->last_init, "small");
     strcpy(c->aug_dist, "normal");
+    strcpy(c->aug_map, "displacement");
     strcpy(c->gt_points, "resample");
     strcpy(c->best_by, "chamfer");
     c->lambda = 5;              /* paper, section 3.2 */
@@ -171,6 +173,7 @@ int valve_config_check(const valve_config *c) {
         check_word("gcn_frame", c->gcn_frame, "grid", "voxels") ||
         check_word("last_init", c->last_init, "small", "authors") ||
         check_word("aug_dist", c->aug_dist, "normal", "uniform") ||
+        check_word("aug_map", c->aug_map, "displacement", "diffeomorphic") ||
         check_word("gt_points", c->gt_points, "resample", "fixed") ||
         check_word("best_by", c->best_by, "chamfer", "loss"))
         return -1;
@@ -232,6 +235,7 @@ int valve_config_preset(valve_config *c, const char *name) {
     c->aug_sigma = 12;                     /* bspline_deform_sigma */
     set_word(c->aug_dist, "uniform");    /* data_transforms.py: cp uniform(+-max_cp_shift) */
     c->aug_mm = 12.6;                      /* max_cp_shift 0.4 grid units = 0.4 * 31.5 voxels at 64^3 */
+    set_word(c->aug_map, "diffeomorphic"); /* al.BsplineTransformation(diffeomorphic=True), inverse for the points */
     set_word(c->gt_points, "fixed");     /* CT_just_load_gt_pcl_Dataset: each case's points loaded once */
     set_word(c->best_by, "loss");        /* main.py train_and_val: is_best = val_metrics['loss'] <= best */
     if (!strcmp(p->model, "gcn")) set_word(c->gcn_frame, "voxels"); /* model/gcn_displace_regression.py */

@@ -43,6 +43,10 @@ typedef struct valve_config {
     double aug_prob;         /* chance of a random B-spline augmentation per sample */
     double aug_mm;           /* its displacement scale, mm: coefficient std ("normal") or half-width ("uniform") */
     char aug_dist[16];       /* control-point coefficients: "normal" | "uniform" (the authors') */
+    char aug_map[16];        /* the augmentation's map: "displacement" (x + u(x), u capped at
+                              * Lipschitz 0.4 so its fixed-point inverse converges) |
+                              * "diffeomorphic" (exp(v) by scaling and squaring, the ground truth
+                              * moved by exp(-v): the authors') */
     int aug_sigma;           /* its control-point spacing, voxels */
     int checkpoint_every;    /* steps between checkpoints (0 = end of each epoch) */
     uint64_t seed;
