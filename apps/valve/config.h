@@ -45,8 +45,9 @@ typedef struct valve_config {
     char aug_dist[16];       /* control-point coefficients: "normal" | "uniform" (the authors') */
     char aug_map[16];        /* the augmentation's map: "displacement" (x + u(x), u capped at
                               * Lipschitz 0.4 so its fixed-point inverse converges) |
-                              * "diffeomorphic" (exp(v) by scaling and squaring, the ground truth
-                              * moved by exp(-v): the authors') */
+                              * "diffeomorphic" (exp(v) by `squarings` steps, as the model's flow:
+                              * one AirLab class for both in the authors' code; the ground truth
+                              * moved by exp(-v)) */
     int aug_sigma;           /* its control-point spacing, voxels */
     int checkpoint_every;    /* steps between checkpoints (0 = end of each epoch) */
     uint64_t seed;
